@@ -1,0 +1,69 @@
+"""Saved models and calibrations: safetensors weights plus a JSON header, never pickles.
+
+A file from someone else cannot run code on the loading machine: safetensors holds only arrays,
+and the header is plain JSON. The header records what the file is (``kind``), tusk's conventions
+version and whatever the saver adds (architecture, normalization, data fingerprint).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import ModelFileError
+from .runs import CONVENTIONS
+
+_HEADER_KEY = "tusk"
+
+
+def save_arrays(path: str | Path, arrays: dict[str, np.ndarray], header: dict, *, kind: str) -> Path:
+    """Write ``arrays`` and ``header`` (JSON-serializable) to ``path`` as one safetensors file."""
+    from safetensors.numpy import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    full = {"kind": kind, "conventions": CONVENTIONS, "tusk_version": __version__, **header}
+    contiguous = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file(contiguous, str(tmp), metadata={_HEADER_KEY: json.dumps(full)})
+    tmp.replace(path)
+    return path
+
+
+def load_arrays(path: str | Path, *, kind: str) -> tuple[dict[str, np.ndarray], dict]:
+    """Read a file written by :func:`save_arrays`; check its ``kind`` and conventions."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: file not found")
+    try:
+        with safe_open(str(path), framework="numpy") as fh:
+            meta = fh.metadata() or {}
+            arrays = {k: fh.get_tensor(k) for k in fh.keys()}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelFileError(f"{path}: not a tusk safetensors file ({exc})") from exc
+    if _HEADER_KEY not in meta:
+        raise ModelFileError(f"{path}: safetensors file without a tusk header")
+    header = json.loads(meta[_HEADER_KEY])
+    if header.get("kind") != kind:
+        raise ModelFileError(f"{path}: holds a {header.get('kind')!r}, expected a {kind!r}")
+    if header.get("conventions") != CONVENTIONS:
+        raise ModelFileError(
+            f"{path}: conventions {header.get('conventions')!r}, this tusk uses {CONVENTIONS!r}"
+        )
+    return arrays, header
+
+
+def fingerprint(*arrays: np.ndarray) -> str:
+    """Short SHA-256 of the bytes of ``arrays``: which data a model was fit on."""
+    digest = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        digest.update(str(a.shape).encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()[:16]
