@@ -1,0 +1,278 @@
+"""A trained wrench model as the rest of tusk uses it: numpy in, numpy out, no torch needed.
+
+:class:`WrenchModel` holds the weights, the normalization, the probe calibration it was trained
+with and what it was trained on; :func:`load_model` reads it back from the file
+:meth:`WrenchModel.save` writes (safetensors plus a JSON header, via :mod:`tusk.persist`;
+never a pickle). The calibration travels inside the model file, so evaluation and the onboard
+loop need nothing else.
+"""
+
+from __future__ import annotations
+
+import importlib
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DimensionError, ModelFileError, TuskWarning
+from ..persist import load_arrays, save_arrays
+from ..runs import CONTROLS, WRENCH, Run
+from .fastpath import FastWrench
+from .observation import FlowCalibration, observation, observation_frame
+from .specs import N_FLOW, N_OBS, N_U, ModelSpec, model_spec
+
+MODEL_KIND = "tusk.wrench-model"
+FORMAT_VERSION = 1
+_CAL_PREFIX = "calibration::"
+_NORM_KEYS = ("o_mean", "o_scale", "u_scale", "y_mean", "y_scale")
+# Loader of an embedded calibration by its file kind; anything else goes to tusk.calibration.
+CALIBRATION_LOADERS = {
+    "tusk.synthetic-probe-calibration": "tusk.learning.synthetic:load_linear_calibration"
+}
+_DEFAULT_CAL_LOADER = "tusk.calibration:load_calibration"
+
+
+class WrenchModel:
+    """A trained wrench model.
+
+    Parameters
+    ----------
+    spec : what the model is (name, structure, wing taps, prior).
+    weights : the network's weights as numpy arrays (names of :mod:`tusk.learning.nets`).
+    norm : normalization arrays ``o_mean, o_scale`` (n_obs,), ``u_scale`` (4,),
+        ``y_mean, y_scale`` (6,) in physical units.
+    width, depth : the network's size.
+    u0_deg : linearization point of the unstructured models [deg] (ignored by affine ones).
+    calibration : the probe calibration the observations come from (or None).
+    info : what it was trained on and how (stored in the file header).
+    """
+
+    def __init__(
+        self,
+        spec: ModelSpec,
+        weights: dict,
+        norm: dict,
+        *,
+        width: int,
+        depth: int,
+        u0_deg=(0.0,) * N_U,
+        calibration: FlowCalibration | None = None,
+        info: dict | None = None,
+    ) -> None:
+        self.spec = spec
+        self.weights = {k: np.asarray(v) for k, v in weights.items()}
+        self.norm = {k: np.asarray(norm[k], dtype=float) for k in _NORM_KEYS}
+        self.width, self.depth = int(width), int(depth)
+        self.u0_deg = np.array(u0_deg, dtype=float)
+        self.calibration = calibration
+        self.info = dict(info or {})
+        self.fast = FastWrench(spec.structure, self.weights, self.norm, self.u0_deg)
+
+    name = property(lambda self: self.spec.name)
+    taps = property(lambda self: self.spec.taps)
+    n_obs = property(lambda self: self.spec.n_obs)
+    obs_names = property(lambda self: self.spec.obs_names)
+
+    def __repr__(self) -> str:
+        return f"WrenchModel({self.name!r}, width={self.width}, depth={self.depth})"
+
+    # -- inference ---------------------------------------------------------------------
+    def _obs(self, o) -> np.ndarray:
+        o = np.asarray(o, dtype=float)
+        n = o.shape[-1] if o.ndim in (1, 2) else -1
+        if n == self.n_obs:
+            return o
+        if n == N_OBS and not self.taps:
+            return o[..., :N_FLOW]  # a full observation given to a model without taps
+        raise DimensionError(
+            f"model '{self.name}' takes observations of shape (N, {self.n_obs})"
+            f"{' or (N, 13)' if not self.taps else ''}, got {o.shape}"
+        )
+
+    def affine_terms(self, o, u0=None) -> tuple[np.ndarray, np.ndarray]:
+        """A (6,) [N, N m] and B (6, 4) [N/deg, N m/deg] for one observation, or (N, 6) and
+        (N, 6, 4) for a batch, such that y = A + B u.
+
+        Exact for affine models; for unstructured models the linearization at ``u0`` (default
+        :attr:`u0_deg`, zero unless set at training): B = dF/du (o, u0), A = F(o, u0) - B u0.
+        """
+        return self.fast.affine_terms(self._obs(o), u0)
+
+    def predict(self, o, u) -> np.ndarray:
+        """The wrench y (N, 6) [N, N m] (or (6,)) for observations o and controls u [deg]."""
+        o = self._obs(o)
+        u = np.asarray(u, dtype=float)
+        if u.shape[-1] != N_U or u.ndim != o.ndim or (o.ndim == 2 and len(u) != len(o)):
+            raise DimensionError(
+                f"u must have shape {(len(o), N_U) if o.ndim == 2 else (N_U,)} "
+                f"to match o {o.shape}, got {u.shape}"
+            )
+        return self.fast.predict(o, u)
+
+    def observation(self, run: Run, calibration: FlowCalibration | None = None) -> np.ndarray:
+        """The observation of every sample of ``run`` for this model (its own calibration unless
+        one is given)."""
+        return observation(run, calibration or self.calibration, taps=self.taps)
+
+    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float) -> np.ndarray:
+        """One onboard frame (probe pressures (10,) [Pa], taps (7,) [Pa], density) -> o."""
+        return observation_frame(pressures_pa, taps_pa, rho_kgm3, self.calibration, taps=self.taps)
+
+    def to_torch(self, dtype=None):
+        """The torch network with these weights and normalization (for tests and fine-tuning)."""
+        import torch
+
+        from .nets import build_net, set_normalization
+
+        net = build_net(self.spec.structure, self.n_obs, width=self.width, depth=self.depth)
+        net.load_state_dict({k: torch.as_tensor(v) for k, v in self.weights.items()})
+        net = net.to(dtype or torch.float32)
+        set_normalization(net, self.norm)
+        return net.eval()
+
+    # -- persistence -------------------------------------------------------------------
+    def header(self) -> dict:
+        return {
+            "format_version": FORMAT_VERSION,
+            "model": self.name,
+            "structure": self.spec.structure,
+            "taps": self.taps,
+            "symmetry": self.spec.symmetry,
+            "observation": list(self.obs_names),
+            "controls": list(CONTROLS),
+            "wrench": list(WRENCH),
+            "architecture": {"width": self.width, "depth": self.depth, "activation": "tanh"},
+            "normalization": {k: v.tolist() for k, v in self.norm.items()},
+            "u0_deg": self.u0_deg.tolist(),
+            **self.info,
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model (and its calibration) to one safetensors file."""
+        arrays = dict(self.weights)
+        header = self.header()
+        header["calibration"] = None
+        if self.calibration is not None:
+            cal = _calibration_payload(self.calibration)
+            if cal is not None:
+                cal_arrays, header["calibration"] = cal
+                arrays.update({_CAL_PREFIX + k: v for k, v in cal_arrays.items()})
+        return save_arrays(path, arrays, header, kind=MODEL_KIND)
+
+
+def _read_any(path: Path) -> tuple[dict, dict]:
+    """Arrays and tusk header of a tusk safetensors file of any kind."""
+    import json
+
+    from safetensors import SafetensorError, safe_open
+
+    try:
+        with safe_open(str(path), framework="numpy") as fh:
+            meta = fh.metadata() or {}
+            arrays = {k: fh.get_tensor(k) for k in fh.keys()}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelFileError(f"{path}: not a safetensors file ({exc})") from exc
+    if "tusk" not in meta:
+        raise ModelFileError(f"{path}: safetensors file without a tusk header")
+    return arrays, json.loads(meta["tusk"])
+
+
+def _calibration_payload(calibration) -> tuple[dict, dict] | None:
+    """The calibration's own file contents (arrays, header), to embed in the model file."""
+    if not hasattr(calibration, "save"):
+        warnings.warn(
+            f"calibration {type(calibration).__name__} has no save(); the model file "
+            "will not carry it, and evaluating it will need --calibration",
+            TuskWarning,
+            stacklevel=3,
+        )
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "calibration.safetensors"
+        calibration.save(path)
+        try:
+            return _read_any(path)
+        except ModelFileError as exc:
+            raise ModelFileError(
+                f"calibration {type(calibration).__name__} does not save as a "
+                f"tusk.persist file, so it cannot be embedded: {exc}"
+            ) from exc
+
+
+def _calibration_loader(kind: str, source):
+    target = CALIBRATION_LOADERS.get(kind, _DEFAULT_CAL_LOADER)
+    module, _, func = target.partition(":")
+    try:
+        return getattr(importlib.import_module(module), func)
+    except (ImportError, AttributeError) as exc:
+        raise ModelFileError(
+            f"{source}: a calibration of kind {kind!r} needs {target}, "
+            f"which is not available ({exc})"
+        ) from exc
+
+
+def load_calibration_file(path: str | Path):
+    """Load a probe calibration file of any kind tusk knows (tusk.calibration's, synthetic)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: calibration file not found")
+    _, header = _read_any(path)
+    return _calibration_loader(header.get("kind", ""), path)(path)
+
+
+def _load_calibration(arrays: dict, header: dict, source: Path):
+    kind = header.get("kind", "")
+    loader = _calibration_loader(kind, source)
+    own = {k: v for k, v in header.items() if k not in ("kind", "conventions", "tusk_version")}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = save_arrays(Path(tmp) / "calibration.safetensors", arrays, own, kind=kind)
+        return loader(path)
+
+
+def load_model(path: str | Path) -> WrenchModel:
+    """Read a model file written by :meth:`WrenchModel.save` (or ``tusk train``).
+
+    Raises
+    ------
+    ModelFileError
+        Not a tusk wrench model, another conventions version, or an unreadable calibration.
+    """
+    path = Path(path)
+    arrays, header = load_arrays(path, kind=MODEL_KIND)
+    if header.get("format_version") != FORMAT_VERSION:
+        raise ModelFileError(
+            f"{path}: model format {header.get('format_version')!r}, this tusk "
+            f"reads {FORMAT_VERSION}"
+        )
+    try:
+        spec = model_spec(header["model"])
+        arch = header["architecture"]
+        norm = header["normalization"]
+        weights = {k: v for k, v in arrays.items() if not k.startswith(_CAL_PREFIX)}
+        cal_arrays = {
+            k[len(_CAL_PREFIX) :]: v for k, v in arrays.items() if k.startswith(_CAL_PREFIX)
+        }
+        calibration = (
+            _load_calibration(cal_arrays, header["calibration"], path)
+            if header.get("calibration")
+            else None
+        )
+        if arch.get("activation", "tanh") != "tanh":
+            raise ModelFileError(f"{path}: activation {arch['activation']!r} is not supported")
+        info = {k: v for k, v in header.items() if k in ("training", "data")}
+        return WrenchModel(
+            spec,
+            weights,
+            norm,
+            width=arch["width"],
+            depth=arch["depth"],
+            u0_deg=header.get("u0_deg", (0.0,) * N_U),
+            calibration=calibration,
+            info=info,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ModelFileError):
+            raise
+        raise ModelFileError(f"{path}: malformed wrench-model header ({exc!r})") from exc

@@ -1,0 +1,117 @@
+"""The observation o the wrench models see, from a run or from one onboard frame.
+
+.. math::
+
+    o = [V_0, \\alpha_0, \\beta_0, V_1, \\alpha_1, \\beta_1, p_{s0}, \\dots, p_{s6}]
+
+V [m/s], alpha and beta [deg] of probe 0 (right wing tip) and probe 1 (left), from the probe
+calibration; ps0..ps6 [Pa] the wing taps as recorded. The "w/o WS" models use the first six.
+
+A calibration is any object with ``flow(pressures_pa, rho_kgm3) -> (N, 6)``: pressures (N, 10)
+with columns in :data:`tusk.runs.PROBE_PORTS` order, density (N,) [kg/m^3], result
+[V0, alpha0, beta0, V1, alpha1, beta1]. :class:`tusk.calibration.AircraftCalibration` is one.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from ..errors import CalibrationError, DimensionError
+from ..runs import CONTROLS, PROBE_PORTS, TAPS, WRENCH, Run, air_density
+from .specs import N_FLOW, N_OBS
+
+
+class FlowCalibration(Protocol):
+    """What the observation needs from a probe calibration."""
+
+    def flow(self, pressures_pa: np.ndarray, rho_kgm3: np.ndarray) -> np.ndarray:
+        """(N, 10) port pressures [Pa] and (N,) density [kg/m^3] -> (N, 6) [V, alpha, beta] x 2."""
+        ...
+
+
+def _flow(
+    calibration: FlowCalibration, pressures_pa: np.ndarray, rho_kgm3: np.ndarray, where: str
+) -> np.ndarray:
+    if calibration is None:
+        raise CalibrationError(
+            f"{where}: no probe calibration given; pass one (for example "
+            "tusk.calibration.load_calibration(path)) or use a model file "
+            "that carries its calibration"
+        )
+    flow = np.asarray(calibration.flow(pressures_pa, rho_kgm3), dtype=float)
+    if flow.shape != (len(pressures_pa), N_FLOW):
+        raise DimensionError(
+            f"{where}: calibration {type(calibration).__name__}.flow returned "
+            f"shape {flow.shape}, expected ({len(pressures_pa)}, {N_FLOW})"
+        )
+    bad = ~np.isfinite(flow).all(axis=1)
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        raise CalibrationError(
+            f"{where}: the probe calibration gives non-finite flow in "
+            f"{len(rows)} of {len(flow)} samples (first at row {rows[0] + 1}); "
+            "check the probe pressures there (tunnel off, blocked port)"
+        )
+    return flow
+
+
+def observation(run: Run, calibration: FlowCalibration, *, taps: bool = True) -> np.ndarray:
+    """The observation of every sample of ``run``: (N, 13), or (N, 6) with ``taps=False``.
+
+    Parameters
+    ----------
+    run : a run with the probe port columns, the air density (a column, temperature and static
+        pressure, or sidecar metadata; see :func:`tusk.runs.air_density`) and, with ``taps``, the
+        wing tap columns.
+    calibration : the probe calibration (see the module docstring).
+    taps : include ps0..ps6.
+
+    Raises
+    ------
+    RunFormatError
+        A needed column is missing (the message names it and the file).
+    CalibrationError
+        No calibration, or it gives non-finite flow.
+    """
+    run.require(PROBE_PORTS + (TAPS if taps else ()), "observation for the wrench model")
+    flow = _flow(calibration, run.matrix(PROBE_PORTS), air_density(run), f"run '{run.name}'")
+    return np.hstack([flow, run.matrix(TAPS)]) if taps else flow
+
+
+def observation_frame(
+    pressures_pa, taps_pa, rho_kgm3: float, calibration: FlowCalibration, *, taps: bool = True
+) -> np.ndarray:
+    """The observation of one onboard frame: (13,), or (6,) with ``taps=False``.
+
+    Parameters
+    ----------
+    pressures_pa : (10,) probe port pressures [Pa] in :data:`tusk.runs.PROBE_PORTS` order.
+    taps_pa : (7,) wing tap pressures ps0..ps6 [Pa] (ignored with ``taps=False``; may be None).
+    rho_kgm3 : air density [kg/m^3].
+    calibration : the probe calibration.
+    """
+    p = np.asarray(pressures_pa, dtype=float).reshape(1, -1)
+    if p.shape[1] != len(PROBE_PORTS):
+        raise DimensionError(f"pressures_pa must hold {len(PROBE_PORTS)} values, got {p.shape[1]}")
+    flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame")[0]
+    if not taps:
+        return flow
+    t = np.asarray(taps_pa, dtype=float).ravel()
+    if t.shape != (len(TAPS),):
+        raise DimensionError(f"taps_pa must hold {len(TAPS)} values, got shape {t.shape}")
+    out = np.empty(N_OBS)
+    out[:N_FLOW] = flow
+    out[N_FLOW:] = t
+    return out
+
+
+def controls(run: Run) -> np.ndarray:
+    """The commanded deflections u = [d_la, d_ra, d_el, d_ru] of every sample, (N, 4) [deg]."""
+    return run.matrix(CONTROLS)
+
+
+def wrench(run: Run) -> np.ndarray:
+    """The measured wrench y = [Fx, Fy, Fz, Tx, Ty, Tz] of every sample, (N, 6) [N, N m]."""
+    return run.matrix(WRENCH)
