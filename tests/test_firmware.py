@@ -1,0 +1,138 @@
+"""The firmware's C protocol and safety code, compiled by gcc, held to the shared vectors and to
+the Python implementation: decoded payloads compared, never encoded bytes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from tusk.io import cobs, cpeer
+from tusk.io import protocol as P
+from tusk.io.protocol import frame_from_dict, frame_to_dict
+from tusk.io.safety import SafetyConfig
+
+from .test_io_protocol import VECTORS
+from .test_io_safety import SCENARIOS, assert_states_equal, run_python
+
+
+@pytest.fixture(scope="module")
+def firmware(tmp_path_factory):
+    if cpeer.find_compiler() is None:
+        pytest.skip("no C compiler (gcc or cc): the firmware conformance tests compile firmware/")
+    return cpeer.build(tmp_path_factory.mktemp("firmware"))
+
+
+def check(firmware, mode: str, lines: list[str]) -> list[str]:
+    proc = subprocess.run([str(firmware["check"]), mode], input="\n".join(lines) + "\n",
+                          capture_output=True, text=True, timeout=30, check=True)
+    out = proc.stdout.splitlines()
+    assert len(out) == len(lines), proc.stderr
+    return out
+
+
+def test_c_crc_matches_vectors(firmware):
+    got = check(firmware, "crc", [v["hex"] or " " for v in VECTORS["crc"]])
+    assert got == [v["crc"] for v in VECTORS["crc"]]
+
+
+def test_c_cobs_decodes_every_valid_encoding_and_python_decodes_c(firmware):
+    for vector in VECTORS["cobs"]:
+        encodings = [vector["encoded"], *vector.get("alternatives", [])]
+        decoded = check(firmware, "cobs-decode", encodings)
+        assert decoded == [vector["raw"]] * len(encodings)
+        (c_encoded,) = check(firmware, "cobs-encode", [vector["raw"] or " "])
+        assert cobs.decode(bytes.fromhex(c_encoded)).hex() == vector["raw"]
+        # and the C decoder reads Python's encoding
+        ours = cobs.encode(bytes.fromhex(vector["raw"])).hex()
+        assert check(firmware, "cobs-decode", [ours]) == [vector["raw"]]
+
+
+def _same_fields(c_json: dict, fields: dict) -> None:
+    assert c_json.keys() == fields.keys()
+    for key, value in fields.items():
+        if isinstance(value, list):
+            assert np.array_equal(np.float32(c_json[key]), np.float32(value)), key
+        else:
+            assert c_json[key] == value, key
+
+
+def test_c_decodes_the_frame_vectors(firmware):
+    got = check(firmware, "decode", [v["wire"][:-2] for v in VECTORS["frames"]])
+    for line, vector in zip(got, VECTORS["frames"], strict=True):
+        _same_fields(json.loads(line), vector["fields"])
+
+
+def _encode_line(fields: dict) -> str:
+    f = frame_from_dict(fields)
+    def floats(v):
+        return " ".join(repr(float(x)) for x in v)
+    if isinstance(f, P.Hello):
+        return (f"hello {f.protocol_version} {f.watchdog_ms} {f.sensor_period_us} "
+                f"{floats(f.lower_deg)} {floats(f.upper_deg)} {floats(f.trim_deg)} "
+                f"{f.firmware_id}")
+    if isinstance(f, P.Sensor):
+        return (f"sensor {f.seq} {f.t_us} {floats(f.probe_pa)} {floats(f.tap_pa)} "
+                f"{floats(f.servo_deg)} {f.last_cmd_seq} {f.status} {f.tx_dropped} {f.rx_bad} "
+                f"{f.cmd_rejected}")
+    if isinstance(f, P.Command):
+        return f"command {f.seq} {floats(f.u_deg)} {f.flags}"
+    if isinstance(f, P.TimeSync):
+        return f"time_sync {f.sync_id} {f.t1_host_us} {f.t2_mcu_us} {f.t3_mcu_us}"
+    return f"error {f.code} {f.value}"
+
+
+def test_python_decodes_what_c_encodes(firmware):
+    got = check(firmware, "encode", [_encode_line(v["fields"]) for v in VECTORS["frames"]])
+    for wire_hex, vector in zip(got, VECTORS["frames"], strict=True):
+        wire = bytes.fromhex(wire_hex)
+        assert wire.endswith(b"\x00") and wire.count(0) == 1
+        assert frame_to_dict(P.decode_packet(wire[:-1])) == vector["fields"]
+
+
+def test_c_decodes_what_python_encodes(firmware):
+    frames = [frame_from_dict(v["fields"]) for v in VECTORS["frames"]]
+    got = check(firmware, "decode", [P.encode(f)[:-1].hex() for f in frames])
+    for line, vector in zip(got, VECTORS["frames"], strict=True):
+        _same_fields(json.loads(line), vector["fields"])
+
+
+def test_c_rejects_the_invalid_vectors_with_the_same_reason(firmware):
+    got = check(firmware, "decode", [v["packet"] for v in VECTORS["invalid"]])
+    for line, vector in zip(got, VECTORS["invalid"], strict=True):
+        code = int(P.ErrorCode[vector["error"].upper()])
+        assert json.loads(line) == {"error": code}, vector["name"]
+
+
+def _safety_lines(steps) -> list[str]:
+    c = SCENARIOS["config"]
+    config = [c["watchdog_us"], *c["lower_deg"], *c["upper_deg"], *c["trim_deg"]]
+    init = " ".join(str(v) for v in config)
+    lines = [f"init {init}"]
+    for event, _ in steps:
+        lines.append(" ".join(str(v) for v in event))
+    return lines
+
+
+def _parse_state(line: str) -> list:
+    parts = line.split()
+    return [*(int(p) for p in parts[:5]), *(float(p) for p in parts[5:])]
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS["scenarios"], ids=lambda s: s["name"])
+def test_c_safety_follows_the_scenarios_like_python(firmware, scenario):
+    lines = check(firmware, "safety", _safety_lines(scenario["steps"]))
+    out = [_parse_state(line) for line in lines]
+    assert_states_equal(out[:1], [SCENARIOS["boot_state"]])
+    expected = [e for _, e in scenario["steps"]]
+    assert_states_equal(out[1:], expected)
+    assert_states_equal(run_python(scenario["steps"]), out[1:])
+
+
+def test_c_safety_init_rejects_trim_outside_limits(firmware):
+    (line,) = check(firmware, "safety", ["init 50000 -25 -25 -25 -25 25 25 25 25 0 0 40 0"])
+    assert _parse_state(line)[0] == -1
+    with pytest.raises(ValueError):
+        SafetyConfig(trim_deg=(0.0, 0.0, 40.0, 0.0)).validate()

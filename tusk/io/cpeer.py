@@ -1,0 +1,122 @@
+"""Build and run the firmware's host programs (firmware/host/) with a C compiler.
+
+``peer`` runs the firmware's own protocol, safety and device code behind a pseudo-terminal with
+simulated sensors, so the host side is tested against the microcontroller logic itself;
+``check`` runs that code on conformance vectors. Both need a source checkout (the firmware/
+folder next to the package) and gcc or cc.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+from ..errors import ConfigError, LinkError
+
+FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
+SOURCES = ("src/tusk_protocol.c", "src/tusk_safety.c", "src/tusk_device.c")
+PROGRAMS = {"peer": "host/peer.c", "check": "host/check.c"}
+# the same warnings as firmware/Makefile: the code must stay clean for the Teensy build too
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion",
+          "-Wno-sign-conversion", "-Werror")
+
+
+def find_compiler() -> str | None:
+    """Path of ``$CC``, gcc or cc, or None where there is none."""
+    for name in (os.environ.get("CC"), "gcc", "cc"):
+        if name and (path := shutil.which(name)):
+            return path
+    return None
+
+
+def build(out_dir: str | Path, *, firmware_dir: str | Path = FIRMWARE_DIR,
+          cc: str | None = None) -> dict[str, Path]:
+    """Compile ``peer`` and ``check`` into ``out_dir`` (skipped when up to date).
+
+    Raises
+    ------
+    ConfigError
+        Without a compiler or a firmware/ folder, or when compilation fails (with its output).
+    """
+    firmware_dir = Path(firmware_dir)
+    cc = cc or find_compiler()
+    if cc is None:
+        raise ConfigError("cc", "no C compiler found (install gcc or set $CC)")
+    if not (firmware_dir / SOURCES[0]).is_file():
+        raise ConfigError("firmware_dir", f"{firmware_dir} has no {SOURCES[0]}; the firmware "
+                          "sources come with a source checkout of tusk")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    inputs = [firmware_dir / s for s in SOURCES] + sorted((firmware_dir / "src").glob("*.h"))
+    built = {}
+    for name, main in PROGRAMS.items():
+        exe = out_dir / name
+        sources = [firmware_dir / main, *inputs]
+        if not exe.is_file() or exe.stat().st_mtime < max(p.stat().st_mtime for p in sources):
+            cmd = [cc, *CFLAGS, "-o", str(exe), str(firmware_dir / main),
+                   *(str(firmware_dir / s) for s in SOURCES), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise ConfigError("cc", f"compiling {main} failed:\n{proc.stderr}")
+        built[name] = exe
+    return built
+
+
+class CPeer:
+    """The C ``peer`` in a subprocess; ``path`` is its pty (or ``link`` when given).
+
+    Parameters
+    ----------
+    exe : the built ``peer``.
+    link : create this symlink to the pty (a stable device name that disappears with the peer).
+    **options : peer options without the dashes, e.g. ``rate=400, watchdog_ms=50,
+        fault="flip", fault_every=5, clock_start_us=4294000000``.
+    """
+
+    def __init__(self, exe: str | Path, *, link: str | Path | None = None, **options) -> None:
+        self.args = [str(exe)]
+        if link is not None:
+            self.args += ["--link", str(link)]
+        for key, value in options.items():
+            self.args += [f"--{key.replace('_', '-')}", str(value)]
+        self.proc: subprocess.Popen | None = None
+        self.path: str | None = None
+        self.stderr = ""
+
+    def start(self, *, timeout_s: float = 5.0) -> str:
+        """Start the peer and return the device path once its pty is ready."""
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        deadline = time.monotonic() + timeout_s
+        line = self.proc.stdout.readline()  # the peer prints "PTY <path>" first, flushed
+        if not line.startswith("PTY ") or time.monotonic() > deadline:
+            self.stop()
+            raise LinkError(f"peer did not start: {line!r} {self.stderr}")
+        self.path = line.split(maxsplit=1)[1].strip()
+        return self.path
+
+    def stop(self) -> str:
+        """Terminate the peer (the device disappears); returns its closing report."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc is not None:
+            self.stderr = self.proc.stderr.read() if self.proc.stderr else ""
+            for stream in (self.proc.stdout, self.proc.stderr):
+                if stream:
+                    stream.close()
+        return self.stderr
+
+    def __enter__(self) -> CPeer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

@@ -1,0 +1,407 @@
+"""The host end of the serial link: read the newest sensor frame, send commands, keep time.
+
+:class:`Link` holds everything that does not depend on the transport: decoding, newest-frame
+selection with counters (corrupted, skipped, stale, lost), the device's HELLO, time sync and
+events. :class:`SerialLink` is the real transport on pyserial; :class:`tusk.io.mock.MockLink`
+an in-memory one for unit tests.
+
+Rules from shared/REFERENCES.md "Serial link": open with ``exclusive=True``; never
+``read(n)`` (it blocks for n bytes) but ``select`` then ``read(in_waiting)``; ``in_waiting`` can
+raise a plain OSError when a pty goes away; take the newest frame, since kernel buffers
+otherwise build up lag.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass, field
+
+from ..errors import LinkError, LinkTimeout, require
+from . import protocol as P
+from .timesync import ClockSync, Unwrapper
+
+HOST_ID = "tusk-host"
+
+
+def host_us() -> int:
+    """The host clock (CLOCK_MONOTONIC) in [us]."""
+    return time.monotonic_ns() // 1000
+
+
+@dataclass
+class LinkStats:
+    """Counters of a link since it was created.
+
+    Attributes
+    ----------
+    frames : valid frames of any type decoded.
+    sensor_frames : valid sensor frames decoded.
+    returned : sensor frames handed to the caller.
+    skipped : sensor frames superseded by a newer one in the same read (never returned).
+    stale : sensor frames whose seq was not newer than the last one (dropped).
+    lost : gaps in the sensor seq: frames that never arrived intact.
+    corrupted : packets rejected by the decoder (COBS, CRC, length, version, type, oversize).
+    device_errors : error frames received from the device.
+    tx_frames, tx_dropped : frames written, and dropped because the device was not reading.
+    disconnects, reconnects : the device went away / came back.
+    """
+
+    frames: int = 0
+    sensor_frames: int = 0
+    returned: int = 0
+    skipped: int = 0
+    stale: int = 0
+    lost: int = 0
+    corrupted: int = 0
+    device_errors: int = 0
+    tx_frames: int = 0
+    tx_dropped: int = 0
+    disconnects: int = 0
+    reconnects: int = 0
+    errors_by_code: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """Something worth a line in the log: ``kind`` in connect, disconnect, reconnect,
+    device_hello, device_error, ...; ``host_us`` on the host clock."""
+
+    host_us: int
+    kind: str
+    detail: str = ""
+
+
+class Link(ABC):
+    """Transport-independent host end of the protocol.
+
+    Parameters
+    ----------
+    timesync_period_s : a TIME_SYNC request goes out this often while reading.
+
+    Attributes
+    ----------
+    stats : :class:`LinkStats`.
+    clock : :class:`~tusk.io.timesync.ClockSync` of the device clock.
+    device : the device's last :class:`~tusk.io.protocol.Hello`, or None.
+    generation : counts (re)connections; the loop compares it to notice a reconnect.
+    rx_us : host time at which the bytes of the last returned frame arrived.
+    """
+
+    def __init__(self, *, timesync_period_s: float = 0.25) -> None:
+        self.stats = LinkStats()
+        self.clock = ClockSync()
+        self.device: P.Hello | None = None
+        self.generation = 0
+        self.rx_us = 0
+        self._decoder = P.FrameDecoder()
+        self._unwrap = Unwrapper()
+        self._events: list[LinkEvent] = []
+        self._last_seq: int | None = None
+        self._sync_id = 0
+        self._sync_pending: dict[int, int] = {}
+        self._sync_period_us = int(timesync_period_s * 1e6)
+        self._last_sync_us = -(2**62)
+
+    # transport --------------------------------------------------------------------------------
+    @abstractmethod
+    def _wait_bytes(self, timeout_s: float) -> bytes:
+        """Wait up to ``timeout_s`` for bytes; return what arrived (b"" on timeout)."""
+
+    @abstractmethod
+    def _write(self, data: bytes) -> bool:
+        """Write a whole frame without blocking; False if it was dropped."""
+
+    def now_us(self) -> int:
+        """The host clock of this link in [us] (virtual for a mock)."""
+        return host_us()
+
+    def close(self) -> None:  # noqa: B027 (a transport without resources needs nothing)
+        """Release the transport."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # session ----------------------------------------------------------------------------------
+    def _event(self, kind: str, detail: str = "") -> None:
+        self._events.append(LinkEvent(self.now_us(), kind, detail))
+
+    def drain_events(self) -> list[LinkEvent]:
+        """Events since the last call, oldest first."""
+        events, self._events = self._events, []
+        return events
+
+    def _start_session(self) -> None:
+        """After (re)connecting: forget stream state, greet the device, sync clocks."""
+        self.generation += 1
+        self._decoder.reset()
+        self._forget_device_clock()
+        self.send(P.Hello(P.PROTOCOL_VERSION, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, HOST_ID))
+        self.request_time_sync()
+
+    def _forget_device_clock(self) -> None:
+        self._last_seq = None
+        self._unwrap.reset()
+        self.clock.reset()
+        self._sync_pending.clear()
+
+    def send(self, frame: P.Frame) -> bool:
+        """Encode and write ``frame`` without blocking; False (and counted) if dropped."""
+        ok = self._write(P.encode(frame))
+        if ok:
+            self.stats.tx_frames += 1
+        else:
+            self.stats.tx_dropped += 1
+        return ok
+
+    def request_time_sync(self) -> None:
+        """Send a TIME_SYNC request; the reply is folded into :attr:`clock` when it arrives."""
+        self._sync_id = (self._sync_id + 1) % 2**32
+        t1 = self.now_us()
+        self._last_sync_us = t1
+        if len(self._sync_pending) > 32:
+            self._sync_pending.clear()  # replies lost: do not grow without bound
+        self._sync_pending[self._sync_id] = t1
+        self.send(P.TimeSync(self._sync_id, t1))
+
+    def device_time_us(self, frame: P.Sensor) -> int:
+        """The frame's device time, unwrapped (monotonic across the 2^32 us wrap)."""
+        return self._unwrap.unwrap(frame.t_us)
+
+    # receiving --------------------------------------------------------------------------------
+    def _handle_other(self, frame: P.Frame, rx_us: int) -> None:
+        if isinstance(frame, P.TimeSync):
+            t1 = self._sync_pending.pop(frame.sync_id, None)
+            if t1 is not None and t1 == frame.t1_host_us:
+                self.clock.add(t1, self._unwrap.unwrap(frame.t2_mcu_us),
+                               self._unwrap.unwrap(frame.t3_mcu_us), rx_us)
+        elif isinstance(frame, P.Hello):
+            # the device booted or answered our HELLO: its seq and clock may restart (requests
+            # still pending are answered by the device as it is now, so they stay)
+            self.device = frame
+            self._last_seq = None
+            self._unwrap.reset()
+            self.clock.reset()
+            self._event("device_hello", f"{frame.firmware_id} protocol {frame.protocol_version}, "
+                        f"period {frame.sensor_period_us} us, watchdog {frame.watchdog_ms} ms")
+        elif isinstance(frame, P.Error):
+            self.stats.device_errors += 1
+            try:
+                name = P.ErrorCode(frame.code).name.lower()
+            except ValueError:
+                name = f"code {frame.code}"
+            self.stats.errors_by_code[name] = self.stats.errors_by_code.get(name, 0) + 1
+            self._event("device_error", f"{name} ({frame.value})")
+
+    def _receive(self, timeout_s: float) -> list[tuple[P.Frame, bool]]:
+        """One wait for bytes; every valid frame in arrival order, with whether it is a fresh
+        sensor frame. Bookkeeping runs in order, so a device HELLO between two sensor frames
+        resets the seq check exactly there."""
+        if self.connected and self.now_us() - self._last_sync_us >= self._sync_period_us:
+            self.request_time_sync()
+        data = self._wait_bytes(timeout_s)
+        if not data:
+            return []
+        self.rx_us = rx_us = self.now_us()
+        before = self._decoder.corrupted
+        frames = self._decoder.feed(data)
+        self.stats.corrupted += self._decoder.corrupted - before
+        self.stats.frames += len(frames)
+        out = []
+        for frame in frames:
+            if isinstance(frame, P.Sensor):
+                out.append((frame, self._accept_sensor(frame)))
+            else:
+                self._handle_other(frame, rx_us)
+                out.append((frame, False))
+        return out
+
+    def read_frames(self, timeout_s: float) -> list[P.Frame]:
+        """Every valid frame that arrives within one wait of up to ``timeout_s``, oldest first
+        (stale sensor frames included; they are counted).
+
+        HELLO, TIME_SYNC and ERROR frames are also handled here (device info, clock, counters);
+        corrupt packets are counted and never returned.
+        """
+        return [frame for frame, _ in self._receive(timeout_s)]
+
+    def _accept_sensor(self, frame: P.Sensor) -> bool:
+        """Seq bookkeeping: False for a stale or duplicate frame; counts gaps as lost."""
+        self.stats.sensor_frames += 1
+        if self._last_seq is not None:
+            step = (frame.seq - self._last_seq) % 2**32
+            if step == 0 or step >= 2**31:
+                self.stats.stale += 1
+                return False
+            self.stats.lost += step - 1
+        self._last_seq = frame.seq
+        return True
+
+    def read_sensor(self, timeout_s: float) -> P.Sensor:
+        """The newest complete sensor frame, waiting up to ``timeout_s`` for one.
+
+        Older frames that arrived in the same read are counted as skipped.
+
+        Raises
+        ------
+        LinkTimeout
+            When no sensor frame arrived in time.
+        LinkError
+            When the device is gone and the link does not reconnect.
+        """
+        deadline = self.now_us() + int(timeout_s * 1e6)
+        while True:
+            wait_s = max(0.0, (deadline - self.now_us()) * 1e-6)
+            fresh = [f for f, ok in self._receive(wait_s) if ok]
+            if fresh:
+                newest = fresh[-1]
+                self.stats.skipped += len(fresh) - 1
+                self.stats.returned += 1
+                if not self.clock.synced:
+                    self.clock.observe_one_way(self._unwrap.unwrap(newest.t_us), self.rx_us)
+                return newest
+            if self.now_us() >= deadline:
+                raise LinkTimeout(f"no sensor frame within {timeout_s * 1e3:.0f} ms "
+                                  f"({self.describe()})")
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def describe(self) -> str:
+        return type(self).__name__
+
+
+class SerialLink(Link):
+    """:class:`Link` over a serial port (the Teensy's USB serial, or a pty) with pyserial.
+
+    Parameters
+    ----------
+    port : device path, e.g. ``/dev/ttyACM0``, ``/dev/serial/by-id/...`` or a pty.
+    reconnect : when the device disappears, keep trying to reopen ``port`` (reads then time
+        out instead of raising); else raise :class:`~tusk.errors.LinkError`.
+    reconnect_period_s : time between reopen attempts.
+    open_timeout_s : how long the first open may keep retrying.
+    baudrate : ignored by USB serial (it runs at USB speed) and ptys; kept for real UARTs.
+    timesync_period_s : see :class:`Link`.
+    """
+
+    def __init__(self, port: str | os.PathLike, *, reconnect: bool = True,
+                 reconnect_period_s: float = 0.1, open_timeout_s: float = 2.0,
+                 baudrate: int = 115200, timesync_period_s: float = 0.25) -> None:
+        super().__init__(timesync_period_s=timesync_period_s)
+        self._serial = require("serial", "serial", "the serial link (SerialLink)")
+        self.port = os.fspath(port)
+        self.reconnect = reconnect
+        self.reconnect_period_s = reconnect_period_s
+        self.baudrate = baudrate
+        self._ser = None
+        self._pending = b""
+        self._last_attempt = 0.0
+        self._open_error: Exception | None = None
+        deadline = time.monotonic() + open_timeout_s
+        while not self._try_open():
+            if time.monotonic() >= deadline:
+                raise LinkError(f"cannot open serial port {self.port}: {self._open_error} "
+                                "(check the path, that the device is plugged in, and that no "
+                                "other program holds the port)") from self._open_error
+            time.sleep(reconnect_period_s)
+        self._event("connect", self.port)
+
+    def describe(self) -> str:
+        return f"SerialLink({self.port})"
+
+    @property
+    def connected(self) -> bool:
+        return self._ser is not None
+
+    def _try_open(self) -> bool:
+        self._last_attempt = time.monotonic()
+        try:
+            ser = self._serial.Serial(self.port, self.baudrate, timeout=0, write_timeout=0,
+                                      exclusive=True)
+        except (self._serial.SerialException, OSError, ValueError) as exc:
+            self._open_error = exc
+            return False
+        os.set_blocking(ser.fileno(), False)
+        ser.reset_input_buffer()  # whatever queued up while nobody read is stale
+        self._ser = ser
+        self._pending = b""
+        self._start_session()
+        return True
+
+    def _disconnected(self, exc: Exception) -> None:
+        ser, self._ser = self._ser, None
+        try:
+            ser.close()
+        except (self._serial.SerialException, OSError):
+            pass
+        self.stats.disconnects += 1
+        self._event("disconnect", f"{self.port}: {exc}")
+        if not self.reconnect:
+            raise LinkError(f"serial port {self.port} went away: {exc}") from exc
+
+    def _reopen(self, timeout_s: float) -> None:
+        """Try to reopen, sleeping (not spinning) between attempts until ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            wait = self._last_attempt + self.reconnect_period_s - time.monotonic()
+            if wait > 0:
+                if time.monotonic() + wait > deadline:
+                    time.sleep(max(0.0, deadline - time.monotonic()))
+                    return
+                time.sleep(wait)
+            if self._try_open():
+                self.stats.reconnects += 1
+                self._event("reconnect", self.port)
+                return
+            if time.monotonic() >= deadline:
+                return
+
+    def _wait_bytes(self, timeout_s: float) -> bytes:
+        if self._ser is None:
+            self._reopen(timeout_s)
+            return b""
+        try:
+            ready, _, _ = select.select([self._ser.fileno()], [], [], timeout_s)
+            if not ready:
+                return b""
+            return self._ser.read(self._ser.in_waiting or 1)
+        except (self._serial.SerialException, OSError) as exc:
+            self._disconnected(exc)
+            return b""
+
+    def _write(self, data: bytes) -> bool:
+        if self._ser is None:
+            return False
+        fd = self._ser.fileno()
+        try:
+            if self._pending:
+                n = os.write(fd, self._pending)
+                self._pending = self._pending[n:]
+                if self._pending:
+                    return False  # still backed up: drop this frame, never block
+            n = os.write(fd, data)
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError as exc:
+            self._disconnected(exc)
+            return False
+        self._pending = data[n:]
+        return True
+
+    def close(self) -> None:
+        if self._ser is not None:
+            try:
+                self._ser.close()
+            except (self._serial.SerialException, OSError):
+                pass
+            self._ser = None
