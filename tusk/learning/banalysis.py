@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import RunFormatError
 from ..runs import CONTROLS, WRENCH, Campaign
-from .dataset import runs_with_role
+from .dataset import run_speed_mps, runs_with_role
 from .specs import FLAPERONS
 from .symmetry import symmetry_residual
 
@@ -48,9 +49,29 @@ def b_analysis(model, o: np.ndarray) -> dict:
 
 
 def b_analysis_campaign(
-    model, campaign: Campaign, *, role: str = "validation", calibration=None
+    model,
+    campaign: Campaign,
+    *,
+    role: str = "validation",
+    speed_mps: float | None = None,
+    calibration=None,
 ) -> dict:
-    """:func:`b_analysis` over every sample of the campaign's runs of ``role``."""
+    """:func:`b_analysis` over every sample of the campaign's runs of ``role`` (only those at
+    ``speed_mps``, to 0.1 m/s, when given; see :func:`tusk.learning.dataset.run_speed_mps`)."""
     runs = runs_with_role(campaign, role, f"B analysis of model '{model.name}'")
-    o = np.concatenate([model.observation(r, calibration) for r in runs])
-    return b_analysis(model, o)
+    obs = [model.observation(r, calibration) for r in runs]
+    if speed_mps is not None:
+        obs = [
+            o
+            for r, o in zip(runs, obs, strict=True)
+            if abs(run_speed_mps(r, o) - speed_mps) < 0.05
+        ]
+        if not obs:
+            raise RunFormatError(
+                None,
+                f"campaign '{campaign.name}' has no {role} runs at "
+                f"{speed_mps:g} m/s for the B analysis",
+            )
+    out = b_analysis(model, np.concatenate(obs))
+    out["speed_mps"] = speed_mps
+    return out

@@ -79,6 +79,10 @@ class FastWrench:
         self.b_out = b_out
         self._buf = [np.empty(W.shape[1]) for W in self.WT]
         self._out = np.empty(len(b_out))
+        if structure == "unstructured":  # single-sample Jacobian buffers and the default b1
+            self._jt = [np.empty((N_U, W.shape[1])) for W in self.WT]
+            self._d = [np.empty(W.shape[1]) for W in self.WT]
+            self._b1_u0 = b1 + self.W1u @ self.u0
 
     # -- hidden stack --------------------------------------------------------------------
     def _trunk_one(self, o: np.ndarray, b1: np.ndarray) -> list[np.ndarray]:
@@ -111,17 +115,34 @@ class FastWrench:
         return self._linearize(o, self.u0 if u0 is None else np.asarray(u0, dtype=float))
 
     def _linearize(self, o: np.ndarray, u0: np.ndarray):
-        single = o.ndim == 1
-        o2 = o[None, :] if single else o
-        u0 = np.broadcast_to(u0, (len(o2), N_U))
-        hs = self._trunk(o2, self.b1 + u0 @ self.W1uT)
-        J = (1.0 - hs[0] ** 2)[:, :, None] * self.W1u[None]  # (N, H, 4)
-        for h, W in zip(hs[1:], self.W[1:], strict=True):
-            J = (1.0 - h**2)[:, :, None] * np.matmul(W, J)
+        if o.ndim == 1:
+            return self._linearize_one(o, u0)
+        # Jacobians kept transposed, (N, 4, H), so each layer is one (4N, H) @ (H, H) product
+        n = len(o)
+        u0 = np.broadcast_to(u0, (n, N_U))
+        hs = self._trunk(o, self.b1 + u0 @ self.W1uT)
+        Jt = self.W1uT[None] * (1.0 - hs[0] ** 2)[:, None, :]
+        for h, WT in zip(hs[1:], self.WT[1:], strict=True):
+            Jt = (Jt.reshape(n * N_U, -1) @ WT).reshape(n, N_U, -1) * (1.0 - h**2)[:, None, :]
         F = hs[-1] @ self.W_outT + self.b_out
-        B = np.matmul(self.W_out, J)
-        A = F - np.einsum("nij,nj->ni", B, u0)
-        return (A[0], B[0]) if single else (A, B)
+        B = (Jt.reshape(n * N_U, -1) @ self.W_outT).reshape(n, N_U, N_Y).transpose(0, 2, 1)
+        return F - np.einsum("nij,nj->ni", B, u0), np.ascontiguousarray(B)
+
+    def _linearize_one(self, o: np.ndarray, u0: np.ndarray):
+        default = u0 is self.u0
+        hs = self._trunk_one(o, self._b1_u0 if default else self.b1 + self.W1u @ u0)
+        for i, (h, jt, d) in enumerate(zip(hs, self._jt, self._d, strict=True)):
+            np.multiply(h, h, out=d)
+            np.subtract(1.0, d, out=d)
+            if i == 0:
+                np.multiply(self.W1uT, d, out=jt)
+            else:
+                np.dot(self._jt[i - 1], self.WT[i], out=jt)
+                jt *= d
+        F = np.dot(hs[-1], self.W_outT, out=self._out)
+        F += self.b_out
+        B = np.dot(self._jt[-1], self.W_outT).T.copy()
+        return F - np.dot(B, u0), B
 
     def predict(self, o: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The wrench for o (N, n_obs) or (n_obs,) and u (N, 4) or (4,)."""

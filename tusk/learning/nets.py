@@ -81,8 +81,12 @@ class AffineWrenchNet(_WrenchNet):
     def affine_terms(
         self, o: torch.Tensor, u0: torch.Tensor | None = None, *, create_graph: bool = False
     ):
-        """Exact (A (N, 6), B (N, 6, 4)) in [N, N m] and [N/deg, N m/deg]; ``u0`` is ignored."""
-        return self.denormalize_terms(*self.terms_normalized(self.normalize(o)))
+        """Exact (A (N, 6), B (N, 6, 4)) in [N, N m] and [N/deg, N m/deg]; ``u0`` is ignored.
+
+        Detached unless ``create_graph`` (then differentiable, for gradcheck).
+        """
+        A, B = self.denormalize_terms(*self.terms_normalized(self.normalize(o)))
+        return (A, B) if create_graph else (A.detach(), B.detach())
 
 
 class UnstructuredWrenchNet(_WrenchNet):

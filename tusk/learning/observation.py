@@ -90,12 +90,19 @@ def observation_frame(
     pressures_pa : (10,) probe port pressures [Pa] in :data:`tusk.runs.PROBE_PORTS` order.
     taps_pa : (7,) wing tap pressures ps0..ps6 [Pa] (ignored with ``taps=False``; may be None).
     rho_kgm3 : air density [kg/m^3].
-    calibration : the probe calibration.
+    calibration : the probe calibration; its ``flow_one(pressures (10,), rho)`` is used when it
+        has one (a calibration's single-sample fast path), else ``flow``.
     """
     p = np.asarray(pressures_pa, dtype=float).reshape(1, -1)
     if p.shape[1] != len(PROBE_PORTS):
         raise DimensionError(f"pressures_pa must hold {len(PROBE_PORTS)} values, got {p.shape[1]}")
-    flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame")[0]
+    one = getattr(calibration, "flow_one", None)  # a calibration's own single-sample path
+    if one is not None:
+        flow = np.asarray(one(p[0], float(rho_kgm3)), dtype=float)
+        if flow.shape != (N_FLOW,) or not np.isfinite(flow).all():
+            flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame")[0]
+    else:
+        flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame")[0]
     if not taps:
         return flow
     t = np.asarray(taps_pa, dtype=float).ravel()

@@ -113,8 +113,10 @@ class TrainConfig:
         :mod:`tusk.learning.symmetry`); one number applies to all six channels.
     u0_deg : the control the unstructured models are linearized at by ``affine_terms`` (deg,
         in u order); default zero, the trim of tusk's conventions.
-    threads : torch CPU threads during training (None: at most 2, the cores of a small machine;
-        tiny networks gain nothing from more).
+    threads : torch CPU threads during training. 1 by default: networks this small gain nothing
+        from more (measured: 1.07 ms per Adam step of 256 rows with 1 or 2 threads), training is
+        then deterministic on any machine, and several threads slow training many times over
+        when other processes share the cores. None leaves torch's setting alone.
     """
 
     width: int = 64
@@ -129,7 +131,7 @@ class TrainConfig:
     sym_lambda: float = 1.0
     sym_delta: tuple[float, ...] = (0.1,) * N_Y
     u0_deg: tuple[float, ...] = (0.0,) * N_U
-    threads: int | None = None
+    threads: int | None = 1
 
     def __post_init__(self) -> None:
         if isinstance(self.sym_delta, (int, float)):

@@ -13,7 +13,6 @@ seed also picks the held-out runs. CUDA is used when available unless ``device="
 from __future__ import annotations
 
 import copy
-import os
 import time
 import warnings
 
@@ -130,8 +129,8 @@ def fit_arrays(
     (o, u, y), (oh, uh, yh), stride, names_tr, names_ho = _split(runs, config, seed, spec.n_obs)
     norm = normalization(o, u, y)
     dev = _device(device, torch)
-    threads = config.threads or min(2, os.cpu_count() or 1)
     saved_threads = torch.get_num_threads()
+    threads = config.threads or saved_threads
     torch.set_num_threads(threads)
     try:
         torch.manual_seed(seed)

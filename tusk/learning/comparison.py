@@ -1,0 +1,318 @@
+"""The paper's model comparisons on one campaign, over several seeds.
+
+(I) the models at 10 m/s with and without wing taps; (II) every model at each validation speed
+and the degradation from 10 to 14 m/s; (III) the B analysis (flaperon balance, symmetry
+residuals). Each model is trained once per seed on the same observations (one probe calibration
+for all) and evaluated on the validation runs; every figure is reported as mean and standard
+deviation over the seeds. ``tusk demo`` and ``benchmarks/paper_comparison.py`` call
+:func:`paper_comparison` and :func:`comparison_markdown`.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ..progress import Progress
+from ..runs import WRENCH, Campaign
+from .banalysis import b_analysis
+from .dataset import campaign_arrays
+from .evaluate import evaluate_arrays, speed_key
+from .specs import MODEL_NAMES, MODELS, TrainConfig
+from .train import default_calibration, fit_arrays
+
+TAP_PAIRS = (("affine", "affine-nows"), ("unstructured", "unstructured-nows"))
+IN_DISTRIBUTION_MPS = 10.0
+
+
+def _fit_one(args):
+    """One (model, seed) fit; a top-level function so a process pool can run it."""
+    train_runs, name, seed, config, device = args
+    model = fit_arrays(train_runs, name, config=config, seed=seed, device=device, quiet=True)
+    return name, seed, model
+
+
+def _pool_context():
+    """Fork on Linux while torch is not loaded here (fast, no main-module guard needed);
+    otherwise spawn, which needs the calling script to guard its entry point."""
+    import multiprocessing
+    import sys
+
+    fork_ok = sys.platform.startswith("linux") and "torch" not in sys.modules
+    return multiprocessing.get_context("fork" if fork_ok else "spawn")
+
+
+def _stats(values) -> dict:
+    a = np.asarray(values, dtype=float)
+    return {
+        "mean": np.mean(a, axis=0).tolist(),
+        "std": np.std(a, axis=0).tolist(),
+        "values": a.tolist(),
+    }
+
+
+def _b_at(model, runs, speed: float | None) -> dict:
+    sel = [r for r in runs if speed is None or abs(r.speed_mps - speed) < 0.05]
+    return b_analysis(model, np.concatenate([r.o for r in sel])) if sel else None
+
+
+def _summary(per_seed: list[dict]) -> dict:
+    """Mean and std over seeds of the figures the tables show."""
+    speeds = list(per_seed[0]["evaluation"]["per_speed"])
+    out = {"per_speed": {}}
+    for v in speeds:
+        groups = [s["evaluation"]["per_speed"][v] for s in per_seed]
+        out["per_speed"][v] = {
+            k: _stats([g[k] for g in groups])
+            for k in ("rmse", "rmse_per_channel", "nrmse_per_channel")
+        }
+        stages = sorted(set.intersection(*(set(g["per_stage"]) for g in groups)))
+        out["per_speed"][v]["per_stage"] = {
+            st: {"rmse": _stats([g["per_stage"][st]["rmse"] for g in groups])} for st in stages
+        }
+    deg = [s["evaluation"]["degradation_pct"] for s in per_seed]
+    out["degradation_pct"] = (
+        None
+        if None in deg
+        else {
+            "rmse": _stats([d["rmse"] for d in deg]),
+            "rmse_per_channel": _stats([d["rmse_per_channel"] for d in deg]),
+        }
+    )
+    for where in ("b_10", "b_all"):
+        bs = [s[where] for s in per_seed]
+        out[where] = (
+            None
+            if None in bs
+            else {
+                k: _stats([b[k] for b in bs])
+                for k in (
+                    "ratio_fz",
+                    "flaperon_ratio",
+                    "symmetry_residual",
+                    "symmetry_residual_rel",
+                    "B_mean",
+                )
+            }
+        )
+    out["train_time_s"] = _stats([s["train_time_s"] for s in per_seed])
+    return out
+
+
+def _tap_claims(results: dict) -> dict:
+    """Per seed, the reduction of the 10 m/s RMSE that the taps bring, in percent."""
+    key = speed_key(IN_DISTRIBUTION_MPS)
+    claims = {}
+    for with_taps, without in TAP_PAIRS:
+        if with_taps not in results or without not in results:
+            continue
+        pairs = zip(results[with_taps]["per_seed"], results[without]["per_seed"], strict=True)
+        red = [
+            [
+                100
+                * (
+                    1
+                    - a["evaluation"]["per_speed"][key]["rmse"]
+                    / b["evaluation"]["per_speed"][key]["rmse"]
+                ),
+                *(
+                    100
+                    * (
+                        1
+                        - np.array(a["evaluation"]["per_speed"][key]["rmse_per_channel"])
+                        / np.array(b["evaluation"]["per_speed"][key]["rmse_per_channel"])
+                    )
+                ),
+            ]
+            for a, b in pairs
+        ]
+        red = np.array(red)
+        claims[f"{with_taps}_vs_{without}"] = {
+            "rmse": _stats(red[:, 0]),
+            "rmse_per_channel": _stats(red[:, 1:]),
+        }
+    return claims
+
+
+def paper_comparison(
+    campaign: Campaign,
+    *,
+    seeds=(0, 1, 2),
+    models=MODEL_NAMES,
+    calibration=None,
+    config: TrainConfig | None = None,
+    device: str | None = None,
+    jobs: int = 1,
+    model_dir: str | Path | None = None,
+    quiet: bool = False,
+) -> dict:
+    """Train every model for every seed on ``campaign`` and gather the paper's comparisons.
+
+    Parameters
+    ----------
+    campaign : a campaign with training and validation runs (and calibration runs unless
+        ``calibration`` is given).
+    seeds : training seeds (at least 3 for the paper's mean and std).
+    models : model names.
+    calibration : the probe calibration; default :func:`default_calibration` with seed 0.
+    config : training hyperparameters (defaults otherwise).
+    device : torch device (None: CUDA when available).
+    jobs : fits run in parallel processes (each on one torch thread; the results equal the
+        serial ones). Where torch is already imported, the workers are spawned, and a calling
+        script must guard its entry with ``if __name__ == "__main__":``.
+    model_dir : if given, every trained model is saved there as ``{name}_seed{seed}.safetensors``.
+    quiet : no progress display.
+
+    Returns
+    -------
+    A JSON-ready dict: ``models`` -> name -> ``per_seed`` (evaluation, B analyses at 10 m/s and
+    over all validation data, training time) and ``summary`` (mean/std); ``tap_reduction_pct``;
+    ``seeds``; ``calibration``; ``wall_time_s``.
+    """
+    start = time.perf_counter()
+    if calibration is None:
+        calibration = default_calibration(campaign, seed=0, quiet=quiet)
+    train = campaign_arrays(
+        campaign, calibration, role="training", taps=True, purpose="the paper comparison"
+    )
+    val = campaign_arrays(
+        campaign, calibration, role="validation", taps=True, purpose="the paper comparison"
+    )
+    tasks = [(train, name, seed, config, device) for name in models for seed in seeds]
+    fitted = {}
+    with Progress(len(tasks), "paper comparison: fits", quiet=quiet) as bar:
+        if jobs > 1:
+            ctx = _pool_context()
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                for name, seed, model in pool.map(_fit_one, tasks):
+                    fitted[name, seed] = model
+                    bar.update(1, f"{name} seed {seed}")
+        else:
+            for task in tasks:
+                name, seed, model = _fit_one(task)
+                fitted[name, seed] = model
+                bar.update(1, f"{name} seed {seed}")
+    results = {}
+    for name in models:
+        per_seed = []
+        for seed in seeds:
+            model = fitted[name, seed]
+            model.calibration = calibration
+            if model_dir is not None:
+                model.save(Path(model_dir) / f"{name}_seed{seed}.safetensors")
+            per_seed.append(
+                {
+                    "seed": seed,
+                    "evaluation": evaluate_arrays(model, val),
+                    "b_10": _b_at(model, val, IN_DISTRIBUTION_MPS),
+                    "b_all": _b_at(model, val, None),
+                    "train_time_s": model.info["training"]["time_s"],
+                    "epochs": model.info["training"]["epochs"],
+                }
+            )
+        results[name] = {
+            "label": MODELS[name].label,
+            "per_seed": per_seed,
+            "summary": _summary(per_seed),
+        }
+    return {
+        "campaign": campaign.name,
+        "seeds": list(seeds),
+        "channels": list(WRENCH),
+        "calibration": type(calibration).__name__,
+        "config": (config or TrainConfig()).to_dict(),
+        "models": results,
+        "tap_reduction_pct": _tap_claims(results),
+        "wall_time_s": time.perf_counter() - start,
+    }
+
+
+def _ms(stat: dict, i: int | None = None, fmt: str = ".3f") -> str:
+    m, s = (stat["mean"], stat["std"]) if i is None else (stat["mean"][i], stat["std"][i])
+    return f"{m:{fmt}} ± {s:{fmt.lstrip('+')}}"
+
+
+def comparison_markdown(result: dict) -> str:
+    """The comparison tables as markdown (mean ± std over the seeds)."""
+    models = result["models"]
+    key = speed_key(IN_DISTRIBUTION_MPS)
+    n = len(result["seeds"])
+    lines = [
+        f"Mean ± std over {n} seeds (campaign `{result['campaign']}`). RMSE in N and N m; "
+        "the 6-D aggregate mixes the two, as in the paper.",
+        "",
+    ]
+    lines += [
+        f"**(I) At {key} m/s, with and without wing taps**",
+        "",
+        "| model | RMSE (6-D) | " + " | ".join(WRENCH) + " |",
+        "|---|---|" + "---|" * len(WRENCH),
+    ]
+    for r in models.values():
+        g = r["summary"]["per_speed"].get(key)
+        if g is not None:
+            cells = [_ms(g["rmse_per_channel"], i) for i in range(len(WRENCH))]
+            lines.append(f"| {r['label']} | {_ms(g['rmse'])} | " + " | ".join(cells) + " |")
+    for pair, c in result["tap_reduction_pct"].items():
+        lines.append(f"\nTaps cut the {key} m/s RMSE ({pair}): {_ms(c['rmse'], fmt='.1f')} %")
+    speeds = list(next(iter(models.values()))["summary"]["per_speed"])
+    lines += [
+        "",
+        "**(II) RMSE (6-D) per validation speed, and the change from 10 to 14 m/s**",
+        "",
+        "| model | " + " | ".join(f"{v} m/s" for v in speeds) + " | 10 -> 14 m/s |",
+        "|---|" + "---|" * (len(speeds) + 1),
+    ]
+    for r in models.values():
+        s = r["summary"]
+        d = s["degradation_pct"]
+        cells = [_ms(s["per_speed"][v]["rmse"]) for v in speeds]
+        lines.append(
+            f"| {r['label']} | "
+            + " | ".join(cells)
+            + f" | {_ms(d['rmse'], fmt='+.1f') + ' %' if d else 'n/a'} |"
+        )
+    lines += [
+        "",
+        "**(III) B over the validation data at 10 m/s**",
+        "",
+        "| model | abs(B_Fz,la) / abs(B_Fz,ra) | rel. symmetry residual, per channel |",
+        "|---|---|---|",
+    ]
+    for r in models.values():
+        b = r["summary"]["b_10"]
+        if b is not None:
+            rel = ", ".join(_ms(b["symmetry_residual_rel"], i, ".2f") for i in range(len(WRENCH)))
+            lines.append(f"| {r['label']} | {_ms(b['ratio_fz'], fmt='.2f')} | {rel} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_comparison(result: dict, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``comparison.json``, ``comparison.md``, ``b_heatmaps.png`` (B at 10 m/s, mean over
+    seeds) and ``rmse_by_speed.png`` to ``out_dir``; returns the paths by name."""
+    from ..runs import write_json
+    from .figures import plot_b_heatmaps, plot_rmse_by_speed
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"json": out / "comparison.json", "markdown": out / "comparison.md"}
+    write_json(paths["json"], result)
+    paths["markdown"].write_text(comparison_markdown(result), encoding="utf-8")
+    models = result["models"]
+    b = {
+        r["label"]: {
+            "B_mean": r["summary"]["b_10"]["B_mean"]["mean"],
+            "ratio_fz": r["summary"]["b_10"]["ratio_fz"]["mean"],
+        }
+        for r in models.values()
+        if r["summary"]["b_10"] is not None
+    }
+    if b:
+        paths["b_heatmaps"] = plot_b_heatmaps(b, out / "b_heatmaps.png")
+    paths["rmse_by_speed"] = plot_rmse_by_speed(
+        {r["label"]: r["summary"] for r in models.values()}, out / "rmse_by_speed.png"
+    )
+    return paths
