@@ -67,6 +67,22 @@ def test_observation_of_run_and_of_one_frame(campaign):
     np.testing.assert_allclose(frame, o[k], rtol=1e-14)
 
 
+def test_frame_uses_the_calibrations_single_sample_path(campaign):
+    run = campaign.runs[0]
+    calls = []
+
+    class WithFlowOne(LinearProbeCalibration):
+        def flow_one(self, p, rho):
+            calls.append(p.shape)
+            return self.flow(p[None, :], np.array([rho]))[0]
+
+    p, t, rho = run.matrix(PROBE_PORTS)[3], run.matrix(TAPS)[3], run[DENSITY][3]
+    np.testing.assert_allclose(
+        observation_frame(p, t, rho, WithFlowOne()), observation(run, CAL)[3]
+    )
+    assert calls == [(10,)]
+
+
 def test_observation_errors_are_clear(campaign):
     run = campaign.runs[0]
     with pytest.raises(CalibrationError, match="no probe calibration"):
@@ -325,6 +341,11 @@ def test_cli_train_and_evaluate(campaign, tmp_path, capsys):
     for speed in ("7", "9", "10", "14"):
         assert np.isfinite(result["per_speed"][speed]["rmse"])
         assert len(result["per_speed"][speed]["rmse_per_channel"]) == 6
+
+
+def test_evaluate_without_validation_runs_fails_clearly(campaign, trained):
+    with pytest.raises(RunFormatError, match="no runs with role 'validation'.*evaluating model"):
+        evaluate(trained, _without(campaign, role="validation"))
 
 
 def test_cli_bad_campaign_exits_with_message(campaign, tmp_path, capsys):
