@@ -9,20 +9,19 @@ import subprocess
 import numpy as np
 import pytest
 
-from tusk.io import cobs, cpeer
+from tusk.io import cobs
 from tusk.io import protocol as P
 from tusk.io.protocol import frame_from_dict, frame_to_dict
 from tusk.io.safety import SafetyConfig
 
 from .test_io_protocol import VECTORS
+from .test_io_pty import build_firmware_or_skip
 from .test_io_safety import SCENARIOS, assert_states_equal, run_python
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def firmware(tmp_path_factory):
-    if cpeer.find_compiler() is None:
-        pytest.skip("no C compiler (gcc or cc): the firmware conformance tests compile firmware/")
-    return cpeer.build(tmp_path_factory.mktemp("firmware"))
+    return build_firmware_or_skip(tmp_path_factory)
 
 
 def check(firmware, mode: str, lines: list[str]) -> list[str]:

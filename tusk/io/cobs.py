@@ -36,19 +36,18 @@ def decode(data: bytes) -> bytes:
     Raises
     ------
     CobsError
-        On a zero byte inside the packet or a block that runs past its end.
+        On a zero byte in the packet or a block that runs past its end.
     """
+    if 0 in data:
+        raise CobsError(f"zero byte at {bytes(data).index(0)} inside a COBS packet")
     out = bytearray()
     i, n = 0, len(data)
     while i < n:
         code = data[i]
         end = i + code
-        if code == 0 or end > n:
-            raise CobsError(f"bad COBS block code {code} at byte {i} of {n}")
-        block = data[i + 1 : end]
-        if 0 in block:
-            raise CobsError(f"zero byte inside a COBS block at byte {i} of {n}")
-        out += block
+        if end > n:
+            raise CobsError(f"COBS block of {code - 1} bytes at byte {i} runs past the end ({n})")
+        out += data[i + 1 : end]
         if code != 0xFF and end < n:
             out.append(0)
         i = end

@@ -107,11 +107,10 @@ class CPeer:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        if self.proc is not None:
-            self.stderr = self.proc.stderr.read() if self.proc.stderr else ""
-            for stream in (self.proc.stdout, self.proc.stderr):
-                if stream:
-                    stream.close()
+        if self.proc is not None and self.proc.stderr and not self.proc.stderr.closed:
+            self.stderr = self.proc.stderr.read()
+            self.proc.stderr.close()
+            self.proc.stdout.close()
         return self.stderr
 
     def __enter__(self) -> CPeer:

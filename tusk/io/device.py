@@ -337,9 +337,9 @@ class DeviceEmulator:
                    **dict(zip(COMMANDED, self._port.command_deg.tolist(), strict=True)),
                    **self._port.row}
             if self._log is None:
-                self._log = RunWriter(self._log_path, list(row), {"role": "tracking",
-                                      "sample_rate_hz": self.rate_hz,
-                                      "description": "device emulator: plant input and output"})
+                self._log = RunWriter(self._log_path, list(row), {
+                    "sample_rate_hz": self.rate_hz,
+                    "description": "device emulator: plant input and output"})
             self._log.append([row.get(c, 0.0) for c in self._log.columns])
         return sample
 
@@ -447,32 +447,3 @@ def serve_pty(plant: Plant, *, rate_hz: float = 400.0, safety: SafetyConfig | No
         emulator.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m tusk.io.device``: the stand-in plant behind a pty (benchmarks, manual tests)."""
-    import argparse
-    import json
-
-    parser = argparse.ArgumentParser(prog="python -m tusk.io.device", description=main.__doc__)
-    parser.add_argument("--rate", type=float, default=400.0, help="sensor rate [Hz]")
-    parser.add_argument("--watchdog-ms", type=float, default=50.0, help="command watchdog [ms]")
-    parser.add_argument("--limit", type=float, default=25.0, help="servo limit +- [deg]")
-    parser.add_argument("--link", type=Path, help="also create this symlink to the pty")
-    parser.add_argument("--duration", type=float, help="stop after this many seconds")
-    parser.add_argument("--clock-start-us", type=int, default=0, help="initial device clock [us]")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--log", type=Path, help="run file of the plant's input and output")
-    args = parser.parse_args(argv)
-    safety = SafetyConfig(lower_deg=(-args.limit,) * P.N_SERVO,
-                          upper_deg=(args.limit,) * P.N_SERVO,
-                          watchdog_us=round(args.watchdog_ms * 1000))
-    stats = serve_pty(StandInPlant(sample_rate_hz=args.rate, seed=args.seed), rate_hz=args.rate,
-                      safety=safety, link_path=args.link, duration_s=args.duration,
-                      clock_start_us=args.clock_start_us, log_path=args.log)
-    print(json.dumps(stats.__dict__), flush=True)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

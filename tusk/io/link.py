@@ -24,6 +24,7 @@ from . import protocol as P
 from .timesync import ClockSync, Unwrapper
 
 HOST_ID = "tusk-host"
+_BACKLOG_READ = 2048  # [bytes]: half the Linux tty buffer; a normal tick reads one or two frames
 
 
 def host_us() -> int:
@@ -139,13 +140,22 @@ class Link(ABC):
         events, self._events = self._events, []
         return events
 
-    def _start_session(self) -> None:
-        """After (re)connecting: forget stream state, greet the device, sync clocks."""
+    def _start_session(self, timeout_s: float = 1.0) -> bool:
+        """After (re)connecting: forget stream state, greet the device, wait for its HELLO
+        (up to ``timeout_s``), sync clocks. Returns whether the device answered."""
         self.generation += 1
         self._decoder.reset()
         self._forget_device_clock()
-        self.send(P.Hello(P.PROTOCOL_VERSION, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, HOST_ID))
+        self.device = None
+        hello = P.Hello(P.PROTOCOL_VERSION, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, HOST_ID)
+        deadline = self.now_us() + int(timeout_s * 1e6)
+        while self.device is None and self.now_us() < deadline and self.connected:
+            self.send(hello)  # again every 0.1 s: on a noisy line a HELLO can be lost
+            retry = min(deadline, self.now_us() + 100_000)
+            while self.device is None and self.now_us() < retry and self.connected:
+                self.read_frames(max(0.0, (retry - self.now_us()) * 1e-6))
         self.request_time_sync()
+        return self.device is not None
 
     def _forget_device_clock(self) -> None:
         self._last_seq = None
@@ -153,14 +163,20 @@ class Link(ABC):
         self.clock.reset()
         self._sync_pending.clear()
 
-    def send(self, frame: P.Frame) -> bool:
-        """Encode and write ``frame`` without blocking; False (and counted) if dropped."""
-        ok = self._write(P.encode(frame))
+    def send(self, *frames: P.Frame) -> bool:
+        """Encode and write ``frames`` in one write, without blocking; False (and counted) if
+        dropped. Frames sent together reach the device in one read, so it handles them at the
+        same instant (a command and a TIME_SYNC then share its clock reading)."""
+        ok = self._write(b"".join(P.encode(f) for f in frames))
         if ok:
-            self.stats.tx_frames += 1
+            self.stats.tx_frames += len(frames)
         else:
-            self.stats.tx_dropped += 1
+            self.stats.tx_dropped += len(frames)
         return ok
+
+    def send_raw(self, data: bytes) -> bool:
+        """Write bytes as they are (fault injection, tests); False if dropped."""
+        return self._write(bytes(data))
 
     def request_time_sync(self) -> None:
         """Send a TIME_SYNC request; the reply is folded into :attr:`clock` when it arrives."""
@@ -292,11 +308,19 @@ class SerialLink(Link):
     open_timeout_s : how long the first open may keep retrying.
     baudrate : ignored by USB serial (it runs at USB speed) and ptys; kept for real UARTs.
     timesync_period_s : see :class:`Link`.
+    handshake_timeout_s : how long to wait for the device's HELLO after each (re)open.
+
+    Raises
+    ------
+    LinkError
+        When the port cannot be opened within ``open_timeout_s`` (missing, or held by another
+        program: the port is opened exclusively), or the device sends no HELLO.
     """
 
     def __init__(self, port: str | os.PathLike, *, reconnect: bool = True,
                  reconnect_period_s: float = 0.1, open_timeout_s: float = 2.0,
-                 baudrate: int = 115200, timesync_period_s: float = 0.25) -> None:
+                 baudrate: int = 115200, timesync_period_s: float = 0.25,
+                 handshake_timeout_s: float = 1.0) -> None:
         super().__init__(timesync_period_s=timesync_period_s)
         self._serial = require("serial", "serial", "the serial link (SerialLink)")
         self.port = os.fspath(port)
@@ -307,6 +331,7 @@ class SerialLink(Link):
         self._pending = b""
         self._last_attempt = 0.0
         self._open_error: Exception | None = None
+        self.handshake_timeout_s = handshake_timeout_s
         deadline = time.monotonic() + open_timeout_s
         while not self._try_open():
             if time.monotonic() >= deadline:
@@ -314,6 +339,12 @@ class SerialLink(Link):
                                 "(check the path, that the device is plugged in, and that no "
                                 "other program holds the port)") from self._open_error
             time.sleep(reconnect_period_s)
+        if self.device is None:
+            self.close()
+            raise LinkError(f"{self.port} opened but sent no tusk HELLO within "
+                            f"{handshake_timeout_s} s ({self.stats.corrupted} packets did not "
+                            f"decode): is the firmware running and speaking protocol version "
+                            f"{P.PROTOCOL_VERSION}?")
         self._event("connect", self.port)
 
     def describe(self) -> str:
@@ -335,7 +366,8 @@ class SerialLink(Link):
         ser.reset_input_buffer()  # whatever queued up while nobody read is stale
         self._ser = ser
         self._pending = b""
-        self._start_session()
+        if not self._start_session(self.handshake_timeout_s):
+            self._event("no_hello", f"{self.port}: no HELLO within {self.handshake_timeout_s} s")
         return True
 
     def _disconnected(self, exc: Exception) -> None:
@@ -370,11 +402,21 @@ class SerialLink(Link):
         if self._ser is None:
             self._reopen(timeout_s)
             return b""
+        fd = self._ser.fileno()
         try:
-            ready, _, _ = select.select([self._ser.fileno()], [], [], timeout_s)
+            ready, _, _ = select.select([fd], [], [], timeout_s)
             if not ready:
                 return b""
-            return self._ser.read(self._ser.in_waiting or 1)
+            chunks = [self._ser.read(self._ser.in_waiting or 1)]
+            # A tty hands out at most its 4 kB line-discipline buffer per read and refills it
+            # asynchronously: after a big read (a backlog), wait briefly for the rest, so that
+            # the newest frame is really the newest.
+            while len(chunks[-1]) >= _BACKLOG_READ and len(chunks) < 256:
+                ready, _, _ = select.select([fd], [], [], 0.002)
+                if not ready:
+                    break
+                chunks.append(self._ser.read(self._ser.in_waiting or 1))
+            return b"".join(chunks)
         except (self._serial.SerialException, OSError) as exc:
             self._disconnected(exc)
             return b""

@@ -290,14 +290,14 @@ class FrameDecoder:
     """
 
     def __init__(self) -> None:
-        self._buf = bytearray()
+        self._buf = b""
         self._discarding = False
         self.corrupted = 0
         self.errors: dict[ErrorCode, int] = {}
 
     def reset(self) -> None:
         """Forget a partial packet (after a reconnect)."""
-        self._buf.clear()
+        self._buf = b""
         self._discarding = False
 
     def _reject(self, code: ErrorCode) -> None:
@@ -306,23 +306,21 @@ class FrameDecoder:
 
     def feed(self, data: bytes) -> list[Frame]:
         """Add received bytes; return the frames they complete, oldest first."""
-        if b"\x00" not in data:
-            if not self._discarding:
-                self._buf += data
-                if len(self._buf) > MAX_WIRE:
-                    self._buf.clear()
-                    self._discarding = True
-            return []
-        *packets, rest = bytes(data).split(b"\x00")
-        packets[0] = bytes(self._buf) + packets[0]
+        data = bytes(data)
         if self._discarding:
-            packets[0] = b""
+            cut = data.find(0)
+            if cut < 0:
+                return []
             self._discarding = False
             self._reject(ErrorCode.OVERSIZE)
-        self._buf = bytearray(rest)
-        if len(self._buf) > MAX_WIRE:
-            self._buf.clear()
-            self._discarding = True
+            data = data[cut + 1 :]
+        elif self._buf:
+            data = self._buf + data
+        *packets, rest = data.split(b"\x00")
+        if len(rest) > MAX_WIRE:  # longer than any frame: drop it up to the next delimiter
+            self._buf, self._discarding = b"", True
+        else:
+            self._buf = rest
         frames = []
         for packet in packets:
             if not packet:

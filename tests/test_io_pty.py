@@ -1,0 +1,234 @@
+"""The host link over real pseudo-terminals, against both devices: the firmware's C code built by
+gcc (firmware/host/peer.c) and the Python device emulator. Both report the same deterministic
+sensor formula, so any value that went wrong on the way is caught:
+
+    probe_pa[k] = 10 (k + 1) + 0.25 (seq mod 1000),   tap_pa[k] = -5 (k + 1) + servo_deg[k mod 4]
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from tusk.io import OnboardLoop, SerialLink, cpeer
+from tusk.io import protocol as P
+from tusk.io.device import APPLIED, DeviceEmulator
+from tusk.io.safety import SafetyConfig
+from tusk.runs import PROBE_PORTS, TAPS, read_run
+
+RATE_HZ = 400.0
+PERIOD_US = 2500
+WATCHDOG_MS = 50
+
+
+def build_firmware_or_skip(tmp_path_factory) -> dict:
+    """firmware/host/ built by gcc, shared by the session (rebuilt only when a source is newer);
+    skips the test where no C compiler exists."""
+    if cpeer.find_compiler() is None:
+        pytest.skip("no C compiler (gcc or cc): the firmware conformance tests compile firmware/")
+    return cpeer.build(tmp_path_factory.getbasetemp() / "firmware")
+
+
+@pytest.fixture(scope="session")
+def firmware(tmp_path_factory):
+    return build_firmware_or_skip(tmp_path_factory)
+
+
+class FormulaPlant:
+    """The C peer's simulated sensors, as a plant for the Python emulator (servos instant)."""
+
+    def __init__(self) -> None:
+        self.seq = 0
+
+    def step(self, u_cmd_deg):
+        k = np.arange(10)
+        row = dict(zip(PROBE_PORTS, (10.0 * (k + 1) + 0.25 * (self.seq % 1000)).tolist(),
+                       strict=True))
+        servo = np.float32(u_cmd_deg)
+        taps = np.float32(-5.0 * (np.arange(7) + 1)) + servo[np.arange(7) % 4]
+        row.update(zip(TAPS, taps.astype(float).tolist(), strict=True))
+        row.update(zip(APPLIED, servo.astype(float).tolist(), strict=True))
+        self.seq += 1
+        return row
+
+
+def genuine(frame: P.Sensor) -> bool:
+    """The frame carries exactly what the formula says for its seq and servos."""
+    k = np.arange(10)
+    probe = np.float32(10.0 * (k + 1) + 0.25 * (frame.seq % 1000))
+    servo = np.float32(frame.servo_deg)
+    taps = np.float32(-5.0 * (np.arange(7) + 1)) + servo[np.arange(7) % 4]
+    return (np.array_equal(np.float32(frame.probe_pa), probe)
+            and np.array_equal(np.float32(frame.tap_pa), taps))
+
+
+class Device:
+    """Start/stop either device with the same options."""
+
+    def __init__(self, kind: str, firmware, tmp_path) -> None:
+        self.kind, self.firmware, self.tmp_path = kind, firmware, tmp_path
+        self._running = None
+
+    def start(self, *, limit: float = 25.0, clock_start_us: int = 0, link=None) -> str:
+        if self.kind == "c":
+            peer = cpeer.CPeer(self.firmware["peer"], link=link, rate=RATE_HZ,
+                               watchdog_ms=WATCHDOG_MS, limit=limit, clock_start_us=clock_start_us)
+            path = peer.start()
+        else:
+            safety = SafetyConfig((-limit,) * 4, (limit,) * 4, (0.0,) * 4, WATCHDOG_MS * 1000)
+            peer = DeviceEmulator(FormulaPlant(), rate_hz=RATE_HZ, safety=safety,
+                                  clock_start_us=clock_start_us)
+            if link is not None:
+                peer.link(link)
+            path = peer.start()
+        self._running = peer
+        return path
+
+    def stop(self) -> None:
+        if self._running is not None:
+            self._running.stop()
+            self._running = None
+
+
+@pytest.fixture(params=["c", "python"])
+def device(request, tmp_path):
+    firmware = request.getfixturevalue("firmware") if request.param == "c" else None
+    dev = Device(request.param, firmware, tmp_path)
+    yield dev
+    dev.stop()
+
+
+def collect(link, seconds: float) -> list[P.Frame]:
+    frames, end = [], time.monotonic() + seconds
+    while time.monotonic() < end:
+        frames += link.read_frames(0.02)
+    return frames
+
+
+def sensors(frames) -> list[P.Sensor]:
+    return [f for f in frames if isinstance(f, P.Sensor)]
+
+
+def test_hello_and_sensor_stream_conform(device):
+    with SerialLink(device.start()) as link:
+        got = sensors(collect(link, 0.4))
+        hello = link.device
+    assert hello is not None and hello.protocol_version == P.PROTOCOL_VERSION
+    assert hello.firmware_id == ("tusk-peer-c" if device.kind == "c" else "tusk-emulator")
+    assert (hello.sensor_period_us, hello.watchdog_ms) == (PERIOD_US, WATCHDOG_MS)
+    assert hello.lower_deg == (-25.0,) * 4 and hello.upper_deg == (25.0,) * 4
+    assert len(got) > 40
+    assert all(genuine(f) for f in got)
+    seqs = np.array([f.seq for f in got])
+    assert (np.diff(seqs) == 1).all()  # nothing lost on a clean line
+    assert all(f.failsafe and not f.armed for f in got)  # boots in failsafe, never armed
+
+
+def test_commands_are_applied_clamped_and_stale_ones_rejected(device):
+    with SerialLink(device.start(limit=20.0)) as link:
+        link.read_sensor(0.5)
+        link.send(P.Command(5, (1.5, -2.25, 40.0, -30.0), P.CommandFlag.ARM))
+        time.sleep(0.03)
+        link.send(P.Command(5, (9.0, 9.0, 9.0, 9.0)), P.Command(4, (8.0, 8.0, 8.0, 8.0)))
+        frames = collect(link, 0.15)
+    live = [f for f in sensors(frames) if f.live]  # until the watchdog trips, 50 ms later
+    assert live and all(f.status & P.Status.CLAMPED for f in live)
+    assert all(f.servo_deg == (1.5, -2.25, 20.0, -20.0) and genuine(f) for f in live)
+    last = sensors(frames)[-1]
+    assert last.last_cmd_seq == 5 and last.cmd_rejected == 2
+    errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+    assert errors == [(P.ErrorCode.STALE_SEQ, 5), (P.ErrorCode.STALE_SEQ, 4)]
+
+
+def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
+    """Every frame sampled less than the watchdog time after the last accepted command is live;
+    every later one is in failsafe at trim. The command went out together with a TIME_SYNC, so
+    the reply's t2 is the device clock at which the command was accepted."""
+    with SerialLink(device.start()) as link:
+        link.read_sensor(0.5)
+        for seq in range(1, 41):
+            link.read_sensor(0.1)
+            link.send(P.Command(seq, (5.0, 5.0, 5.0, 5.0), P.CommandFlag.ARM))
+        link.send(P.Command(41, (6.0, -6.0, 6.0, -6.0), P.CommandFlag.ARM),
+                  P.TimeSync(777, 123))
+        frames = collect(link, 0.25)
+    (reply,) = [f for f in frames if isinstance(f, P.TimeSync) and f.sync_id == 777]
+    watchdog_us = WATCHDOG_MS * 1000
+    before, after = [], []
+    for f in sensors(frames):
+        since = (f.t_us - reply.t2_mcu_us + 2**31) % 2**32 - 2**31  # signed, wrap-safe
+        if since < 0:
+            continue
+        (before if since < watchdog_us else after).append(f)
+    assert len(before) >= 10 and len(after) >= 10
+    assert all(f.live and f.servo_deg == (6.0, -6.0, 6.0, -6.0) for f in before)
+    assert all(f.status & (P.Status.FAILSAFE | P.Status.WATCHDOG | P.Status.ARMED) == 7
+               and f.servo_deg == (0.0,) * 4 and f.last_cmd_seq == 41 for f in after)
+
+
+def test_device_never_blocks_when_the_host_stops_reading(device):
+    with SerialLink(device.start()) as link:
+        first = link.read_sensor(0.5)
+        t0 = time.monotonic()
+        time.sleep(1.0)  # a pty holds about 20 kB: full after about half a second
+        got = sensors(collect(link, 0.3))
+        elapsed = time.monotonic() - t0
+    # a device that blocked on writes would never drop a frame; this one dropped what did not
+    # fit and flagged it, and kept sampling (a frozen one would stop near the 190 frames that
+    # fit in the buffer)
+    assert any(f.status & P.Status.TX_DROPPED for f in got)
+    assert got[-1].tx_dropped > 100
+    assert got[-1].seq - first.seq >= 0.5 * RATE_HZ * elapsed
+    assert all(genuine(f) for f in got)
+
+
+def test_device_clock_wrap_is_unwrapped(device):
+    start = 2**32 - 150_000  # wraps 0.15 s after boot
+    with SerialLink(device.start(clock_start_us=start)) as link:
+        got, rx = [], []
+        end = time.monotonic() + 0.4
+        while time.monotonic() < end:
+            got.append(link.read_sensor(0.1))
+            rx.append(link.rx_us)
+        unwrapped = np.array([link.device_time_us(f) for f in got])
+        mapped = np.array([link.clock.device_to_host_us(t) for t in unwrapped])
+    raw = np.array([f.t_us for f in got])
+    assert (np.diff(raw) < 0).sum() == 1  # the raw counter wrapped once
+    assert (np.diff(unwrapped) > 0).all()
+    assert unwrapped[-1] > 2**32
+    # a wrong unwrap would put samples 4295 s away; the sync keeps them at the receive time
+    assert np.abs(mapped - np.array(rx)).max() < 1e6
+
+
+def test_onboard_loop_runs_and_its_log_reads_back(device, tmp_path):
+    def compute(frame):
+        return (2.0, -2.0, 1.0, 30.0), {"probe_sum_pa": float(sum(frame.probe_pa))}
+
+    with SerialLink(device.start()) as link:
+        stats = OnboardLoop(link, compute, log_path=tmp_path / "onboard.csv").run(duration_s=0.5)
+    run = read_run(tmp_path / "onboard.csv", required=["u_la_deg", "applied_ru_deg"])
+    assert stats.ticks == len(run) >= 80
+    live = run["armed"] == 1
+    assert live[-10:].all()
+    assert np.array_equal(run["applied_ru_deg"][live][-10:], np.full(10, 25.0))  # clamped
+    assert (run["u_ru_deg"] == 30.0).all()
+    assert np.allclose(run["probe_sum_pa"], run.matrix(PROBE_PORTS).sum(axis=1), atol=1e-3)
+    assert run.meta["loop_stats"]["ticks"] == stats.ticks
+    assert stats.corrupted_frames == 0 and stats.stale_frames == 0
+
+
+def test_unexpected_and_oversize_packets_are_rejected(device):
+    with SerialLink(device.start()) as link:
+        link.read_sensor(0.5)
+        link.send(P.Sensor(1, 2, (0.0,) * 10, (0.0,) * 7, (0.0,) * 4, 0, 0))  # wrong direction
+        link.send_raw(bytes(range(1, 256)) + b"\x00")  # longer than any frame
+        link.send_raw(b"\x13\x37\x00")  # a bad COBS block
+        frames = collect(link, 0.1)
+    errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+    assert errors[0] == (P.ErrorCode.UNEXPECTED, P.FrameType.SENSOR)
+    assert errors[1][0] == P.ErrorCode.OVERSIZE and errors[1][1] >= 200
+    assert errors[2] == (P.ErrorCode.COBS, 2)
+    assert sensors(frames)[-1].rx_bad == 3
+    assert link.stats.device_errors == 3 and link.stats.errors_by_code["oversize"] == 1
