@@ -135,3 +135,41 @@ def test_c_safety_init_rejects_trim_outside_limits(firmware):
     assert _parse_state(line)[0] == -1
     with pytest.raises(ValueError):
         SafetyConfig(trim_deg=(0.0, 0.0, 40.0, 0.0)).validate()
+
+
+def _run_sketch(firmware, input_bytes: bytes, ms: int, tx_room: int = 4096):
+    if "sketch_check" not in firmware:
+        pytest.skip("no C++ compiler (g++ or c++): the Teensy sketch check compiles it")
+    proc = subprocess.run([str(firmware["sketch_check"]), str(ms), str(tx_room)],
+                          input=input_bytes, capture_output=True, timeout=30, check=True)
+    pulses = [int(v) for v in proc.stderr.split()]
+    return P.FrameDecoder().feed(proc.stdout), pulses
+
+
+def test_teensy_sketch_speaks_the_protocol_on_host_stand_ins(firmware):
+    hello = P.Hello(1, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, "tusk-host")
+    command = P.Command(1, (5.0, -5.0, 30.0, 0.0), P.CommandFlag.ARM)
+    frames, pulses = _run_sketch(firmware, P.encode(hello) + P.encode(command), ms=100)
+    hellos = [f for f in frames if isinstance(f, P.Hello)]
+    got = [f for f in frames if isinstance(f, P.Sensor)]
+    assert [h.firmware_id for h in hellos] == ["tusk-teensy-1.0"] * 2  # boot, and the answer
+    assert hellos[0].sensor_period_us == 2500 and hellos[0].watchdog_ms == 50
+    assert len(got) == 40 and [f.seq for f in got] == list(range(40))
+    # the stand-in ADC reads 10 counts per channel above the boot zero: Pa scale per channel
+    probe = np.array(got[0].probe_pa + got[0].tap_pa)
+    assert probe[0] == 0.0
+    assert np.allclose(probe[1:] / np.arange(1, 17), 10 * 3.3 / 4096 / 0.667 * 1000, rtol=1e-5)
+    live = [f for f in got if f.live]
+    assert live[0].servo_deg == (5.0, -5.0, 25.0, 0.0) and live[0].status & P.Status.CLAMPED
+    # no further command: the watchdog took the servos back to trim (1500 us pulses)
+    assert got[-1].status & P.Status.WATCHDOG and got[-1].servo_deg == (0.0,) * 4
+    assert 19 <= len(live) <= 21  # 50 ms of 2.5 ms frames
+    assert pulses == [1500, 1500, 1500, 1500]
+
+
+def test_teensy_sketch_drops_frames_when_usb_has_no_room(firmware):
+    hello = len(P.encode(P.Hello(1, 50, 2500, (-25.0,) * 4, (25.0,) * 4, (0.0,) * 4, "x")))
+    room = 100  # fits a HELLO, not a sensor frame
+    assert hello <= room < len(P.encode(P.Sensor(1, 1, (1.0,) * 10, (1.0,) * 7, (1.0,) * 4, 1, 1)))
+    frames, _ = _run_sketch(firmware, b"", ms=50, tx_room=room)
+    assert [type(f) for f in frames] == [P.Hello]  # the sensor frames were dropped, not waited on
