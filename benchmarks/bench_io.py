@@ -20,6 +20,7 @@ import argparse
 import importlib
 import json
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -94,15 +95,18 @@ def make_compute(spec: str):
 class DeviceProcess:
     """The device in a subprocess: the Python emulator or the firmware's C peer."""
 
-    def __init__(self, kind: str, rate_hz: float, build_dir: Path) -> None:
+    def __init__(self, kind: str, rate_hz: float, build_dir: Path, realtime: bool) -> None:
         if kind == "c":
             self._peer = cpeer.CPeer(cpeer.build(build_dir)["peer"], rate=rate_hz)
+            if realtime and shutil.which("chrt"):
+                self._peer.args[:0] = ["chrt", "-f", "50"]
             self.path = self._peer.start()
             self._proc = None
         else:
             self._peer = None
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "tusk.io", "--rate", str(rate_hz)],
+                [sys.executable, "-m", "tusk.io", "--rate", str(rate_hz),
+                 *(["--realtime"] if realtime else [])],
                 stdout=subprocess.PIPE, text=True)
             line = self._proc.stdout.readline()
             if not line.startswith("PTY "):
@@ -120,7 +124,7 @@ class DeviceProcess:
 def bench_loop(*, rate_hz: float, duration_s: float, compute: str, device: str,
                log_dir: Path | None, realtime: bool) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        dev = DeviceProcess(device, rate_hz, Path(tmp) / "fw")
+        dev = DeviceProcess(device, rate_hz, Path(tmp) / "fw", realtime)
         try:
             with SerialLink(dev.path) as link:
                 link.read_sensor(1.0)
@@ -152,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweep", help="comma-separated rates [Hz]: report the highest that "
                         "meets the aims")
     parser.add_argument("--no-log", action="store_true", help="do not write the run log")
-    parser.add_argument("--realtime", action="store_true", help="try SCHED_FIFO for the loop")
+    parser.add_argument("--realtime", action="store_true",
+                        help="try SCHED_FIFO for the loop and the device")
     parser.add_argument("--json", type=Path, help="write the results here")
     args = parser.parse_args(argv)
 

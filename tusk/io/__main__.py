@@ -27,7 +27,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clock-start-us", type=int, default=0, help="initial device clock [us]")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--log", type=Path, help="run file of the plant's input and output")
+    parser.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
     args = parser.parse_args(argv)
+    if args.realtime:
+        from .loop import set_realtime
+
+        set_realtime()
     safety = SafetyConfig(lower_deg=(-args.limit,) * N_SERVO,
                           upper_deg=(args.limit,) * N_SERVO,
                           watchdog_us=round(args.watchdog_ms * 1000))
