@@ -19,7 +19,7 @@ import numpy as np
 from ..progress import Progress
 from ..runs import WRENCH, Campaign
 from .banalysis import b_analysis
-from .dataset import campaign_arrays
+from .dataset import RunArrays, campaign_arrays
 from .evaluate import evaluate_arrays, speed_key
 from .specs import MODEL_NAMES, MODELS, TrainConfig
 from .train import default_calibration, fit_arrays
@@ -175,18 +175,35 @@ def paper_comparison(
     start = time.perf_counter()
     if calibration is None:
         calibration = default_calibration(campaign, seed=0, quiet=quiet)
-    train = campaign_arrays(
-        campaign, calibration, role="training", taps=True, purpose="the paper comparison"
+    train, val = (
+        campaign_arrays(
+            campaign, calibration, role=role, taps=True, purpose="the paper comparison"
+        )
+        for role in ("training", "validation")
     )
-    val = campaign_arrays(
-        campaign, calibration, role="validation", taps=True, purpose="the paper comparison"
+    result = compare_arrays(
+        train,
+        val,
+        seeds=seeds,
+        models=models,
+        config=config,
+        device=device,
+        jobs=jobs,
+        model_dir=model_dir,
+        calibration=calibration,
+        quiet=quiet,
     )
-    tasks = [(train, name, seed, config, device) for name in models for seed in seeds]
+    result["campaign"] = campaign.name
+    result["calibration"] = type(calibration).__name__
+    result["wall_time_s"] = time.perf_counter() - start
+    return result
+
+
+def _fit_all(tasks: list, jobs: int, quiet: bool) -> dict:
     fitted = {}
     with Progress(len(tasks), "paper comparison: fits", quiet=quiet) as bar:
         if jobs > 1:
-            ctx = _pool_context()
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context()) as pool:
                 for name, seed, model in pool.map(_fit_one, tasks):
                     fitted[name, seed] = model
                     bar.update(1, f"{name} seed {seed}")
@@ -195,6 +212,25 @@ def paper_comparison(
                 name, seed, model = _fit_one(task)
                 fitted[name, seed] = model
                 bar.update(1, f"{name} seed {seed}")
+    return fitted
+
+
+def compare_arrays(
+    train: list[RunArrays],
+    val: list[RunArrays],
+    *,
+    seeds=(0, 1, 2),
+    models=MODEL_NAMES,
+    config: TrainConfig | None = None,
+    device: str | None = None,
+    jobs: int = 1,
+    model_dir: str | Path | None = None,
+    calibration=None,
+    quiet: bool = False,
+) -> dict:
+    """:func:`paper_comparison` on runs already turned into arrays (13 observation columns),
+    for experiments that change the data (other observations, other training runs)."""
+    fitted = _fit_all([(train, n, s, config, device) for n in models for s in seeds], jobs, quiet)
     results = {}
     for name in models:
         per_seed = []
@@ -219,14 +255,12 @@ def paper_comparison(
             "summary": _summary(per_seed),
         }
     return {
-        "campaign": campaign.name,
+        "campaign": "arrays",
         "seeds": list(seeds),
         "channels": list(WRENCH),
-        "calibration": type(calibration).__name__,
         "config": (config or TrainConfig()).to_dict(),
         "models": results,
         "tap_reduction_pct": _tap_claims(results),
-        "wall_time_s": time.perf_counter() - start,
     }
 
 
