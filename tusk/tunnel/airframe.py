@@ -1,0 +1,201 @@
+"""Airframe aerodynamics: wing strips with a lifting-line correction, tail, fin and fuselage.
+
+The wing is cut into spanwise strips (:data:`~tusk.tunnel.params.HALF_STRIP_EDGES_M` on each
+side). Each strip has a local geometric angle (rig attitude, dihedral in sideslip, the gust
+field) and a flap-equivalent angle (tau times the effective flaperon deflection on that strip).
+A discrete Prandtl lifting line turns the strip angles into effective angles through one linear
+operator ``M`` (tip loss, spanwise spreading of a flaperon's load), so that the nonlinear section
+law (stall plateau, drag polar) acts on the effective angle. The tail, fin and fuselage are
+lumped components at their arms. Everything is vectorized over a leading time axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import params as P
+
+SURFACES = ("la", "ra", "el", "ru")
+
+
+def lifting_line_operator(edges_m: np.ndarray, chord_m: float, slope: float) -> np.ndarray:
+    """Matrix ``M`` with ``alpha_eff = M @ alpha_geo`` for a straight wing of horseshoe strips.
+
+    Discrete Prandtl lifting line: strip j carries a horseshoe vortex between ``edges_m[j]`` and
+    ``edges_m[j + 1]``; the downwash at strip centre i is ``sum_j D_ij Gamma_j``. With
+    ``Gamma_i / V = c slope alpha_eff,i / 2`` and ``alpha_eff = alpha_geo - D Gamma / V`` the
+    operator is ``M = (I + D c slope / 2)^-1``.
+    """
+    centres = 0.5 * (edges_m[:-1] + edges_m[1:])
+    right = edges_m[1:][None, :] - centres[:, None]
+    left = edges_m[:-1][None, :] - centres[:, None]
+    downwash = (1.0 / right - 1.0 / left) / (4 * np.pi)
+    return np.linalg.inv(np.eye(len(centres)) + downwash * 0.5 * chord_m * slope)
+
+
+def stall_lift(alpha_eff: np.ndarray, *, slope: float, stall: bool = True) -> np.ndarray:
+    """Section lift coefficient at effective angle [rad]: linear, blending to a flat plateau."""
+    linear = slope * alpha_eff
+    if not stall:
+        return linear
+    attached = separation(alpha_eff)
+    return attached * linear + (1.0 - attached) * np.sign(alpha_eff) * P.STALL_PLATEAU_CL
+
+
+def separation(alpha_eff: np.ndarray) -> np.ndarray:
+    """Attached-flow share in [0, 1] (1 attached): a logistic step at the stall angle."""
+    z = (np.abs(alpha_eff) - P.STALL_ALPHA_RAD) / P.STALL_WIDTH_RAD
+    return 1.0 / (1.0 + np.exp(np.clip(z, -60.0, 60.0)))
+
+
+def fade(deflection_deg: np.ndarray, scale_deg: float | None) -> np.ndarray:
+    """Physical fading of control power: ``s tanh(d / s)``; identity for ``scale_deg`` None."""
+    if scale_deg is None:
+        return np.asarray(deflection_deg, dtype=float)
+    return scale_deg * np.tanh(np.asarray(deflection_deg, dtype=float) / scale_deg)
+
+
+def wind_direction(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """Unit vector of the airframe's velocity relative to the air, in body axes (..., 3)."""
+    ca, cb = np.cos(alpha), np.cos(beta)
+    return np.stack([ca * cb, np.sin(beta), np.sin(alpha) * cb], axis=-1)
+
+
+@dataclass(frozen=True)
+class StripFlow:
+    """Flow at each strip and at the tail and fin for a block of T physics steps.
+
+    Attributes
+    ----------
+    alpha_eq : (T, N) flap-equivalent geometric angle after the unsteady filters [rad].
+    alpha_wind, beta_wind : (T, N) local wind angles that orient the strip forces [rad].
+    q_pa : (T, N) local dynamic pressure [Pa].
+    flap_rad : (T, N) effective flap deflection on each strip, trailing edge down [rad].
+    tail_alpha, fin_beta : (T,) local angles at the tail and fin [rad].
+    q_inf_pa : (T,) free-stream dynamic pressure [Pa]; alpha, beta : (T,) rig attitude [rad].
+    elevator_rad, rudder_rad : (T,) effective deflections [rad].
+    """
+
+    alpha_eq: np.ndarray
+    alpha_wind: np.ndarray
+    beta_wind: np.ndarray
+    q_pa: np.ndarray
+    flap_rad: np.ndarray
+    tail_alpha: np.ndarray
+    fin_beta: np.ndarray
+    q_inf_pa: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    elevator_rad: np.ndarray
+    rudder_rad: np.ndarray
+
+
+class Airframe:
+    """Strip geometry, control map and the lifting-line operator, built once.
+
+    Attributes
+    ----------
+    y_m : (N,) strip centres, left tip to right tip [m]; ``width_m``, ``area_m2`` likewise.
+    control_map : (N, 4) maps effective deflections [d_la, d_ra, d_el, d_ru] (command signs) to
+        each strip's flap deflection, trailing edge down (+1 / -1 / 0).
+    gain : (N,) surface effectiveness on each strip (flap or aileron factor, 0 elsewhere).
+    flap_share : (N, 2) 1 where a strip is flap (column 0) or aileron (column 1).
+    M : (N, N) lifting-line operator.
+    """
+
+    def __init__(self, *, stall: bool = True, surface_drag: bool = True) -> None:
+        half = P.HALF_STRIP_EDGES_M
+        edges = np.concatenate([-half[::-1], half[1:]])
+        self.edges_m = edges
+        self.y_m = 0.5 * (edges[:-1] + edges[1:])
+        self.width_m = np.diff(edges)
+        self.area_m2 = self.width_m * P.CHORD_M
+        self.n = len(self.y_m)
+        ay = np.abs(self.y_m)
+        is_flap = (ay > P.FLAP_SPAN_M[0]) & (ay < P.FLAP_SPAN_M[1])
+        is_ail = (ay > P.AILERON_SPAN_M[0]) & (ay < P.AILERON_SPAN_M[1])
+        self.flap_share = np.stack([is_flap, is_ail], axis=1).astype(float)
+        gain = is_flap * P.FLAP_EFFECTIVENESS + is_ail * P.AILERON_EFFECTIVENESS
+        left = self.y_m < 0
+        self.control_map = np.zeros((self.n, 4))
+        self.gain = gain
+        self.control_map[left, 0] = (gain[left] > 0) * 1.0  # +d_la: left trailing edge down
+        self.control_map[~left, 1] = (gain[~left] > 0) * -1.0  # +d_ra: right trailing edge up
+        self.drag_per_rad = self.flap_share @ [P.CD_PER_RAD["flap"], P.CD_PER_RAD["aileron"]]
+        self.flap_alpha_gain = P.FLAP_TAU * gain  # flap deflection -> equivalent angle
+        self.M = lifting_line_operator(edges, P.CHORD_M, P.SECTION_LIFT_SLOPE)
+        self.dihedral_sign = np.sign(self.y_m)
+        self.points_m = np.stack([np.full(self.n, P.WING_AC_X_M), self.y_m, np.zeros(self.n)], 1)
+        self.stall = stall
+        self.surface_drag = surface_drag
+
+    def geometric_alpha(self, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """Motion part of each strip's angle [rad]: rig alpha, incidence, dihedral in sideslip."""
+        return (alpha + P.WING_INCIDENCE_RAD)[:, None] + (P.EFFECTIVE_DIHEDRAL_RAD * np.sin(beta))[
+            :, None
+        ] * self.dihedral_sign
+
+    def flap_angle(self, effective_deg: np.ndarray) -> np.ndarray:
+        """(T, N) strip flap deflection [rad], trailing edge down."""
+        return np.radians(effective_deg) @ self.control_map.T
+
+    def section(self, alpha_eff: np.ndarray, flap_rad: np.ndarray):
+        """Section coefficients (c_l, c_d, c_m about the quarter chord) at effective angles."""
+        cl = stall_lift(alpha_eff, slope=P.SECTION_LIFT_SLOPE, stall=self.stall)
+        cd = P.WING_CD0 + P.POLAR_K * (cl - P.POLAR_CL_MIN_DRAG) ** 2
+        if self.stall:
+            cd = cd + (1.0 - separation(alpha_eff)) * P.SEPARATED_DRAG * np.sin(alpha_eff) ** 2
+        if self.surface_drag:
+            cd = cd + self.drag_per_rad * np.abs(flap_rad)
+        cm = P.FLAP_CM_PER_RAD * self.gain * flap_rad
+        return cl, cd, cm
+
+    def loads(self, flow: StripFlow) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Wrench (T, 6) at the moment reference centre, body axes [N, N m], with the strips'
+        effective angles (T, N) [rad] and lift coefficients (T, N)."""
+        alpha_eff = flow.alpha_eq @ self.M.T
+        cl, cd, cm = self.section(alpha_eff, flow.flap_rad)
+        qa = flow.q_pa * self.area_m2
+        lift, drag = qa * cl, qa * cd
+        sa, ca = np.sin(flow.alpha_wind), np.cos(flow.alpha_wind)
+        sb, cb = np.sin(flow.beta_wind), np.cos(flow.beta_wind)
+        fx = lift * sa - drag * ca * cb
+        fy = -drag * sb
+        fz = -lift * ca - drag * sa * cb
+        x = P.WING_AC_X_M
+        wing_cl = lift.sum(axis=1) / (flow.q_inf_pa * P.WING_AREA_M2)
+        tx = fz @ self.y_m
+        ty = -x * fz.sum(axis=1) + (qa * cm).sum(axis=1) * P.CHORD_M
+        tz = x * fy.sum(axis=1) - fx @ self.y_m
+        wing = np.stack([fx.sum(axis=1), fy.sum(axis=1), fz.sum(axis=1), tx, ty, tz], axis=1)
+        return wing + self._body(flow, wing_cl), alpha_eff, cl
+
+    def wrench(self, flow: StripFlow) -> np.ndarray:
+        """(T, 6) aerodynamic wrench at the moment reference centre, body axes [N, N m]."""
+        return self.loads(flow)[0]
+
+    def _body(self, flow: StripFlow, wing_cl: np.ndarray) -> np.ndarray:
+        """Tail, fin and fuselage loads (T, 6); the tail sees the wing's downwash."""
+        qs = flow.q_inf_pa * P.WING_AREA_M2
+        s = P.HTAIL_STALL_RAD
+        tail_alpha = flow.tail_alpha - P.DOWNWASH_PER_CL * wing_cl
+        cl_t = P.HTAIL_LIFT_SLOPE * s * np.tanh(tail_alpha / s) + P.CL_DE * flow.elevator_rad
+        lift_t = qs * cl_t
+        cy = (P.VTAIL_CY_BETA * np.sin(flow.fin_beta) + P.CY_DR * flow.rudder_rad) * qs
+        cy_fus = P.FUSELAGE_CY_BETA * np.sin(flow.beta) * qs
+        cd = np.full_like(qs, P.BODY_CD0)
+        if self.surface_drag:
+            cd = cd + P.CD_PER_RAD["elevator"] * np.abs(flow.elevator_rad)
+            cd = cd + P.CD_PER_RAD["rudder"] * np.abs(flow.rudder_rad)
+        drag = qs * cd
+        d = wind_direction(flow.alpha, flow.beta)
+        sa, ca = np.sin(flow.tail_alpha), np.cos(flow.tail_alpha)
+        fx = lift_t * sa - drag * d[:, 0]
+        fy = cy + cy_fus - drag * d[:, 1]
+        fz = -lift_t * ca - drag * d[:, 2]
+        tx = -P.VTAIL_Z_M * cy
+        ty = -P.HTAIL_X_M * (-lift_t * ca) + qs * P.CHORD_M * P.BODY_CM0
+        tz = P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus
+        return np.stack([fx, fy, fz, tx, ty, tz], axis=1)

@@ -1,0 +1,480 @@
+"""The virtual wind tunnel: one physics implementation, advanced block by block.
+
+:class:`VirtualTunnel` holds every state (servos, unsteady-lift filters, shed vortices,
+tubing, balance, noise generators) and advances it over a block of output samples with
+:meth:`~VirtualTunnel.advance`; the campaign generator calls it with whole runs, a closed loop
+with :meth:`~VirtualTunnel.step` (a block of one sample). Each output period is cut into
+``n_sub`` physics steps of at most ``sim.physics_dt_s``. Commands are held over the period; rig
+and vane inputs ramp linearly from the previous sample's value, so a stage speed is defined.
+
+Sample ``k`` (time ``k / sample_rate_hz`` after :meth:`reset`, the first at one period) holds the
+command that was active during the period that ends at it and every measurement at that instant.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import runs
+from ..atmosphere import air_density_kgm3
+from ..errors import ConfigError, DimensionError
+from . import params as P
+from .airframe import Airframe, StripFlow, fade, separation
+from .balance import BalanceModel
+from .config import TunnelConfig
+from .effects import Environment, control_nonlinearity
+from .filters import FilterBank, History, ar1, first_order_lag
+from .gust import GustVane
+from .probes import ProbeModel, TapModel
+from .servo import ServoParams, Servos
+
+APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
+TRUE_WRENCH = tuple(f"true_{c}" for c in runs.WRENCH)
+TRUE_PROBE_FLOW = tuple(
+    f"true_probe{p}_{q}" for p in (0, 1) for q in ("speed_mps", "alpha_deg", "beta_deg")
+)
+LOGGED = (runs.AIR_TEMP, "motor_rpm")
+COLUMNS = (
+    runs.TIME,
+    *runs.PROBE_PORTS,
+    *runs.TAPS,
+    *runs.CONTROLS,
+    *runs.WRENCH,
+    runs.TUNNEL_SPEED,
+    *runs.RIG_ATTITUDE,
+    *runs.GUST,
+    runs.DENSITY,
+    *LOGGED,
+    *APPLIED,
+    *TRUE_WRENCH,
+    *TRUE_PROBE_FLOW,
+)
+STREAMS = (
+    "sensor_white",
+    "sensor_colored",
+    "balance_white",
+    "balance_colored",
+    "turbulence",
+    "strouhal",
+    "temperature",
+    "motor",
+    "motor_levels",
+    "periodic",
+    "drift",
+)
+
+
+def body_from_tunnel(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) from tunnel axes (X upstream, Y right, Z down) to body axes."""
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    zero = np.zeros_like(alpha)
+    return np.stack(
+        [
+            np.stack([ca * cb, -ca * sb, -sa], -1),
+            np.stack([sb, cb, zero], -1),
+            np.stack([sa * cb, -sa * sb, ca], -1),
+        ],
+        -2,
+    )
+
+
+class VirtualTunnel:
+    """The airframe on its two-axis rig in the tunnel, with vane, probes, taps, servos, balance.
+
+    Parameters
+    ----------
+    config : a :class:`TunnelConfig`, a mapping, a preset name or a JSON path (None: ``paper``).
+    seed : seed of every random stream (noise, turbulence, shedding wander, motor, drift).
+    speed_mps : tunnel speed [m/s].
+    sample_rate_hz : output sample rate [Hz].
+    """
+
+    def __init__(
+        self, config=None, *, seed: int = 0, speed_mps: float = 10.0, sample_rate_hz: float = 100.0
+    ) -> None:
+        self.config = TunnelConfig.coerce(config)
+        if not np.isfinite(sample_rate_hz) or not 1.0 <= sample_rate_hz <= 1e4:
+            raise ConfigError("sample_rate_hz", f"{sample_rate_hz!r} must be within 1 .. 10000 Hz")
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.dt_out = 1.0 / self.sample_rate_hz
+        self.n_sub = max(1, int(np.ceil(self.dt_out / self.config.sim.physics_dt_s - 1e-9)))
+        self.dt = self.dt_out / self.n_sub
+        af = self.config.airframe
+        self.airframe = Airframe(stall=af.stall, surface_drag=af.surface_drag)
+        self.probe_model = ProbeModel(self.config.probes)
+        self.tap_model = TapModel(self.airframe.y_m, self.airframe.edges_m)
+        n = self.airframe.n
+        self.tail, self.fin, self.probe_idx = n, n + 1, np.array([n + 2, n + 3])
+        self.points_body = np.vstack(
+            [
+                self.airframe.points_m,
+                [[P.HTAIL_X_M, 0.0, 0.0], [P.VTAIL_X_M, 0.0, P.VTAIL_Z_M]],
+                [[P.PROBE_X_M, y, 0.0] for y in P.PROBE_Y_M],
+            ]
+        )
+        slope = P.SECTION_LIFT_SLOPE * self.airframe.M.sum(axis=1)
+        self.outer = (
+            np.arange(3),
+            np.arange(n - 3, n),
+        )  # strips next to probe 1 (left), 0 (right)
+        self.outer_slope = np.array([slope[self.outer[1]].mean(), slope[self.outer[0]].mean()])
+        self.reset(seed=seed, speed_mps=speed_mps)
+
+    # ------------------------------------------------------------------ state
+    def reset(
+        self,
+        *,
+        seed: int | None = None,
+        speed_mps: float | None = None,
+        u_deg=(0.0, 0.0, 0.0, 0.0),
+        rig_alpha_deg: float = 0.0,
+        rig_beta_deg: float = 0.0,
+        gust_yaw_deg: float = 0.0,
+        gust_x_m: float = 0.0,
+    ) -> None:
+        """Start a new run at rest: servos at ``u_deg``, rig and vane at the given values."""
+        cfg = self.config
+        if seed is not None:
+            self.seed = int(seed)
+        if speed_mps is not None:
+            if not np.isfinite(speed_mps) or not 1.0 <= speed_mps <= 60.0:
+                raise ConfigError("speed_mps", f"{speed_mps!r} must be within 1 .. 60 m/s")
+            self.speed_mps = float(speed_mps)
+        children = np.random.SeedSequence(self.seed).spawn(len(STREAMS))
+        self.rng = {n: np.random.default_rng(s) for n, s in zip(STREAMS, children, strict=True)}
+        self.k = 0
+        self.out_index = 0
+        self.prev_slow = np.array(
+            [rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m], dtype=float
+        )
+        ad = cfg.actuator_dynamics
+        s = ad.strength
+        self.servos = Servos(
+            ServoParams(
+                cfg.servo.limit_deg,
+                ad.enabled and s > 0,
+                ad.delay_s * s,
+                ad.lag_s * s,
+                ad.rate_dps / max(s, 1e-9),
+                ad.deadband_deg * s,
+                ad.backlash_deg * s,
+            ),
+            self.dt,
+        )
+        self.servos.reset(np.asarray(u_deg, dtype=float))
+        self._build_filters()
+        self.gust = (
+            GustVane(cfg.gust, self.dt, self.rng["strouhal"], stall=True)
+            if cfg.gust.enabled
+            else None
+        )
+        self.balance = BalanceModel(
+            cfg, self.dt, self.dt_out, self.rng["balance_white"], self.rng["balance_colored"]
+        )
+        self.env = Environment(cfg, self.dt_out, self.n_sub, self.rng)
+        npts = len(self.points_body)
+        a0, b0 = np.radians([[rig_alpha_deg]]), np.radians([[rig_beta_deg]])
+        rho0 = air_density_kgm3(cfg.air.static_pa, cfg.air.temp_c)
+        self.last = dict(
+            alpha=a0[0],
+            beta=b0[0],
+            rho=np.array([rho0]),
+            a_g=np.zeros((1, self.airframe.n)),
+            g=np.zeros((1, self.airframe.n)),
+            a_loc=np.repeat(a0, npts, 1),
+            b_loc=np.repeat(b0, npts, 1),
+            applied=np.array(self.servos.surface),
+            load=np.zeros(6),
+        )
+
+    def _build_filters(self) -> None:
+        cfg, n = self.config, self.airframe.n
+        tau = [
+            P.CHORD_M / (2 * self.speed_mps * b) for _, b in (*P.WAGNER, *P.KUSSNER, *P.KUSSNER)
+        ]
+        self.unsteady = FilterBank(*first_order_lag(np.repeat(tau, n), self.dt), 6 * n)
+        sd = cfg.sensor_dynamics
+        self.tubing = None
+        if sd.enabled and sd.strength > 0:
+            taus = np.array([*sd.probe_tau_s, *sd.tap_tau_s]) * sd.strength
+            self.tubing = FilterBank(*first_order_lag(taus, self.dt), 17)
+            self.tubing_delay = sd.delay_s * sd.strength
+            self.tubing_history = History(17, self.dt, self.tubing_delay + 2 * self.dt)
+        self.turbulence = ar1(cfg.freestream.time_s, self.dt, 3)
+        self.sensor_colored = ar1(cfg.sensors.colored_time_s, self.dt_out, 17)
+
+    @property
+    def time_s(self) -> float:
+        """Time of the last output sample since :meth:`reset` [s]."""
+        return self.out_index * self.dt_out
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Names of the output columns, in order."""
+        return COLUMNS
+
+    def true_affine_terms(self, *, aero_only: bool = False, step_deg: float = 0.25):
+        """Noise-free quasi-steady wrench at the current flow, linearized in the deflection.
+
+        Returns ``(A, B)`` with ``wrench ~ A + B @ d`` for applied deflections d (4,) [deg]:
+        A (6,) [N, N m] and B (6, 4) [N/deg, N m/deg], by central differences of ``step_deg``
+        about the current applied deflection, with the flow (rig attitude, gust field,
+        turbulence) of the last physics step and no unsteady lag. Unless ``aero_only``, A also
+        holds the undeclared loads and zero shifts the balance sees at that instant.
+        """
+        L, af = self.last, self.airframe
+        base = np.asarray(L["applied"], dtype=float)
+        rows = np.repeat(base[None, :], 9, axis=0)
+        for i in range(4):
+            rows[1 + 2 * i, i] += step_deg
+            rows[2 + 2 * i, i] -= step_deg
+        eff = self._effective(rows)
+        flap = af.flap_angle(eff)
+        one = np.ones(9)
+        alpha, beta, rho = L["alpha"] * one, L["beta"] * one, L["rho"] * one
+        V, s = self.speed_mps, slice(0, af.n)
+        a_loc, b_loc = np.repeat(L["a_loc"], 9, 0), np.repeat(L["b_loc"], 9, 0)
+        q_motion = 0.5 * rho * V * V * np.cos(beta) ** 2
+        flow = StripFlow(
+            af.geometric_alpha(alpha, beta) + flap * af.flap_alpha_gain + L["a_g"],
+            a_loc[:, s],
+            b_loc[:, s],
+            q_motion[:, None] * (1 + L["g"]),
+            flap,
+            a_loc[:, self.tail],
+            b_loc[:, self.fin],
+            0.5 * rho * V * V,
+            alpha,
+            beta,
+            np.radians(eff[:, 2]),
+            np.radians(eff[:, 3]),
+        )
+        w = af.wrench(flow)
+        B = np.stack([(w[1 + 2 * i] - w[2 + 2 * i]) / (2 * step_deg) for i in range(4)], axis=1)
+        A = w[0] - B @ base
+        if not aero_only:
+            A = A + L["load"]
+        return A, B
+
+    # ------------------------------------------------------------------ stepping
+    def step(
+        self,
+        u_cmd_deg,
+        *,
+        rig_alpha_deg: float | None = None,
+        rig_beta_deg: float | None = None,
+        gust_yaw_deg: float | None = None,
+        gust_x_m: float | None = None,
+    ) -> dict[str, float]:
+        """Apply the command (4,) [deg] for one output period; return the sample at its end.
+
+        Rig and vane values that are None keep their previous value.
+        """
+        held = self.prev_slow
+        slow = [
+            held[i] if v is None else v
+            for i, v in enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m))
+        ]
+        u = np.asarray(u_cmd_deg, dtype=float)
+        if u.shape != (4,):
+            raise DimensionError(f"u_cmd_deg must have shape (4,), got {u.shape}")
+        out = self.advance(u[None, :], *slow)
+        return {name: float(values[0]) for name, values in out.items()}
+
+    def advance(
+        self, u_cmd_deg, rig_alpha_deg, rig_beta_deg, gust_yaw_deg=0.0, gust_x_m=0.0
+    ) -> dict[str, np.ndarray]:
+        """Advance n output samples; commands (n, 4) [deg], rig and vane values (n,) or scalars.
+
+        Returns every column of :data:`COLUMNS` as an (n,) array.
+        """
+        u = np.asarray(u_cmd_deg, dtype=float)
+        if u.ndim != 2 or u.shape[1] != 4:
+            raise DimensionError(f"u_cmd_deg must have shape (n, 4), got {u.shape}")
+        n = len(u)
+        slow = np.column_stack(
+            [
+                np.broadcast_to(np.asarray(v, dtype=float), (n,))
+                for v in (rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m)
+            ]
+        )
+        if not (np.isfinite(u).all() and np.isfinite(slow).all()):
+            raise DimensionError("commands, rig and vane inputs must be finite")
+        env = self.env.advance(self.out_index, n)
+        out = self._physics(u, slow, env)
+        self.k += n * self.n_sub
+        self.out_index += n
+        return out
+
+    def _physics(self, u: np.ndarray, slow: np.ndarray, env: dict) -> dict[str, np.ndarray]:
+        cfg, af, ns, V = self.config, self.airframe, self.n_sub, self.speed_mps
+        n = len(u)
+        m = n * ns
+        t_out = (self.out_index + 1 + np.arange(n)) * self.dt_out
+        density = air_density_kgm3(cfg.air.static_pa, env["air_temp_c"])
+        rho = np.repeat(density, ns)
+        prev = np.vstack([self.prev_slow, slow[:-1]])
+        frac = np.arange(1, ns + 1) / ns
+        slow_p = (prev[:, None, :] + (slow - prev)[:, None, :] * frac[None, :, None]).reshape(m, 4)
+        stage_rate = np.repeat((slow[:, 3] - prev[:, 3]) / self.dt_out, ns)
+        self.prev_slow = slow[-1].copy()
+        alpha, beta = np.radians(slow_p[:, 0]), np.radians(slow_p[:, 1])
+        applied = self.servos.run(np.repeat(u, ns, axis=0))
+        eff = self._effective(applied)
+        flap = af.flap_angle(eff)
+        a_loc, b_loc, q_loc, static, speed = self._local_flow(alpha, beta, rho, slow_p, stage_rate)
+
+        s = slice(0, af.n)
+        q_motion = 0.5 * rho * V * V * np.cos(beta) ** 2
+        a_m = af.geometric_alpha(alpha, beta) + flap * af.flap_alpha_gain
+        a_g = (a_loc[:, s] - alpha[:, None]) + P.EFFECTIVE_DIHEDRAL_RAD * af.dihedral_sign * (
+            np.sin(b_loc[:, s]) - np.sin(beta)[:, None]
+        )
+        g = q_loc[:, s] * np.cos(b_loc[:, s]) ** 2 / q_motion[:, None] - 1.0
+        a_dyn, g_dyn = self._unsteady(a_m, a_g, g)
+        flow = StripFlow(
+            a_dyn,
+            a_loc[:, s],
+            b_loc[:, s],
+            q_motion[:, None] * (1 + g_dyn),
+            flap,
+            a_loc[:, self.tail],
+            b_loc[:, self.fin],
+            0.5 * rho * V * V,
+            alpha,
+            beta,
+            np.radians(eff[:, 2]),
+            np.radians(eff[:, 3]),
+        )
+        wrench, alpha_eff, cl = af.loads(flow)
+        self.last = dict(
+            alpha=alpha[-1:],
+            beta=beta[-1:],
+            rho=rho[-1:],
+            a_g=a_g[-1:],
+            g=g[-1:],
+            a_loc=a_loc[-1:],
+            b_loc=b_loc[-1:],
+            applied=applied[-1],
+            load=env["load"][-1] + env["zero"][-1],
+        )
+
+        pi = self.probe_idx
+        eps = np.zeros((m, 2))
+        if cfg.probes.upwash:
+            cl_outer = np.column_stack(
+                [cl[:, self.outer[1]].mean(axis=1), cl[:, self.outer[0]].mean(axis=1)]
+            )
+            eps = cfg.probes.upwash_fraction * cl_outer / self.outer_slope
+        a_p, b_p = a_loc[:, pi] + eps, b_loc[:, pi]
+        p_probe = self.probe_model.pressures(a_p, b_p, q_loc[:, pi], static[:, pi])
+        ts = self.tap_model.strip
+        flap_gain = flap[:, ts] * af.gain[ts]
+        attached = separation(alpha_eff[:, ts]) if cfg.airframe.stall else 1.0
+        p_tap = self.tap_model.pressures(
+            alpha_eff[:, ts] - flap_gain * P.FLAP_TAU,
+            flap_gain,
+            attached,
+            flow.q_pa[:, ts],
+            static[:, ts],
+        )
+        pressures = self._sense(np.concatenate([p_probe, p_tap], axis=1), t_out)
+        measured = self.balance.measure(wrench + env["load"], self.k, t_out, env["zero"])
+
+        last = slice(ns - 1, None, ns)
+        out = {runs.TIME: t_out}
+        out.update(zip((*runs.PROBE_PORTS, *runs.TAPS), pressures.T, strict=True))
+        out.update(zip(runs.CONTROLS, u.T, strict=True))
+        out.update(zip(runs.WRENCH, measured.T, strict=True))
+        out[runs.TUNNEL_SPEED] = np.full(n, V)
+        out.update(zip((*runs.RIG_ATTITUDE, *runs.GUST), slow.T, strict=True))
+        out[runs.DENSITY] = density
+        out[runs.AIR_TEMP] = env["air_temp_c"]
+        out["motor_rpm"] = env["motor_rpm"]
+        out.update(zip(APPLIED, applied[last].T, strict=True))
+        out.update(zip(TRUE_WRENCH, wrench[last].T, strict=True))
+        flow_true = (speed[last][:, pi], np.degrees(a_p[last]), np.degrees(b_p[last]))
+        out.update(zip(TRUE_PROBE_FLOW, (f[:, p] for p in (0, 1) for f in flow_true), strict=True))
+        return out
+
+    def _effective(self, applied_deg: np.ndarray) -> np.ndarray:
+        """Effective deflections [deg]: physical fading, then the control-nonlinearity family."""
+        cfg = self.config
+        eff = (
+            fade(applied_deg, cfg.airframe.fading_scale_deg)
+            if cfg.airframe.fading
+            else applied_deg
+        )
+        return control_nonlinearity(eff, cfg.control_nonlinearity)
+
+    def _local_flow(self, alpha, beta, rho, slow_p, stage_rate):
+        """Local wind at every point: angles [rad], q and static change [Pa], speed [m/s].
+
+        Points are the strips, tail, fin and probe heads (:attr:`points_body`); the gust field
+        and the tunnel turbulence are perturbations of the air velocity in tunnel axes.
+        """
+        cfg, V, m = self.config, self.speed_mps, len(alpha)
+        ca, sa, cb, sb = (
+            np.cos(alpha)[:, None],
+            np.sin(alpha)[:, None],
+            np.cos(beta)[:, None],
+            np.sin(beta)[:, None],
+        )
+        rx, ry, rz = np.full((m, 1), V), np.zeros((m, 1)), np.zeros((m, 1))
+        static = np.zeros((m, 1))
+        if self.gust is not None:
+            xb, yb, zb = self.points_body.T
+            pts = np.stack(
+                [ca * cb * xb + sb * yb + sa * cb * zb, -ca * sb * xb + cb * yb - sa * sb * zb], -1
+            )
+            pot, deficit = self.gust.advance(
+                self.k, V, np.radians(slow_p[:, 2]), slow_p[:, 3], stage_rate, pts
+            )
+            rx = V - pot[..., 0]
+            ry = -pot[..., 1]
+            static = 0.5 * rho[:, None] * (V * V - (rx * rx + ry * ry))
+            rx = rx - deficit
+        if cfg.freestream.turbulence:
+            turb = self.turbulence.run(self.rng["turbulence"].standard_normal((m, 3)))
+            turb *= cfg.freestream.intensity * V
+            rx, ry, rz = rx - turb[:, :1], ry - turb[:, 1:2], rz - turb[:, 2:]
+        wx = ca * cb * rx - ca * sb * ry - sa * rz
+        wy = sb * rx + cb * ry
+        wz = sa * cb * rx - sa * sb * ry + ca * rz
+        speed = np.sqrt(wx * wx + wy * wy + wz * wz)
+        a_loc = np.arctan2(wz, wx)
+        b_loc = np.arcsin(np.clip(wy / speed, -1.0, 1.0))
+        q_loc = 0.5 * rho[:, None] * speed * speed
+        shape = (m, len(self.points_body))
+        return tuple(np.broadcast_to(v, shape) for v in (a_loc, b_loc, q_loc, static, speed))
+
+    def _unsteady(self, a_m: np.ndarray, a_g: np.ndarray, g: np.ndarray):
+        """Wagner lag on the motion angle, Kussner lag on the gust angle and q ratio."""
+        if not self.config.airframe.unsteady:
+            return a_m + a_g, g
+        n = self.airframe.n
+        y = self.unsteady.run(np.concatenate([a_m, a_m, a_g, a_g, g, g], axis=1))
+        (w1, _), (w2, _) = P.WAGNER
+        (k1, _), (k2, _) = P.KUSSNER
+        a_dyn = (1 - w1 - w2) * a_m + w1 * y[:, :n] + w2 * y[:, n : 2 * n]
+        a_dyn += k1 * y[:, 2 * n : 3 * n] + k2 * y[:, 3 * n : 4 * n]
+        g_dyn = k1 * y[:, 4 * n : 5 * n] + k2 * y[:, 5 * n :]
+        return a_dyn, g_dyn
+
+    def _sense(self, pressures: np.ndarray, t_out: np.ndarray) -> np.ndarray:
+        """Tubing, sampling, noise and quantization of the 17 pressure channels."""
+        sc = self.config.sensors
+        if self.tubing is not None:
+            lagged = self.tubing.run(pressures)
+            self.tubing_history.extend(lagged, self.k + 1)
+            sampled = self.tubing_history.read(t_out - self.tubing_delay)
+        else:
+            sampled = pressures[self.n_sub - 1 :: self.n_sub]
+        if sc.noise:
+            n = len(t_out)
+            white = self.rng["sensor_white"].standard_normal((n, 17)) * sc.noise_pa
+            colored = self.sensor_colored.run(self.rng["sensor_colored"].standard_normal((n, 17)))
+            sampled = sampled + white + colored * sc.colored_noise_pa
+        if sc.quantization:
+            sampled = np.round(sampled / sc.lsb_pa) * sc.lsb_pa
+        return sampled
