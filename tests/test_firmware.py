@@ -77,7 +77,7 @@ def _encode_line(fields: dict) -> str:
                 f"{floats(f.servo_deg)} {f.last_cmd_seq} {f.status} {f.tx_dropped} {f.rx_bad} "
                 f"{f.cmd_rejected}")
     if isinstance(f, P.Command):
-        return f"command {f.seq} {floats(f.u_deg)} {f.flags}"
+        return f"command {f.seq} {f.ref_seq} {floats(f.u_deg)} {f.flags}"
     if isinstance(f, P.TimeSync):
         return f"time_sync {f.sync_id} {f.t1_host_us} {f.t2_mcu_us} {f.t3_mcu_us}"
     return f"error {f.code} {f.value}"
@@ -137,10 +137,11 @@ def test_c_safety_init_rejects_trim_outside_limits(firmware):
         SafetyConfig(trim_deg=(0.0, 0.0, 40.0, 0.0)).validate()
 
 
-def _run_sketch(firmware, input_bytes: bytes, ms: int, tx_room: int = 4096):
+def _run_sketch(firmware, input_bytes: bytes, ms: int, tx_room: int = 4096, input_at_ms=0):
     if "sketch_check" not in firmware:
         pytest.skip("no C++ compiler (g++ or c++): the Teensy sketch check compiles it")
-    proc = subprocess.run([str(firmware["sketch_check"]), str(ms), str(tx_room)],
+    args = [str(firmware["sketch_check"]), str(ms), str(tx_room), str(input_at_ms)]
+    proc = subprocess.run(args,
                           input=input_bytes, capture_output=True, timeout=30, check=True)
     pulses = [int(v) for v in proc.stderr.split()]
     return P.FrameDecoder().feed(proc.stdout), pulses
@@ -148,8 +149,10 @@ def _run_sketch(firmware, input_bytes: bytes, ms: int, tx_room: int = 4096):
 
 def test_teensy_sketch_speaks_the_protocol_on_host_stand_ins(firmware):
     hello = P.Hello(1, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, "tusk-host")
-    command = P.Command(1, (5.0, -5.0, 30.0, 0.0), P.CommandFlag.ARM)
-    frames, pulses = _run_sketch(firmware, P.encode(hello) + P.encode(command), ms=100)
+    # arrives at 10 ms, answering frame 3 (sampled at 7.5 ms)
+    command = P.Command(1, (5.0, -5.0, 30.0, 0.0), P.CommandFlag.ARM, ref_seq=3)
+    frames, pulses = _run_sketch(firmware, P.encode(hello) + P.encode(command), ms=100,
+                                 input_at_ms=10)
     hellos = [f for f in frames if isinstance(f, P.Hello)]
     got = [f for f in frames if isinstance(f, P.Sensor)]
     assert [h.firmware_id for h in hellos] == ["tusk-teensy-1.0"] * 2  # boot, and the answer

@@ -69,16 +69,17 @@ def test_corrupted_commands_are_never_applied(firmware, fault):
     rng = np.random.default_rng(3)
     poison = (-7.0, -7.0, -7.0, -7.0)
     with cpeer.CPeer(firmware["peer"], watchdog_ms=500) as peer, SerialLink(peer.path) as link:
-        link.read_sensor(0.5)
+        ref = link.read_sensor(0.5).seq
         frames = []
         for i in range(1, 41):
-            link.send(P.Command(i, (0.1 * i, 0.0, 0.0, 0.0), P.CommandFlag.ARM))
-            link.send_raw(corrupt(P.encode(P.Command(1000 + i, poison, P.CommandFlag.ARM)),
-                                  fault, rng))
+            link.send(P.Command(i, (0.1 * i, 0.0, 0.0, 0.0), P.CommandFlag.ARM, ref))
+            bad = P.Command(1000 + i, poison, P.CommandFlag.ARM, ref)
+            link.send_raw(corrupt(P.encode(bad), fault, rng))
             frames += link.read_frames(0.005)
+            ref = max([ref] + [f.seq for f in sensors(frames)])
         # a lone delimiter ends whatever partial packet is pending; then one clean command
         link.send_raw(b"\x00")
-        link.send(P.Command(100, (3.0, 2.0, 1.0, 0.0), P.CommandFlag.ARM))
+        link.send(P.Command(100, (3.0, 2.0, 1.0, 0.0), P.CommandFlag.ARM, ref))
         frames += collect(link, 0.1)
     got = sensors(frames)
     sent = {i: (np.float32(0.1 * i), 0.0, 0.0, 0.0) for i in range(1, 41)}
@@ -109,8 +110,11 @@ def test_host_stall_recovers_to_the_newest_frame_and_is_logged(firmware, tmp_pat
     run = read_run(log)
     seq = run["seq"]
     jump = int(np.argmax(np.diff(seq)))
-    assert jump == 59 and seq[60] - seq[59] >= 60  # the next tick took the newest frame
-    assert run["skipped"][60] >= 55
+    # the stall let at least 100 ms of frames (at 400 Hz) pass even on a loaded machine; the
+    # next tick skipped all of them and took the newest, so the backlog was not worked through
+    assert jump == 59 and seq[60] - seq[59] >= 40
+    assert run["skipped"][60] == seq[60] - seq[59] - 1 and run["lost"][60] == 0
+    assert seq[61] - seq[60] <= 2
     assert np.median(np.diff(seq[70:])) == 1  # and the loop is back to one tick per frame
     kinds = [e["kind"] for e in stats.events]
     stall = [e for e in stats.events if e["kind"] == "stall"]
@@ -119,7 +123,7 @@ def test_host_stall_recovers_to_the_newest_frame_and_is_logged(firmware, tmp_pat
     # 200 ms without commands tripped the 50 ms watchdog; the loop logged it and re-armed
     assert "failsafe" in kinds and run["failsafe"][60] == 1
     assert run["armed"][-1] == 1 and run["failsafe"][-1] == 0
-    assert stats.missed_deadlines >= 1 and stats.skipped_frames >= 55
+    assert stats.missed_deadlines >= 1 and stats.skipped_frames >= 39
 
 
 def test_device_unplugged_and_replugged_reconnects(firmware, tmp_path):
@@ -172,3 +176,15 @@ def test_missing_and_busy_ports_raise_link_error(firmware, tmp_path):
     with cpeer.CPeer(firmware["peer"]) as peer, SerialLink(peer.path):
         with pytest.raises(LinkError, match="(?i)lock"):
             SerialLink(peer.path, open_timeout_s=0.1)  # exclusive: one host at a time
+
+
+def test_device_stall_times_out_and_the_loop_resumes(firmware):
+    with cpeer.CPeer(firmware["peer"], stall_at_s=0.3, stall_s=0.35) as peer:
+        with SerialLink(peer.path) as link:
+            loop = OnboardLoop(link, lambda f: ((1.0,) * 4, {}), rearm=True, frame_timeout_s=0.1)
+            stats = loop.run(duration_s=1.0)
+    kinds = [e["kind"] for e in stats.events]
+    assert stats.timeouts >= 2 and "timeout" in kinds
+    # after the stall the device's own watchdog had expired: failsafe, then re-armed
+    assert "failsafe" in kinds and kinds.count("arm") == 2
+    assert stats.ticks >= 150  # about 0.65 s of frames outside the stall

@@ -17,6 +17,19 @@ def constant(u=(1.0, 2.0, 3.0, 4.0), extras=None):
     return lambda frame: (u, dict(extras or {}))
 
 
+def at_tick(n: int, action, u=(5.0, 5.0, 5.0, 5.0)):
+    """A compute returning ``u`` that runs ``action()`` in its ``n``-th call."""
+    calls = [0]
+
+    def compute(frame):
+        calls[0] += 1
+        if calls[0] == n:
+            action()
+        return u, {}
+
+    return compute
+
+
 def sent_commands(link: MockLink) -> list[P.Command]:
     decoder = P.FrameDecoder()
     frames = [f for data in link.written for f in decoder.feed(data)]
@@ -50,14 +63,7 @@ def test_loop_arms_applies_and_logs_every_tick(tmp_path):
 
 def test_after_a_failsafe_the_loop_does_not_rearm_by_default(tmp_path):
     link = MockLink()
-    n = [0]
-
-    def compute(frame):
-        n[0] += 1
-        if n[0] == 50:
-            link.advance(0.08)  # the host hangs for longer than the 50 ms watchdog
-        return (5.0, 5.0, 5.0, 5.0), {}
-
+    compute = at_tick(50, lambda: link.advance(0.08))  # a hang longer than the 50 ms watchdog
     stats = OnboardLoop(link, compute, log_path=tmp_path / "r.csv").run(max_ticks=150)
     run = read_run(tmp_path / "r.csv")
     assert stats.failsafes == 1
@@ -71,15 +77,8 @@ def test_after_a_failsafe_the_loop_does_not_rearm_by_default(tmp_path):
 
 def test_rearm_policy_arms_again_after_a_failsafe():
     link = MockLink()
-    n = [0]
-
-    def compute(frame):
-        n[0] += 1
-        if n[0] == 50:
-            link.advance(0.08)
-        return (5.0, 5.0, 5.0, 5.0), {}
-
-    stats = OnboardLoop(link, compute, rearm=True).run(max_ticks=150)
+    stats = OnboardLoop(link, at_tick(50, lambda: link.advance(0.08)), rearm=True).run(
+        max_ticks=150)
     assert stats.failsafes == 1
     kinds = [e["kind"] for e in stats.events]
     assert kinds.count("arm") == 2 and kinds.index("failsafe") < len(kinds) - 1
@@ -89,14 +88,7 @@ def test_rearm_policy_arms_again_after_a_failsafe():
 
 def test_slow_compute_counts_a_missed_deadline():
     link = MockLink()
-    n = [0]
-
-    def compute(frame):
-        n[0] += 1
-        if n[0] == 20:
-            link.advance(0.004)  # longer than the 2.5 ms period
-        return (0.0,) * 4, {}
-
+    compute = at_tick(20, lambda: link.advance(0.004))  # longer than the 2.5 ms period
     stats = OnboardLoop(link, compute).run(max_ticks=60)
     assert stats.missed_deadlines == 1
     assert stats.latency_ms["max"] == pytest.approx(4.0, abs=0.1)
@@ -148,15 +140,11 @@ def test_extras_must_keep_their_keys(tmp_path):
 
 def test_ctrl_c_ends_cleanly_with_statistics(tmp_path):
     link = MockLink()
-    n = [0]
 
-    def compute(frame):
-        n[0] += 1
-        if n[0] == 77:
-            raise KeyboardInterrupt
-        return (0.5, 0.5, 0.5, 0.5), {}
+    def interrupt():
+        raise KeyboardInterrupt
 
-    stats = OnboardLoop(link, compute, log_path=tmp_path / "k.csv").run()
+    stats = OnboardLoop(link, at_tick(77, interrupt), log_path=tmp_path / "k.csv").run()
     assert stats.ticks == 76 and stats.events[-1]["kind"] == "stop"
     assert len(read_run(tmp_path / "k.csv")) == 76
     assert "76 ticks" in stats.summary()

@@ -70,18 +70,19 @@ def test_invalid_vectors_are_rejected_with_their_reason(vector):
 def test_frame_sizes_match_the_spec():
     # docs/protocol.md: body = 2 header + payload + 2 CRC
     assert P.BODY_SIZE == {P.FrameType.HELLO: 76, P.FrameType.SENSOR: 108,
-                           P.FrameType.COMMAND: 25, P.FrameType.TIME_SYNC: 24,
+                           P.FrameType.COMMAND: 29, P.FrameType.TIME_SYNC: 24,
                            P.FrameType.ERROR: 10}
     assert max(P.BODY_SIZE.values()) <= P.MAX_BODY
 
 
 def test_fields_are_little_endian_at_documented_offsets():
-    body = P.encode_body(P.Command(0x01020304, (1.0, -2.0, 0.5, 0.0), 0x01))
+    body = P.encode_body(P.Command(0x01020304, (1.0, -2.0, 0.5, 0.0), 0x01, 0x0A0B0C0D))
     assert body[:2] == bytes([1, 3])  # version 1, type command
     assert body[2:6] == bytes([4, 3, 2, 1])
-    assert struct.unpack("<f", body[6:10])[0] == 1.0
-    assert body[22] == 0x01
-    assert int.from_bytes(body[23:25], "little") == P.crc16(body[:23])
+    assert body[6:10] == bytes([0x0D, 0x0C, 0x0B, 0x0A])  # ref_seq
+    assert struct.unpack("<f", body[10:14])[0] == 1.0
+    assert body[26] == 0x01
+    assert int.from_bytes(body[27:29], "little") == P.crc16(body[:27])
 
 
 def test_encode_rejects_unrepresentable_fields():

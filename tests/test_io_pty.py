@@ -128,10 +128,11 @@ def test_hello_and_sensor_stream_conform(device):
 
 def test_commands_are_applied_clamped_and_stale_ones_rejected(device):
     with SerialLink(device.start(limit=20.0)) as link:
-        link.read_sensor(0.5)
-        link.send(P.Command(5, (1.5, -2.25, 40.0, -30.0), P.CommandFlag.ARM))
+        ref = link.read_sensor(0.5).seq
+        link.send(P.Command(5, (1.5, -2.25, 40.0, -30.0), P.CommandFlag.ARM, ref))
         time.sleep(0.03)
-        link.send(P.Command(5, (9.0, 9.0, 9.0, 9.0)), P.Command(4, (8.0, 8.0, 8.0, 8.0)))
+        link.send(P.Command(5, (9.0, 9.0, 9.0, 9.0), 0, ref + 1),
+                  P.Command(4, (8.0, 8.0, 8.0, 8.0), 0, ref + 1))
         frames = collect(link, 0.15)
     live = [f for f in sensors(frames) if f.live]  # until the watchdog trips, 50 ms later
     assert live and all(f.status & P.Status.CLAMPED for f in live)
@@ -149,9 +150,9 @@ def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
     with SerialLink(device.start()) as link:
         link.read_sensor(0.5)
         for seq in range(1, 41):
-            link.read_sensor(0.1)
-            link.send(P.Command(seq, (5.0, 5.0, 5.0, 5.0), P.CommandFlag.ARM))
-        link.send(P.Command(41, (6.0, -6.0, 6.0, -6.0), P.CommandFlag.ARM),
+            ref = link.read_sensor(0.1).seq
+            link.send(P.Command(seq, (5.0, 5.0, 5.0, 5.0), P.CommandFlag.ARM, ref))
+        link.send(P.Command(41, (6.0, -6.0, 6.0, -6.0), P.CommandFlag.ARM, ref),
                   P.TimeSync(777, 123))
         frames = collect(link, 0.25)
     (reply,) = [f for f in frames if isinstance(f, P.TimeSync) and f.sync_id == 777]
@@ -232,3 +233,19 @@ def test_unexpected_and_oversize_packets_are_rejected(device):
     assert errors[2] == (P.ErrorCode.COBS, 2)
     assert sensors(frames)[-1].rx_bad == 3
     assert link.stats.device_errors == 3 and link.stats.errors_by_code["oversize"] == 1
+
+
+def test_commands_answering_old_samples_are_rejected(device):
+    """A command is only as fresh as the sample it was computed from: one answering a frame
+    sampled a watchdog time ago (or never sent) does not move the servos or feed the watchdog."""
+    with SerialLink(device.start()) as link:
+        old = link.read_sensor(0.5).seq
+        time.sleep(0.08)  # > the 50 ms watchdog
+        newest = link.read_sensor(0.1).seq
+        link.send(P.Command(1, (9.0,) * 4, P.CommandFlag.ARM, old),
+                  P.Command(2, (9.0,) * 4, P.CommandFlag.ARM, newest + 1000))
+        link.send(P.Command(3, (4.0,) * 4, P.CommandFlag.ARM, newest))
+        frames = collect(link, 0.03)
+    errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+    assert errors == [(P.ErrorCode.STALE_DATA, old), (P.ErrorCode.STALE_DATA, newest + 1000)]
+    assert sensors(frames)[-1].servo_deg == (4.0,) * 4 and sensors(frames)[-1].last_cmd_seq == 3

@@ -32,7 +32,8 @@ def run_python(steps) -> list[list]:
     for event, _ in steps:
         rc = 0
         if event[0] == "cmd":
-            code = s.command(event[2], [float(v) for v in event[4:8]], event[3], event[1])
+            code = s.command(event[2], [float(v) for v in event[5:9]], event[3], event[1],
+                             event[4])
             rc = 0 if code is None else int(code)
         elif event[0] == "poll":
             s.poll(event[1])

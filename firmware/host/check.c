@@ -9,9 +9,10 @@
  *   check safety       safety events...     -> one state line per event
  *
  * encode lines: "hello PV WD_MS PERIOD_US L0..L3 U0..U3 T0..T3 ID", "sensor SEQ T_US P0..P9
- * S0..S6 SERVO0..3 LAST STATUS TXD RXBAD REJ", "command SEQ U0..U3 FLAGS", "time_sync ID T1 T2
- * T3", "error CODE VALUE".
- * safety lines: "init WD_US L0..L3 U0..U3 T0..T3", "cmd T_US SEQ FLAGS U0..U3", "poll T_US",
+ * S0..S6 SERVO0..3 LAST STATUS TXD RXBAD REJ", "command SEQ REF_SEQ U0..U3 FLAGS", "time_sync
+ * ID T1 T2 T3", "error CODE VALUE".
+ * safety lines: "init WD_US L0..L3 U0..U3 T0..T3", "cmd T_US SEQ FLAGS REF_AGE_US U0..U3",
+ * "poll T_US",
  * "hello T_US"; each prints "RC STATUS HAVE_SEQ LAST_SEQ REJECTED O0 O1 O2 O3".
  */
 #include <ctype.h>
@@ -90,7 +91,8 @@ static void print_frame(const tusk_frame_t *f)
         break;
     }
     case TUSK_COMMAND:
-        printf("{\"type\":\"command\",\"seq\":%lu", (unsigned long)f->as.command.seq);
+        printf("{\"type\":\"command\",\"seq\":%lu,\"ref_seq\":%lu",
+               (unsigned long)f->as.command.seq, (unsigned long)f->as.command.ref_seq);
         print_floats("u_deg", f->as.command.u_deg, TUSK_N_SERVO);
         printf(",\"flags\":%u}\n", f->as.command.flags);
         break;
@@ -174,6 +176,7 @@ static void encode_line(tokens_t *t)
     } else if (!strcmp(type, "command")) {
         f.type = TUSK_COMMAND;
         f.as.command.seq = (uint32_t)next_u(t);
+        f.as.command.ref_seq = (uint32_t)next_u(t);
         next_floats(t, f.as.command.u_deg, TUSK_N_SERVO);
         f.as.command.flags = (uint8_t)next_u(t);
     } else if (!strcmp(type, "time_sync")) {
@@ -209,9 +212,11 @@ static void safety_line(tokens_t *t, tusk_safety_t *s)
         tusk_command_t c;
         uint32_t now = (uint32_t)next_u(t);
         c.seq = (uint32_t)next_u(t);
+        c.ref_seq = 0;
         c.flags = (uint8_t)next_u(t);
+        uint32_t age = (uint32_t)next_u(t);
         next_floats(t, c.u_deg, TUSK_N_SERVO);
-        rc = (int)tusk_safety_command(s, &c, now);
+        rc = (int)tusk_safety_command(s, &c, now, age);
     } else if (!strcmp(ev, "poll")) {
         tusk_safety_poll(s, (uint32_t)next_u(t));
     } else if (!strcmp(ev, "hello")) {

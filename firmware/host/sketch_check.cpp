@@ -3,7 +3,9 @@
 // the real protocol and safety code. Input bytes (host -> Teensy) come on stdin, all at once;
 // the USB output goes to stdout as raw bytes; the servo pulses at the end to stderr.
 //
-//   sketch_check MS [TX_ROOM]   run MS simulated milliseconds; TX_ROOM: USB buffer bytes
+//   sketch_check MS [TX_ROOM [INPUT_AT_MS]]
+//     run MS simulated milliseconds; TX_ROOM: free USB buffer bytes; INPUT_AT_MS: when the
+//     input bytes arrive (all at once)
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -15,6 +17,7 @@
 static uint32_t now_us = 0;
 static std::vector<uint8_t> input;
 static size_t input_at = 0;
+static uint32_t input_from_us = 0;
 static int tx_room = 4096;
 static bool zeroed = false;
 HostSerial Serial;
@@ -30,7 +33,7 @@ int analogRead(uint8_t pin)
     return zeroed ? 2048 + 10 * channel : 2048;
 }
 
-int HostSerial::available() { return (int)(input.size() - input_at); }
+int HostSerial::available() { return now_us < input_from_us ? 0 : (int)(input.size() - input_at); }
 int HostSerial::availableForWrite() { return tx_room; }
 size_t HostSerial::write(const uint8_t *buf, size_t len)
 {
@@ -55,11 +58,13 @@ int main(int argc, char **argv)
     }
     long ms = atol(argv[1]);
     if (argc > 2) tx_room = atoi(argv[2]);
+    if (argc > 3) input_from_us = (uint32_t)(atol(argv[3]) * 1000);
     int c;
     while ((c = getchar()) != EOF) input.push_back((uint8_t)c);
     setup();
     zeroed = true;
-    for (uint32_t end = now_us + (uint32_t)(ms * 1000); now_us < end; now_us += 100) {
+    now_us = 0;  // the boot (zeroing) is not part of the simulated run
+    for (uint32_t end = (uint32_t)(ms * 1000); now_us < end; now_us += 100) {
         loop();
     }
     for (unsigned i = 0; i < TUSK_N_SERVO; ++i) fprintf(stderr, "%d ", servos[i].readMicroseconds());

@@ -61,13 +61,24 @@ int tusk_device_init(tusk_device_t *d, const tusk_device_config_t *cfg, const tu
     return rc;
 }
 
+/* Age of the sample a command answers; UINT32_MAX for a frame not sent or out of the ring. */
+static uint32_t ref_age_us(const tusk_device_t *d, const tusk_command_t *c, uint32_t now_us)
+{
+    uint32_t back = d->seq - 1u - c->ref_seq; /* 0: the newest frame; wraps for future seqs */
+    if (d->seq == 0 || back >= TUSK_REF_RING) {
+        return UINT32_MAX;
+    }
+    return now_us - d->sent_t_us[c->ref_seq % TUSK_REF_RING];
+}
+
 static void handle_frame(tusk_device_t *d, const tusk_frame_t *f, uint32_t now_us)
 {
     switch (f->type) {
     case TUSK_COMMAND: {
-        tusk_error_code_t rc = tusk_safety_command(&d->safety, &f->as.command, now_us);
+        const tusk_command_t *c = &f->as.command;
+        tusk_error_code_t rc = tusk_safety_command(&d->safety, c, now_us, ref_age_us(d, c, now_us));
         if (rc != TUSK_OK) {
-            send_error(d, rc, f->as.command.seq);
+            send_error(d, rc, rc == TUSK_ERR_STALE_DATA ? c->ref_seq : c->seq);
         }
         d->port.actuate(d->port.ctx, d->safety.output_deg);
         break;
@@ -134,6 +145,7 @@ static void send_sensor(tusk_device_t *d, uint32_t now_us)
     tusk_sensor_t *s = &f.as.sensor;
     s->seq = d->seq++;
     s->t_us = now_us;
+    d->sent_t_us[s->seq % TUSK_REF_RING] = now_us;
     int fault = d->port.sample(d->port.ctx, d->safety.output_deg, s);
     s->last_cmd_seq = d->safety.have_seq ? d->safety.last_seq : 0u;
     s->status = d->safety.status;

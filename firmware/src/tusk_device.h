@@ -33,6 +33,10 @@ typedef struct {
     void *ctx;
 } tusk_port_t;
 
+/* Sample times kept to age the frame a command answers: 32 frames = 80 ms at 400 Hz, more
+ * than the watchdog; a command answering an older frame is stale whatever its age. */
+#define TUSK_REF_RING 32u
+
 typedef struct {
     tusk_safety_config_t safety;
     uint32_t sensor_period_us;
@@ -46,7 +50,8 @@ typedef struct {
     uint8_t rx[TUSK_MAX_WIRE];
     size_t rx_len;
     uint32_t rx_discarded; /* bytes of an oversize packet skipped so far */
-    uint32_t seq;
+    uint32_t seq; /* of the next sensor frame */
+    uint32_t sent_t_us[TUSK_REF_RING]; /* sample times of the last frames, by seq */
     uint32_t next_due_us;
     uint32_t overruns; /* sensor deadlines missed by more than one period */
     uint16_t tx_dropped;

@@ -176,6 +176,7 @@ static uint8_t *pack_payload(const tusk_frame_t *f, uint8_t *p)
     case TUSK_COMMAND: {
         const tusk_command_t *c = &f->as.command;
         p = put_u32(p, c->seq);
+        p = put_u32(p, c->ref_seq);
         p = put_f32s(p, c->u_deg, TUSK_N_SERVO);
         *p = c->flags;
         return p + 1;
@@ -226,6 +227,7 @@ static void unpack_payload(const uint8_t *p, tusk_frame_t *f)
     case TUSK_COMMAND: {
         tusk_command_t *c = &f->as.command;
         c->seq = get_u32(&p);
+        c->ref_seq = get_u32(&p);
         get_f32s(&p, c->u_deg, TUSK_N_SERVO);
         c->flags = *p;
         break;

@@ -39,7 +39,7 @@ typedef enum {
 /* Payload sizes in bytes (the body adds 4: version, type, CRC). */
 #define TUSK_HELLO_PAYLOAD 72u
 #define TUSK_SENSOR_PAYLOAD 104u
-#define TUSK_COMMAND_PAYLOAD 21u
+#define TUSK_COMMAND_PAYLOAD 25u
 #define TUSK_TIME_SYNC_PAYLOAD 20u
 #define TUSK_ERROR_PAYLOAD 6u
 
@@ -66,7 +66,9 @@ typedef enum {
     TUSK_ERR_STALE_SEQ = 6,    /* value: rejected command seq */
     TUSK_ERR_BAD_VALUE = 7,    /* value: rejected command seq (non-finite or ARM with DISARM) */
     TUSK_ERR_OVERSIZE = 8,     /* value: bytes discarded before the next delimiter */
-    TUSK_ERR_UNEXPECTED = 9    /* value: type of a frame the receiver does not accept */
+    TUSK_ERR_UNEXPECTED = 9,   /* value: type of a frame the receiver does not accept */
+    TUSK_ERR_STALE_DATA = 10   /* value: ref_seq of a command answering a sample older than
+                                  the watchdog time (or one never sent) */
 } tusk_error_code_t;
 
 typedef struct {
@@ -94,6 +96,7 @@ typedef struct {
 
 typedef struct {
     uint32_t seq;
+    uint32_t ref_seq; /* seq of the sensor frame this command was computed from */
     float u_deg[TUSK_N_SERVO];
     uint8_t flags;
 } tusk_command_t;

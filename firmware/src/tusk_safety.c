@@ -37,7 +37,7 @@ void tusk_safety_reset_session(tusk_safety_t *s)
 }
 
 tusk_error_code_t tusk_safety_command(tusk_safety_t *s, const tusk_command_t *cmd,
-                                      uint32_t now_us)
+                                      uint32_t now_us, uint32_t ref_age_us)
 {
     int bad = (cmd->flags & TUSK_CMD_ARM) && (cmd->flags & TUSK_CMD_DISARM);
     for (unsigned i = 0; i < TUSK_N_SERVO; ++i) {
@@ -51,6 +51,10 @@ tusk_error_code_t tusk_safety_command(tusk_safety_t *s, const tusk_command_t *cm
     if (s->have_seq && (int32_t)(cmd->seq - s->last_seq) <= 0) {
         ++s->cmd_rejected;
         return TUSK_ERR_STALE_SEQ;
+    }
+    if (ref_age_us >= s->cfg.watchdog_us && !(cmd->flags & TUSK_CMD_DISARM)) {
+        ++s->cmd_rejected;
+        return TUSK_ERR_STALE_DATA;
     }
     s->have_seq = 1;
     s->last_seq = cmd->seq;

@@ -6,7 +6,10 @@
  *   live                        : ARMED, commands applied (clamped)
  *   tripped                     : ARMED + FAILSAFE + WATCHDOG, output at trim, waiting for an
  *                                 explicit re-arm (a command with the ARM flag)
- * The watchdog trips when no command has been accepted for watchdog_us while live.
+ * The watchdog trips when no command has been accepted for watchdog_us while live. A command
+ * must also be fresh: computed from a sample taken less than watchdog_us ago (ref_age_us), so
+ * commands that queued up while the device stalled cannot feed the watchdog; DISARM, which only
+ * makes things safer, is taken however old.
  *
  * The Python twin is tusk/io/safety.py; both run the scenarios in firmware/vectors/.
  */
@@ -45,10 +48,12 @@ int tusk_safety_init(tusk_safety_t *s, const tusk_safety_config_t *cfg);
 /* A new host session (HELLO): forget the sequence, disarm, go to trim. */
 void tusk_safety_reset_session(tusk_safety_t *s);
 
-/* Offer a command received at now_us. Returns TUSK_OK when accepted, else TUSK_ERR_STALE_SEQ
- * or TUSK_ERR_BAD_VALUE (counted in cmd_rejected; the state is unchanged). */
+/* Offer a command received at now_us, computed from a sample taken ref_age_us ago
+ * (UINT32_MAX: unknown). Returns TUSK_OK when accepted, else TUSK_ERR_BAD_VALUE,
+ * TUSK_ERR_STALE_SEQ or TUSK_ERR_STALE_DATA, checked in that order (counted in cmd_rejected;
+ * the state is unchanged). */
 tusk_error_code_t tusk_safety_command(tusk_safety_t *s, const tusk_command_t *cmd,
-                                      uint32_t now_us);
+                                      uint32_t now_us, uint32_t ref_age_us);
 
 /* Run the watchdog at now_us (wrap-safe: only differences of the clock are used). */
 void tusk_safety_poll(tusk_safety_t *s, uint32_t now_us);

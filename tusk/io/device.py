@@ -37,6 +37,7 @@ from ..runs import PROBE_PORTS, TAPS, RunWriter
 from . import protocol as P
 from .safety import Safety, SafetyConfig
 
+REF_RING = 32  # sample times kept to age commands (tusk_device.h TUSK_REF_RING)
 APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
 COMMANDED = ("u_la_deg", "u_ra_deg", "u_el_deg", "u_ru_deg")
 
@@ -84,7 +85,8 @@ class DeviceCore:
         self.firmware_id = firmware_id
         self._rx = bytearray()
         self._rx_discarded = 0
-        self.seq = 0
+        self.seq = 0  # of the next sensor frame
+        self._sent_t_us = [0] * REF_RING
         self.next_due_us = now_us % 2**32
         self.overruns = 0
         self.tx_dropped = 0
@@ -105,9 +107,11 @@ class DeviceCore:
 
     def _handle(self, frame: P.Frame, now_us: int) -> None:
         if isinstance(frame, P.Command):
-            code = self.safety.command(frame.seq, frame.u_deg, frame.flags, now_us)
+            code = self.safety.command(frame.seq, frame.u_deg, frame.flags, now_us,
+                                       self._ref_age_us(frame.ref_seq, now_us))
             if code is not None:
-                self._send(P.Error(code, frame.seq))
+                value = frame.ref_seq if code is P.ErrorCode.STALE_DATA else frame.seq
+                self._send(P.Error(code, value))
         elif isinstance(frame, P.Hello):
             self.safety.reset_session()
             self._send_hello()
@@ -117,6 +121,13 @@ class DeviceCore:
         else:
             self.rx_bad += 1
             self._send(P.Error(P.ErrorCode.UNEXPECTED, int(frame.TYPE)))
+
+    def _ref_age_us(self, ref_seq: int, now_us: int) -> int:
+        """Age of the sample a command answers; 2^32 - 1 for one not sent or too old."""
+        back = (self.seq - 1 - ref_seq) % 2**32  # 0: the newest frame; huge for future seqs
+        if self.seq == 0 or back >= REF_RING:
+            return 2**32 - 1
+        return (now_us - self._sent_t_us[ref_seq % REF_RING]) % 2**32
 
     def _end_packet(self, now_us: int) -> None:
         if self._rx_discarded:
@@ -170,6 +181,7 @@ class DeviceCore:
         frame = P.Sensor(self.seq, now_us, sample.probe_pa, sample.tap_pa, sample.servo_deg,
                          s.last_seq if s.have_seq else 0, int(status), self.tx_dropped % 2**16,
                          self.rx_bad % 2**16, s.cmd_rejected % 2**16)
+        self._sent_t_us[self.seq % REF_RING] = now_us
         self.seq = (self.seq + 1) % 2**32
         self._dropped_since_sensor = False
         self._send(frame)

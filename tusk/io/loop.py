@@ -167,6 +167,7 @@ class OnboardLoop:
         self._first_rx_us: int | None = None
         self._last_send_us: int | None = None
         self._closed = False
+        self._last_frame_seq = 0
 
     # events -----------------------------------------------------------------------------------
     def _event(self, kind: str, detail: str, at_us: int | None = None) -> None:
@@ -240,7 +241,8 @@ class OnboardLoop:
 
         flags = self._arm_flags(frame)
         self._seq = self._seq % (2**32 - 1) + 1  # 1 .. 2^32 - 1; 0 means "none" on the wire
-        link.send(P.Command(self._seq, u, flags))
+        link.send(P.Command(self._seq, u, flags, frame.seq))
+        self._last_frame_seq = frame.seq
         send_us = self.link.now_us()
         self._record(frame, rx_us, device_us, send_us, compute_s, u, flags, extra_values)
         return True
@@ -307,7 +309,8 @@ class OnboardLoop:
             return self.stats
         self._closed = True
         self._seq = self._seq % (2**32 - 1) + 1
-        self.link.send(P.Command(self._seq, (0.0,) * P.N_SERVO, int(P.CommandFlag.DISARM)))
+        self.link.send(P.Command(self._seq, (0.0,) * P.N_SERVO, int(P.CommandFlag.DISARM),
+                                 self._last_frame_seq))
         self._collect_link_events()
         self._finish_stats()
         if self._writer is not None:

@@ -63,6 +63,7 @@ class ErrorCode(enum.IntEnum):
     BAD_VALUE = 7
     OVERSIZE = 8
     UNEXPECTED = 9
+    STALE_DATA = 10
 
 
 class FrameError(ProtocolError):
@@ -142,11 +143,15 @@ class Sensor:
 @dataclass(slots=True)
 class Command:
     """Servo command: deflections la, ra, el, ru in [deg] (tusk conventions) and
-    :class:`CommandFlag` flags. ``seq`` must increase (serial-number arithmetic, u32)."""
+    :class:`CommandFlag` flags. ``seq`` must increase (serial-number arithmetic, u32);
+    ``ref_seq`` is the seq of the sensor frame the command was computed from: the device
+    rejects a command whose frame was sampled a watchdog time or more ago (STALE_DATA). On the
+    wire ``ref_seq`` follows ``seq``."""
 
     seq: int
     u_deg: tuple[float, ...]
     flags: int = 0
+    ref_seq: int = 0
     TYPE: ClassVar[FrameType] = FrameType.COMMAND
 
 
@@ -179,7 +184,7 @@ _CRC = struct.Struct("<H")
 _LAYOUT = {
     FrameType.HELLO: struct.Struct("<HHI4f4f4f16s"),
     FrameType.SENSOR: struct.Struct("<II10f7f4fIHHHH"),
-    FrameType.COMMAND: struct.Struct("<I4fB"),
+    FrameType.COMMAND: struct.Struct("<II4fB"),
     FrameType.TIME_SYNC: struct.Struct("<IQII"),
     FrameType.ERROR: struct.Struct("<HI"),
 }
@@ -200,7 +205,7 @@ def _fields(frame: Frame) -> tuple:
                 frame.last_cmd_seq, frame.status, frame.tx_dropped, frame.rx_bad,
                 frame.cmd_rejected)
     if isinstance(frame, Command):
-        return (frame.seq, *frame.u_deg, frame.flags)
+        return (frame.seq, frame.ref_seq, *frame.u_deg, frame.flags)
     if isinstance(frame, TimeSync):
         return (frame.sync_id, frame.t1_host_us, frame.t2_mcu_us, frame.t3_mcu_us)
     if isinstance(frame, Hello):
@@ -234,7 +239,7 @@ def _unpack(ftype: FrameType, body: bytes) -> Frame:
     if ftype is FrameType.SENSOR:
         return Sensor(v[0], v[1], v[2:12], v[12:19], v[19:23], v[23], v[24], v[25], v[26], v[27])
     if ftype is FrameType.COMMAND:
-        return Command(v[0], v[1:5], v[5])
+        return Command(v[0], v[2:6], v[6], v[1])
     if ftype is FrameType.TIME_SYNC:
         return TimeSync(*v)
     if ftype is FrameType.HELLO:

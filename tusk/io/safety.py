@@ -8,7 +8,8 @@ States: at boot, after a host HELLO or a DISARM command the device is not armed 
 at trim; a command with the ARM flag makes it live (ARMED, commands applied after clamping to the
 limits); when no command has been accepted for ``watchdog_us`` while live it trips (ARMED,
 FAILSAFE, WATCHDOG, trim) until an explicit re-arm. Stale or duplicate sequence numbers and
-non-finite deflections are rejected without touching the state.
+non-finite deflections are rejected without touching the state, and so are commands computed
+from a sample taken a watchdog time or more ago (queued up while the device stalled).
 """
 
 from __future__ import annotations
@@ -102,10 +103,11 @@ class Safety:
         self.status &= ~(_ARMED | _WATCHDOG)
         self._go_to_trim()
 
-    def command(self, seq: int, u_deg: Sequence[float], flags: int,
-                now_us: int) -> ErrorCode | None:
-        """Offer a command received at ``now_us``; return None when accepted, else the
-        :class:`ErrorCode` (STALE_SEQ or BAD_VALUE) it was rejected with."""
+    def command(self, seq: int, u_deg: Sequence[float], flags: int, now_us: int,
+                ref_age_us: int) -> ErrorCode | None:
+        """Offer a command received at ``now_us``, computed from a sample taken
+        ``ref_age_us`` ago; return None when accepted, else the :class:`ErrorCode` it was
+        rejected with: BAD_VALUE, STALE_SEQ or STALE_DATA, checked in that order."""
         u = _f32(u_deg)
         both = flags & _ARM and flags & _DISARM
         if both or not all(math.isfinite(x) for x in u.tolist()):
@@ -115,6 +117,9 @@ class Safety:
         if self.have_seq and not 0 < (seq - self.last_seq) % 2**32 < 2**31:
             self.cmd_rejected += 1
             return ErrorCode.STALE_SEQ
+        if ref_age_us >= self._watchdog_us and not flags & _DISARM:  # disarming is always safe
+            self.cmd_rejected += 1
+            return ErrorCode.STALE_DATA
         self.have_seq = True
         self.last_seq = seq % 2**32
         self.last_cmd_us = now_us % 2**32
