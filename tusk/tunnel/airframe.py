@@ -35,19 +35,23 @@ def lifting_line_operator(edges_m: np.ndarray, chord_m: float, slope: float) -> 
     return np.linalg.inv(np.eye(len(centres)) + downwash * 0.5 * chord_m * slope)
 
 
-def stall_lift(alpha_eff: np.ndarray, *, slope: float, stall: bool = True) -> np.ndarray:
-    """Section lift coefficient at effective angle [rad]: linear, blending to a flat plateau."""
+def stall_lift(alpha_eff: np.ndarray, *, slope: float, stall: bool = True,
+               attached: np.ndarray | None = None) -> np.ndarray:
+    """Section lift coefficient at effective angle [rad]: linear, blending to a flat plateau
+    with the attached-flow share ``attached`` (computed when not given)."""
     linear = slope * alpha_eff
     if not stall:
         return linear
-    attached = separation(alpha_eff)
-    return attached * linear + (1.0 - attached) * np.sign(alpha_eff) * P.STALL_PLATEAU_CL
+    if attached is None:
+        attached = separation(alpha_eff)
+    plateau = np.copysign(P.STALL_PLATEAU_CL, alpha_eff)
+    return plateau + attached * (linear - plateau)
 
 
 def separation(alpha_eff: np.ndarray) -> np.ndarray:
     """Attached-flow share in [0, 1] (1 attached): a logistic step at the stall angle."""
     z = (np.abs(alpha_eff) - P.STALL_ALPHA_RAD) / P.STALL_WIDTH_RAD
-    return 1.0 / (1.0 + np.exp(np.clip(z, -60.0, 60.0)))
+    return 1.0 / (1.0 + np.exp(np.minimum(z, 60.0)))
 
 
 def fade(deflection_deg: np.ndarray, scale_deg: float | None) -> np.ndarray:
@@ -55,12 +59,6 @@ def fade(deflection_deg: np.ndarray, scale_deg: float | None) -> np.ndarray:
     if scale_deg is None:
         return np.asarray(deflection_deg, dtype=float)
     return scale_deg * np.tanh(np.asarray(deflection_deg, dtype=float) / scale_deg)
-
-
-def wind_direction(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
-    """Unit vector of the airframe's velocity relative to the air, in body axes (..., 3)."""
-    ca, cb = np.cos(alpha), np.cos(beta)
-    return np.stack([ca * cb, np.sin(beta), np.sin(alpha) * cb], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -125,8 +123,10 @@ class Airframe:
         self.control_map[~left, 1] = (gain[~left] > 0) * -1.0  # +d_ra: right trailing edge up
         self.drag_per_rad = self.flap_share @ [P.CD_PER_RAD["flap"], P.CD_PER_RAD["aileron"]]
         self.flap_alpha_gain = P.FLAP_TAU * gain  # flap deflection -> equivalent angle
+        self.flap_cm = P.FLAP_CM_PER_RAD * gain
         self.M = lifting_line_operator(edges, P.CHORD_M, P.SECTION_LIFT_SLOPE)
         self.dihedral_sign = np.sign(self.y_m)
+        self.dihedral_gain = P.EFFECTIVE_DIHEDRAL_RAD * self.dihedral_sign
         self.points_m = np.stack([np.full(self.n, P.WING_AC_X_M), self.y_m, np.zeros(self.n)], 1)
         self.stall = stall
         self.surface_drag = surface_drag
@@ -143,14 +143,18 @@ class Airframe:
 
     def section(self, alpha_eff: np.ndarray, flap_rad: np.ndarray):
         """Section coefficients (c_l, c_d, c_m about the quarter chord) at effective angles."""
-        cl = stall_lift(alpha_eff, slope=P.SECTION_LIFT_SLOPE, stall=self.stall)
-        cd = P.WING_CD0 + P.POLAR_K * (cl - P.POLAR_CL_MIN_DRAG) ** 2
         if self.stall:
-            cd = cd + (1.0 - separation(alpha_eff)) * P.SEPARATED_DRAG * np.sin(alpha_eff) ** 2
+            attached = separation(alpha_eff)
+            cl = stall_lift(alpha_eff, slope=P.SECTION_LIFT_SLOPE, attached=attached)
+            sin_a = np.sin(alpha_eff)
+            cd = P.WING_CD0 + P.POLAR_K * (cl - P.POLAR_CL_MIN_DRAG) ** 2 + (
+                (1.0 - attached) * P.SEPARATED_DRAG) * (sin_a * sin_a)
+        else:
+            cl = P.SECTION_LIFT_SLOPE * alpha_eff
+            cd = P.WING_CD0 + P.POLAR_K * (cl - P.POLAR_CL_MIN_DRAG) ** 2
         if self.surface_drag:
             cd = cd + self.drag_per_rad * np.abs(flap_rad)
-        cm = P.FLAP_CM_PER_RAD * self.gain * flap_rad
-        return cl, cd, cm
+        return cl, cd, self.flap_cm * flap_rad
 
     def loads(self, flow: StripFlow) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Wrench (T, 6) at the moment reference centre, body axes [N, N m], with the strips'
@@ -165,37 +169,39 @@ class Airframe:
         fy = -drag * sb
         fz = -lift * ca - drag * sa * cb
         x = P.WING_AC_X_M
+        out = np.empty((len(fx), 6))
+        out[:, 0], out[:, 1], out[:, 2] = fx.sum(axis=1), fy.sum(axis=1), fz.sum(axis=1)
+        out[:, 3] = fz @ self.y_m
+        out[:, 4] = -x * out[:, 2] + (qa * cm).sum(axis=1) * P.CHORD_M
+        out[:, 5] = x * out[:, 1] - fx @ self.y_m
         wing_cl = lift.sum(axis=1) / (flow.q_inf_pa * P.WING_AREA_M2)
-        tx = fz @ self.y_m
-        ty = -x * fz.sum(axis=1) + (qa * cm).sum(axis=1) * P.CHORD_M
-        tz = x * fy.sum(axis=1) - fx @ self.y_m
-        wing = np.stack([fx.sum(axis=1), fy.sum(axis=1), fz.sum(axis=1), tx, ty, tz], axis=1)
-        return wing + self._body(flow, wing_cl), alpha_eff, cl
+        self._add_body(out, flow, wing_cl)
+        return out, alpha_eff, cl
 
     def wrench(self, flow: StripFlow) -> np.ndarray:
         """(T, 6) aerodynamic wrench at the moment reference centre, body axes [N, N m]."""
         return self.loads(flow)[0]
 
-    def _body(self, flow: StripFlow, wing_cl: np.ndarray) -> np.ndarray:
-        """Tail, fin and fuselage loads (T, 6); the tail sees the wing's downwash."""
+    def _add_body(self, out: np.ndarray, flow: StripFlow, wing_cl: np.ndarray) -> None:
+        """Add the tail, fin and fuselage loads to ``out`` (T, 6); the tail sees the wing's
+        downwash."""
         qs = flow.q_inf_pa * P.WING_AREA_M2
         s = P.HTAIL_STALL_RAD
         tail_alpha = flow.tail_alpha - P.DOWNWASH_PER_CL * wing_cl
-        cl_t = P.HTAIL_LIFT_SLOPE * s * np.tanh(tail_alpha / s) + P.CL_DE * flow.elevator_rad
-        lift_t = qs * cl_t
+        lift_t = qs * (P.HTAIL_LIFT_SLOPE * s * np.tanh(tail_alpha / s)
+                       + P.CL_DE * flow.elevator_rad)
         cy = (P.VTAIL_CY_BETA * np.sin(flow.fin_beta) + P.CY_DR * flow.rudder_rad) * qs
         cy_fus = P.FUSELAGE_CY_BETA * np.sin(flow.beta) * qs
-        cd = np.full_like(qs, P.BODY_CD0)
+        cd = P.BODY_CD0
         if self.surface_drag:
-            cd = cd + P.CD_PER_RAD["elevator"] * np.abs(flow.elevator_rad)
-            cd = cd + P.CD_PER_RAD["rudder"] * np.abs(flow.rudder_rad)
+            cd = cd + (P.CD_PER_RAD["elevator"] * np.abs(flow.elevator_rad)
+                       + P.CD_PER_RAD["rudder"] * np.abs(flow.rudder_rad))
         drag = qs * cd
-        d = wind_direction(flow.alpha, flow.beta)
-        sa, ca = np.sin(flow.tail_alpha), np.cos(flow.tail_alpha)
-        fx = lift_t * sa - drag * d[:, 0]
-        fy = cy + cy_fus - drag * d[:, 1]
-        fz = -lift_t * ca - drag * d[:, 2]
-        tx = -P.VTAIL_Z_M * cy
-        ty = -P.HTAIL_X_M * (-lift_t * ca) + qs * P.CHORD_M * P.BODY_CM0
-        tz = P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus
-        return np.stack([fx, fy, fz, tx, ty, tz], axis=1)
+        cb = np.cos(flow.beta)
+        lift_x, lift_z = lift_t * np.sin(flow.tail_alpha), -lift_t * np.cos(flow.tail_alpha)
+        out[:, 0] += lift_x - drag * np.cos(flow.alpha) * cb
+        out[:, 1] += cy + cy_fus - drag * np.sin(flow.beta)
+        out[:, 2] += lift_z - drag * np.sin(flow.alpha) * cb
+        out[:, 3] -= P.VTAIL_Z_M * cy
+        out[:, 4] += -P.HTAIL_X_M * lift_z + qs * P.CHORD_M * P.BODY_CM0
+        out[:, 5] += P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus

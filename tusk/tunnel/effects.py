@@ -18,6 +18,7 @@ import numpy as np
 from .filters import FilterBank, ar1, first_order_lag
 
 MOTOR_SPINUP_S = 0.2  # first-order spin-up of the motor to a new rpm setting
+_TX = np.array([0.0, 0, 0, 1, 0, 0])  # reaction torque of the propeller, about x
 
 
 def control_nonlinearity(deflection_deg: np.ndarray, cfg) -> np.ndarray:
@@ -48,6 +49,8 @@ class Environment:
         air = config.air
         self.temp_filter = ar1(air.temp_time_s, dt_out_s, 1)
         self.spinup = FilterBank(*first_order_lag(MOTOR_SPINUP_S, dt_out_s), 1)
+        # thrust along +x on a line below the reference (z > 0): Fx and a nose-up Ty
+        self.motor_axes = np.array([1.0, 0, 0, 0, config.unused_channel.thrust_line_z_m, 0])
         self.reset()
 
     def reset(self) -> None:
@@ -73,23 +76,20 @@ class Environment:
         shaped = self.temp_filter.run(self.rng["temperature"].standard_normal((n, 1)))[:, 0]
         temp = cfg.air.temp_c + cfg.air.temp_wander_c * shaped
         rpm = self._rpm(n)
-        t_out = (out_index0 + 1 + np.arange(n)) * self.dt_out
-        zero = np.zeros((n, 6))
-        load = np.zeros((n * self.n_sub, 6))
+        zero, load = 0.0, 0.0  # scalars while no family loads the balance
         uc = cfg.unused_channel
-        if uc.enabled:
-            if uc.temperature:
-                zero += uc.strength * np.outer(temp - self.temp_tare_c, uc.temp_zero_per_c)
-            if uc.motor:
-                krpm2 = np.repeat((rpm / 1000.0) ** 2, self.n_sub)
-                thrust = uc.strength * uc.thrust_n_per_krpm2 * krpm2
-                load[:, 0] += thrust
-                load[:, 3] -= uc.strength * uc.torque_nm_per_krpm2 * krpm2
-                load[:, 4] += uc.thrust_line_z_m * thrust
+        if uc.enabled and uc.temperature:
+            zero = zero + uc.strength * np.outer(temp - self.temp_tare_c, uc.temp_zero_per_c)
+        if uc.enabled and uc.motor:
+            krpm2 = np.repeat((rpm / 1000.0) ** 2, self.n_sub)[:, None]
+            thrust = uc.strength * uc.thrust_n_per_krpm2 * krpm2
+            torque = uc.strength * uc.torque_nm_per_krpm2 * krpm2
+            load = load + thrust * self.motor_axes - torque * _TX
         if cfg.drift.enabled:
-            zero += np.outer(t_out, self.drift_rate)
+            t_out = (out_index0 + 1 + np.arange(n)) * self.dt_out
+            zero = zero + np.outer(t_out, self.drift_rate)
         if cfg.periodic.enabled:
-            load += self._periodic(out_index0, n)
+            load = load + self._periodic(out_index0, n)
         return {"air_temp_c": temp, "motor_rpm": rpm, "load": load, "zero": zero}
 
     def _rpm(self, n: int) -> np.ndarray:

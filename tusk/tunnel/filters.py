@@ -61,6 +61,10 @@ class FilterBank:
         rows = np.concatenate([b, a], axis=1)
         _, group = np.unique(rows, axis=0, return_inverse=True)
         self._groups = [np.flatnonzero(group.ravel() == g) for g in range(group.max() + 1)]
+        self._first_order = not (b[:, 1:].any() or a[:, 2].any())
+        self._b0, self._b1, self._b2 = b[:, 0].copy(), b[:, 1].copy(), b[:, 2].copy()
+        self._a1, self._a2 = a[:, 1].copy(), a[:, 2].copy()
+        self._neg_a1 = -self._a1
 
     def reset(self, *, zero: bool = False) -> None:
         """Forget the state: the next input starts the filter at its steady state, or at rest
@@ -78,11 +82,13 @@ class FilterBank:
 
     def run(self, x: np.ndarray) -> np.ndarray:
         """Filter a block ``x`` of shape (n, C); returns (n, C)."""
-        x = np.asarray(x, dtype=float)
         if self.z is None:
             self.z = self._steady_state(x[0])
         if len(x) < _SHORT_BLOCK:
             return self._loop(x)
+        if len(self._groups) == 1:
+            y, self.z = lfilter(self.b[0], self.a[0], x, axis=0, zi=self.z)
+            return y
         y = np.empty_like(x)
         for idx in self._groups:
             b, a = self.b[idx[0]], self.a[idx[0]]
@@ -91,17 +97,26 @@ class FilterBank:
         return y
 
     def _loop(self, x: np.ndarray) -> np.ndarray:
-        b0, b1, b2 = self.b.T
-        a1, a2 = self.a[:, 1], self.a[:, 2]
-        z0, z1 = self.z
+        """The DF2T recursion of lfilter, sample by sample (same operations, same order)."""
         y = np.empty_like(x)
+        z = self.z
+        if self._first_order:  # z1 stays 0; z0 = 0 + x * 0 - y * a1 = y * (-a1) exactly
+            b0, neg_a1, z0 = self._b0, self._neg_a1, z[0]
+            for k in range(len(x)):
+                yk = z0 + b0 * x[k]
+                z0 = yk * neg_a1
+                y[k] = yk
+            z[0] = z0
+            return y
+        b0, b1, b2, a1, a2 = self._b0, self._b1, self._b2, self._a1, self._a2
+        z0, z1 = z[0], z[1]
         for k in range(len(x)):
             xk = x[k]
             yk = z0 + b0 * xk
             z0 = z1 + xk * b1 - yk * a1
             z1 = xk * b2 - yk * a2
             y[k] = yk
-        self.z = np.stack([z0, z1])
+        z[0], z[1] = z0, z1
         return y
 
 
@@ -144,7 +159,7 @@ class History:
     def read(self, t_s: np.ndarray) -> np.ndarray:
         """Values at times ``t_s`` (m,), linearly interpolated; returns (m, C)."""
         pos = np.asarray(t_s, dtype=float) / self.dt - self.first_index
-        pos = np.clip(pos, 0.0, len(self.values) - 1.0)
+        pos = np.minimum(np.maximum(pos, 0.0), len(self.values) - 1.0)
         lo = np.minimum(np.floor(pos).astype(int), len(self.values) - 2)
         lo = np.maximum(lo, 0)
         frac = (pos - lo)[:, None]

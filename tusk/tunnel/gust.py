@@ -9,7 +9,8 @@ no vertical velocity at the wing. The field at a point is the sum of
 
 - the bound vortex, Gamma_b = 0.5 V c_v CL_v(psi_eff) (steady shear across the model);
 - shed vortices: every change of Gamma_b leaves -dGamma at the trailing edge (Kelvin), released
-  every ``release_spacing_m`` of travel and convected at V;
+  every ``release_spacing_m`` of travel (or less often while the change is small) and
+  convected at V;
 - past about 25 deg, bluff-body shedding at St = f c_v sin(psi) / V of about 0.15: vortices of
   alternating sign from the two edges, strength ``shedding_strength`` V c_v |sin psi|, with a
   slowly wandering Strouhal number;
@@ -28,6 +29,7 @@ from . import params as P
 from .filters import ar1
 
 _TWO_PI = 2 * np.pi
+_NO_ROWS = np.zeros((0, 6))  # an empty vortex table: X0, Y0, t0, Gamma, speed, core
 _CHUNK = 64  # physics steps per dense evaluation of the vortex field
 
 
@@ -42,7 +44,7 @@ def vane_coefficients(psi_eff: np.ndarray, *, stall: bool = True) -> tuple[np.nd
     if not stall:
         return attached_cl, attached_cd
     share = 1.0 / (
-        1.0 + np.exp(np.clip((np.abs(psi_eff) - P.VANE_STALL_RAD) / (1.5 * P.DEG), -60, 60))
+        1.0 + np.exp(np.minimum((np.abs(psi_eff) - P.VANE_STALL_RAD) / (1.5 * P.DEG), 60.0))
     )
     cn = P.VANE_FLAT_PLATE_CN * np.sin(psi_eff)
     cl = share * attached_cl + (1 - share) * cn * np.cos(psi_eff)
@@ -62,7 +64,8 @@ def lamb_oseen(dx: np.ndarray, dy: np.ndarray, gamma: np.ndarray, core_m: np.nda
 
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
+    """0 below 0, 1 above 1, a cubic with zero slope at both ends in between."""
+    x = np.minimum(np.maximum(x, 0.0), 1.0)
     return x * x * (3 - 2 * x)
 
 
@@ -93,27 +96,20 @@ class GustVane:
     # geometry -------------------------------------------------------------------------
     @staticmethod
     def edges(psi: np.ndarray, stage_m: np.ndarray):
-        """Pivot, leading edge and trailing edge positions (X, Y) per step, each (n, 2)."""
-        pivot = np.stack([np.full_like(psi, P.VANE_PIVOT_M[0]), P.VANE_PIVOT_M[1] - stage_m], 1)
-        chord = np.stack([np.cos(psi), np.sin(psi)], 1) * P.VANE_CHORD_M
-        return pivot, pivot + 0.25 * chord, pivot - 0.75 * chord
+        """Pivot, leading-edge and trailing-edge (X, Y) per step, each a pair of (n,) arrays."""
+        px, py = P.VANE_PIVOT_M[0], P.VANE_PIVOT_M[1] - stage_m
+        cx, cy = np.cos(psi) * P.VANE_CHORD_M, np.sin(psi) * P.VANE_CHORD_M
+        return (px, py), (px + 0.25 * cx, py + 0.25 * cy), (px - 0.75 * cx, py - 0.75 * cy)
 
-    def advance(
-        self,
-        k0: int,
-        speed_mps: float,
-        psi: np.ndarray,
-        stage_m: np.ndarray,
-        stage_rate_mps: np.ndarray,
-        points: np.ndarray,
-    ):
-        """Field at ``points`` (n, Pn, 2) [m] for physics steps k0+1 .. k0+n.
+    def advance(self, k0: int, speed_mps: float, psi: np.ndarray, stage_m: np.ndarray,
+                stage_rate_mps: np.ndarray, x_m: np.ndarray, y_m: np.ndarray):
+        """Field at points (X, Y) = (x_m, y_m), each (n, Pn) [m], for physics steps k0+1 .. k0+n.
 
-        Returns ``(potential, deficit)``: (n, Pn, 2) potential velocity perturbation of the air
-        (X, Y) [m/s] and (n, Pn) wake deficit along X [m/s] (positive: slower air).
+        Returns ``(u, v, deficit)``, each (n, Pn): the potential velocity perturbation of the
+        air along X and Y [m/s] and the wake deficit along X [m/s] (positive: slower air).
         """
         cfg, n, V = self.cfg, len(psi), speed_mps
-        steps = k0 + 1 + np.arange(n)
+        steps = np.arange(k0 + 1, k0 + 1 + n)
         t = steps * self.dt
         psi_eff = psi + np.arctan(stage_rate_mps / V)
         cl, cd = vane_coefficients(psi_eff, stall=self.stall)
@@ -122,20 +118,26 @@ class GustVane:
         new = [self._attached_releases(steps, t, gamma_b, trail, V)] if cfg.shed_vortices else []
         if cfg.shedding:
             new.append(self._bluff_releases(t, psi, lead, trail, V))
+        new = [rows for rows in new if len(rows)]
         if new:  # in release order (stable: attached before bluff at one step), as step by step
-            new = np.concatenate(new)
+            new = np.concatenate(new) if len(new) > 1 else new[0]
             table = np.concatenate([self.table, new[np.argsort(new[:, 2], kind="stable")]])
         else:
             table = self.table
-        pot = np.zeros(points.shape)
-        bound = (pivot, gamma_b) if cfg.bound_vortex else None
-        for lo in range(0, n, _CHUNK):
-            sl = slice(lo, lo + _CHUNK)
-            self._field(pot[sl], table, t[sl], points[sl], bound and (bound[0][sl], bound[1][sl]))
-        deficit = self._wake(points, trail, cd, V) if cfg.wake else np.zeros(points.shape[:2])
-        keep = table[:, 0] - table[:, 4] * (t[-1] - table[:, 2]) > P.WAKE_WINDOW_END_X_M
-        self.table = table[keep]
-        return pot, deficit
+        u, v = np.zeros(x_m.shape), np.zeros(x_m.shape)
+        if cfg.bound_vortex:
+            bu, bv = lamb_oseen(x_m - pivot[0], y_m - pivot[1][:, None], gamma_b[:, None],
+                                cfg.core_radius_m)
+            u += bu
+            v += bv
+        if len(table):
+            for lo in range(0, n, _CHUNK):
+                sl = slice(lo, lo + _CHUNK)
+                self._field(u[sl], v[sl], table, t[sl], x_m[sl], y_m[sl])
+            alive = table[:, 0] - table[:, 4] * (t[-1] - table[:, 2]) > P.WAKE_WINDOW_END_X_M
+            self.table = table[alive]
+        deficit = self._wake(x_m, y_m, trail, cd, V) if cfg.wake else 0.0
+        return u, v, deficit
 
     # releases ---------------------------------------------------------------------------
     def _attached_releases(self, steps, t, gamma_b, trail, V) -> np.ndarray:
@@ -160,13 +162,13 @@ class GustVane:
                 last, since = g, k
         self.gamma_last, self.last_release = last, since
         if not picked:
-            return np.zeros((0, 6))
+            return _NO_ROWS
         idx = np.array([p[0] for p in picked])
         strength = np.array([p[1] for p in picked])
         return np.column_stack(
             [
-                trail[idx, 0],
-                trail[idx, 1],
+                trail[0][idx],
+                trail[1][idx],
                 t[idx],
                 strength,
                 np.full(len(idx), V),
@@ -175,88 +177,76 @@ class GustVane:
         )
 
     def _bluff_releases(self, t, psi, lead, trail, V) -> np.ndarray:
+        """Bluff-body shedding: a vortex from alternate edges at every half period.
+
+        The shedding phase advances only while |psi| is inside or above the onset band (the
+        Strouhal wander filter runs always), so the releases do not depend on how the run is cut
+        into blocks.
+        """
         cfg = self.cfg
-        width = P.VANE_CHORD_M * np.abs(np.sin(psi))
-        jitter = self.wander.run(self.rng.standard_normal((len(t), 1)))[:, 0] * cfg.strouhal_jitter
-        freq = cfg.strouhal * V * (1.0 + jitter) / np.maximum(width, 0.02 * P.VANE_CHORD_M)
-        phase = np.cumsum(np.concatenate([[self.phase], _TWO_PI * freq * self.dt]))
+        jitter = self.wander.run(self.rng.standard_normal((len(t), 1)))[:, 0]
+        apsi = np.abs(psi)
+        low = np.radians(cfg.shedding_onset_deg - 5.0)
+        active = apsi > low
+        if not active.any():
+            return _NO_ROWS
+        width = P.VANE_CHORD_M * np.sin(apsi)
+        freq = cfg.strouhal * V * (1.0 + cfg.strouhal_jitter * jitter) / np.maximum(
+            width, 0.02 * P.VANE_CHORD_M)
+        phase = np.cumsum(np.concatenate([[self.phase], _TWO_PI * self.dt * freq * active]))
         count = np.floor(phase / np.pi)
         self.phase = float(phase[-1])
         idx = np.flatnonzero(np.diff(count) > 0)
-        onset = np.radians(cfg.shedding_onset_deg)
-        amp = smoothstep((np.abs(psi[idx]) - onset + np.radians(5.0)) / np.radians(10.0))
-        idx, amp = idx[amp > 0], amp[amp > 0]
+        amp = smoothstep((apsi[idx] - low) / np.radians(10.0))
+        keep = amp > 0
+        idx, amp = idx[keep], amp[keep]
         if len(idx) == 0:
-            return np.zeros((0, 6))
+            return _NO_ROWS
         odd = (count[idx + 1] % 2).astype(bool)
         # the edge on the +Y side sheds counter-clockwise (positive) vorticity
-        plus_is_lead = lead[idx, 1] >= trail[idx, 1]
-        from_lead = odd == plus_is_lead
-        edge = np.where(from_lead[:, None], lead[idx], trail[idx])
-        sign = np.where(odd, 1.0, -1.0)
-        gamma = sign * amp * cfg.shedding_strength * V * width[idx]
-        x0 = np.minimum(lead[idx, 0], trail[idx, 0]) - 0.5 * width[idx]
-        return np.column_stack(
-            [
-                x0,
-                edge[:, 1],
-                t[idx],
-                gamma,
-                np.full(len(idx), cfg.shedding_convection * V),
-                np.full(len(idx), cfg.core_radius_m),
-            ]
-        )
+        from_lead = odd == (lead[1][idx] >= trail[1][idx])
+        rows = np.empty((len(idx), 6))
+        rows[:, 0] = np.minimum(lead[0][idx], trail[0][idx]) - 0.5 * width[idx]
+        rows[:, 1] = np.where(from_lead, lead[1][idx], trail[1][idx])
+        rows[:, 2] = t[idx]
+        rows[:, 3] = np.where(odd, 1.0, -1.0) * amp * cfg.shedding_strength * V * width[idx]
+        rows[:, 4] = cfg.shedding_convection * V
+        rows[:, 5] = cfg.core_radius_m
+        return rows
 
     # field ------------------------------------------------------------------------------
-    def _field(
-        self, out: np.ndarray, table: np.ndarray, t: np.ndarray, points: np.ndarray, bound
-    ) -> None:
-        """Add the potential field of the bound and shed vortices at ``points`` (c, Pn, 2).
+    def _field(self, u, v, table: np.ndarray, t: np.ndarray, x_m: np.ndarray, y_m: np.ndarray):
+        """Add the field of the shed vortices at the points (c, Pn) into ``u``, ``v``.
 
-        Vortices are rows (bound first, then shed ones in release order); a row that is not yet
-        released or has left the window weighs exactly zero, so a run advanced in one block and
-        sample by sample adds the same terms in the same order.
+        A row not yet released or past the window weighs exactly zero, so a run advanced in one
+        block and sample by sample adds the same terms in the same (release) order. The sum is
+        in single precision: it is memory-bound, and 1e-7 of the induced speed is far below the
+        noise.
         """
         live = (table[:, 2] <= t[-1] + 1e-9 * self.dt) & (
-            table[:, 0] - table[:, 4] * (t[0] - table[:, 2]) > P.WAKE_WINDOW_END_X_M
-        )
-        x0, y0, t0, gam, uc, core = table[live].T[:, :, None]
-        if len(x0) == 0 and bound is None:
+            table[:, 0] - table[:, 4] * (t[0] - table[:, 2]) > P.WAKE_WINDOW_END_X_M)
+        if not live.any():
             return
-        age = t[None, :] - t0
+        x0, y0, t0, gam, uc, core = table[live].astype(np.float32).T[:, :, None]
+        age = (t[None, :] - table[live, 2:3]).astype(np.float32)
         xv = x0 - uc * age
-        weight = (
-            gam
-            * (age > -1e-9 * self.dt)
-            * smoothstep((xv - P.WAKE_WINDOW_END_X_M) / P.WAKE_TAPER_M)
-        )
-        rc = np.sqrt(core * core + 4 * self.cfg.core_growth_m2s * np.maximum(age, 0.0))
-        yv = np.broadcast_to(y0, xv.shape)
-        if bound is not None:
-            (pivot, gamma_b), r0 = bound, self.cfg.core_radius_m
-            xv = np.concatenate([pivot[None, :, 0], xv])
-            yv = np.concatenate([pivot[None, :, 1], yv])
-            weight = np.concatenate([gamma_b[None, :], weight])
-            rc = np.concatenate([np.full((1, len(t)), r0), rc])
-        f4 = np.float32  # single precision: the sum is memory-bound; 1e-7 is far below noise
-        pts = points.astype(f4)
-        u, v = lamb_oseen(
-            pts[None, ..., 0] - xv[..., None].astype(f4),
-            pts[None, ..., 1] - yv[..., None].astype(f4),
-            weight[..., None].astype(f4),
-            rc[..., None].astype(f4),
-        )
-        out[..., 0] += u.sum(axis=0)
-        out[..., 1] += v.sum(axis=0)
+        ramp = np.minimum(np.maximum((xv - P.WAKE_WINDOW_END_X_M) / P.WAKE_TAPER_M, 0.0), 1.0)
+        weight = (gam * (age >= 0)) * ramp
+        rc = np.sqrt(core * core + (4 * self.cfg.core_growth_m2s) * np.maximum(age, 0.0))
+        du, dv = lamb_oseen(x_m.astype(np.float32) - xv[..., None],
+                            y_m.astype(np.float32) - y0[..., None], weight[..., None],
+                            rc[..., None])
+        u += du.sum(axis=0)
+        v += dv.sum(axis=0)
 
-    def _wake(self, points: np.ndarray, trail: np.ndarray, cd: np.ndarray, V: float) -> np.ndarray:
-        """Plane-wake deficit behind the trailing edge [Schl], capped in the near wake."""
-        cfg = self.cfg
-        dist = trail[:, None, 0] - points[..., 0]
-        x_eff = np.maximum(dist, 0.0) + 2 * P.VANE_CHORD_M  # virtual origin two chords ahead
+    def _wake(self, x_m, y_m, trail, cd: np.ndarray, V: float) -> np.ndarray:
+        """Plane-wake deficit behind the trailing edge [Schl], capped at half the speed in the
+        near wake, with a virtual origin two chords upstream of the trailing edge."""
+        dist = trail[0][:, None] - x_m
+        x_eff = np.maximum(dist, 0.0) + 2 * P.VANE_CHORD_M
         cdc = (cd * P.VANE_CHORD_M)[:, None]
         depth = np.minimum(0.98 * np.sqrt(cdc / x_eff), 0.5)
-        half = 0.25 * np.sqrt(x_eff * cdc) + 0.25 * P.VANE_CHORD_M * 0.1
-        lateral = (points[..., 1] - trail[:, None, 1]) / half
-        behind = smoothstep(dist / 0.1 + 0.5)
-        return cfg.wake_strength * V * depth * np.exp(-0.693 * lateral * lateral) * behind
+        half = 0.25 * np.sqrt(x_eff * cdc) + 0.025 * P.VANE_CHORD_M
+        lateral = (y_m - trail[1][:, None]) / half
+        behind = np.minimum(np.maximum(dist / 0.1 + 0.5, 0.0), 1.0)
+        return self.cfg.wake_strength * V * depth * np.exp(-0.693 * lateral * lateral) * behind

@@ -61,7 +61,7 @@ class Servos:
     def run(self, command_deg: np.ndarray) -> np.ndarray:
         """Applied surface deflections (n, 4) [deg] for commands (n, 4) held per physics step."""
         lim = self.p.limit_deg
-        cmd = np.clip(np.asarray(command_deg, dtype=float), -lim, lim)
+        cmd = np.minimum(np.maximum(command_deg, -lim), lim)
         if not self.p.dynamic:
             if len(cmd):
                 self.motor = list(cmd[-1])
@@ -97,4 +97,4 @@ class Servos:
                 res[k] = surface
             self.motor[ch], self.surface[ch] = motor, surface
             out[:, ch] = res
-        return np.clip(out, -lim, lim)
+        return np.minimum(np.maximum(out, -lim), lim)

@@ -49,6 +49,11 @@ COLUMNS = (
     *TRUE_WRENCH,
     *TRUE_PROBE_FLOW,
 )
+_SLOTS = {  # column positions in COLUMNS of each group the physics writes
+    "t": 0, "pressures": slice(1, 18), "controls": slice(18, 22), "wrench": slice(22, 28),
+    "speed": 28, "slow": slice(29, 33), "density": 33, "temp": 34, "rpm": 35,
+    "applied": slice(36, 40), "true_wrench": slice(40, 46), "probe_flow": slice(46, 52),
+}
 STREAMS = (
     "sensor_white",
     "sensor_colored",
@@ -64,18 +69,9 @@ STREAMS = (
 )
 
 
-def body_from_tunnel(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) from tunnel axes (X upstream, Y right, Z down) to body axes."""
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    zero = np.zeros_like(alpha)
-    return np.stack(
-        [
-            np.stack([ca * cb, -ca * sb, -sa], -1),
-            np.stack([sb, cb, zero], -1),
-            np.stack([sa * cb, -sa * sb, ca], -1),
-        ],
-        -2,
-    )
+def _last_row(x) -> np.ndarray:
+    """The last row of an (n, 6) load, or zeros for the scalar 0.0 (no load)."""
+    return x[-1] if np.ndim(x) else np.zeros(6)
 
 
 class VirtualTunnel:
@@ -112,12 +108,13 @@ class VirtualTunnel:
                 [[P.PROBE_X_M, y, 0.0] for y in P.PROBE_Y_M],
             ]
         )
+        # Upwash at each probe: the fraction of the mean effective angle (c_l over its slope)
+        # of the three outermost strips on its side, as weights on the strips' c_l.
         slope = P.SECTION_LIFT_SLOPE * self.airframe.M.sum(axis=1)
-        self.outer = (
-            np.arange(3),
-            np.arange(n - 3, n),
-        )  # strips next to probe 1 (left), 0 (right)
-        self.outer_slope = np.array([slope[self.outer[1]].mean(), slope[self.outer[0]].mean()])
+        self.upwash_weights = np.zeros((n, 2))
+        for probe, strips in enumerate((np.arange(n - 3, n), np.arange(3))):
+            self.upwash_weights[strips, probe] = (
+                self.config.probes.upwash_fraction / 3 / slope[strips].mean())
         self.reset(seed=seed, speed_mps=speed_mps)
 
     # ------------------------------------------------------------------ state
@@ -257,33 +254,25 @@ class VirtualTunnel:
         return A, B
 
     # ------------------------------------------------------------------ stepping
-    def step(
-        self,
-        u_cmd_deg,
-        *,
-        rig_alpha_deg: float | None = None,
-        rig_beta_deg: float | None = None,
-        gust_yaw_deg: float | None = None,
-        gust_x_m: float | None = None,
-    ) -> dict[str, float]:
+    def step(self, u_cmd_deg, *, rig_alpha_deg: float | None = None,
+             rig_beta_deg: float | None = None, gust_yaw_deg: float | None = None,
+             gust_x_m: float | None = None) -> dict[str, float]:
         """Apply the command (4,) [deg] for one output period; return the sample at its end.
 
         Rig and vane values that are None keep their previous value.
         """
         held = self.prev_slow
-        slow = [
-            held[i] if v is None else v
-            for i, v in enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m))
-        ]
+        slow = np.array([[held[i] if v is None else v for i, v in
+                          enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m))]],
+                        dtype=float)
         u = np.asarray(u_cmd_deg, dtype=float)
         if u.shape != (4,):
             raise DimensionError(f"u_cmd_deg must have shape (4,), got {u.shape}")
-        out = self.advance(u[None, :], *slow)
-        return {name: float(values[0]) for name, values in out.items()}
+        row = self._advance(u[None, :], slow)[0]
+        return dict(zip(COLUMNS, row.tolist(), strict=True))
 
-    def advance(
-        self, u_cmd_deg, rig_alpha_deg, rig_beta_deg, gust_yaw_deg=0.0, gust_x_m=0.0
-    ) -> dict[str, np.ndarray]:
+    def advance(self, u_cmd_deg, rig_alpha_deg, rig_beta_deg, gust_yaw_deg=0.0,
+                gust_x_m=0.0) -> dict[str, np.ndarray]:
         """Advance n output samples; commands (n, 4) [deg], rig and vane values (n,) or scalars.
 
         Returns every column of :data:`COLUMNS` as an (n,) array.
@@ -291,111 +280,94 @@ class VirtualTunnel:
         u = np.asarray(u_cmd_deg, dtype=float)
         if u.ndim != 2 or u.shape[1] != 4:
             raise DimensionError(f"u_cmd_deg must have shape (n, 4), got {u.shape}")
-        n = len(u)
-        slow = np.column_stack(
-            [
-                np.broadcast_to(np.asarray(v, dtype=float), (n,))
-                for v in (rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m)
-            ]
-        )
-        if not (np.isfinite(u).all() and np.isfinite(slow).all()):
-            raise DimensionError("commands, rig and vane inputs must be finite")
-        env = self.env.advance(self.out_index, n)
-        out = self._physics(u, slow, env)
-        self.k += n * self.n_sub
-        self.out_index += n
-        return out
+        slow = np.empty((len(u), 4))
+        for i, v in enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m)):
+            slow[:, i] = v
+        table = self._advance(u, slow)
+        return dict(zip(COLUMNS, table.T, strict=True))
 
-    def _physics(self, u: np.ndarray, slow: np.ndarray, env: dict) -> dict[str, np.ndarray]:
+    def _advance(self, u: np.ndarray, slow: np.ndarray) -> np.ndarray:
+        if not np.isfinite(u.sum() + slow.sum()):
+            raise DimensionError("commands, rig and vane inputs must be finite")
+        env = self.env.advance(self.out_index, len(u))
+        table = self._physics(u, slow, env)
+        self.k += len(u) * self.n_sub
+        self.out_index += len(u)
+        return table
+
+    def _inputs(self, u: np.ndarray, slow: np.ndarray):
+        """Commands held and rig/vane inputs ramped over each output period (physics clock)."""
+        ns = self.n_sub
+        prev = np.concatenate([self.prev_slow[None, :], slow[:-1]])
+        self.prev_slow = slow[-1].copy()
+        stage_rate = (slow[:, 3] - prev[:, 3]) / self.dt_out
+        if ns == 1:
+            return u, slow, stage_rate
+        frac = np.arange(1, ns + 1)[None, :, None] / ns
+        slow_p = (prev[:, None, :] + (slow - prev)[:, None, :] * frac).reshape(-1, 4)
+        return np.repeat(u, ns, axis=0), slow_p, np.repeat(stage_rate, ns)
+
+    def _physics(self, u: np.ndarray, slow: np.ndarray, env: dict) -> np.ndarray:
         cfg, af, ns, V = self.config, self.airframe, self.n_sub, self.speed_mps
         n = len(u)
-        m = n * ns
         t_out = (self.out_index + 1 + np.arange(n)) * self.dt_out
         density = air_density_kgm3(cfg.air.static_pa, env["air_temp_c"])
-        rho = np.repeat(density, ns)
-        prev = np.vstack([self.prev_slow, slow[:-1]])
-        frac = np.arange(1, ns + 1) / ns
-        slow_p = (prev[:, None, :] + (slow - prev)[:, None, :] * frac[None, :, None]).reshape(m, 4)
-        stage_rate = np.repeat((slow[:, 3] - prev[:, 3]) / self.dt_out, ns)
-        self.prev_slow = slow[-1].copy()
+        rho = density if ns == 1 else np.repeat(density, ns)
+        cmd, slow_p, stage_rate = self._inputs(u, slow)
         alpha, beta = np.radians(slow_p[:, 0]), np.radians(slow_p[:, 1])
-        applied = self.servos.run(np.repeat(u, ns, axis=0))
+        applied = self.servos.run(cmd)
         eff = self._effective(applied)
         flap = af.flap_angle(eff)
         a_loc, b_loc, q_loc, static, speed = self._local_flow(alpha, beta, rho, slow_p, stage_rate)
 
         s = slice(0, af.n)
-        q_motion = 0.5 * rho * V * V * np.cos(beta) ** 2
+        q_inf = 0.5 * V * V * rho
+        q_motion = q_inf * np.cos(beta) ** 2
         a_m = af.geometric_alpha(alpha, beta) + flap * af.flap_alpha_gain
-        a_g = (a_loc[:, s] - alpha[:, None]) + P.EFFECTIVE_DIHEDRAL_RAD * af.dihedral_sign * (
-            np.sin(b_loc[:, s]) - np.sin(beta)[:, None]
-        )
+        a_g = (a_loc[:, s] - alpha[:, None]) + af.dihedral_gain * (
+            np.sin(b_loc[:, s]) - np.sin(beta)[:, None])
         g = q_loc[:, s] * np.cos(b_loc[:, s]) ** 2 / q_motion[:, None] - 1.0
         a_dyn, g_dyn = self._unsteady(a_m, a_g, g)
-        flow = StripFlow(
-            a_dyn,
-            a_loc[:, s],
-            b_loc[:, s],
-            q_motion[:, None] * (1 + g_dyn),
-            flap,
-            a_loc[:, self.tail],
-            b_loc[:, self.fin],
-            0.5 * rho * V * V,
-            alpha,
-            beta,
-            np.radians(eff[:, 2]),
-            np.radians(eff[:, 3]),
-        )
+        flow = StripFlow(a_dyn, a_loc[:, s], b_loc[:, s], q_motion[:, None] * (1 + g_dyn), flap,
+                         a_loc[:, self.tail], b_loc[:, self.fin], q_inf, alpha, beta,
+                         np.radians(eff[:, 2]), np.radians(eff[:, 3]))
         wrench, alpha_eff, cl = af.loads(flow)
-        self.last = dict(
-            alpha=alpha[-1:],
-            beta=beta[-1:],
-            rho=rho[-1:],
-            a_g=a_g[-1:],
-            g=g[-1:],
-            a_loc=a_loc[-1:],
-            b_loc=b_loc[-1:],
-            applied=applied[-1],
-            load=env["load"][-1] + env["zero"][-1],
-        )
+        self.last = dict(alpha=alpha[-1:], beta=beta[-1:], rho=rho[-1:], a_g=a_g[-1:], g=g[-1:],
+                         a_loc=a_loc[-1:], b_loc=b_loc[-1:], applied=applied[-1],
+                         load=_last_row(env["load"]) + _last_row(env["zero"]))
 
         pi = self.probe_idx
-        eps = np.zeros((m, 2))
+        a_p, b_p = a_loc[:, pi], b_loc[:, pi]
         if cfg.probes.upwash:
-            cl_outer = np.column_stack(
-                [cl[:, self.outer[1]].mean(axis=1), cl[:, self.outer[0]].mean(axis=1)]
-            )
-            eps = cfg.probes.upwash_fraction * cl_outer / self.outer_slope
-        a_p, b_p = a_loc[:, pi] + eps, b_loc[:, pi]
+            a_p = a_p + cl @ self.upwash_weights
         p_probe = self.probe_model.pressures(a_p, b_p, q_loc[:, pi], static[:, pi])
         ts = self.tap_model.strip
         flap_gain = flap[:, ts] * af.gain[ts]
         attached = separation(alpha_eff[:, ts]) if cfg.airframe.stall else 1.0
-        p_tap = self.tap_model.pressures(
-            alpha_eff[:, ts] - flap_gain * P.FLAP_TAU,
-            flap_gain,
-            attached,
-            flow.q_pa[:, ts],
-            static[:, ts],
-        )
+        p_tap = self.tap_model.pressures(alpha_eff[:, ts] - flap_gain * P.FLAP_TAU, flap_gain,
+                                         attached, flow.q_pa[:, ts], static[:, ts])
         pressures = self._sense(np.concatenate([p_probe, p_tap], axis=1), t_out)
         measured = self.balance.measure(wrench + env["load"], self.k, t_out, env["zero"])
 
         last = slice(ns - 1, None, ns)
-        out = {runs.TIME: t_out}
-        out.update(zip((*runs.PROBE_PORTS, *runs.TAPS), pressures.T, strict=True))
-        out.update(zip(runs.CONTROLS, u.T, strict=True))
-        out.update(zip(runs.WRENCH, measured.T, strict=True))
-        out[runs.TUNNEL_SPEED] = np.full(n, V)
-        out.update(zip((*runs.RIG_ATTITUDE, *runs.GUST), slow.T, strict=True))
-        out[runs.DENSITY] = density
-        out[runs.AIR_TEMP] = env["air_temp_c"]
-        out["motor_rpm"] = env["motor_rpm"]
-        out.update(zip(APPLIED, applied[last].T, strict=True))
-        out.update(zip(TRUE_WRENCH, wrench[last].T, strict=True))
-        flow_true = (speed[last][:, pi], np.degrees(a_p[last]), np.degrees(b_p[last]))
-        out.update(zip(TRUE_PROBE_FLOW, (f[:, p] for p in (0, 1) for f in flow_true), strict=True))
-        return out
+        table = np.empty((n, len(COLUMNS)))
+        put = _SLOTS
+        table[:, put["t"]] = t_out
+        table[:, put["pressures"]] = pressures
+        table[:, put["controls"]] = u
+        table[:, put["wrench"]] = measured
+        table[:, put["speed"]] = V
+        table[:, put["slow"]] = slow
+        table[:, put["density"]] = density
+        table[:, put["temp"]] = env["air_temp_c"]
+        table[:, put["rpm"]] = env["motor_rpm"]
+        table[:, put["applied"]] = applied[last]
+        table[:, put["true_wrench"]] = wrench[last]
+        probe_flow = table[:, put["probe_flow"]]
+        probe_flow[:, 0::3] = speed[last][:, pi]
+        probe_flow[:, 1::3] = np.degrees(a_p[last])
+        probe_flow[:, 2::3] = np.degrees(b_p[last])
+        return table
 
     def _effective(self, applied_deg: np.ndarray) -> np.ndarray:
         """Effective deflections [deg]: physical fading, then the control-nonlinearity family."""
@@ -411,42 +383,40 @@ class VirtualTunnel:
         """Local wind at every point: angles [rad], q and static change [Pa], speed [m/s].
 
         Points are the strips, tail, fin and probe heads (:attr:`points_body`); the gust field
-        and the tunnel turbulence are perturbations of the air velocity in tunnel axes.
+        and the tunnel turbulence are perturbations of the air velocity in tunnel axes. Arrays
+        are (m, points), or (m, 1) when the flow is the same at every point.
         """
         cfg, V, m = self.config, self.speed_mps, len(alpha)
-        ca, sa, cb, sb = (
-            np.cos(alpha)[:, None],
-            np.sin(alpha)[:, None],
-            np.cos(beta)[:, None],
-            np.sin(beta)[:, None],
-        )
-        rx, ry, rz = np.full((m, 1), V), np.zeros((m, 1)), np.zeros((m, 1))
+        ca, sa, cb, sb = (np.cos(alpha)[:, None], np.sin(alpha)[:, None],
+                          np.cos(beta)[:, None], np.sin(beta)[:, None])
+        rx, ry, rz = np.full((m, 1), V), np.zeros((m, 1)), 0.0
         static = np.zeros((m, 1))
         if self.gust is not None:
             xb, yb, zb = self.points_body.T
-            pts = np.stack(
-                [ca * cb * xb + sb * yb + sa * cb * zb, -ca * sb * xb + cb * yb - sa * sb * zb], -1
-            )
-            pot, deficit = self.gust.advance(
-                self.k, V, np.radians(slow_p[:, 2]), slow_p[:, 3], stage_rate, pts
-            )
-            rx = V - pot[..., 0]
-            ry = -pot[..., 1]
+            x_t = ca * cb * xb + sb * yb + sa * cb * zb
+            y_t = -ca * sb * xb + cb * yb - sa * sb * zb
+            u, v, deficit = self.gust.advance(self.k, V, np.radians(slow_p[:, 2]), slow_p[:, 3],
+                                              stage_rate, x_t, y_t)
+            rx, ry = V - u, -v
             static = 0.5 * rho[:, None] * (V * V - (rx * rx + ry * ry))
             rx = rx - deficit
         if cfg.freestream.turbulence:
             turb = self.turbulence.run(self.rng["turbulence"].standard_normal((m, 3)))
             turb *= cfg.freestream.intensity * V
-            rx, ry, rz = rx - turb[:, :1], ry - turb[:, 1:2], rz - turb[:, 2:]
+            rx, ry, rz = rx - turb[:, :1], ry - turb[:, 1:2], -turb[:, 2:]
         wx = ca * cb * rx - ca * sb * ry - sa * rz
         wy = sb * rx + cb * ry
         wz = sa * cb * rx - sa * sb * ry + ca * rz
-        speed = np.sqrt(wx * wx + wy * wy + wz * wz)
+        xz2 = wx * wx + wz * wz
+        speed2 = xz2 + wy * wy
+        speed = np.sqrt(speed2)
         a_loc = np.arctan2(wz, wx)
-        b_loc = np.arcsin(np.clip(wy / speed, -1.0, 1.0))
-        q_loc = 0.5 * rho[:, None] * speed * speed
-        shape = (m, len(self.points_body))
-        return tuple(np.broadcast_to(v, shape) for v in (a_loc, b_loc, q_loc, static, speed))
+        b_loc = np.arctan2(wy, np.sqrt(xz2))
+        q_loc = 0.5 * rho[:, None] * speed2
+        if a_loc.shape[1] == 1:
+            shape = (m, len(self.points_body))
+            return tuple(np.broadcast_to(x, shape) for x in (a_loc, b_loc, q_loc, static, speed))
+        return a_loc, b_loc, q_loc, static, speed
 
     def _unsteady(self, a_m: np.ndarray, a_g: np.ndarray, g: np.ndarray):
         """Wagner lag on the motion angle, Kussner lag on the gust angle and q ratio."""
