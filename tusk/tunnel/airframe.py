@@ -147,11 +147,11 @@ class Airframe:
             attached = separation(alpha_eff)
             cl = stall_lift(alpha_eff, slope=P.SECTION_LIFT_SLOPE, attached=attached)
             sin_a = np.sin(alpha_eff)
-            cd = P.WING_CD0 + P.POLAR_K * (cl - P.POLAR_CL_MIN_DRAG) ** 2 + (
+            cd = P.WING_CD0 + P.SECTION_POLAR_K * (cl - P.SECTION_CL_MIN_DRAG) ** 2 + (
                 (1.0 - attached) * P.SEPARATED_DRAG) * (sin_a * sin_a)
         else:
             cl = P.SECTION_LIFT_SLOPE * alpha_eff
-            cd = P.WING_CD0 + P.POLAR_K * (cl - P.POLAR_CL_MIN_DRAG) ** 2
+            cd = P.WING_CD0 + P.SECTION_POLAR_K * (cl - P.SECTION_CL_MIN_DRAG) ** 2
         if self.surface_drag:
             cd = cd + self.drag_per_rad * np.abs(flap_rad)
         return cl, cd, self.flap_cm * flap_rad
@@ -163,11 +163,15 @@ class Airframe:
         cl, cd, cm = self.section(alpha_eff, flow.flap_rad)
         qa = flow.q_pa * self.area_m2
         lift, drag = qa * cl, qa * cd
+        # lift is normal to the local wind tilted by the induced angle (induced drag, adverse
+        # yaw); the profile drag acts along the local wind
+        tilt = flow.alpha_wind - (flow.alpha_eq - alpha_eff)
+        sl, cl_dir = np.sin(tilt), np.cos(tilt)
         sa, ca = np.sin(flow.alpha_wind), np.cos(flow.alpha_wind)
         sb, cb = np.sin(flow.beta_wind), np.cos(flow.beta_wind)
-        fx = lift * sa - drag * ca * cb
+        fx = lift * sl - drag * ca * cb
         fy = -drag * sb
-        fz = -lift * ca - drag * sa * cb
+        fz = -lift * cl_dir - drag * sa * cb
         x = P.WING_AC_X_M
         out = np.empty((len(fx), 6))
         out[:, 0], out[:, 1], out[:, 2] = fx.sum(axis=1), fy.sum(axis=1), fz.sum(axis=1)

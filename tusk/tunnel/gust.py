@@ -31,6 +31,7 @@ from .filters import ar1
 _TWO_PI = 2 * np.pi
 _NO_ROWS = np.zeros((0, 6))  # an empty vortex table: X0, Y0, t0, Gamma, speed, core
 _CHUNK = 64  # physics steps per dense evaluation of the vortex field
+_PRUNE_EVERY = 32  # new rows between prunings of vortices that left the window
 
 
 def vane_coefficients(psi_eff: np.ndarray, *, stall: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -88,6 +89,7 @@ class GustVane:
 
     def reset(self) -> None:
         self.table = np.zeros((0, 6))  # X0, Y0, t0, Gamma, convection speed, core
+        self.pruned = 0  # table length after the last pruning
         self.gamma_last = None
         self.last_release = 0
         self.phase = 0.0
@@ -134,8 +136,11 @@ class GustVane:
             for lo in range(0, n, _CHUNK):
                 sl = slice(lo, lo + _CHUNK)
                 self._field(u[sl], v[sl], table, t[sl], x_m[sl], y_m[sl])
-            alive = table[:, 0] - table[:, 4] * (t[-1] - table[:, 2]) > P.WAKE_WINDOW_END_X_M
-            self.table = table[alive]
+            self.table = table
+            if len(table) > self.pruned + _PRUNE_EVERY:  # dead rows weigh zero: prune lazily
+                alive = table[:, 0] - table[:, 4] * (t[-1] - table[:, 2]) > P.WAKE_WINDOW_END_X_M
+                self.table = table[alive]
+                self.pruned = len(self.table)
         deficit = self._wake(x_m, y_m, trail, cd, V) if cfg.wake else 0.0
         return u, v, deficit
 
@@ -149,11 +154,11 @@ class GustVane:
         longest = max(every, int(round(cfg.release_max_spacing_m / (V * self.dt))))
         if self.gamma_last is None:
             self.gamma_last, self.last_release = float(gamma_b[0]), int(steps[0])
-        chances = np.flatnonzero(steps % every == 0)
+        first = int(-steps[0] % every)  # block index of the first step divisible by `every`
         picked = []
         last, since = self.gamma_last, self.last_release
-        candidates = (chances.tolist(), gamma_b[chances].tolist(), steps[chances].tolist())
-        for i, g, k in zip(*candidates, strict=True):
+        for i in range(first, len(steps), every):
+            g, k = float(gamma_b[i]), int(steps[i])
             change = g - last
             if change != 0.0 and (
                 abs(change) >= cfg.release_min_circulation or k - since >= longest

@@ -83,13 +83,17 @@ STALL_WIDTH_RAD = 1.5 * DEG
 STALL_PLATEAU_CL = 0.82
 SEPARATED_DRAG = 1.2  # post-stall section drag c_d -> 1.2 sin^2(alpha), flat-plate value
 
-# Drag polar [UMN]: CD = CD0 + 0.0815 (CL - 0.23)^2, realized per strip on the local c_l;
-# CD0 is split into wing profile drag and fuselage/tail drag.
+# Drag polar [UMN]: CD = CD0 + 0.0815 (CL - 0.23)^2. The strips carry the induced drag
+# themselves (lift normal to the wind tilted by the lifting-line induced angle, e about 0.97),
+# so the section polar holds only the viscous rest; its three constants are *tuned* so the
+# whole airframe follows the reference polar over alpha -4..10 deg.
 CD0 = 0.0434
 POLAR_K = 0.0815
 POLAR_CL_MIN_DRAG = 0.23
 WING_CD0 = 0.012
-BODY_CD0 = CD0 - WING_CD0 * (1.0)  # the wing strips cover the whole span (area ratio 1)
+SECTION_POLAR_K = 0.0217
+SECTION_CL_MIN_DRAG = 0.896
+BODY_CD0 = 0.0185
 # Per-surface drag per rad of |deflection|, each side [UMN].
 CD_PER_RAD = {"aileron": 0.0151, "flap": 0.0734, "elevator": 0.0135, "rudder": 0.0303}
 

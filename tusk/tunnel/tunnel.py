@@ -172,7 +172,8 @@ class VirtualTunnel:
         npts = len(self.points_body)
         a0, b0 = np.radians([[rig_alpha_deg]]), np.radians([[rig_beta_deg]])
         rho0 = air_density_kgm3(cfg.air.static_pa, cfg.air.temp_c)
-        self.last = dict(
+        self._last = None  # the arrays of the last block; None: at rest after reset
+        self._rest = dict(
             alpha=a0[0],
             beta=b0[0],
             rho=np.array([rho0]),
@@ -199,6 +200,16 @@ class VirtualTunnel:
             self.tubing_history = History(17, self.dt, self.tubing_delay + 2 * self.dt)
         self.turbulence = ar1(cfg.freestream.time_s, self.dt, 3)
         self.sensor_colored = ar1(cfg.sensors.colored_time_s, self.dt_out, 17)
+
+    @property
+    def last(self) -> dict:
+        """Flow state of the last physics step (what :meth:`true_affine_terms` linearizes at)."""
+        if self._last is None:
+            return self._rest
+        alpha, beta, rho, a_g, g, a_loc, b_loc, applied, load, zero = self._last
+        return dict(alpha=alpha[-1:], beta=beta[-1:], rho=rho[-1:], a_g=a_g[-1:], g=g[-1:],
+                    a_loc=a_loc[-1:], b_loc=b_loc[-1:], applied=applied[-1],
+                    load=_last_row(load) + _last_row(zero))
 
     @property
     def time_s(self) -> float:
@@ -332,9 +343,7 @@ class VirtualTunnel:
                          a_loc[:, self.tail], b_loc[:, self.fin], q_inf, alpha, beta,
                          np.radians(eff[:, 2]), np.radians(eff[:, 3]))
         wrench, alpha_eff, cl = af.loads(flow)
-        self.last = dict(alpha=alpha[-1:], beta=beta[-1:], rho=rho[-1:], a_g=a_g[-1:], g=g[-1:],
-                         a_loc=a_loc[-1:], b_loc=b_loc[-1:], applied=applied[-1],
-                         load=_last_row(env["load"]) + _last_row(env["zero"]))
+        self._last = (alpha, beta, rho, a_g, g, a_loc, b_loc, applied, env["load"], env["zero"])
 
         pi = self.probe_idx
         a_p, b_p = a_loc[:, pi], b_loc[:, pi]
