@@ -25,6 +25,7 @@ def test_emulator_logs_what_the_plant_saw_and_did(tmp_path):
     with DeviceEmulator(StandInPlant(seed=1), log_path=log) as emu:
         with SerialLink(emu.start()) as link:
             OnboardLoop(link, lambda f: ((4.0, -4.0, 2.0, 0.0), {})).run(duration_s=0.4)
+            time.sleep(0.03)  # a few samples after the loop's DISARM
     run = read_run(log, required=["u_la_deg", "applied_la_deg", *PROBE_PORTS])
     assert run.meta["sample_rate_hz"] == 400.0
     live = run["u_la_deg"] == 4.0
