@@ -173,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                            device=args.device, log_dir=None if args.no_log else Path(logs),
                            realtime=args.realtime)
             runs.append(r)
-            print(f"{rate:7.0f} Hz target: {r['rate_hz']:8.2f} Hz, compute p50/p99/max "
+            print(f"{rate:7.0f} Hz target: {r['rate_hz']:8.2f} Hz (device sent "
+                  f"{r['device_rate_hz']:.2f}), compute p50/p99/max "
                   f"{r['compute_ms']['p50']:.3f}/{r['compute_ms']['p99']:.3f}/"
                   f"{r['compute_ms']['max']:.3f} ms, frame->command p99 "
                   f"{r['latency_ms']['p99']:.3f} ms, missed {r['missed_deadlines']} late + "

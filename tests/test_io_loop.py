@@ -58,6 +58,7 @@ def test_loop_arms_applies_and_logs_every_tick(tmp_path):
     assert cmds[-1].flags == P.CommandFlag.DISARM  # a clean stop leaves the servos at trim
     assert link.core.safety.status & P.Status.FAILSAFE
     assert stats.rate_hz == pytest.approx(400, rel=1e-3)
+    assert stats.device_rate_hz == pytest.approx(400, rel=1e-6)
     assert stats.missed_deadlines == 0 and stats.missed_fraction == 0.0
 
 

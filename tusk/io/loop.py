@@ -70,6 +70,7 @@ class LoopStats:
     duration_s: float = 0.0
     rate_hz: float = 0.0
     target_rate_hz: float = 0.0
+    device_rate_hz: float = 0.0  # frames the device produced per second of its own clock
     compute_ms: dict = field(default_factory=dict)
     latency_ms: dict = field(default_factory=dict)
     age_ms: dict = field(default_factory=dict)
@@ -95,7 +96,7 @@ class LoopStats:
         c, lat = self.compute_ms, self.latency_ms
         return (
             f"{self.ticks} ticks in {self.duration_s:.2f} s: {self.rate_hz:.1f} Hz "
-            f"(target {self.target_rate_hz:.0f})\n"
+            f"(target {self.target_rate_hz:.0f}, device sent {self.device_rate_hz:.1f})\n"
             f"compute p50 {c.get('p50', 0):.3f} ms, p99 {c.get('p99', 0):.3f} ms, "
             f"max {c.get('max', 0):.3f} ms; frame-to-command p99 {lat.get('p99', 0):.3f} ms\n"
             f"missed deadlines {self.missed_deadlines}, skipped {self.skipped_frames}, "
@@ -168,6 +169,9 @@ class OnboardLoop:
         self._last_send_us: int | None = None
         self._closed = False
         self._last_frame_seq = 0
+        self._prev_device = None  # (link generation, device time [us]) of the previous tick
+        self._device_frames = 0
+        self._device_span_us = 0
 
     # events -----------------------------------------------------------------------------------
     def _event(self, kind: str, detail: str, at_us: int | None = None) -> None:
@@ -263,6 +267,10 @@ class OnboardLoop:
                         f"{skipped}", rx_us)
         self._last_rx_us = rx_us
         self._first_rx_us = self._first_rx_us if self._first_rx_us is not None else rx_us
+        if self._prev_device is not None and self._prev_device[0] == self.link.generation:
+            self._device_frames += 1 + skipped + lost
+            self._device_span_us += device_us - self._prev_device[1]
+        self._prev_device = (self.link.generation, device_us)
         s.ticks += 1
         s.missed_deadlines += int(missed)
         self._compute_s.append(compute_s)
@@ -324,6 +332,8 @@ class OnboardLoop:
         if self._first_rx_us is not None and self._last_rx_us is not None and s.ticks > 1:
             s.duration_s = (self._last_rx_us - self._first_rx_us) * 1e-6
             s.rate_hz = (s.ticks - 1) / s.duration_s if s.duration_s > 0 else 0.0
+        if self._device_span_us > 0:
+            s.device_rate_hz = self._device_frames / (self._device_span_us * 1e-6)
         s.compute_ms = _percentiles_ms(self._compute_s)
         s.latency_ms = _percentiles_ms(self._latency_s)
         s.age_ms = _percentiles_ms(self._age_s)
