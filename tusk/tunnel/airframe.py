@@ -11,6 +11,7 @@ lumped components at their arms. Everything is vectorized over a leading time ax
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,6 +129,14 @@ class Airframe:
         self.dihedral_sign = np.sign(self.y_m)
         self.dihedral_gain = P.EFFECTIVE_DIHEDRAL_RAD * self.dihedral_sign
         self.points_m = np.stack([np.full(self.n, P.WING_AC_X_M), self.y_m, np.zeros(self.n)], 1)
+        # per-strip (fx, fy, fz, section pitching moment / c) -> wrench at the reference centre
+        n, x, y = self.n, P.WING_AC_X_M, self.y_m
+        g = np.zeros((4 * n, 6))
+        g[:n, 0], g[n:2 * n, 1], g[2 * n:3 * n, 2] = 1.0, 1.0, 1.0
+        g[2 * n:3 * n, 3] = y  # Tx = y Fz - z Fy, strips at z = 0
+        g[2 * n:3 * n, 4], g[3 * n:, 4] = -x, P.CHORD_M  # Ty = z Fx - x Fz + M_section
+        g[n:2 * n, 5], g[:n, 5] = x, -y  # Tz = x Fy - y Fx
+        self.strip_to_wrench = g
         self.stall = stall
         self.surface_drag = surface_drag
 
@@ -172,12 +181,7 @@ class Airframe:
         fx = lift * sl - drag * ca * cb
         fy = -drag * sb
         fz = -lift * cl_dir - drag * sa * cb
-        x = P.WING_AC_X_M
-        out = np.empty((len(fx), 6))
-        out[:, 0], out[:, 1], out[:, 2] = fx.sum(axis=1), fy.sum(axis=1), fz.sum(axis=1)
-        out[:, 3] = fz @ self.y_m
-        out[:, 4] = -x * out[:, 2] + (qa * cm).sum(axis=1) * P.CHORD_M
-        out[:, 5] = x * out[:, 1] - fx @ self.y_m
+        out = np.concatenate([fx, fy, fz, qa * cm], axis=1) @ self.strip_to_wrench
         wing_cl = lift.sum(axis=1) / (flow.q_inf_pa * P.WING_AREA_M2)
         self._add_body(out, flow, wing_cl)
         return out, alpha_eff, cl
@@ -188,24 +192,44 @@ class Airframe:
 
     def _add_body(self, out: np.ndarray, flow: StripFlow, wing_cl: np.ndarray) -> None:
         """Add the tail, fin and fuselage loads to ``out`` (T, 6); the tail sees the wing's
-        downwash."""
-        qs = flow.q_inf_pa * P.WING_AREA_M2
-        s = P.HTAIL_STALL_RAD
-        tail_alpha = flow.tail_alpha - P.DOWNWASH_PER_CL * wing_cl
-        lift_t = qs * (P.HTAIL_LIFT_SLOPE * s * np.tanh(tail_alpha / s)
-                       + P.CL_DE * flow.elevator_rad)
-        cy = (P.VTAIL_CY_BETA * np.sin(flow.fin_beta) + P.CY_DR * flow.rudder_rad) * qs
-        cy_fus = P.FUSELAGE_CY_BETA * np.sin(flow.beta) * qs
-        cd = P.BODY_CD0
-        if self.surface_drag:
-            cd = cd + (P.CD_PER_RAD["elevator"] * np.abs(flow.elevator_rad)
-                       + P.CD_PER_RAD["rudder"] * np.abs(flow.rudder_rad))
-        drag = qs * cd
-        cb = np.cos(flow.beta)
-        lift_x, lift_z = lift_t * np.sin(flow.tail_alpha), -lift_t * np.cos(flow.tail_alpha)
-        out[:, 0] += lift_x - drag * np.cos(flow.alpha) * cb
-        out[:, 1] += cy + cy_fus - drag * np.sin(flow.beta)
-        out[:, 2] += lift_z - drag * np.sin(flow.alpha) * cb
-        out[:, 3] -= P.VTAIL_Z_M * cy
-        out[:, 4] += -P.HTAIL_X_M * lift_z + qs * P.CHORD_M * P.BODY_CM0
-        out[:, 5] += P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus
+        downwash. One step (T = 1) runs on Python floats, a block on arrays: the same
+        formulas through ``math`` or ``numpy``."""
+        if len(out) == 1:
+            args = (flow.q_inf_pa, flow.tail_alpha, wing_cl, flow.elevator_rad, flow.fin_beta,
+                    flow.rudder_rad, flow.alpha, flow.beta)
+            out[0] += body_loads(*(float(a[0]) for a in args), xp=math,
+                                 surface_drag=self.surface_drag)
+            return
+        loads = body_loads(flow.q_inf_pa, flow.tail_alpha, wing_cl, flow.elevator_rad,
+                           flow.fin_beta, flow.rudder_rad, flow.alpha, flow.beta, xp=np,
+                           surface_drag=self.surface_drag)
+        for i, value in enumerate(loads):
+            out[:, i] += value
+
+
+def body_loads(q_pa, tail_alpha, wing_cl, elevator_rad, fin_beta, rudder_rad, alpha, beta, *,
+               xp, surface_drag: bool = True):
+    """Tail, fin and fuselage wrench components (Fx, Fy, Fz, Tx, Ty, Tz) [N, N m].
+
+    ``xp`` is ``math`` (floats) or ``numpy`` (arrays); the tail angle is reduced by the wing's
+    downwash, DOWNWASH_PER_CL * CL_wing.
+    """
+    qs = q_pa * P.WING_AREA_M2
+    s = P.HTAIL_STALL_RAD
+    tail_eff = tail_alpha - P.DOWNWASH_PER_CL * wing_cl
+    lift_t = qs * (P.HTAIL_LIFT_SLOPE * s * xp.tanh(tail_eff / s) + P.CL_DE * elevator_rad)
+    cy = (P.VTAIL_CY_BETA * xp.sin(fin_beta) + P.CY_DR * rudder_rad) * qs
+    cy_fus = P.FUSELAGE_CY_BETA * xp.sin(beta) * qs
+    cd = P.BODY_CD0
+    if surface_drag:
+        cd = cd + (P.CD_PER_RAD["elevator"] * abs(elevator_rad)
+                   + P.CD_PER_RAD["rudder"] * abs(rudder_rad))
+    drag = qs * cd
+    cb = xp.cos(beta)
+    lift_z = -lift_t * xp.cos(tail_alpha)
+    return (lift_t * xp.sin(tail_alpha) - drag * xp.cos(alpha) * cb,
+            cy + cy_fus - drag * xp.sin(beta),
+            lift_z - drag * xp.sin(alpha) * cb,
+            -P.VTAIL_Z_M * cy,
+            -P.HTAIL_X_M * lift_z + qs * P.CHORD_M * P.BODY_CM0,
+            P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus)

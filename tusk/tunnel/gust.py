@@ -23,6 +23,8 @@ the cost per step is bounded and does not grow with the run's length (no O(N^2) 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import params as P
@@ -34,8 +36,9 @@ _CHUNK = 64  # physics steps per dense evaluation of the vortex field
 _PRUNE_EVERY = 32  # new rows between prunings of vortices that left the window
 
 
-def vane_coefficients(psi_eff: np.ndarray, *, stall: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Vane lift and drag coefficients at incidence ``psi_eff`` [rad].
+def vane_coefficients(psi_eff, *, stall: bool = True, xp=np):
+    """Vane lift and drag coefficients at incidence ``psi_eff`` [rad] (arrays with ``xp``
+    numpy, floats with ``math``).
 
     Attached: the finite-span slope 2 pi AR / (AR + 2); separated: a flat plate with normal
     force CN = 1.9 sin(psi), CL = CN cos(psi), CD = CN sin(psi); a logistic blend at 14 deg.
@@ -44,12 +47,11 @@ def vane_coefficients(psi_eff: np.ndarray, *, stall: bool = True) -> tuple[np.nd
     attached_cd = P.VANE_CD0 + attached_cl**2 / (np.pi * P.VANE_SPAN_M / P.VANE_CHORD_M * 0.9)
     if not stall:
         return attached_cl, attached_cd
-    share = 1.0 / (
-        1.0 + np.exp(np.minimum((np.abs(psi_eff) - P.VANE_STALL_RAD) / (1.5 * P.DEG), 60.0))
-    )
-    cn = P.VANE_FLAT_PLATE_CN * np.sin(psi_eff)
-    cl = share * attached_cl + (1 - share) * cn * np.cos(psi_eff)
-    cd = share * attached_cd + (1 - share) * (P.VANE_CD0 + np.abs(cn * np.sin(psi_eff)))
+    z = (abs(psi_eff) - P.VANE_STALL_RAD) / (1.5 * P.DEG)
+    share = 1.0 / (1.0 + xp.exp(min(z, 60.0) if xp is math else np.minimum(z, 60.0)))
+    cn = P.VANE_FLAT_PLATE_CN * xp.sin(psi_eff)
+    cl = share * attached_cl + (1 - share) * cn * xp.cos(psi_eff)
+    cd = share * attached_cd + (1 - share) * (P.VANE_CD0 + abs(cn * xp.sin(psi_eff)))
     return cl, cd
 
 
@@ -113,8 +115,13 @@ class GustVane:
         cfg, n, V = self.cfg, len(psi), speed_mps
         steps = np.arange(k0 + 1, k0 + 1 + n)
         t = steps * self.dt
-        psi_eff = psi + np.arctan(stage_rate_mps / V)
-        cl, cd = vane_coefficients(psi_eff, stall=self.stall)
+        if n == 1:  # one step: the vane's scalars in floats
+            cl, cd = vane_coefficients(float(psi[0]) + math.atan(float(stage_rate_mps[0]) / V),
+                                       stall=self.stall, xp=math)
+            cl, cd = np.array([cl]), np.array([cd])
+        else:
+            psi_eff = psi + np.arctan(stage_rate_mps / V)
+            cl, cd = vane_coefficients(psi_eff, stall=self.stall)
         gamma_b = 0.5 * V * P.VANE_CHORD_M * cl
         pivot, lead, trail = self.edges(psi, stage_m)
         new = [self._attached_releases(steps, t, gamma_b, trail, V)] if cfg.shed_vortices else []

@@ -13,6 +13,8 @@ command that was active during the period that ends at it and every measurement 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .. import runs
@@ -108,6 +110,7 @@ class VirtualTunnel:
                 [[P.PROBE_X_M, y, 0.0] for y in P.PROBE_Y_M],
             ]
         )
+        self._points_xyz = tuple(c[None, :] for c in self.points_body.T)  # (1, points) each
         # Upwash at each probe: the fraction of the mean effective angle (c_l over its slope)
         # of the three outermost strips on its side, as weights on the strips' c_l.
         slope = P.SECTION_LIFT_SLOPE * self.airframe.M.sum(axis=1)
@@ -396,14 +399,19 @@ class VirtualTunnel:
         are (m, points), or (m, 1) when the flow is the same at every point.
         """
         cfg, V, m = self.config, self.speed_mps, len(alpha)
-        ca, sa, cb, sb = (np.cos(alpha)[:, None], np.sin(alpha)[:, None],
-                          np.cos(beta)[:, None], np.sin(beta)[:, None])
+        if m == 1:  # one step: the rotation in floats
+            a, b = float(alpha[0]), float(beta[0])
+            ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+        else:
+            ca, sa, cb, sb = (np.cos(alpha)[:, None], np.sin(alpha)[:, None],
+                              np.cos(beta)[:, None], np.sin(beta)[:, None])
+        cacb, casb, sacb, sasb = ca * cb, ca * sb, sa * cb, sa * sb
         rx, ry, rz = np.full((m, 1), V), np.zeros((m, 1)), 0.0
         static = np.zeros((m, 1))
         if self.gust is not None:
-            xb, yb, zb = self.points_body.T
-            x_t = ca * cb * xb + sb * yb + sa * cb * zb
-            y_t = -ca * sb * xb + cb * yb - sa * sb * zb
+            xb, yb, zb = self._points_xyz
+            x_t = cacb * xb + sb * yb + sacb * zb
+            y_t = cb * yb - casb * xb - sasb * zb
             u, v, deficit = self.gust.advance(self.k, V, np.radians(slow_p[:, 2]), slow_p[:, 3],
                                               stage_rate, x_t, y_t)
             rx, ry = V - u, -v
@@ -413,9 +421,9 @@ class VirtualTunnel:
             turb = self.turbulence.run(self.rng["turbulence"].standard_normal((m, 3)))
             turb *= cfg.freestream.intensity * V
             rx, ry, rz = rx - turb[:, :1], ry - turb[:, 1:2], -turb[:, 2:]
-        wx = ca * cb * rx - ca * sb * ry - sa * rz
+        wx = cacb * rx - casb * ry - sa * rz
         wy = sb * rx + cb * ry
-        wz = sa * cb * rx - sa * sb * ry + ca * rz
+        wz = sacb * rx - sasb * ry + ca * rz
         xz2 = wx * wx + wz * wz
         speed2 = xz2 + wy * wy
         speed = np.sqrt(speed2)
