@@ -11,7 +11,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .device import DeviceCore, PlantPort, StandInPlant
+from .device import PlantPort, StandInPlant
+from .devicecore import DeviceCore
 from .link import Link
 from .safety import SafetyConfig
 
