@@ -1,0 +1,347 @@
+"""Many independent allocations at once, exact for the box problem (log replay, evaluation).
+
+The same primal-dual active-set method as :mod:`tusk.allocation.boxqp`, vectorized over
+problems: the problem axis is last (``H`` is ``(n, n, N)``), each iteration solves every
+unconverged problem's reduced system with one LDL' factorization unrolled over the small
+dimension, and problems leave the working set as soon as their active set repeats (which means
+the KKT conditions hold). The iteration can cycle on a few problems (about 1 in 30,000 of the
+benchmark family); those still unconverged after ``2 n + 2`` iterations are solved one by one by
+the plain-float solver, or, when there are many, by enumerating all ``3^n`` active sets,
+vectorized too. Work is done in chunks to stay in cache.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import product
+
+import numpy as np
+
+from ..errors import AllocationError
+from .boxqp import FIXED, FREE, LOWER, UPPER, solve_box_qp
+from .problem import DEFAULT_L0, DEFAULT_L1, rate_box, rate_step, weight_gram
+from .solution import Status
+
+_TAU = 1e-13
+CHUNK = 16384
+SCALAR_FALLBACK = 64  # unconverged problems per chunk solved one by one (enumeration inside)
+BATCH_BACKENDS = ("box", "closed-form", "closed-form-clip")
+
+
+def _ldl_solve(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None) -> np.ndarray:
+    """Solve ``K x = b`` per problem, vectorized over the last axis.
+
+    ``H`` is (n, n, N) symmetric positive definite, ``b`` (n, N). With the (n, N) mask ``free``,
+    ``K`` is ``H`` restricted to the free variables and the identity on the others (so bound
+    variables come out as ``b``); without it ``K = H``. LDL' unrolled over the small dimension,
+    on (N,) lanes.
+    """
+    n = b.shape[0]
+    fr = None if free is None else free.astype(float)
+    d: list = [None] * n
+    L: list = [[None] * n for _ in range(n)]
+    for j in range(n):
+        Ld = [L[j][p] * d[p] for p in range(j)]
+        dj = H[j, j] if fr is None else H[j, j] * fr[j] + (1.0 - fr[j])
+        for p in range(j):
+            dj = dj - L[j][p] * Ld[p]
+        d[j] = dj
+        for i in range(j + 1, n):
+            s = H[i, j] if fr is None else H[i, j] * (fr[i] * fr[j])
+            for p in range(j):
+                s = s - L[i][p] * Ld[p]
+            L[i][j] = s / dj
+    y = [b[i] for i in range(n)]
+    for i in range(1, n):
+        for p in range(i):
+            y[i] = y[i] - L[i][p] * y[p]
+    x = [y[i] / d[i] for i in range(n)]
+    for i in range(n - 2, -1, -1):
+        for p in range(i + 1, n):
+            x[i] = x[i] - L[p][i] * x[p]
+    return np.array(x)
+
+
+def _gradient(H, f, u):
+    """``g = H u - f`` on lanes."""
+    n = f.shape[0]
+    g = []
+    for i in range(n):
+        gi = H[i, 0] * u[0] - f[i]
+        for j in range(1, n):
+            gi = gi + H[i, j] * u[j]
+        g.append(gi)
+    return np.array(g)
+
+
+def _point(H, f, lo, hi, state):
+    """Vectorized: bound variables at their bounds, free ones optimal for the rest."""
+    free = state == FREE
+    c = np.where(free, 0.0, np.where(state == UPPER, hi, lo))
+    rhs = np.where(free, f - _gradient(H, np.zeros_like(f), c), c)
+    return _ldl_solve(H, rhs, free)
+
+
+def _next_state(H, f, lo, hi, tau, u, state):
+    """The active-set update on lanes; ties (within tau) keep a bound variable bound."""
+    step = _gradient(H, f, u) / np.einsum("iin->in", H)
+    w = np.where(state == FREE, u, u - step)  # the projected-gradient point of each variable
+    new = np.where(w < lo - tau, LOWER, np.where(w > hi + tau, UPPER, FREE)).astype(np.int8)
+    new[(state == LOWER) & (w <= lo + tau)] = LOWER
+    new[(state == UPPER) & (w >= hi - tau)] = UPPER
+    new[state == FIXED] = FIXED
+    return new, step
+
+
+def _violation(u, state, step, lo, hi, tau):
+    e = np.where(state == FREE, np.maximum(lo - u, u - hi), 0.0)
+    e = np.where(state == LOWER, -step, e)
+    e = np.where(state == UPPER, step, e)
+    return np.max(e - tau, axis=0)
+
+
+def solve_box_batch(H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    *, max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact minimizers of ``1/2 u'Hu - f'u`` on ``lo <= u <= hi`` for many problems.
+
+    Parameters
+    ----------
+    H : (N, n, n) symmetric positive definite.
+    f, lo, hi : (N, n); bounds may be infinite, ``lo <= hi``.
+
+    Returns
+    -------
+    u : (N, n) optima.
+    state : (N, n) int8, per variable FREE 0, LOWER -1, UPPER 1, FIXED 2.
+    """
+    N, n = f.shape
+    u = np.empty((N, n))
+    state = np.empty((N, n), dtype=np.int8)
+    for s in range(0, N, CHUNK):
+        sl = slice(s, min(s + CHUNK, N))
+        uc, sc = _solve_lanes(np.ascontiguousarray(H[sl].transpose(1, 2, 0)), f[sl].T.copy(),
+                              lo[sl].T.copy(), hi[sl].T.copy(), max_iter)
+        u[sl], state[sl] = uc.T, sc.T
+    return u, state
+
+
+def _solve_lanes(H, f, lo, hi, max_iter):
+    """The active-set iteration on lanes: H (n, n, N), f, lo, hi (n, N)."""
+    n, N = f.shape
+    state = np.where(lo == hi, FIXED, FREE).astype(np.int8)
+    u = _point(H, f, lo, hi, state)  # the unconstrained optimum (fixed variables aside)
+    tau = _TAU * (1.0 + np.max(np.abs(u), axis=0))
+    out_u = np.empty((n, N))
+    out_s = np.empty((n, N), dtype=np.int8)
+    work = np.arange(N)
+    cap = 2 * n + 2 if max_iter is None else max_iter
+    for it in range(cap):
+        if it:
+            u = _point(H, f, lo, hi, state)
+        new, _ = _next_state(H, f, lo, hi, tau, u, state)
+        same = np.all(new == state, axis=0)
+        done = np.flatnonzero(same)
+        if len(done):
+            idx = work[done]
+            out_u[:, idx] = np.minimum(np.maximum(u.take(done, 1), lo.take(done, 1)),
+                                       hi.take(done, 1))
+            out_s[:, idx] = state.take(done, 1)
+            if len(done) == len(work):
+                return out_u, out_s
+            keep = np.flatnonzero(~same)
+            work = work[keep]
+            H, f, lo, hi = H.take(keep, 2), f.take(keep, 1), lo.take(keep, 1), hi.take(keep, 1)
+            tau, state = tau[keep], new.take(keep, 1)
+        else:
+            state = new
+    if len(work) <= SCALAR_FALLBACK:  # a few cycling problems: the plain-float solver
+        for col, i in enumerate(work):
+            ui, si, _ = solve_box_qp(H[:, :, col].tolist(), f[:, col].tolist(),
+                                     lo[:, col].tolist(), hi[:, col].tolist())
+            out_u[:, i], out_s[:, i] = ui, si
+        return out_u, out_s
+    ue, se = _enumerate(H, f, lo, hi, tau)
+    out_u[:, work], out_s[:, work] = ue, se
+    return out_u, out_s
+
+
+def _enumerate(H, f, lo, hi, tau):
+    """Every active set for the remaining problems; keep each one's least violating point."""
+    n, N = f.shape
+    best_v = np.full(N, np.inf)
+    best_u = np.zeros((n, N))
+    best_s = np.zeros((n, N), dtype=np.int8)
+    fixed = lo == hi
+    for pattern in sorted(product((FREE, LOWER, UPPER), repeat=n),
+                          key=lambda p: sum(x != FREE for x in p)):
+        state = np.where(fixed, FIXED, np.array(pattern, dtype=np.int8)[:, None])
+        ok = ~np.any(((state == LOWER) & ~np.isfinite(lo)) | ((state == UPPER) & ~np.isfinite(hi)),
+                     axis=0)
+        u = _point(H, f, lo, hi, state)
+        _, step = _next_state(H, f, lo, hi, tau, u, state)
+        v = np.where(ok, _violation(u, state, step, lo, hi, tau), np.inf)
+        better = v < best_v
+        best_v = np.where(better, v, best_v)
+        best_u[:, better], best_s[:, better] = u[:, better], state[:, better]
+    return np.minimum(np.maximum(best_u, lo), hi), best_s
+
+
+@dataclass(frozen=True, eq=False)
+class BatchAllocation:
+    """Results of :func:`allocate_batch` for N problems.
+
+    Attributes
+    ----------
+    u : (N, n) commands in [deg].
+    status : (N,) status strings (values of :class:`~tusk.allocation.Status`).
+    active_lower, active_upper : (N, n) masks of active bounds.
+    wrench : (N, k) predicted wrench ``A + B u`` in [N, N m].
+    wrench_residual : (N, k) ``y_des - wrench``.
+    """
+
+    u: np.ndarray
+    status: np.ndarray
+    active_lower: np.ndarray
+    active_upper: np.ndarray
+    wrench: np.ndarray
+    wrench_residual: np.ndarray
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(N,) True where a solved allocation has an active bound."""
+        solved = np.isin(self.status, [Status.SATURATED.value, Status.RECOVERING.value])
+        return solved & (self.active_lower.any(axis=1) | self.active_upper.any(axis=1))
+
+    @property
+    def failed(self) -> np.ndarray:
+        """(N,) True where the command is a safe fallback (non-finite input)."""
+        return np.char.startswith(self.status.astype(str), "fallback-")
+
+
+def _rows(name: str, value, N: int, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` broadcast to (N, *shape) floats (a view where possible); errors name it."""
+    arr = np.asarray(value, dtype=float)
+    try:
+        return np.broadcast_to(arr, (N, *shape))
+    except ValueError as exc:
+        raise AllocationError(f"{name}: shape {arr.shape} does not broadcast to "
+                              f"{(N, *shape)}") from exc
+
+
+_STATUS_NAMES = np.array([Status.OPTIMAL.value, Status.SATURATED.value, Status.RECOVERING.value,
+                          Status.UNCONSTRAINED.value, Status.CLIPPED.value,
+                          Status.FALLBACK_NAN.value])
+_OPT, _SAT, _REC, _UNC, _CLIP, _NAN = range(6)
+
+
+def allocate_batch(A, B, y_des, *, u_prev=None, u_trim=None, W=None, l0: float = DEFAULT_L0,
+                   l1: float = DEFAULT_L1, lb=-np.inf, ub=np.inf, rate=np.inf, dt=None,
+                   backend: str = "box", max_iter: int | None = None) -> BatchAllocation:
+    """Solve N independent allocation problems (the fields of ``AllocationProblem``, batched).
+
+    Parameters
+    ----------
+    A : (N, k) [N, N m]; B : (N, k, n) or one (k, n) for all; y_des : (N, k).
+    u_prev, u_trim : (N, n) or (n,) in [deg]; default zeros.
+    W : (k,) diagonal or (k, k) wrench weights, shared; default ones.
+    l0, l1 : regularization weights (scalars, ``l0 + l1 > 0``).
+    lb, ub : position limits in [deg], scalar, (n,) or (N, n).
+    rate : rate limits in [deg/s], scalar, (n,) or (N, n); dt : scalar or (N,) in [s].
+    backend : ``box`` (exact, the default), ``closed-form`` or ``closed-form-clip``.
+
+    Rows with non-finite data get status ``fallback-nan`` and the safe command (``u_prev``
+    clamped into the box; held where ``dt`` is unusable, zeros where ``u_prev`` is not finite);
+    the empty rate-box policy is that of :mod:`tusk.allocation.problem`.
+
+    Raises
+    ------
+    AllocationError
+        for shapes that do not fit, bad weights, ``lb > ub`` or an unknown backend.
+    """
+    if backend not in BATCH_BACKENDS:
+        raise AllocationError(f"allocate_batch: backend '{backend}' has no batched solver "
+                              f"(batched: {list(BATCH_BACKENDS)})")
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2:
+        raise AllocationError(f"A: shape {A.shape}, expected (N, k)")
+    N, k = A.shape
+    B = np.asarray(B, dtype=float)
+    n = B.shape[-1]
+    args = {"B": _rows("B", B, N, (k, n)), "y": _rows("y_des", y_des, N, (k,)),
+            "u_prev": _rows("u_prev", 0.0 if u_prev is None else u_prev, N, (n,)),
+            "u_trim": _rows("u_trim", 0.0 if u_trim is None else u_trim, N, (n,)),
+            "lb": _rows("lb", lb, N, (n,)), "ub": _rows("ub", ub, N, (n,)),
+            "rate": _rows("rate", rate, N, (n,))}
+    if np.any(args["lb"] > args["ub"]):
+        raise AllocationError("lb, ub: lb > ub for some problem")
+    if (args["rate"] < 0).any():
+        raise AllocationError("rate: negative rate limits")
+    if dt is None and np.isfinite(args["rate"]).any():
+        raise AllocationError("dt: rate limits are finite, so dt [s] is needed")
+    args["dt"] = None if dt is None else _rows("dt", dt, N, ())
+    if not (l0 >= 0 and l1 >= 0 and l0 + l1 > 0):
+        raise AllocationError(f"l0, l1: need l0, l1 >= 0 and l0 + l1 > 0 (got {l0}, {l1})")
+    Wv = np.ones(k) if W is None else np.asarray(W, dtype=float)
+    if Wv.shape not in ((k,), (k, k)) or not np.isfinite(Wv).all():
+        raise AllocationError(f"W: shape {Wv.shape}, expected ({k},) or ({k}, {k}), finite")
+    Q = Wv * Wv if Wv.ndim == 1 else weight_gram(Wv)
+    u = np.empty((N, n))
+    code = np.empty(N, dtype=np.int8)
+    lower = np.empty((N, n), dtype=bool)
+    upper = np.empty((N, n), dtype=bool)
+    wrench = np.empty((N, k))
+    for s in range(0, N, CHUNK):
+        sl = slice(s, min(s + CHUNK, N))
+        chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
+        uc, cc, lc, hc, wc = _chunk(A[sl], Q, l0, l1, backend, max_iter, **chunk)
+        u[sl], code[sl], lower[sl], upper[sl], wrench[sl] = uc.T, cc, lc.T, hc.T, wc.T
+    y = args["y"]
+    return BatchAllocation(u=u, status=_STATUS_NAMES[code], active_lower=lower,
+                           active_upper=upper, wrench=wrench, wrench_residual=y - wrench)
+
+
+def _chunk(A, Q, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
+    """One chunk on lanes (problem axis last); returns u, codes, masks and the wrench."""
+    Bt = np.ascontiguousarray(B.transpose(1, 2, 0))  # (k, n, N)
+    At, yt, up, ut = A.T, y.T, u_prev.T, u_trim.T
+    k, n, N = Bt.shape
+    good_dt = np.ones(N, bool) if dt is None else np.isfinite(dt) & (dt >= 0)
+    finite = (np.isfinite(Bt).all(axis=(0, 1)) & np.isfinite(At).all(0) & np.isfinite(yt).all(0)
+              & np.isfinite(up).all(0) & np.isfinite(ut).all(0) & good_dt)
+    if not finite.all():  # neutral data where it is bad; those rows get the safe command
+        Bt = np.where(finite, Bt, 0.0)
+        At, yt = np.where(finite, At, 0.0), np.where(finite, yt, 0.0)
+        up, ut = np.where(np.isfinite(up), up, 0.0), np.where(finite, ut, 0.0)
+    step = (np.full((n, N), np.inf) if dt is None
+            else rate_step(rate.T, np.where(good_dt, dt, 0.0)))
+    lo, hi, recovering = rate_box(up, lb.T, ub.T, step)
+    r = yt - At
+    QB = Bt * Q[:, None, None] if Q.ndim == 1 else np.einsum("kl,lin->kin", Q, Bt)
+    H = np.empty((n, n, N))
+    for i in range(n):
+        for j in range(i, n):
+            H[i, j] = H[j, i] = np.einsum("kn,kn->n", Bt[:, i], QB[:, j])
+        H[i, i] += l0 + l1
+    f = np.einsum("kin,kn->in", QB, r) + l1 * up + l0 * ut
+    if backend == "box":
+        u, state = _solve_lanes(H, f, lo, hi, max_iter)
+        active = state != FREE
+        code = np.where(active.any(0), _SAT, _OPT)
+        code = np.where(recovering.any(0), _REC, code)
+        lower, upper = (state == LOWER) | (state == FIXED), (state == UPPER) | (state == FIXED)
+    else:
+        u = _ldl_solve(H, f)
+        lower, upper = u < lo, u > hi
+        code = np.where((lower | upper).any(0), _UNC if backend == "closed-form" else _CLIP, _OPT)
+        if backend == "closed-form-clip":
+            u = np.minimum(np.maximum(u, lo), hi)
+    if not finite.all():
+        safe = np.minimum(np.maximum(up, lo), hi)
+        u = np.where(finite, u, safe)
+        code = np.where(finite, code, _NAN)
+        lower = np.where(finite, lower, safe <= lo)
+        upper = np.where(finite, upper, safe >= hi)
+    wrench = np.einsum("kin,in->kn", Bt, u) + At
+    if not finite.all():
+        wrench = np.where(finite, wrench, np.nan)
+    return u, code.astype(np.int8), lower, upper, wrench

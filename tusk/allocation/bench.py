@@ -1,0 +1,156 @@
+"""Every backend on the same problems: timing, agreement with ``box``, feasibility, failures.
+
+What is timed, per backend: ``backend.solve(qp)``, the stateful solve the :class:`Allocator`
+makes every tick (warm start from the previous problem included), on standard-form problems
+built once and shared by all backends; the first call (set-up, compilation) is timed apart.
+Batched throughput is :func:`allocate_batch` on the whole set, for the backends that have a
+batched form. Accuracy: ``max |u - u_box|`` after the same projection the allocator applies, and
+the largest bound violation of the solver's raw output.
+"""
+
+from __future__ import annotations
+
+import gc
+import platform
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .backends import available_backends, make_backend
+from .batch import BATCH_BACKENDS, allocate_batch
+from .family import ProblemSet
+from .solve import classify
+
+
+@dataclass
+class BackendBench:
+    """One backend's row of the benchmark (times in microseconds)."""
+
+    backend: str
+    median_us: float
+    p99_us: float
+    first_call_ms: float
+    batched_per_s: float | None
+    max_abs_diff_box: float
+    max_bound_violation: float
+    failures: int
+    vs_daqp: float | None = None
+    error: str | None = None
+
+
+def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> BackendBench:
+    n = qps[0].n
+    try:
+        backend = make_backend(name, n, 0, **(options or {}))
+        start = time.perf_counter()
+        backend.solve(qps[0])  # set-up, compilation, first warm start
+        first_ms = (time.perf_counter() - start) * 1e3
+    except Exception as exc:  # noqa: BLE001 - report a backend that cannot run, keep going
+        return BackendBench(name, float("nan"), float("nan"), float("nan"), None, float("nan"),
+                            float("nan"), len(qps), error=f"{type(exc).__name__}: {exc}")
+    times = np.empty(len(qps))
+    results = []
+    clock = time.perf_counter
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for i, qp in enumerate(qps):
+            t0 = clock()
+            try:
+                result = backend.solve(qp)
+            except Exception as exc:  # noqa: BLE001 - counted as a failure
+                result = exc
+            times[i] = clock() - t0
+            results.append(result)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    failures, diff, violation = 0, 0.0, 0.0
+    for qp, result, ref in zip(qps, results, u_ref, strict=True):
+        if isinstance(result, Exception):
+            failures += 1
+            continue
+        sol = classify(qp, result, name, 0.0)
+        if sol.failed:
+            failures += 1
+            continue
+        raw = np.asarray(result.u)
+        violation = max(violation, float(np.max(qp.lo - raw)), float(np.max(raw - qp.hi)))
+        diff = max(diff, float(np.max(np.abs(sol.u - ref))))
+    us = times * 1e6
+    return BackendBench(name, float(np.median(us)), float(np.percentile(us, 99)), first_ms,
+                        None, diff, max(violation, 0.0), failures)
+
+
+def _batched_rate(name: str, problems: ProblemSet, repeats: int = 3) -> float | None:
+    if name not in BATCH_BACKENDS:
+        return None
+    kwargs = problems.batch_kwargs()
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        allocate_batch(**kwargs, backend=name)
+        best = min(best, time.perf_counter() - start)
+    return len(problems) / best
+
+
+def bench_backends(problems: ProblemSet, backends: list[str] | None = None, *,
+                   options: dict[str, dict] | None = None, progress=None) -> dict:
+    """Run every backend (default: all available) on ``problems``; a JSON-ready report.
+
+    ``options`` maps backend names to backend options; ``progress`` (a
+    :class:`~tusk.progress.Progress` or None) is advanced once per backend.
+    """
+    names = available_backends() if backends is None else list(backends)
+    qps = problems.qps()
+    reference = make_backend("box", qps[0].n)
+    u_ref = [reference.solve(qp).u for qp in qps]
+    rows: list[BackendBench] = []
+    for name in names:
+        row = _time_backend(name, qps, u_ref, options=(options or {}).get(name))
+        if row.error is None:
+            row.batched_per_s = _batched_rate(name, problems)
+        rows.append(row)
+        if progress is not None:
+            progress.update(1, detail=name)
+    daqp = next((r for r in rows if r.backend == "qpsolvers:daqp" and r.error is None), None)
+    for row in rows:
+        if daqp is not None and row.error is None:
+            row.vs_daqp = row.median_us / daqp.median_us
+    kinds = {} if problems.kind is None else {
+        str(k): int(c)
+        for k, c in zip(*np.unique(problems.kind, return_counts=True), strict=True)}
+    return {
+        "problems": {**problems.meta, "n": len(problems), "classes": kinds,
+                     "limits_deg": [problems.lb, problems.ub], "rate_dps": problems.rate,
+                     "l0": problems.l0, "l1": problems.l1},
+        "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                    "processor": platform.processor() or platform.machine()},
+        "timing": "backend.solve(qp) per stateful solve, first call apart; batched: "
+                  "allocate_batch on the whole set, best of 3",
+        "results": [asdict(r) for r in rows],
+    }
+
+
+def format_report(report: dict) -> str:
+    """The benchmark as a plain-text table."""
+    from ..commands import format_table
+
+    header = ["backend", "median us", "p99 us", "x daqp", "first ms", "batched/s",
+              "max|u-u_box|", "max viol", "fail"]
+    rows = []
+    for r in report["results"]:
+        if r["error"]:
+            rows.append([r["backend"], "-", "-", "-", "-", "-", "-", "-", f"error: {r['error']}"])
+            continue
+        rows.append([r["backend"], f"{r['median_us']:.1f}", f"{r['p99_us']:.1f}",
+                     "-" if r["vs_daqp"] is None else f"{r['vs_daqp']:.2f}",
+                     f"{r['first_call_ms']:.2f}",
+                     "-" if r["batched_per_s"] is None else f"{r['batched_per_s']:,.0f}",
+                     f"{r['max_abs_diff_box']:.1e}", f"{r['max_bound_violation']:.1e}",
+                     str(r["failures"])])
+    p = report["problems"]
+    title = (f"{p['n']} problems ({p.get('family', 'terms')}, seed {p.get('seed')}, classes "
+             f"{p.get('classes')}); times per stateful solve")
+    return title + "\n" + format_table(header, rows)

@@ -1,0 +1,357 @@
+"""The allocation problem, its checks, the rate-box policy and the standard QP form.
+
+.. math::
+
+    \\min_u \\|W (y_{des} - A - B u)\\|^2 + l_1 \\|u - u_{prev}\\|^2 + l_0 \\|u - u_{trim}\\|^2
+
+subject to ``lb <= u <= ub``, ``|u - u_prev| <= rate * dt`` and optionally ``G u <= h``. Every
+backend solves the same standard form, :class:`AllocationQP`:
+
+.. math::
+
+    \\min_u \\tfrac12 u^T H u - f^T u \\quad \\text{s.t.} \\quad lo \\le u \\le hi,\\; G u \\le h
+
+with ``H = B'W'WB + (l0 + l1) I`` and ``f = B'W'W (y_des - A) + l1 u_prev + l0 u_trim`` (half the
+objective above, up to a constant). Angles are in degrees, rates in deg/s, ``dt`` in s, the wrench
+in N and N m (tusk conventions).
+
+Empty rate box (the policy)
+---------------------------
+Position and one-step rate limits intersect to ``lo = max(lb, u_prev - rate dt)``,
+``hi = min(ub, u_prev + rate dt)``. That box is empty for actuator ``i`` only when ``u_prev[i]``
+lies outside ``[lb, ub]`` by more than one rate step. Then actuator ``i`` is pinned to the one
+point the rate allows that is closest to the position range: ``u_prev - rate dt`` when above
+``ub``, ``u_prev + rate dt`` when below ``lb``. It moves toward its limits as fast as the rate
+allows and the other actuators are optimized as usual; the solution's status is ``recovering``.
+This never raises.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..errors import AllocationError
+
+# Regularization defaults for wrenches in N / N m and deflections in deg: control derivatives of
+# the reference airframe are about 0.1 N/deg at tunnel speeds (shared/REFERENCES.md, Ultra Stick
+# 25e), so B'B is about 1e-2 and these weights shape, but do not dominate, the solution.
+DEFAULT_L0 = 1e-4  # pull toward trim [N^2/deg^2]
+DEFAULT_L1 = 1e-3  # pull toward the previous command [N^2/deg^2]
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Position and rate limits of the actuators.
+
+    Parameters
+    ----------
+    lb, ub : lower and upper deflection limits in [deg], scalars or one per actuator.
+    rate : rate limit in [deg/s], a scalar or one per actuator (``inf``: none).
+
+    The default is the UMN servo model of the reference airframe: +-25 deg and 150 deg/s
+    (shared/REFERENCES.md, "Servos").
+    """
+
+    lb: float | np.ndarray = -25.0
+    ub: float | np.ndarray = 25.0
+    rate: float | np.ndarray = 150.0
+
+    @classmethod
+    def coerce(cls, value) -> ActuatorLimits:
+        """An :class:`ActuatorLimits` from itself, ``None`` (defaults) or a mapping."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            unknown = set(value) - {"lb", "ub", "rate"}
+            if unknown:
+                raise AllocationError(f"limits: unknown keys {sorted(unknown)} "
+                                      "(expected 'lb', 'ub', 'rate')")
+            return cls(**value)
+        raise AllocationError(f"limits: expected ActuatorLimits or a dict with 'lb', 'ub', "
+                              f"'rate', got {type(value).__name__}")
+
+
+def _vector(name: str, value, n: int, *, allow_inf: bool = False) -> np.ndarray:
+    """``value`` as a float (n,) array (scalars broadcast), checked; errors name the field."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise AllocationError(f"{name}: not numeric ({exc})") from exc
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise AllocationError(f"{name}: shape {arr.shape}, expected ({n},) or a scalar")
+    bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
+    if bad.any():
+        what = "NaN" if allow_inf else "non-finite values"
+        raise AllocationError(f"{name}: {what} at index {np.flatnonzero(bad).tolist()}")
+    return arr
+
+
+def _matrix(name: str, value, shape: tuple[int | None, int | None]) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise AllocationError(f"{name}: not numeric ({exc})") from exc
+    if arr.ndim != 2 or any(s is not None and a != s
+                            for a, s in zip(arr.shape, shape, strict=True)):
+        want = "x".join("?" if s is None else str(s) for s in shape)
+        raise AllocationError(f"{name}: shape {arr.shape}, expected ({want})")
+    if not np.isfinite(arr).all():
+        raise AllocationError(f"{name}: non-finite values")
+    return arr
+
+
+def _scalar(name: str, value, *, minimum: float = 0.0) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise AllocationError(f"{name}: not a number ({value!r})") from exc
+    if not math.isfinite(x) or x < minimum:
+        raise AllocationError(f"{name}: {x} must be finite and >= {minimum}")
+    return x
+
+
+def rate_box(u_prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, step: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The feasible box of one step, with the empty-box policy of this module.
+
+    Parameters
+    ----------
+    u_prev : previous command in [deg], shape (..., n).
+    lb, ub : position limits in [deg], broadcast against ``u_prev``.
+    step : largest move in one step, ``rate * dt`` in [deg] (``inf``: no rate limit).
+
+    Returns
+    -------
+    lo, hi : the box in [deg].
+    recovering : True where the box was empty and the policy pinned the actuator.
+    """
+    lo = np.maximum(lb, u_prev - step)
+    hi = np.minimum(ub, u_prev + step)
+    recovering = lo > hi
+    if recovering.any():
+        pinned = np.where(u_prev > ub, u_prev - step, u_prev + step)
+        lo = np.where(recovering, pinned, lo)
+        hi = np.where(recovering, pinned, hi)
+    return lo, hi, recovering
+
+
+def rate_step(rate: np.ndarray, dt: float | None) -> np.ndarray:
+    """``rate * dt`` in [deg], with ``inf`` where there is no rate limit (also for dt = 0)."""
+    if dt is None:
+        return np.full_like(rate, np.inf)
+    return np.where(np.isinf(rate), np.inf, rate * dt)
+
+
+@dataclass(frozen=True, eq=False)
+class AllocationQP:
+    """The standard form every backend solves: min 1/2 u'Hu - f'u, lo <= u <= hi, G u <= h.
+
+    ``A``, ``B`` and ``y_des`` are kept to report the predicted wrench, ``u_prev`` for the safe
+    fallback command; ``recovering`` marks actuators pinned by the empty-rate-box policy.
+    Backends must not modify the arrays.
+    """
+
+    H: np.ndarray
+    f: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    G: np.ndarray | None = None
+    h: np.ndarray | None = None
+    A: np.ndarray | None = None
+    B: np.ndarray | None = None
+    y_des: np.ndarray | None = None
+    u_prev: np.ndarray | None = None
+    recovering: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.f.shape[0]
+
+    @property
+    def m(self) -> int:
+        return 0 if self.G is None else self.G.shape[0]
+
+
+def weight_gram(W: np.ndarray) -> np.ndarray:
+    """``W'W`` as a (k, k) matrix from diagonal weights (k,) or a matrix (k, k)."""
+    return np.diag(W * W) if W.ndim == 1 else W.T @ W
+
+
+@dataclass(frozen=True, eq=False)
+class AllocationProblem:
+    """One validated allocation problem (tusk: k = 6 wrench axes, n = 4 surfaces).
+
+    Parameters
+    ----------
+    A : wrench at zero deflection, (k,) in [N, N m].
+    B : control effectiveness, (k, n) in [N/deg, N m/deg].
+    y_des : desired wrench, (k,) in [N, N m].
+    u_prev : previous command in [deg], (n,); default zeros.
+    u_trim : trim command in [deg], (n,); default zeros.
+    W : wrench weights, diagonal (k,) or a (k, k) matrix; default ones.
+    l0 : weight of ``||u - u_trim||^2``, >= 0.
+    l1 : weight of ``||u - u_prev||^2``, >= 0; ``l0 + l1 > 0`` keeps the problem strictly convex.
+    lb, ub : position limits in [deg], scalars or (n,); default unlimited.
+    rate : rate limit in [deg/s], scalar or (n,); default ``inf`` (none).
+    dt : step in [s] for the rate limit; needed when any rate is finite.
+    G, h : optional general constraints ``G u <= h``, (m, n) and (m,).
+
+    Raises
+    ------
+    AllocationError
+        naming the field, for wrong shapes, non-finite data, negative weights, ``l0 + l1 == 0``,
+        ``lb > ub``, negative rates or ``dt``, a missing ``dt``, or ``G`` without ``h``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    y_des: np.ndarray
+    u_prev: np.ndarray | None = None
+    u_trim: np.ndarray | None = None
+    W: np.ndarray | None = None
+    l0: float = DEFAULT_L0
+    l1: float = DEFAULT_L1
+    lb: float | np.ndarray = -np.inf
+    ub: float | np.ndarray = np.inf
+    rate: float | np.ndarray = np.inf
+    dt: float | None = None
+    G: np.ndarray | None = None
+    h: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        B = _matrix("B", self.B, (None, None))
+        k, n = B.shape
+        if n == 0 or k == 0:
+            raise AllocationError(f"B: shape {B.shape} has no rows or no columns")
+        put = object.__setattr__
+        put(self, "B", B)
+        put(self, "A", _vector("A", self.A, k))
+        put(self, "y_des", _vector("y_des", self.y_des, k))
+        put(self, "u_prev", _vector("u_prev", 0.0 if self.u_prev is None else self.u_prev, n))
+        put(self, "u_trim", _vector("u_trim", 0.0 if self.u_trim is None else self.u_trim, n))
+        if self.W is None:
+            put(self, "W", np.ones(k))
+        else:
+            W = np.array(self.W, dtype=float)
+            put(self, "W", _vector("W", W, k) if W.ndim <= 1 else _matrix("W", W, (k, k)))
+        put(self, "l0", _scalar("l0", self.l0))
+        put(self, "l1", _scalar("l1", self.l1))
+        if self.l0 + self.l1 <= 0.0:
+            raise AllocationError("l0, l1: l0 + l1 must be > 0 for a strictly convex problem "
+                                  "(try l1=1e-3)")
+        lb = _vector("lb", self.lb, n, allow_inf=True)
+        ub = _vector("ub", self.ub, n, allow_inf=True)
+        if (lb > ub).any():
+            i = int(np.flatnonzero(lb > ub)[0])
+            raise AllocationError(f"lb, ub: lb[{i}] = {lb[i]} > ub[{i}] = {ub[i]}")
+        put(self, "lb", lb)
+        put(self, "ub", ub)
+        rate = _vector("rate", self.rate, n, allow_inf=True)
+        if (rate < 0).any():
+            raise AllocationError(f"rate: negative rate limit {rate.tolist()} [deg/s]")
+        put(self, "rate", rate)
+        if self.dt is None:
+            if np.isfinite(rate).any():
+                raise AllocationError("dt: rate limits are finite, so dt [s] is needed")
+        else:
+            put(self, "dt", _scalar("dt", self.dt))
+        if (self.G is None) != (self.h is None):
+            raise AllocationError("G, h: give both G and h for G u <= h, or neither")
+        if self.G is not None:
+            G = _matrix("G", self.G, (None, n))
+            put(self, "G", G)
+            put(self, "h", _vector("h", self.h, G.shape[0], allow_inf=True))
+
+    @property
+    def n(self) -> int:
+        """Number of actuators."""
+        return self.B.shape[1]
+
+    def box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(lo, hi, recovering)``: the one-step box with the empty-box policy (module doc)."""
+        return rate_box(self.u_prev, self.lb, self.ub, rate_step(self.rate, self.dt))
+
+    def to_qp(self) -> AllocationQP:
+        """The standard form (computed once; the problem is immutable)."""
+        return self._standard_form
+
+    @cached_property
+    def _standard_form(self) -> AllocationQP:
+        BtQ = self.B.T @ weight_gram(self.W)
+        H = BtQ @ self.B + (self.l0 + self.l1) * np.eye(self.n)
+        f = BtQ @ (self.y_des - self.A) + self.l1 * self.u_prev + self.l0 * self.u_trim
+        lo, hi, recovering = self.box()
+        return AllocationQP(H=H, f=f, lo=lo, hi=hi, G=self.G, h=self.h, A=self.A, B=self.B,
+                            y_des=self.y_des, u_prev=self.u_prev, recovering=recovering)
+
+    def closed_form(self) -> np.ndarray:
+        """The unconstrained optimum (the paper's allocation) in [deg]."""
+        qp = self.to_qp()
+        return np.linalg.solve(qp.H, qp.f)
+
+    def objective(self, u) -> float:
+        """The objective at ``u`` (the full one, not the halved standard form)."""
+        u = np.asarray(u, dtype=float)
+        W = self.W if self.W.ndim == 2 else np.diag(self.W)
+        e = W @ (self.y_des - self.A - self.B @ u)
+        return float(e @ e + self.l1 * np.sum((u - self.u_prev) ** 2)
+                     + self.l0 * np.sum((u - self.u_trim) ** 2))
+
+
+def build_allocation_problem(model, o, y_des, *, limits=None, u_prev=None, u_trim=None,
+                             weights=None, l0: float = DEFAULT_L0, l1: float = DEFAULT_L1,
+                             dt: float | None = None, G=None, h=None) -> AllocationProblem:
+    """An :class:`AllocationProblem` from a model's ``affine_terms(o)`` at one observation.
+
+    ``model`` is anything with ``affine_terms(o) -> (A, B)``; see :func:`affine_terms_at` for
+    the shapes it may return. ``limits`` is an :class:`ActuatorLimits`, a dict or ``None`` for
+    the reference servo limits. The result can be saved, replayed and solved by any backend.
+    """
+    A, B = affine_terms_at(model, o)
+    lim = ActuatorLimits.coerce(limits)
+    return AllocationProblem(A=A, B=B, y_des=y_des, u_prev=u_prev, u_trim=u_trim, W=weights,
+                             l0=l0, l1=l1, lb=lim.lb, ub=lim.ub, rate=lim.rate, dt=dt, G=G, h=h)
+
+
+def _as_numpy(x) -> np.ndarray:
+    """A float array from numpy data or a tensor-like (detached, moved to CPU; no torch import)."""
+    if hasattr(x, "detach"):
+        x = x.detach()
+    if hasattr(x, "cpu"):
+        x = x.cpu()
+    return np.asarray(x, dtype=float)
+
+
+def affine_terms_at(model, o) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (k,), B (k, n))`` from ``model.affine_terms`` at one observation ``o`` (n_obs,).
+
+    The model is called with ``o`` as a batch of one, a float64 array of shape (1, n_obs), the
+    form batched (learned) models take. It may return batched ``(1, k), (1, k, n)`` or unbatched
+    ``(k,), (k, n)`` terms, as numpy arrays or tensors (detached and converted with
+    ``np.asarray``, so torch is never imported here).
+
+    Raises
+    ------
+    AllocationError
+        if the terms have other shapes.
+    """
+    obs = np.asarray(o, dtype=float)
+    batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
+    A, B = model.affine_terms(batch)
+    A, B = _as_numpy(A), _as_numpy(B)
+    if A.ndim == 2 and A.shape[0] == 1:
+        A = A[0]
+    if B.ndim == 3 and B.shape[0] == 1:
+        B = B[0]
+    if A.ndim != 1 or B.ndim != 2 or B.shape[0] != A.shape[0]:
+        raise AllocationError(f"model.affine_terms: returned A {A.shape}, B {B.shape}; "
+                              "expected (k,), (k, n) or batched (1, k), (1, k, n)")
+    return A, B

@@ -1,0 +1,137 @@
+"""One solve: run a backend, check and classify its answer, or fall back safely."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import AllocationError
+from .backends import Backend, make_backend
+from .boxqp import FIXED, LOWER, UPPER
+from .problem import AllocationProblem, AllocationQP
+from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
+
+DEFAULT_BACKEND = "box"
+
+
+def safe_command(qp: AllocationQP) -> np.ndarray:
+    """The previous command clamped into the current box (zeros if it is unknown)."""
+    u_prev = np.zeros(qp.n) if qp.u_prev is None else qp.u_prev
+    return np.minimum(np.maximum(u_prev, qp.lo), qp.hi)
+
+
+def fallback(qp: AllocationQP, status: Status, info: str, backend: str,
+             solve_time_s: float = 0.0) -> AllocationSolution:
+    """A ``fallback-*`` solution holding :func:`safe_command`."""
+    u = safe_command(qp)
+    return AllocationSolution(u=u, status=status, backend=backend, active_lower=u <= qp.lo,
+                              active_upper=u >= qp.hi, solve_time_s=solve_time_s, info=info,
+                              qp=qp)
+
+
+def _masks_from_state(state: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    return (np.array([s == LOWER or s == FIXED for s in state]),
+            np.array([s == UPPER or s == FIXED for s in state]))
+
+
+def _masks_from_u(qp: AllocationQP, u: np.ndarray):
+    lower = u - qp.lo <= ACTIVE_RTOL * (1.0 + np.abs(qp.lo))
+    upper = qp.hi - u <= ACTIVE_RTOL * (1.0 + np.abs(qp.hi))
+    rows = None
+    if qp.m:
+        rows = qp.h - qp.G @ u <= ACTIVE_RTOL * (1.0 + np.abs(qp.h))
+    return lower, upper, rows
+
+
+def classify(qp: AllocationQP, result: BackendResult, backend: str, solve_time_s: float
+             ) -> AllocationSolution:
+    """The solution for a backend's answer: projected into the box, statused, or a fallback."""
+    u = result.u
+    if not result.ok or u.shape != (qp.n,) or not np.isfinite(u).all():
+        why = result.info or "no solution"
+        return fallback(qp, Status.FALLBACK_SOLVER, f"{backend}: {why}", backend, solve_time_s)
+    if result.status is not None:  # closed-form backends: not constrained optima
+        lower, upper, rows = _masks_from_u(qp, u)
+        return AllocationSolution(u=u, status=result.status, backend=backend,
+                                  active_lower=lower, active_upper=upper, active_rows=rows,
+                                  iterations=result.iterations, solve_time_s=solve_time_s,
+                                  info=result.info, qp=qp)
+    if result.state is not None:  # exact active set known: u is in the box already
+        lower, upper = _masks_from_state(result.state)
+        rows = None
+        active = any(result.state)
+    else:
+        u = np.minimum(np.maximum(u, qp.lo), qp.hi)  # iterative solvers end slightly outside
+        lower, upper, rows = _masks_from_u(qp, u)
+        active = bool(lower.any() or upper.any() or (rows is not None and rows.any()))
+    if result.inaccurate:
+        status = Status.INACCURATE
+    elif qp.recovering is not None and qp.recovering.any():
+        status = Status.RECOVERING
+    else:
+        status = Status.SATURATED if active else Status.OPTIMAL
+    return AllocationSolution(u=u, status=status, backend=backend, active_lower=lower,
+                              active_upper=upper, active_rows=rows,
+                              iterations=result.iterations, solve_time_s=solve_time_s,
+                              info=result.info, qp=qp)
+
+
+def run_backend(backend: Backend, qp: AllocationQP) -> AllocationSolution:
+    """Solve ``qp`` with ``backend``; never raises for a solver failure (status says it)."""
+    start = time.perf_counter()
+    try:
+        result = backend.solve(qp)
+    except Exception as exc:  # noqa: BLE001 - any solver error becomes a status, by contract
+        elapsed = time.perf_counter() - start
+        return fallback(qp, Status.FALLBACK_SOLVER, f"{type(exc).__name__}: {exc}",
+                        backend.name, elapsed)
+    return classify(qp, result, backend.name, time.perf_counter() - start)
+
+
+_BACKENDS: dict[tuple, Backend] = {}
+
+
+def _backend_for(name: str, n: int, m: int, options: dict) -> Backend:
+    """A cached backend per (name, shape, options): CasADi and cvxpy build once per shape."""
+    key = (name, n, m, repr(sorted(options.items())))
+    if key not in _BACKENDS:
+        _BACKENDS[key] = make_backend(name, n, m, **options)
+    return _BACKENDS[key]
+
+
+def solve_allocation(problem: AllocationProblem, backend: str = DEFAULT_BACKEND,
+                     **options) -> AllocationSolution:
+    """Solve one :class:`AllocationProblem` with ``backend`` (default ``box``, exact).
+
+    Parameters
+    ----------
+    problem : the problem.
+    backend : a name from :func:`~tusk.allocation.available_backends`.
+    **options : backend options (e.g. ``eps_abs=1e-8`` for ``osqp``, ``solver="OSQP"`` for
+        ``cvxpy``), passed to the backend.
+
+    Each call starts cold (no warm start from an earlier call), so the answer depends only on
+    the problem; structures that are costly to build (CasADi functions, compiled cvxpy problems)
+    are reused across calls of the same shape. Not thread-safe.
+
+    Raises
+    ------
+    AllocationFailed
+        when the solver fails; ``.problem`` and ``.solution`` (the safe fallback) are attached.
+    BackendNotFound
+        for an unknown backend or a missing solver library.
+    AllocationError
+        for a problem the backend cannot take (``G`` on ``box`` or ``closed-form-clip``) or
+        options it rejects.
+    """
+    if not isinstance(problem, AllocationProblem):
+        raise AllocationError(f"problem: expected an AllocationProblem, got "
+                              f"{type(problem).__name__}")
+    qp = problem.to_qp()
+    solver = _backend_for(backend, problem.n, qp.m, options)
+    solver.reset()
+    solution = run_backend(solver, qp)
+    if solution.failed:
+        raise AllocationFailed(problem, solution)
+    return solution
