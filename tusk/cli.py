@@ -19,6 +19,7 @@ from .errors import TuskError
 COMMAND_MODULES: list[str] = [
     "tusk.commands.tunnel",
     "tusk.commands.train",
+    "tusk.commands.allocate",
 ]
 
 DESCRIPTION = """\
