@@ -101,6 +101,58 @@ def _split(runs: list[RunArrays], config: TrainConfig, seed: int, n_obs: int):
     return train, hold, stride, [runs[i].name for i in tr], [runs[i].name for i in ho]
 
 
+def _adam(
+    net, train, hold, spec: ModelSpec, config: TrainConfig, *, seed: int, label: str, quiet: bool
+):
+    """Adam with plateau halving and early stopping on the held-out MSE; loads the best state.
+
+    ``train`` and ``hold`` are normalized (x, v, y) tensors. Returns ((best MSE, best epoch,
+    state), [(train loss, held-out MSE) per epoch], seconds).
+    """
+    import torch
+
+    from .symmetry import symmetry_loss
+
+    X, V, Y = train
+    Xh, Vh, Yh = hold
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        opt, factor=0.5, patience=max(2, config.patience // 4)
+    )
+    gen = torch.Generator().manual_seed(seed)
+    delta = torch.tensor(config.sym_delta, dtype=torch.float32, device=X.device)
+    use_sym = spec.symmetry and config.sym_lambda > 0
+    best, history, n = (float("inf"), -1, None), [], len(X)
+    start = time.perf_counter()
+    with Progress(config.max_epochs, label, quiet=quiet) as bar:
+        for epoch in range(config.max_epochs):
+            net.train()
+            perm = torch.randperm(n, generator=gen).to(X.device)
+            total = 0.0
+            for i in range(0, n, config.batch_size):
+                idx = perm[i : i + config.batch_size]
+                y_n, B_n = net.forward_normalized(X[idx], V[idx])
+                loss = torch.mean((y_n - Y[idx]) ** 2)
+                if use_sym:
+                    loss = loss + symmetry_loss(B_n, delta, config.sym_lambda)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(idx)
+            net.eval()
+            with torch.no_grad():
+                held = float(torch.mean((net.forward_normalized(Xh, Vh)[0] - Yh) ** 2))
+            sched.step(held)
+            history.append((total / n, held))
+            if held < best[0]:
+                best = (held, epoch, copy.deepcopy(net.state_dict()))
+            bar.update(1, f"loss {total / n:.4f}  held-out {held:.4f}  best {best[0]:.4f}")
+            if epoch - best[1] >= config.patience:
+                break
+    net.load_state_dict(best[2])
+    return best, history, time.perf_counter() - start
+
+
 def fit_arrays(
     runs: list[RunArrays],
     model: str | ModelSpec = "affine-sym",
@@ -118,7 +170,6 @@ def fit_arrays(
     """
     torch = require("torch", "torch", "training a wrench model")
     from .nets import build_net, set_normalization, weights
-    from .symmetry import symmetry_loss
 
     spec = model if isinstance(model, ModelSpec) else model_spec(model)
     config = config or TrainConfig()
@@ -144,45 +195,17 @@ def fit_arrays(
             t = (y_ - norm["y_mean"]) / norm["y_scale"]
             return [torch.as_tensor(a, dtype=torch.float32, device=dev) for a in (x, v, t)]
 
-        X, V, Y = tensors(o, u, y)
-        Xh, Vh, Yh = tensors(oh, uh, yh)
-        opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            opt, factor=0.5, patience=max(2, config.patience // 4)
+        label = f"train {spec.name} (seed {seed})"
+        best, history, elapsed = _adam(
+            net,
+            tensors(o, u, y),
+            tensors(oh, uh, yh),
+            spec,
+            config,
+            seed=seed,
+            label=label,
+            quiet=quiet,
         )
-        gen = torch.Generator().manual_seed(seed)
-        delta = torch.tensor(config.sym_delta, dtype=torch.float32, device=dev)
-        best = (float("inf"), -1, None)
-        history = []
-        start = time.perf_counter()
-        n = len(X)
-        with Progress(config.max_epochs, f"train {spec.name} (seed {seed})", quiet=quiet) as bar:
-            for epoch in range(config.max_epochs):
-                net.train()
-                perm = torch.randperm(n, generator=gen).to(dev)
-                total = 0.0
-                for i in range(0, n, config.batch_size):
-                    idx = perm[i : i + config.batch_size]
-                    y_n, B_n = net.forward_normalized(X[idx], V[idx])
-                    loss = torch.mean((y_n - Y[idx]) ** 2)
-                    if spec.symmetry and config.sym_lambda > 0:
-                        loss = loss + symmetry_loss(B_n, delta, config.sym_lambda)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
-                    total += float(loss.detach()) * len(idx)
-                net.eval()
-                with torch.no_grad():
-                    held = float(torch.mean((net.forward_normalized(Xh, Vh)[0] - Yh) ** 2))
-                sched.step(held)
-                history.append((total / n, held))
-                if held < best[0]:
-                    best = (held, epoch, copy.deepcopy(net.state_dict()))
-                bar.update(1, f"loss {total / n:.4f}  held-out {held:.4f}  best {best[0]:.4f}")
-                if epoch - best[1] >= config.patience:
-                    break
-        net.load_state_dict(best[2])
-        elapsed = time.perf_counter() - start
     finally:
         torch.set_num_threads(saved_threads)
     info = {
