@@ -107,6 +107,22 @@ def test_reset_restarts_the_same_run():
     assert tunnel.time_s == pytest.approx(n / 100.0)
 
 
+def test_column_slots_match_the_column_names():
+    from tusk.tunnel.columns import APPLIED, SLOTS, TRUE_PROBE_FLOW, TRUE_WRENCH
+
+    names = {"t": (runs.TIME,), "pressures": (*runs.PROBE_PORTS, *runs.TAPS),
+             "controls": runs.CONTROLS, "wrench": runs.WRENCH, "speed": (runs.TUNNEL_SPEED,),
+             "slow": (*runs.RIG_ATTITUDE, *runs.GUST), "density": (runs.DENSITY,),
+             "temp": (runs.AIR_TEMP,), "rpm": ("motor_rpm",), "applied": APPLIED,
+             "true_wrench": TRUE_WRENCH, "probe_flow": TRUE_PROBE_FLOW}
+    covered = []
+    for key, where in SLOTS.items():
+        got = COLUMNS[where] if isinstance(where, slice) else (COLUMNS[where],)
+        assert tuple(got) == tuple(names[key]), key
+        covered += list(got)
+    assert sorted(covered) == sorted(COLUMNS)
+
+
 def test_step_returns_every_column_and_holds_unspecified_inputs():
     tunnel = VirtualTunnel("paper", seed=0, sample_rate_hz=400.0)
     sample = tunnel.step([0, 0, 0, 0], rig_alpha_deg=4.0, rig_beta_deg=1.0, gust_yaw_deg=10.0)
@@ -271,6 +287,7 @@ def test_paper_campaign_sizes():
     assert seconds["calibration"] * 100 == 3 * 2 * 25 * 200
 
 
+@pytest.mark.slow
 def test_cli_simulate_writes_a_readable_campaign(tmp_path, capsys):
     out = tmp_path / "camp"
     status = cli.main(

@@ -292,3 +292,32 @@ def test_servo_backlash_deadband_and_limit():
     ideal = CLEAN  # actuator dynamics off: the command itself, clipped
     _, c = servo_step(ideal, size=30.0)
     assert c[100] == 25.0 and c[99] == 0.0
+
+
+# ------------------------------------------------------------------ physical switches
+TAPS, PROBES = runs.TAPS, runs.PROBE_PORTS
+TRUTH_FLOW = tuple(c for c in COLUMNS if c.startswith("true_probe"))
+TRUE_WRENCH = tuple(f"true_{c}" for c in WRENCH)
+AERO = (*PRESSURES, *WRENCH, *TRUE_WRENCH, *TRUTH_FLOW)
+
+
+@pytest.mark.parametrize(("key", "changes"), [
+    ("probes.asymmetry", PROBES),
+    ("probes.upwash", (*PROBES, *TRUTH_FLOW)),
+    ("sensors.quantization", PRESSURES),
+    ("sensors.noise", PRESSURES),
+    ("balance.noise", WRENCH),
+    ("airframe.surface_drag", (*WRENCH, *TRUE_WRENCH)),
+    ("airframe.fading", AERO),
+    ("freestream.turbulence", AERO),
+    ("gust.wake", AERO),
+    ("gust.enabled", AERO),
+])
+def test_physical_switch_changes_only_its_channels(key, changes):
+    sched = inputs(1500, 100.0)
+    on = simulate(CLEAN, schedule=sched)
+    off = simulate(CLEAN.updated({key: False}), schedule=sched)
+    moved = [c for c in COLUMNS if not np.array_equal(on[c], off[c])]
+    assert moved, key
+    assert set(moved) <= set(changes), sorted(set(moved) - set(changes))
+    assert len(moved) >= 0.5 * len(changes)

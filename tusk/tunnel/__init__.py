@@ -12,8 +12,9 @@ Public names:
 """
 
 from .campaign import CAMPAIGNS, paper_specs, simulate_campaign, simulate_run, tracking_target
+from .columns import COLUMNS
 from .config import EFFECT_FAMILIES, PRESETS, TunnelConfig
-from .tunnel import COLUMNS, VirtualTunnel
+from .tunnel import VirtualTunnel
 
 __all__ = [
     "CAMPAIGNS",

@@ -17,12 +17,12 @@ import math
 
 import numpy as np
 
-from .. import runs
 from ..atmosphere import air_density_kgm3
 from ..errors import ConfigError, DimensionError
 from . import params as P
 from .airframe import Airframe, StripFlow, fade, separation
 from .balance import BalanceModel
+from .columns import COLUMNS, SLOTS
 from .config import TunnelConfig
 from .effects import Environment, control_nonlinearity
 from .filters import FilterBank, History, ar1, first_order_lag
@@ -30,32 +30,6 @@ from .gust import GustVane
 from .probes import ProbeModel, TapModel
 from .servo import ServoParams, Servos
 
-APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
-TRUE_WRENCH = tuple(f"true_{c}" for c in runs.WRENCH)
-TRUE_PROBE_FLOW = tuple(
-    f"true_probe{p}_{q}" for p in (0, 1) for q in ("speed_mps", "alpha_deg", "beta_deg")
-)
-LOGGED = (runs.AIR_TEMP, "motor_rpm")
-COLUMNS = (
-    runs.TIME,
-    *runs.PROBE_PORTS,
-    *runs.TAPS,
-    *runs.CONTROLS,
-    *runs.WRENCH,
-    runs.TUNNEL_SPEED,
-    *runs.RIG_ATTITUDE,
-    *runs.GUST,
-    runs.DENSITY,
-    *LOGGED,
-    *APPLIED,
-    *TRUE_WRENCH,
-    *TRUE_PROBE_FLOW,
-)
-_SLOTS = {  # column positions in COLUMNS of each group the physics writes
-    "t": 0, "pressures": slice(1, 18), "controls": slice(18, 22), "wrench": slice(22, 28),
-    "speed": 28, "slow": slice(29, 33), "density": 33, "temp": 34, "rpm": 35,
-    "applied": slice(36, 40), "true_wrench": slice(40, 46), "probe_flow": slice(46, 52),
-}
 STREAMS = (
     "sensor_white",
     "sensor_colored",
@@ -149,18 +123,10 @@ class VirtualTunnel:
         )
         ad = cfg.actuator_dynamics
         s = ad.strength
-        self.servos = Servos(
-            ServoParams(
-                cfg.servo.limit_deg,
-                ad.enabled and s > 0,
-                ad.delay_s * s,
-                ad.lag_s * s,
-                ad.rate_dps / max(s, 1e-9),
-                ad.deadband_deg * s,
-                ad.backlash_deg * s,
-            ),
-            self.dt,
-        )
+        dyn = ad.enabled and s > 0
+        params = ServoParams(cfg.servo.limit_deg, dyn, ad.delay_s * s, ad.lag_s * s,
+                             ad.rate_dps / max(s, 1e-9), ad.deadband_deg * s, ad.backlash_deg * s)
+        self.servos = Servos(params, self.dt)
         self.servos.reset(np.asarray(u_deg, dtype=float))
         self._build_filters()
         self.gust = (
@@ -172,21 +138,14 @@ class VirtualTunnel:
             cfg, self.dt, self.dt_out, self.rng["balance_white"], self.rng["balance_colored"]
         )
         self.env = Environment(cfg, self.dt_out, self.n_sub, self.rng)
-        npts = len(self.points_body)
+        npts, n = len(self.points_body), self.airframe.n
         a0, b0 = np.radians([[rig_alpha_deg]]), np.radians([[rig_beta_deg]])
-        rho0 = air_density_kgm3(cfg.air.static_pa, cfg.air.temp_c)
+        rho0 = np.array([air_density_kgm3(cfg.air.static_pa, cfg.air.temp_c)])
         self._last = None  # the arrays of the last block; None: at rest after reset
-        self._rest = dict(
-            alpha=a0[0],
-            beta=b0[0],
-            rho=np.array([rho0]),
-            a_g=np.zeros((1, self.airframe.n)),
-            g=np.zeros((1, self.airframe.n)),
-            a_loc=np.repeat(a0, npts, 1),
-            b_loc=np.repeat(b0, npts, 1),
-            applied=np.array(self.servos.surface),
-            load=np.zeros(6),
-        )
+        self._rest = dict(alpha=a0[0], beta=b0[0], rho=rho0, a_g=np.zeros((1, n)),
+                          g=np.zeros((1, n)), a_loc=np.repeat(a0, npts, 1),
+                          b_loc=np.repeat(b0, npts, 1), applied=np.array(self.servos.surface),
+                          load=np.zeros(6))
 
     def _build_filters(self) -> None:
         cfg, n = self.config, self.airframe.n
@@ -363,7 +322,7 @@ class VirtualTunnel:
 
         last = slice(ns - 1, None, ns)
         table = np.empty((n, len(COLUMNS)))
-        put = _SLOTS
+        put = SLOTS
         table[:, put["t"]] = t_out
         table[:, put["pressures"]] = pressures
         table[:, put["controls"]] = u
