@@ -18,6 +18,7 @@ from .errors import TuskError
 # Command modules, in the order `tusk --help` lists them.
 COMMAND_MODULES: list[str] = [
     "tusk.commands.tunnel",
+    "tusk.commands.calibrate",
     "tusk.commands.train",
     "tusk.commands.allocate",
 ]

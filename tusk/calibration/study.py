@@ -1,0 +1,131 @@
+"""Accuracy study on real probe files: fit on each PCF file's calibration points, score on its
+held-out test points, for the neural calibrator and the polynomial baseline; medians per Mach.
+
+The whole procedure (features, hyperparameters, the polynomial's degree) is decided from the
+calibration points alone, so it applies unchanged to probe files that were not studied.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .calibrator import ProbeCalibrator
+from .metrics import flow_errors
+from .pcf import read_pcf
+
+METRICS = ("alpha_rms_deg", "beta_rms_deg", "q_rms_pct")
+REPORTED = (
+    "alpha_rms_deg",
+    "alpha_max_deg",
+    "beta_rms_deg",
+    "beta_max_deg",
+    "q_rms_pct",
+    "q_max_pct",
+)
+
+
+def score_pcf(
+    path, method: str, *, seed: int = 0, quiet: bool = True, **options
+) -> tuple[ProbeCalibrator, dict]:
+    """Fit ``method`` on one file's calibration points; errors on its test points."""
+    pcf = read_pcf(path)
+    cal, test = pcf.calibration, pcf.test
+    start = time.perf_counter()
+    calibrator = ProbeCalibrator(method, quiet=quiet, **options).fit(
+        cal.pressures_pa, cal.alpha_deg, cal.beta_deg, cal.q_pa, seed=seed
+    )
+    fit_s = time.perf_counter() - start
+    est = calibrator.predict(test.pressures_pa)
+    errors = flow_errors(
+        est.alpha_deg,
+        est.beta_deg,
+        test.alpha_deg,
+        test.beta_deg,
+        q_pa=est.q_pa,
+        q_true_pa=test.q_pa,
+    )
+    errors["fit_s"] = fit_s
+    if method == "polynomial":
+        errors["degree"] = dict(calibrator.degree_)
+    return calibrator, errors
+
+
+def _file_row(args) -> dict:
+    path, methods, seed, options = args
+    pcf = read_pcf(path)
+    row = {
+        "file": Path(path).name,
+        "serial": pcf.serial,
+        "mach": pcf.mach,
+        "n_calibration": len(pcf.calibration),
+        "n_test": len(pcf.test),
+        "missing_test_rows": pcf.missing_test_rows,
+    }
+    for method in methods:
+        row[method] = score_pcf(path, method, seed=seed, **options.get(method, {}))[1]
+    return row
+
+
+def summarize(rows: list[dict], methods=("nn", "polynomial")) -> dict:
+    """Medians per Mach and method, and whether nn is no worse than polynomial on each metric."""
+    out = {}
+    for mach in sorted({r["mach"] for r in rows}):
+        group = [r for r in rows if r["mach"] == mach]
+        entry = {"n_files": len(group), "medians": {}}
+        for method in methods:
+            entry["medians"][method] = {
+                k: float(np.median([r[method][k] for r in group])) for k in REPORTED
+            }
+        if {"nn", "polynomial"} <= set(methods):
+            med = entry["medians"]
+            entry["target_met"] = {k: med["nn"][k] <= med["polynomial"][k] for k in METRICS}
+            entry["files_nn_worse"] = {
+                k: [r["file"] for r in group if r["nn"][k] > r["polynomial"][k]] for k in METRICS
+            }
+        out[f"{mach:g}"] = entry
+    return out
+
+
+def pcf_study(
+    paths,
+    *,
+    methods=("nn", "polynomial"),
+    seed: int = 0,
+    jobs: int = 1,
+    options: dict | None = None,
+    progress=None,
+) -> dict:
+    """Run the study on PCF files ``paths``.
+
+    Parameters
+    ----------
+    methods : which calibrators to fit on each file.
+    seed : fit seed (the same for every file).
+    jobs : worker processes (each fit runs on one core).
+    options : per-method ProbeCalibrator options, e.g. ``{"polynomial": {"degree": 6}}``.
+    progress : a :class:`tusk.progress.Progress` (or None), advanced once per file.
+
+    Returns
+    -------
+    ``{"files": [per-file rows], "summary": per-Mach medians and target checks}``.
+    """
+    tasks = [(str(p), tuple(methods), seed, options or {}) for p in paths]
+    rows = []
+    if jobs > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        # spawn: a forked torch can deadlock on its thread pools
+        with mp.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:
+            for row in pool.imap(_file_row, tasks):
+                rows.append(row)
+                if progress is not None:
+                    progress.update(1, row["file"])
+    else:
+        for task in tasks:
+            rows.append(_file_row(task))
+            if progress is not None:
+                progress.update(1, rows[-1]["file"])
+    return {"files": rows, "summary": summarize(rows, methods)}
