@@ -28,23 +28,13 @@ import numpy as np
 
 from tusk.runs import write_campaign
 from tusk.tunnel import TunnelConfig, VirtualTunnel, simulate_campaign
-from tusk.tunnel import schedules as sch
-
-
-def schedule(n: int, fs: float, seed: int = 0):
-    rng = np.random.default_rng(seed)
-    dt = 1.0 / fs
-    u = sch.control_excitation(rng, n, dt, amplitude=20.0)
-    alpha = sch.rig_response(sch.smooth_random(rng, n, dt, -4.0, 10.0, corner_hz=0.1), dt)
-    beta = sch.rig_response(sch.smooth_random(rng, n, dt, -6.0, 6.0, corner_hz=0.1), dt)
-    yaw, stage = sch.vane_motion(rng, n, dt, yaw_deg=40.0, shedding=True)
-    return u, alpha, beta, yaw, stage
+from tusk.tunnel.schedules import random_inputs
 
 
 def block_throughput(config, *, seconds: float, repeats: int) -> float:
     """Output samples per CPU second for one block of ``seconds`` at 100 Hz."""
     fs = 100.0
-    inputs = schedule(int(seconds * fs), fs)
+    inputs = random_inputs(int(seconds * fs), fs)
     tunnel = VirtualTunnel(config, seed=1, sample_rate_hz=fs)
     best = np.inf
     for _ in range(repeats):
@@ -57,7 +47,7 @@ def block_throughput(config, *, seconds: float, repeats: int) -> float:
 
 def step_cost(config, *, fs: float, steps: int, repeats: int) -> dict:
     """Microseconds per ``step`` call: median and p99 of the best pass."""
-    u, alpha, beta, yaw, stage = schedule(steps, fs)
+    u, alpha, beta, yaw, stage = random_inputs(steps, fs)
     tunnel = VirtualTunnel(config, seed=1, sample_rate_hz=fs)
     best = None
     for _ in range(repeats):

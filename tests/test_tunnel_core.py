@@ -18,17 +18,11 @@ from tusk.tunnel import (
     simulate_campaign,
     simulate_run,
 )
-from tusk.tunnel import schedules as sch
+from tusk.tunnel.schedules import random_inputs
 
 
 def schedule(n, fs=100.0, seed=0):
-    rng = np.random.default_rng(seed)
-    dt = 1 / fs
-    u = sch.control_excitation(rng, n, dt, amplitude=20.0)
-    alpha = sch.rig_response(sch.smooth_random(rng, n, dt, -4.0, 10.0, corner_hz=0.2), dt)
-    beta = sch.rig_response(sch.smooth_random(rng, n, dt, -6.0, 6.0, corner_hz=0.2), dt)
-    yaw, stage = sch.vane_motion(rng, n, dt, yaw_deg=40.0, shedding=True)
-    return u, alpha, beta, yaw, stage
+    return random_inputs(n, fs, seed)
 
 
 def every_family_on() -> TunnelConfig:

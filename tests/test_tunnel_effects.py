@@ -15,13 +15,7 @@ LOGGED = (runs.AIR_TEMP, "motor_rpm", runs.DENSITY)
 
 
 def inputs(n: int, fs: float, seed: int = 0) -> tuple:
-    rng = np.random.default_rng(seed)
-    dt = 1.0 / fs
-    u = sch.control_excitation(rng, n, dt, amplitude=20.0)
-    alpha = sch.rig_response(sch.smooth_random(rng, n, dt, -4.0, 10.0, corner_hz=0.1), dt)
-    beta = sch.rig_response(sch.smooth_random(rng, n, dt, -6.0, 6.0, corner_hz=0.1), dt)
-    yaw, stage = sch.vane_motion(rng, n, dt, yaw_deg=30.0, shedding=False)
-    return u, alpha, beta, yaw, stage
+    return sch.random_inputs(n, fs, seed)
 
 
 def simulate(config, n=2000, fs=100.0, *, seed=11, schedule=None, speed=10.0):

@@ -95,31 +95,35 @@ def paper_specs(*, quick: bool = False) -> list[RunSpec]:
             20.0 if quick else 60.0,
             description="force-model training: surfaces over their range, rig and vane moving",
         )
-    for v in (7, 9, 10, 14):
-        for stage in ("I", "II"):
-            add(
-                f"val_v{v:02d}_stage{len(stage)}",
-                "validation",
-                float(v),
-                f"stage{len(stage)}",
-                8.0 if quick else 40.0,
-                stage=stage,
-                description=f"validation Stage {stage} at {v} m/s",
-            )
-    for v in (7, 9, 10, 14):
-        for stage in ("I", "II"):
-            add(
-                f"track_v{v:02d}_stage{len(stage)}",
-                "tracking",
-                float(v),
-                f"track{len(stage)}",
-                10.0 if quick else 30.0,
-                stage=stage,
-                setup=True,
-                description=f"force-tracking set-up, Stage {stage} at {v} m/s: rig and vane "
-                "schedule and target wrench (lift steps and a 0.1 Hz sinusoid about trim, "
-                "moments and side force held at trim)",
-            )
+    track = (
+        "force-tracking set-up, Stage {stage} at {v} m/s: rig and vane schedule and target "
+        "wrench (lift steps and a 0.1 Hz sinusoid about trim, moments and side force held "
+        "at trim)"
+    )
+    kinds = (
+        (
+            "val",
+            "validation",
+            "stage",
+            8.0 if quick else 40.0,
+            "validation Stage {stage} at {v} m/s",
+            {},
+        ),
+        ("track", "tracking", "track", 10.0 if quick else 30.0, track, {"setup": True}),
+    )
+    for prefix, role, kind, duration, text, extra in kinds:
+        for v in (7, 9, 10, 14):
+            for stage in ("I", "II"):
+                add(
+                    f"{prefix}_v{v:02d}_stage{len(stage)}",
+                    role,
+                    float(v),
+                    f"{kind}{len(stage)}",
+                    duration,
+                    stage=stage,
+                    description=text.format(stage=stage, v=v),
+                    **extra,
+                )
     return specs
 
 

@@ -180,3 +180,18 @@ def vane_motion(
         yaw = np.where(bluff != 0, rate_limit(bluff, dt_s, 60.0), yaw)
     stage = smooth_random(rng, n, dt_s, 0.0, 0.15, corner_hz=0.1)
     return rate_limit(yaw, dt_s, 90.0), stage
+
+
+def random_inputs(n: int, fs_hz: float, seed: int = 0):
+    """A mixed schedule for tests and benchmarks: ``(u (n, 4), alpha, beta, yaw, stage)``.
+
+    Every surface excited over +-20 deg, the rig sweeping alpha -4..10 and beta -6..6 deg, the
+    vane sweeping to 40 deg with shedding holds; deterministic from ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / fs_hz
+    u = control_excitation(rng, n, dt, amplitude=20.0)
+    alpha = rig_response(smooth_random(rng, n, dt, -4.0, 10.0, corner_hz=0.1), dt)
+    beta = rig_response(smooth_random(rng, n, dt, -6.0, 6.0, corner_hz=0.1), dt)
+    yaw, stage = vane_motion(rng, n, dt, yaw_deg=40.0, shedding=True)
+    return u, alpha, beta, yaw, stage
