@@ -20,7 +20,7 @@ class AffineModel:
         self.B0 = np.random.default_rng(0).normal(size=(6, 4)) * 0.3
 
     def affine_terms(self, o):
-        o = np.asarray(o)
+        o = np.atleast_2d(o)
         A = np.outer(o[:, 0], np.linspace(-1, 1, 6))
         Bm = self.B0[None] * (1.0 + 0.05 * o[:, 1])[:, None, None]
         return A, Bm

@@ -27,36 +27,29 @@ def test_batch_equals_single_solves_on_the_family():
     assert batch.saturated.sum() == (batch.status == "saturated").sum()
 
 
-def test_batched_kernel_handles_cycling_problems_exactly():
-    """Random non-M-matrix problems, some of which make the active-set iteration cycle."""
-    rng = np.random.default_rng(3)
-    N = 4000
+def random_box_qps(N: int, seed: int):
+    """Random non-M-matrix box QPs in [-1, 1]^4; some make the active-set iteration cycle."""
+    rng = np.random.default_rng(seed)
     M = rng.normal(size=(N, 6, 4))
     H = np.einsum("nki,nkj->nij", M, M) + 1e-3 * np.eye(4)
-    f = rng.normal(size=(N, 4)) * 5
-    lo, hi = -np.ones((N, 4)), np.ones((N, 4))
+    return H, rng.normal(size=(N, 4)) * 5, -np.ones((N, 4)), np.ones((N, 4))
+
+
+def test_batched_kernel_handles_cycling_problems_exactly():
+    H, f, lo, hi = random_box_qps(4000, seed=3)
     u, state = solve_box_batch(H, f, lo, hi, max_iter=2)  # force the fallbacks
-    for i in range(0, N, 97):
+    for i in range(0, len(f), 97):
         ui, si, _ = solve_box_qp(H[i].tolist(), f[i].tolist(), lo[i].tolist(), hi[i].tolist())
         assert np.max(np.abs(u[i] - ui)) < 1e-12 and state[i].tolist() == si
 
 
-def test_enumeration_path_is_exact():
+def test_enumeration_path_is_exact(monkeypatch):
     from tusk.allocation import batch as batch_module
 
-    rng = np.random.default_rng(4)
-    N = 300
-    M = rng.normal(size=(N, 6, 4))
-    H = np.einsum("nki,nkj->nij", M, M) + 1e-3 * np.eye(4)
-    f = rng.normal(size=(N, 4)) * 5
-    lo, hi = -np.ones((N, 4)), np.ones((N, 4))
+    H, f, lo, hi = random_box_qps(300, seed=4)
     ref, _ = solve_box_batch(H, f, lo, hi)
-    old = batch_module.SCALAR_FALLBACK
-    batch_module.SCALAR_FALLBACK = -1
-    try:
-        u, _ = solve_box_batch(H, f, lo, hi, max_iter=0)  # every problem enumerated
-    finally:
-        batch_module.SCALAR_FALLBACK = old
+    monkeypatch.setattr(batch_module, "SCALAR_FALLBACK", -1)
+    u, _ = solve_box_batch(H, f, lo, hi, max_iter=0)  # every problem enumerated
     assert np.max(np.abs(u - ref)) < 1e-12
 
 

@@ -85,7 +85,7 @@ def test_rate_box_policy():
     lo, hi, rec = rate_box(u_prev, -25.0, 25.0, np.zeros(5))
     assert np.array_equal(lo, np.where(rec, u_prev, np.maximum(u_prev, -25))) and rec[2]
     lo, hi, rec = rate_box(u_prev, -25.0, 25.0, np.full(5, np.inf))
-    assert lo.tolist() == [-25.0] * 5 and hi.tolist() == [25.0] * 5 and not rec.any()
+    assert lo.tolist() == [-25.0] * 5 and hi.tolist() == [25.0] * 5 and rec is None
 
 
 def test_infinite_rate_needs_no_dt_and_defaults_are_unlimited():
@@ -119,8 +119,10 @@ class _Model:
 def test_affine_terms_at_one_observation(batched):
     model = _Model(batched)
     A, Bm = affine_terms_at(model, np.arange(13.0))
-    assert model.calls == [(1, 13)]  # called as a batch of one
+    assert model.calls == [(13,)]  # called with o as given
     assert A.shape == (6,) and Bm.shape == (6, 4) and A[0] == 78.0
+    A2, B2 = affine_terms_at(model, np.arange(13.0)[None])  # a batch of one works too
+    assert np.array_equal(A2, A) and np.array_equal(B2, Bm)
 
 
 def test_affine_terms_bad_shapes_and_build_problem():

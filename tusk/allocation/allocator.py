@@ -96,6 +96,7 @@ class Allocator:
         self.backend = make_backend(backend, n, m, **(backend_options or {}))
         self.n = n
         self._cI = (self.l0 + self.l1) * np.eye(n)
+        self._rates_finite = bool(np.isfinite(self.rate).all())
         self._l0_trim = self.l0 * self.u_trim
         self.counts: Counter[Status] = Counter()
         self._u_prev = self.u_trim.copy()
@@ -120,7 +121,9 @@ class Allocator:
     def step(self, o, y_des, dt: float) -> AllocationSolution:
         """Allocate ``y_des`` [N, N m] at observation ``o`` over a tick of ``dt`` [s].
 
-        ``A(o), B(o)`` come from ``model.affine_terms`` (called with ``o`` as a batch of one).
+        ``A(o), B(o)`` come from ``model.affine_terms(o)``, with ``o`` as given: (n_obs,), or
+        (1, n_obs) for a model that only takes batches (see
+        :func:`~tusk.allocation.problem.affine_terms_at`).
         Non-finite ``o`` gives ``fallback-nan``; a model that raises or returns bad shapes gives
         ``fallback-input``. Never raises.
         """
@@ -153,12 +156,13 @@ class Allocator:
                 or (self.k is not None and k != self.k)):
             return self._fail(Status.FALLBACK_INPUT, f"shapes: A {A.shape}, B {B.shape}, "
                               f"y_des {y.shape}; expected (k,), (k, {self.n}), (k,)", dt)
-        if not (math.isfinite(A.sum() + B.sum() + y.sum()) and math.isfinite(dt)):
-            return self._fail(Status.FALLBACK_NAN, "non-finite A, B, y_des or dt", dt, A, B, y)
+        if not math.isfinite(dt):
+            return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        sol = run_backend(self.backend, self._qp(A, B, y, dt))
-        return self._emit(sol)
+        if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
+            return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
+        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
 
     # -- internals --------------------------------------------------------------------------
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
@@ -172,8 +176,8 @@ class Allocator:
         H += self._cI
         f = BtQ @ (y - A)
         f += self.l1 * self._u_prev + self._l0_trim
-        lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub,
-                                      rate_step(self.rate, dt))
+        step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
+        lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
         return AllocationQP(H=H, f=f, lo=lo, hi=hi, G=self.G, h=self.h, A=A, B=B, y_des=y,
                             u_prev=self._u_prev, recovering=recovering)
 

@@ -62,29 +62,22 @@ def _ldl_solve(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None) -> 
     return np.array(x)
 
 
-def _gradient(H, f, u):
-    """``g = H u - f`` on lanes."""
-    n = f.shape[0]
-    g = []
-    for i in range(n):
-        gi = H[i, 0] * u[0] - f[i]
-        for j in range(1, n):
-            gi = gi + H[i, j] * u[j]
-        g.append(gi)
-    return np.array(g)
+def _matvec(H, u):
+    """``H u`` on lanes (einsum's inner loop beats lane-by-lane products here by 2x)."""
+    return np.einsum("ijn,jn->in", H, u)
 
 
 def _point(H, f, lo, hi, state):
     """Vectorized: bound variables at their bounds, free ones optimal for the rest."""
     free = state == FREE
     c = np.where(free, 0.0, np.where(state == UPPER, hi, lo))
-    rhs = np.where(free, f - _gradient(H, np.zeros_like(f), c), c)
+    rhs = np.where(free, f - _matvec(H, c), c)
     return _ldl_solve(H, rhs, free)
 
 
-def _next_state(H, f, lo, hi, tau, u, state):
+def _next_state(H, f, lo, hi, tau, u, state, diag):
     """The active-set update on lanes; ties (within tau) keep a bound variable bound."""
-    step = _gradient(H, f, u) / np.einsum("iin->in", H)
+    step = (_matvec(H, u) - f) / diag
     w = np.where(state == FREE, u, u - step)  # the projected-gradient point of each variable
     new = np.where(w < lo - tau, LOWER, np.where(w > hi + tau, UPPER, FREE)).astype(np.int8)
     new[(state == LOWER) & (w <= lo + tau)] = LOWER
@@ -129,16 +122,18 @@ def _solve_lanes(H, f, lo, hi, max_iter):
     """The active-set iteration on lanes: H (n, n, N), f, lo, hi (n, N)."""
     n, N = f.shape
     state = np.where(lo == hi, FIXED, FREE).astype(np.int8)
-    u = _point(H, f, lo, hi, state)  # the unconstrained optimum (fixed variables aside)
-    tau = _TAU * (1.0 + np.max(np.abs(u), axis=0))
+    # the unconstrained optimum first (fixed variables aside)
+    u = _point(H, f, lo, hi, state) if (state == FIXED).any() else _ldl_solve(H, f)
+    tau = _TAU * (1.0 + np.max(np.abs(np.minimum(np.maximum(u, lo), hi)), axis=0))
+    diag = np.einsum("iin->in", H).copy()
     out_u = np.empty((n, N))
     out_s = np.empty((n, N), dtype=np.int8)
     work = np.arange(N)
     cap = 2 * n + 2 if max_iter is None else max_iter
-    for it in range(cap):
+    for it in range(cap + 1):
         if it:
             u = _point(H, f, lo, hi, state)
-        new, _ = _next_state(H, f, lo, hi, tau, u, state)
+        new, _ = _next_state(H, f, lo, hi, tau, u, state, diag)
         same = np.all(new == state, axis=0)
         done = np.flatnonzero(same)
         if len(done):
@@ -151,7 +146,7 @@ def _solve_lanes(H, f, lo, hi, max_iter):
             keep = np.flatnonzero(~same)
             work = work[keep]
             H, f, lo, hi = H.take(keep, 2), f.take(keep, 1), lo.take(keep, 1), hi.take(keep, 1)
-            tau, state = tau[keep], new.take(keep, 1)
+            tau, diag, state = tau[keep], diag.take(keep, 1), new.take(keep, 1)
         else:
             state = new
     if len(work) <= SCALAR_FALLBACK:  # a few cycling problems: the plain-float solver
@@ -178,7 +173,7 @@ def _enumerate(H, f, lo, hi, tau):
         ok = ~np.any(((state == LOWER) & ~np.isfinite(lo)) | ((state == UPPER) & ~np.isfinite(hi)),
                      axis=0)
         u = _point(H, f, lo, hi, state)
-        _, step = _next_state(H, f, lo, hi, tau, u, state)
+        _, step = _next_state(H, f, lo, hi, tau, u, state, np.einsum("iin->in", H))
         v = np.where(ok, _violation(u, state, step, lo, hi, tau), np.inf)
         better = v < best_v
         best_v = np.where(better, v, best_v)
@@ -327,7 +322,8 @@ def _chunk(A, Q, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rat
         u, state = _solve_lanes(H, f, lo, hi, max_iter)
         active = state != FREE
         code = np.where(active.any(0), _SAT, _OPT)
-        code = np.where(recovering.any(0), _REC, code)
+        if recovering is not None:
+            code = np.where(recovering.any(0), _REC, code)
         lower, upper = (state == LOWER) | (state == FIXED), (state == UPPER) | (state == FIXED)
     else:
         u = _ldl_solve(H, f)

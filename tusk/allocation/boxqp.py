@@ -213,17 +213,6 @@ def _violation(H, f, lo, hi, tau, u, state) -> float:
     return worst
 
 
-def _tolerance(u) -> float:
-    """Tie tolerance in [deg], relative to the size of the (clipped, finite) iterate."""
-    scale = 1.0
-    for x in u:
-        if x > scale:
-            scale = x
-        elif -x > scale:
-            scale = -x
-    return _TAU * scale
-
-
 def solve_box_qp(H: list[list[float]], f: list[float], lo: list[float], hi: list[float],
                  state: list[int] | None = None, *, max_iter: int | None = None
                  ) -> tuple[list[float], list[int], int]:
@@ -250,12 +239,24 @@ def solve_box_qp(H: list[list[float]], f: list[float], lo: list[float], hi: list
             break
     else:
         return u, [FREE] * n, 1
-    tau = _tolerance(_clip(u, lo, hi))
+    # tie tolerance from the size of the clipped optimum (finite), then the bounds it violates
+    scale = 1.0
+    for i in range(n):
+        x = u[i]
+        c = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+        if c > scale:
+            scale = c
+        elif -c > scale:
+            scale = -c
+    tau = _TAU * scale
     start = [FREE] * n
     for i in range(n):
         if lo[i] == hi[i]:
             start[i] = FIXED
-    start = _next_state(H, f, lo, hi, tau, u, start)
+        elif u[i] < lo[i] - tau:
+            start[i] = LOWER
+        elif u[i] > hi[i] + tau:
+            start[i] = UPPER
     if state and len(state) == n:
         # The previous active set is the better start when it contains every bound the
         # unconstrained optimum violates (slowly varying problems); else start from those.
@@ -277,7 +278,12 @@ def solve_box_qp(H: list[list[float]], f: list[float], lo: list[float], hi: list
         u = _point(H, f, lo, hi, state)
         new = _next_state(H, f, lo, hi, tau, u, state)
         if new == state:
-            return _clip(u, lo, hi), state, it
+            for i in range(n):  # free variables may sit outside by rounding (< tau)
+                if u[i] < lo[i]:
+                    u[i] = lo[i]
+                elif u[i] > hi[i]:
+                    u[i] = hi[i]
+            return u, state, it
         key = tuple(state)
         if key in seen:
             break

@@ -119,7 +119,7 @@ def _scalar(name: str, value, *, minimum: float = 0.0) -> float:
 
 
 def rate_box(u_prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, step: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """The feasible box of one step, with the empty-box policy of this module.
 
     Parameters
@@ -131,16 +131,16 @@ def rate_box(u_prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, step: np.ndarra
     Returns
     -------
     lo, hi : the box in [deg].
-    recovering : True where the box was empty and the policy pinned the actuator.
+    recovering : True where the box was empty and the policy pinned the actuator; None when
+        there is no such actuator.
     """
     lo = np.maximum(lb, u_prev - step)
     hi = np.minimum(ub, u_prev + step)
     recovering = lo > hi
-    if recovering.any():
-        pinned = np.where(u_prev > ub, u_prev - step, u_prev + step)
-        lo = np.where(recovering, pinned, lo)
-        hi = np.where(recovering, pinned, hi)
-    return lo, hi, recovering
+    if not recovering.any():
+        return lo, hi, None
+    pinned = np.where(u_prev > ub, u_prev - step, u_prev + step)
+    return np.where(recovering, pinned, lo), np.where(recovering, pinned, hi), recovering
 
 
 def rate_step(rate: np.ndarray, dt: float | None) -> np.ndarray:
@@ -155,7 +155,8 @@ class AllocationQP:
     """The standard form every backend solves: min 1/2 u'Hu - f'u, lo <= u <= hi, G u <= h.
 
     ``A``, ``B`` and ``y_des`` are kept to report the predicted wrench, ``u_prev`` for the safe
-    fallback command; ``recovering`` marks actuators pinned by the empty-rate-box policy.
+    fallback command; ``recovering`` marks actuators pinned by the empty-rate-box policy (None:
+    none).
     Backends must not modify the arrays.
     """
 
@@ -275,7 +276,7 @@ class AllocationProblem:
         """Number of actuators."""
         return self.B.shape[1]
 
-    def box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(lo, hi, recovering)``: the one-step box with the empty-box policy (module doc)."""
         return rate_box(self.u_prev, self.lb, self.ub, rate_step(self.rate, self.dt))
 
@@ -331,21 +332,20 @@ def _as_numpy(x) -> np.ndarray:
 
 
 def affine_terms_at(model, o) -> tuple[np.ndarray, np.ndarray]:
-    """``(A (k,), B (k, n))`` from ``model.affine_terms`` at one observation ``o`` (n_obs,).
+    """``(A (k,), B (k, n))`` from ``model.affine_terms`` at one observation ``o``.
 
-    The model is called with ``o`` as a batch of one, a float64 array of shape (1, n_obs), the
-    form batched (learned) models take. It may return batched ``(1, k), (1, k, n)`` or unbatched
-    ``(k,), (k, n)`` terms, as numpy arrays or tensors (detached and converted with
-    ``np.asarray``, so torch is never imported here).
+    The model is called with ``o`` as given, a float64 array of shape (n_obs,) (tusk's learned
+    models take that as their single-frame fast path) or (1, n_obs) for models that only take
+    batches. It may return unbatched ``(k,), (k, n)`` or batched ``(1, k), (1, k, n)`` terms, as
+    numpy arrays or tensors (detached and converted with ``np.asarray``, so torch is never
+    imported here).
 
     Raises
     ------
     AllocationError
         if the terms have other shapes.
     """
-    obs = np.asarray(o, dtype=float)
-    batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
-    A, B = model.affine_terms(batch)
+    A, B = model.affine_terms(np.asarray(o, dtype=float))
     A, B = _as_numpy(A), _as_numpy(B)
     if A.ndim == 2 and A.shape[0] == 1:
         A = A[0]

@@ -94,12 +94,13 @@ class AllocationSolution:
     u : command in [deg], (n,).
     status : a :class:`Status`.
     backend : name of the backend that produced ``u``.
-    active_lower, active_upper : (n,) masks of bounds active at ``u`` (both for a pinned actuator).
+    active : (n,) int8 bound state per actuator: 0 free, -1 at the lower bound, 1 at the upper,
+        2 pinned (lower == upper); ``active_lower`` / ``active_upper`` give it as masks.
     active_rows : (m,) mask of active rows of ``G u <= h``, or None without ``G``.
     iterations : the solver's iteration count (reduced solves for ``box``).
     solve_time_s : wall time of the backend call in [s].
     info : solver status text or the reason for a fallback.
-    qp : the standard-form problem that was solved (None for some fallbacks).
+    qp : the standard-form problem that was solved.
 
     ``wrench``, ``wrench_residual``, ``primal_residual`` and ``kkt_residual`` are computed on
     first access, so the control loop pays only for what it reads.
@@ -108,8 +109,7 @@ class AllocationSolution:
     u: np.ndarray
     status: Status
     backend: str
-    active_lower: np.ndarray
-    active_upper: np.ndarray
+    active: np.ndarray
     active_rows: np.ndarray | None = None
     iterations: int = 0
     solve_time_s: float = 0.0
@@ -117,12 +117,22 @@ class AllocationSolution:
     qp: AllocationQP | None = field(default=None, repr=False)
 
     @property
+    def active_lower(self) -> np.ndarray:
+        """(n,) True where the lower bound is active (pinned actuators included)."""
+        return (self.active == -1) | (self.active == 2)
+
+    @property
+    def active_upper(self) -> np.ndarray:
+        """(n,) True where the upper bound is active (pinned actuators included)."""
+        return self.active >= 1
+
+    @property
     def saturated(self) -> bool:
         """True when a solved allocation has a bound or ``G`` row active (a saturated target)."""
         if not self.status.solved:
             return False
         rows = self.active_rows is not None and bool(self.active_rows.any())
-        return rows or bool(self.active_lower.any() or self.active_upper.any())
+        return rows or bool(self.active.any())
 
     @property
     def failed(self) -> bool:
@@ -135,6 +145,8 @@ class AllocationSolution:
         qp = self.qp
         if qp is None or qp.A is None or qp.B is None:
             return np.full(6 if qp is None or qp.A is None else qp.A.shape[0], np.nan)
+        if qp.A.shape != (qp.B.shape[0],) or qp.B.shape[1:] != self.u.shape:
+            return np.full(qp.A.shape[:1] or (6,), np.nan)
         return qp.A + qp.B @ self.u
 
     @cached_property

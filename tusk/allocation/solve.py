@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
 from ..errors import AllocationError
 from .backends import Backend, make_backend
-from .boxqp import FIXED, LOWER, UPPER
 from .problem import AllocationProblem, AllocationQP
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
@@ -21,18 +21,30 @@ def safe_command(qp: AllocationQP) -> np.ndarray:
     return np.minimum(np.maximum(u_prev, qp.lo), qp.hi)
 
 
+def _solution(u, status, backend, active, rows=None, iterations=0, solve_time_s=0.0, info="",
+              qp=None) -> AllocationSolution:
+    """An :class:`AllocationSolution` built without the frozen ``__init__``'s per-field
+    ``object.__setattr__`` (0.7 instead of 3.5 us, every tick); same fields, still frozen."""
+    sol = object.__new__(AllocationSolution)
+    sol.__dict__.update(u=u, status=status, backend=backend, active=active, active_rows=rows,
+                        iterations=iterations, solve_time_s=solve_time_s, info=info, qp=qp)
+    return sol
+
+
 def fallback(qp: AllocationQP, status: Status, info: str, backend: str,
              solve_time_s: float = 0.0) -> AllocationSolution:
     """A ``fallback-*`` solution holding :func:`safe_command`."""
     u = safe_command(qp)
-    return AllocationSolution(u=u, status=status, backend=backend, active_lower=u <= qp.lo,
-                              active_upper=u >= qp.hi, solve_time_s=solve_time_s, info=info,
-                              qp=qp)
+    return _solution(u, status, backend, active_state(u <= qp.lo, u >= qp.hi),
+                     solve_time_s=solve_time_s, info=info, qp=qp)
 
 
-def _masks_from_state(state: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    return (np.array([s == LOWER or s == FIXED for s in state]),
-            np.array([s == UPPER or s == FIXED for s in state]))
+def active_state(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The int8 state array (0 free, -1 lower, 1 upper, 2 both) from two masks."""
+    state = upper.astype(np.int8)
+    state -= lower
+    state[lower & upper] = 2
+    return state
 
 
 def _masks_from_u(qp: AllocationQP, u: np.ndarray):
@@ -48,33 +60,30 @@ def classify(qp: AllocationQP, result: BackendResult, backend: str, solve_time_s
              ) -> AllocationSolution:
     """The solution for a backend's answer: projected into the box, statused, or a fallback."""
     u = result.u
-    if not result.ok or u.shape != (qp.n,) or not np.isfinite(u).all():
+    if not result.ok or u.shape != (qp.n,) or not math.isfinite(u.sum()):
         why = result.info or "no solution"
         return fallback(qp, Status.FALLBACK_SOLVER, f"{backend}: {why}", backend, solve_time_s)
+    rows = None
     if result.status is not None:  # closed-form backends: not constrained optima
         lower, upper, rows = _masks_from_u(qp, u)
-        return AllocationSolution(u=u, status=result.status, backend=backend,
-                                  active_lower=lower, active_upper=upper, active_rows=rows,
-                                  iterations=result.iterations, solve_time_s=solve_time_s,
-                                  info=result.info, qp=qp)
+        return _solution(u, result.status, backend, active_state(lower, upper), rows,
+                         result.iterations, solve_time_s, result.info, qp)
     if result.state is not None:  # exact active set known: u is in the box already
-        lower, upper = _masks_from_state(result.state)
-        rows = None
-        active = any(result.state)
+        active = np.array(result.state, dtype=np.int8)
+        any_active = any(result.state)
     else:
         u = np.minimum(np.maximum(u, qp.lo), qp.hi)  # iterative solvers end slightly outside
         lower, upper, rows = _masks_from_u(qp, u)
-        active = bool(lower.any() or upper.any() or (rows is not None and rows.any()))
+        active = active_state(lower, upper)
+        any_active = bool(active.any() or (rows is not None and rows.any()))
     if result.inaccurate:
         status = Status.INACCURATE
-    elif qp.recovering is not None and qp.recovering.any():
+    elif qp.recovering is not None:
         status = Status.RECOVERING
     else:
-        status = Status.SATURATED if active else Status.OPTIMAL
-    return AllocationSolution(u=u, status=status, backend=backend, active_lower=lower,
-                              active_upper=upper, active_rows=rows,
-                              iterations=result.iterations, solve_time_s=solve_time_s,
-                              info=result.info, qp=qp)
+        status = Status.SATURATED if any_active else Status.OPTIMAL
+    return _solution(u, status, backend, active, rows, result.iterations, solve_time_s,
+                     result.info, qp)
 
 
 def run_backend(backend: Backend, qp: AllocationQP) -> AllocationSolution:
