@@ -21,6 +21,7 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.calibrate",
     "tusk.commands.train",
     "tusk.commands.allocate",
+    "tusk.commands.diagnose",
 ]
 
 DESCRIPTION = """\

@@ -1,0 +1,307 @@
+"""Hits, false alarms and before/after errors of ``tusk diagnose`` over families x strengths x
+seeds, on the independent plant (tests/independent_plant.py) or in the virtual tunnel.
+
+For every case the data carry one effect (or none) that the model does not declare; the base
+model is trained on the same kind of data (the effect is in the training runs too) and the
+diagnosis runs on the validation runs. A case is a hit when the verdict names the injected
+family; on clean data a false alarm is any verdict but ``none``.
+
+- independent plant: 6 training + 6 validation runs of 16 s at 200 Hz, base model the
+  least-squares LinearAffineModel on raw pressures;
+- tunnel: the ``clean`` preset with one family switched on at the given strength, the paper
+  campaign's schedules shortened (3 training runs of 40 s, the 8 validation runs of 20 s, at
+  100 Hz), probes calibrated once on the clean calibration runs, base model ``affine-sym``
+  trained with tusk.learning.
+
+Usage::
+
+    python benchmarks/diagnose_study.py --plant independent --out study-independent
+    python benchmarks/diagnose_study.py --plant tunnel --seeds 0,1 --out study-tunnel
+
+writes ``OUT/results.json`` (every case) and ``OUT/table.md`` (the summary table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tusk.residuals import Settings, before_after, diagnose  # noqa: E402
+
+TUNNEL_FAMILIES = ("actuator-dynamics", "sensor-dynamics", "measurement-delay",
+                   "control-nonlinearity", "unused-channel", "periodic", "drift")
+PLANT_CASES = {  # plant effect -> family the verdict must name
+    "actuator-dynamics": "actuator-dynamics", "actuator-rate": "actuator-dynamics",
+    "actuator-backlash": "actuator-dynamics", "sensor-dynamics": "sensor-dynamics",
+    "measurement-delay": "measurement-delay", "control-nonlinearity": "control-nonlinearity",
+    "unused-channel": "unused-channel", "periodic": "periodic", "drift": "drift",
+}
+
+
+# ------------------------------------------------------------------------ independent plant
+def plant_case(effect_name: str, strength: float, seed: int) -> dict:
+    from tests.independent_plant import effect, simulate_campaign
+    from tusk.residuals import LinearAffineModel
+
+    eff = effect(effect_name, strength, seed=seed)
+    camp = simulate_campaign(eff, seed=seed)
+    model = LinearAffineModel().fit(camp.by_role("training"))
+    truth = dataclasses.asdict(eff)
+    return _diagnose(model, camp.by_role("validation"), seed, truth)
+
+
+def plant_truth(effect_name: str, truth: dict) -> dict:
+    """The injected parameters in the diagnosis' terms."""
+    out = {}
+    if effect_name.startswith("actuator"):
+        rate = truth["servo_rate_dps"]
+        out = {"delay_s": truth["servo_delay_s"], "lag_s": truth["servo_lag_s"],
+               "rate_dps": rate if rate is not None and np.isfinite(rate) else None,
+               "backlash_deg": truth["servo_backlash_deg"]}
+    elif effect_name == "sensor-dynamics":
+        out = {"lag_s": truth["tubing_lag_s"]}
+    elif effect_name == "measurement-delay":
+        out = {"delay_s": truth["wrench_delay_s"]}
+    elif effect_name == "control-nonlinearity":
+        out = {"effectiveness_at_20deg": 1.0 - truth["softening"]}
+    elif effect_name == "unused-channel":
+        out = {"column": "motor_rpm"}
+    elif effect_name == "periodic":
+        out = {"frequency_hz": truth["periodic_hz"], "amplitude_Fz_n": truth["periodic_n"]}
+    elif effect_name == "drift":
+        out = {"rate_Fz_n_per_s": 0.8 * truth["drift_n_per_s"]}  # median of |U(0.6, 1)|
+    return out
+
+
+# ---------------------------------------------------------------------------------- tunnel
+def _tunnel_specs():
+    from tusk.tunnel import paper_specs
+
+    specs = paper_specs()
+    train = [dataclasses.replace(s, duration_s=40.0) for s in specs if s.role == "training"][:3]
+    val = [dataclasses.replace(s, duration_s=20.0) for s in specs if s.role == "validation"]
+    cal = [s for s in specs if s.role == "calibration"]
+    return cal, train + val
+
+
+def _calibration(cache: Path):
+    from tusk.calibration import calibrate_campaign
+    from tusk.learning.model import load_calibration_file
+    from tusk.runs import Campaign
+    from tusk.tunnel import TunnelConfig, simulate_run
+
+    try:
+        return load_calibration_file(cache)
+    except Exception:  # noqa: BLE001 - any unreadable cache: calibrate again
+        cal_specs, _ = _tunnel_specs()
+        cfg = TunnelConfig.preset("clean")
+        runs = [simulate_run(s, cfg, 0) for s in cal_specs]
+        cal = calibrate_campaign(Campaign("cal", runs, {}), seed=0, quiet=True)
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cal.save(cache)
+        return cal
+
+
+def tunnel_case(family: str, strength: float, seed: int, cache: str) -> dict:
+    from tusk.learning import fit
+    from tusk.residuals.base import FiniteFlow
+    from tusk.runs import Campaign
+    from tusk.tunnel import TunnelConfig, simulate_run
+
+    cfg = TunnelConfig.preset("clean")
+    if family != "none":
+        cfg = cfg.with_effect(family, strength)
+    _, specs = _tunnel_specs()
+    runs = [simulate_run(s, cfg, seed) for s in specs]
+    camp = Campaign("study", runs, {})
+    calibration = _calibration(Path(cache))
+    # FiniteFlow: the calibration gives no flow where a shed vortex crosses probe 0 (a few
+    # samples per run in the clean preset); bridged so that training does not stop there
+    model = fit(camp, "affine-sym", calibration=FiniteFlow(calibration), seed=seed, quiet=True)
+    model.calibration = FiniteFlow(calibration)
+    truth = cfg.to_dict()
+    return _diagnose(model, camp.by_role("validation"), seed, truth)
+
+
+def tunnel_truth(family: str, cfg: dict) -> dict:
+    if family == "actuator-dynamics":
+        a = cfg["actuator_dynamics"]
+        s = a["strength"]
+        return {"delay_s": s * a["delay_s"], "lag_s": s * a["lag_s"],
+                "rate_dps": a["rate_dps"] / s, "backlash_deg": s * a["backlash_deg"],
+                "deadband_deg": s * a["deadband_deg"]}
+    if family == "sensor-dynamics":
+        sd = cfg["sensor_dynamics"]
+        return {"lag_s": sd["strength"] * float(np.median(sd["probe_tau_s"]))}
+    if family == "measurement-delay":
+        md = cfg["measurement_delay"]
+        return {"delay_s": md["strength"] * md["delay_s"]}
+    if family == "control-nonlinearity":
+        cn = cfg["control_nonlinearity"]
+        s = cn["strength"]
+        return {"effectiveness_at_plus_20deg": 1 + s * (cn["square"] + cn["abs_square"]),
+                "effectiveness_at_minus_20deg": 1 - s * (cn["square"] - cn["abs_square"])}
+    if family == "unused-channel":
+        return {"column": "motor_rpm"}
+    if family == "periodic":
+        p = cfg["periodic"]
+        return {"frequency_hz": p["frequency_hz"],
+                "amplitude_Fz_n": p["strength"] * p["amplitude"][2]}
+    if family == "drift":
+        d = cfg["drift"]
+        # the rate is normal with rms rate_per_min per run: median |rate| = 0.674 rms
+        return {"rate_Fz_n_per_s": 0.674 * d["strength"] * d["rate_per_min"][2] / 60}
+    return {}
+
+
+# ---------------------------------------------------------------------------------- common
+def _diagnose(model, runs, seed: int, truth: dict) -> dict:
+    t0 = time.process_time()
+    d = diagnose(model, runs, settings=Settings(seed=seed))
+    ba = before_after(d)
+    return {
+        "verdict": d.verdict,
+        "effects": [{"family": e.family, "share": e.finding.share, "p": e.finding.p_value,
+                     "channels": e.channels, "ambiguous_with": e.ambiguous_with,
+                     "parameters": _json(e.finding.parameters)} for e in d.effects],
+        "step0": {f.family: {"share": f.share, "p": f.p_value} for f in d.steps[0].values()},
+        "rmse_before": ba.rmse_before, "rmse_after": ba.rmse_after,
+        "cpu_s": time.process_time() - t0, "truth": _json(truth), "notes": d.notes,
+    }
+
+
+def _json(value):
+    return json.loads(json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist")
+                                 else float(v) if isinstance(v, np.generic) else str(v)))
+
+
+def estimate_vs_truth(family: str, case: dict, truth: dict) -> str:
+    """A short text comparing the estimate of the right family with the truth."""
+    eff = next((e for e in case["effects"] if e["family"] == family), None)
+    if eff is None or not truth:
+        return ""
+    p = eff["parameters"]
+    parts = []
+    for key in ("delay_s", "lag_s"):
+        if key in truth and truth[key]:
+            parts.append(f"{key[:-2]} {1000 * p.get(key, 0):.0f}/{1000 * truth[key]:.0f} ms")
+    if truth.get("rate_dps"):
+        parts.append(f"rate {p.get('rate_dps') or 'inf'}/{truth['rate_dps']:.0f} deg/s")
+    if truth.get("backlash_deg"):
+        parts.append(f"backlash {p.get('backlash_deg', 0):.2f}/{truth['backlash_deg']:.2f} deg")
+    if "effectiveness" in p:
+        eff20 = [v["at_plus_20deg"] for v in p["effectiveness"].values()]
+        effm20 = [v["at_minus_20deg"] for v in p["effectiveness"].values()]
+        want = [truth.get(k) for k in ("effectiveness_at_20deg", "effectiveness_at_plus_20deg",
+                                       "effectiveness_at_minus_20deg")]
+        parts.append(f"eff(+20) median {np.median(eff20):.2f}, eff(-20) {np.median(effm20):.2f}"
+                     f" / truth {', '.join(f'{w:.2f}' for w in want if w is not None)}")
+    if "column" in truth:
+        parts.append(f"column {p.get('column')}/{truth['column']}")
+    if "frequency_hz" in truth:
+        parts.append(f"{p.get('frequency_hz', float('nan')):.2f}/{truth['frequency_hz']:.2f} Hz")
+    if "rate_Fz_n_per_s" in truth:
+        est = p.get("rate_per_s", {}).get("Fz_n", float("nan"))
+        parts.append(f"Fz rate {est:.3g}/{truth['rate_Fz_n_per_s']:.3g} N/s")
+    return "; ".join(parts)
+
+
+def table(cases: list[dict]) -> str:
+    """Markdown: per (effect, strength): hits over seeds, false alarms, shares, RMSE."""
+    groups: dict[tuple, list[dict]] = {}
+    for c in cases:
+        groups.setdefault((c["effect"], c["strength"]), []).append(c)
+    lines = ["| effect | strength | seeds | right verdict | held-out share (mean) | "
+             "RMSE before -> after (6-D, mean) | estimate / truth (first seed) | cpu s |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (effect, strength), cs in sorted(groups.items()):
+        want = cs[0]["expected"]
+        hits = sum(c["result"]["verdict"] == want for c in cs)
+        shares = [next((e["share"] for e in c["result"]["effects"] if e["family"] == want),
+                       float("nan")) for c in cs]
+        before = np.mean([c["result"]["rmse_before"]["aggregate"] for c in cs])
+        after = np.mean([c["result"]["rmse_after"]["aggregate"] for c in cs])
+        label = "false alarms" if want == "none" else "hits"
+        verdicts = ", ".join(sorted({c["result"]["verdict"] for c in cs if
+                                     c["result"]["verdict"] != want}))
+        note = f"{hits}/{len(cs)} {label if want != 'none' else 'none'}"
+        if want == "none":
+            note = f"{len(cs) - hits}/{len(cs)} false alarms"
+        if verdicts:
+            note += f" (else: {verdicts})"
+        share_txt = "-" if np.all(np.isnan(shares)) else f"{100 * np.nanmean(shares):.1f} %"
+        lines.append(f"| {effect} | {strength:g} | {len(cs)} | {note} | {share_txt} | "
+                     f"{before:.4g} -> {after:.4g} | {cs[0]['estimate']} | "
+                     f"{np.mean([c['result']['cpu_s'] for c in cs]):.0f} |")
+    return "\n".join(lines)
+
+
+def _run(job) -> dict:
+    plant, effect, strength, seed, cache = job
+    if plant == "independent":
+        result = plant_case(effect, strength, seed)
+        expected = PLANT_CASES.get(effect, "none")
+        truth = plant_truth(effect, result["truth"])
+    else:
+        result = tunnel_case(effect, strength, seed, cache)
+        expected = effect
+        truth = tunnel_truth(effect, result["truth"])
+    case = {"plant": plant, "effect": effect, "strength": strength, "seed": seed,
+            "expected": expected, "result": result, "truth_parameters": truth}
+    case["estimate"] = estimate_vs_truth(expected, result, truth)
+    print(f"{plant} {effect} {strength:g} seed {seed}: verdict {result['verdict']} "
+          f"({result['cpu_s']:.0f} s cpu) {case['estimate']}", flush=True)
+    return case
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--plant", choices=("independent", "tunnel"), default="independent")
+    ap.add_argument("--effects", default=None, help="comma list (default: all, and none)")
+    ap.add_argument("--strengths", default="0.5,1")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--clean-seeds", default=None, help="seeds of the clean cases (default: "
+                    "--seeds plus three more)")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=Path("study-out"))
+    args = ap.parse_args(argv)
+    effects = (args.effects.split(",") if args.effects else
+               list(PLANT_CASES if args.plant == "independent" else TUNNEL_FAMILIES) + ["none"])
+    seeds = [int(s) for s in args.seeds.split(",")]
+    clean = ([int(s) for s in args.clean_seeds.split(",")] if args.clean_seeds else
+             seeds + [max(seeds) + 1 + i for i in range(3)])
+    cache = str(args.out / "calibration.safetensors")
+    jobs = []
+    for effect in effects:
+        if effect == "none":
+            jobs += [(args.plant, "none", 0.0, s, cache) for s in clean]
+        else:
+            jobs += [(args.plant, effect, float(st), s, cache)
+                     for st in args.strengths.split(",") for s in seeds]
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.plant == "tunnel":
+        _calibration(Path(cache))
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            cases = list(pool.map(_run, jobs))
+    else:
+        cases = [_run(j) for j in jobs]
+    (args.out / "results.json").write_text(json.dumps(cases, indent=1, default=float))
+    text = table(cases)
+    (args.out / "table.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

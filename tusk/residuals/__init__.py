@@ -1,0 +1,44 @@
+"""Residual diagnosis: find the residual of a wrench model in recorded runs, trace it to an
+effect the model lacks, add the effect, and report the error before and after.
+
+Typical use::
+
+    from tusk.residuals import diagnose, before_after, augmented_model, load_base_model
+    model = load_base_model("affine_sym.safetensors")     # or LinearAffineModel().fit(runs)
+    d = diagnose(model, campaign.by_role("validation"))
+    d.verdict, d.effects                                  # family name or "none", evidence
+    ba = before_after(d)                                  # held-out RMSE before and after
+    augmented_model(d).save("augmented.safetensors")      # base model + the effects' terms
+
+See docs/diagnosis.md for the method, the decision rules and the JSON schema. Importing this
+package imports neither torch nor matplotlib.
+"""
+
+from .actuator import ActuatorModel, LagAwareCommander, lag_aware_commands
+from .augment import AugmentedModel, BeforeAfter, augmented_model, before_after, load_augmented
+from .base import BaseModel, FiniteFlow, LearnedModel, as_base_model
+from .diagnose import FAMILIES, Diagnosis, Effect, Settings, diagnose
+from .linear import LinearAffineModel
+from .models import load_base_model
+
+__all__ = [
+    "FAMILIES",
+    "ActuatorModel",
+    "AugmentedModel",
+    "BaseModel",
+    "BeforeAfter",
+    "Diagnosis",
+    "Effect",
+    "FiniteFlow",
+    "LagAwareCommander",
+    "LearnedModel",
+    "LinearAffineModel",
+    "Settings",
+    "as_base_model",
+    "augmented_model",
+    "before_after",
+    "diagnose",
+    "lag_aware_commands",
+    "load_augmented",
+    "load_base_model",
+]

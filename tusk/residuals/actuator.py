@@ -1,0 +1,183 @@
+"""Actuator dynamics: the applied deflection as a delayed, rate-limited, lagged, backlashed copy of
+the command, and a lag-aware command that undoes it.
+
+The chain, in this order: transport delay ``delay_s``; the motor follows the delayed command as
+a first-order lag ``lag_s`` whose speed is clipped to the rate limit ``rate_dps`` (a position
+loop with a saturated motor); the surface follows the motor through a backlash of total width
+``backlash_deg`` (it moves only once the motor has taken up the play). Typical hobby servos:
+20-30 ms delay and lag, 150-600 deg/s, 0.2-1 deg backlash (shared/REFERENCES.md, "Servos").
+
+:class:`ActuatorModel` is what the diagnosis estimates and what allocation or tracking can use:
+``response`` predicts the applied deflection of a command history; :class:`LagAwareCommander`
+turns the deflection an allocator wants into the command that gets it applied one tick later.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import signal
+
+
+def delayed(t: np.ndarray, x: np.ndarray, delay_s: float) -> np.ndarray:
+    """x(t - delay) on the run's own time base, holding the first (last) value at the ends."""
+    if delay_s == 0:
+        return x.copy()
+    x2 = x.reshape(len(x), -1)
+    out = np.column_stack([np.interp(t - delay_s, t, x2[:, j]) for j in range(x2.shape[1])])
+    return out.reshape(x.shape)
+
+
+def first_order_lag(t: np.ndarray, x: np.ndarray, lag_s: float) -> np.ndarray:
+    """First-order lag with time constant ``lag_s`` [s], started at rest at x[0] (axis 0)."""
+    if lag_s <= 0:
+        return x.copy()
+    dt = float(np.median(np.diff(t)))
+    a = np.exp(-dt / lag_s)
+    zi = a * x[:1]
+    return signal.lfilter([1 - a], [1, -a], x, axis=0, zi=zi)[0]
+
+
+def rate_and_backlash(t: np.ndarray, x: np.ndarray, rates_dps: np.ndarray,
+                      backlashes_deg: np.ndarray, lags_s: np.ndarray | None = None, *,
+                      stride: int = 1) -> np.ndarray:
+    """The servo's sequential stages for G parameter sets at once: the motor follows the
+    (delayed) command as a first-order lag whose speed is clipped to the rate limit, and the
+    surface follows the motor through the backlash play.
+
+    Parameters
+    ----------
+    x : (N, m) input (already delayed).
+    rates_dps, backlashes_deg : (G,) per parameter set (inf and 0 switch a stage off).
+    lags_s : (G,) lag time constants (0: the motor jumps to the command, rate permitting).
+    stride : keep every ``stride``-th output sample only (the servo still runs at every one).
+
+    Returns
+    -------
+    (G, ceil(N / stride), m)
+    """
+    n = len(x)
+    dt = np.diff(t, prepend=t[0] - np.median(np.diff(t)))
+    uniform = np.ptp(dt) <= 1e-9 * np.max(dt)
+    rates = np.asarray(rates_dps, float)[:, None]
+    half = 0.5 * np.asarray(backlashes_deg, float)[:, None]
+    lags = np.zeros(len(rates)) if lags_s is None else np.asarray(lags_s, float)
+
+    def alpha_of(step):
+        a = np.where(lags > 0, 1.0 - np.exp(-step / np.maximum(lags, 1e-12)), 1.0)
+        return a[:, None]
+
+    g = len(rates)
+    motor = np.broadcast_to(x[0], (g, x.shape[1])).copy()
+    shaft = motor.copy()
+    out = np.empty(((n + stride - 1) // stride, g, x.shape[1]))
+    limit, alpha = rates * dt[0], alpha_of(dt[0])
+    maximum, minimum = np.maximum, np.minimum
+    for k in range(n):
+        if not uniform:
+            limit, alpha = rates * dt[k], alpha_of(dt[k])
+        motor += minimum(maximum(alpha * (x[k] - motor), -limit), limit)
+        # backlash: the surface stays put until the motor has taken up half the play
+        shaft = minimum(maximum(shaft, motor - half), motor + half)
+        if k % stride == 0:
+            out[k // stride] = shaft
+    return out.transpose(1, 0, 2)
+
+
+@dataclass(frozen=True)
+class ActuatorModel:
+    """Servo model: delay [s], lag [s], rate limit [deg/s] (inf: none), backlash width [deg]."""
+
+    delay_s: float = 0.0
+    lag_s: float = 0.0
+    rate_dps: float = float("inf")
+    backlash_deg: float = 0.0
+
+    @property
+    def is_identity(self) -> bool:
+        return (self.delay_s == 0 and self.lag_s == 0 and not np.isfinite(self.rate_dps)
+                and self.backlash_deg == 0)
+
+    def response(self, t: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
+        """Applied deflection (N, m) [deg] for commands (N, m) [deg] at times t (N,) [s]."""
+        u_cmd = np.asarray(u_cmd, dtype=float)
+        x = delayed(t, u_cmd, self.delay_s)
+        if np.isfinite(self.rate_dps) or self.backlash_deg > 0:
+            return rate_and_backlash(t, x, [self.rate_dps], [self.backlash_deg],
+                                     [self.lag_s])[0]
+        return first_order_lag(t, x, self.lag_s)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["rate_dps"] = None if not np.isfinite(self.rate_dps) else self.rate_dps
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ActuatorModel:
+        rate = d.get("rate_dps")
+        return cls(float(d.get("delay_s", 0.0)), float(d.get("lag_s", 0.0)),
+                   float("inf") if rate is None else float(rate),
+                   float(d.get("backlash_deg", 0.0)))
+
+
+class LagAwareCommander:
+    """Commands that make a lagged, delayed servo reach the wanted deflection one tick later.
+
+    With a first-order lag, x+ = x + a (c - x), a = 1 - exp(-dt / lag), so the command
+    c = x + (u_want - x) / a puts the applied deflection x at ``u_want`` after one tick. The delay
+    is bridged by extrapolating the wanted deflection ``delay_s`` ahead from its last change. The
+    command is clipped to ``[lower, upper]``; the internal state (the estimated applied
+    deflection) follows the servo model, rate limit included (backlash is not undone).
+
+    Parameters
+    ----------
+    actuator : the estimated :class:`ActuatorModel`.
+    dt_s : control period [s].
+    lower, upper : command limits [deg] (scalars or per-surface arrays).
+    gain_limit : cap on the lead factor 1 / a, so that noise is not amplified without bound.
+    """
+
+    def __init__(self, actuator: ActuatorModel, dt_s: float, *, lower=-25.0, upper=25.0,
+                 gain_limit: float = 4.0, n_controls: int = 4) -> None:
+        self.actuator = actuator
+        self.dt_s = float(dt_s)
+        self.lower, self.upper = lower, upper
+        self.alpha = 1.0 - np.exp(-self.dt_s / actuator.lag_s) if actuator.lag_s > 0 else 1.0
+        self.lead = min(1.0 / self.alpha, gain_limit)
+        self.state = np.zeros(n_controls)
+        self._last_want = None
+
+    def reset(self, applied_deg) -> None:
+        """Start from a known applied deflection [deg]."""
+        self.state = np.asarray(applied_deg, dtype=float).copy()
+        self._last_want = self.state.copy()
+
+    def step(self, u_want_deg) -> np.ndarray:
+        """The command [deg] for this tick, given the deflection wanted at the next one."""
+        want = np.asarray(u_want_deg, dtype=float)
+        if self._last_want is None:
+            self.reset(want)
+        slope = (want - self._last_want) / self.dt_s
+        self._last_want = want.copy()
+        target = want + slope * self.actuator.delay_s
+        command = np.clip(self.state + self.lead * (target - self.state), self.lower, self.upper)
+        move = self.alpha * (command - self.state)
+        if np.isfinite(self.actuator.rate_dps):  # the motor cannot go faster, whatever we ask
+            limit = self.actuator.rate_dps * self.dt_s
+            move = np.clip(move, -limit, limit)
+        self.state = self.state + move
+        return command
+
+
+def lag_aware_commands(t: np.ndarray, u_want: np.ndarray, actuator: ActuatorModel, *,
+                       lower=-25.0, upper=25.0) -> np.ndarray:
+    """Offline: commands (N, m) so that ``actuator`` applies ``u_want`` (N, m) [deg].
+
+    Inverts the lag exactly (c = u + lag du/dt) and the delay by advancing in time; clipped to
+    the limits. For a recorded or planned trajectory; use :class:`LagAwareCommander` online.
+    """
+    u_want = np.asarray(u_want, dtype=float)
+    ahead = delayed(t, u_want, -actuator.delay_s)
+    c = ahead + actuator.lag_s * np.gradient(ahead, t, axis=0)
+    return np.clip(c, lower, upper)

@@ -1,0 +1,237 @@
+"""Add the effects: the base model plus each effect's term or fix, and the errors before and
+after on held-out data.
+
+Every sample of the diagnosis runs is used, and every correction is fitted on data other than
+the data it is scored on: model terms (actuator, sensor, control nonlinearity, unused channel)
+are fitted on the other folds' runs; per-run nuisances (drift: a re-tare and trend per run,
+periodic: a sinusoid per run) on the other half of the run's blocks; the measurement-delay fix
+is the wrench compared at t + d (samples within |d| of a run's ends are left out of both errors).
+The RMSE is in physical units: per channel, and the 6-D aggregate over all channels (which mixes
+N and N m, as the paper's aggregate does).
+
+:class:`AugmentedModel` is the base model plus the model terms fitted on all diagnosis runs, and
+the recipe for the fixes; ``save`` writes it with :mod:`tusk.persist` (no pickle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ModelFileError
+from ..persist import load_arrays, save_arrays
+from ..runs import WRENCH, Run
+from .actuator import ActuatorModel
+from .base import BaseModel, predict_run
+from .candidates import actuator, delay, drift, nonlinear, periodic, sensor, unused
+from .candidates.common import RunView
+from .selection.blocks import block_fitted
+from .selection.nulltest import apply_coefficients, fit_coefficients, out_of_fold
+
+KIND = "tusk-augmented-model"
+MODEL_TERMS = {
+    actuator.FAMILY: actuator.term_features,
+    sensor.FAMILY: sensor.term_features,
+    nonlinear.FAMILY: nonlinear.term_features,
+    unused.FAMILY: unused.term_features,
+}
+PER_RUN = (drift.FAMILY, periodic.FAMILY)
+
+
+def rmse(r: np.ndarray) -> dict:
+    """{'aggregate', 'per_channel', 'channels'} of a residual (N, 6) [N, N m]."""
+    return {"aggregate": float(np.sqrt(np.mean(r**2))),
+            "per_channel": np.sqrt(np.mean(r**2, axis=0)).tolist(), "channels": list(WRENCH)}
+
+
+def _views(model: BaseModel, data) -> list[RunView]:
+    return [RunView(run, model, data.t[data.run_slice(i)], data.o[data.run_slice(i)],
+                    data.u[data.run_slice(i)], data.yhat[data.run_slice(i)])
+            for i, run in enumerate(data.runs)]
+
+
+def term_design(family: str, term: dict, views: list[RunView], scale: np.ndarray):
+    """Features of a model term on every sample, standardized like the residual."""
+    parts, shared = [], False
+    for v in views:
+        x, shared = MODEL_TERMS[family](v, term)
+        parts.append(x)
+    x = np.concatenate(parts)
+    return (x / scale[:, None] if x.ndim == 3 else x), shared
+
+
+def per_run_basis(family: str, term: dict, t: np.ndarray, design):
+    """Basis of a per-run fix on each segment: a re-tare and trend, or a sinusoid."""
+    if family == drift.FAMILY:
+        def basis(s, idx):
+            sl = design.segment(s)
+            tt = t[sl]
+            full = np.column_stack([np.ones(len(tt)), drift.legendre_basis(tt, term["order"])])
+            return full[idx - sl.start]
+        return basis
+    return periodic.sinusoid_basis(t, term["frequency_hz"])
+
+
+@dataclass
+class BeforeAfter:
+    """Held-out errors of the base model and of the model with the effects added."""
+
+    rmse_before: dict
+    rmse_after: dict
+    steps: list[dict]  # after each effect in turn: {"family", "rmse"}
+    residual_before: np.ndarray  # (N, 6) [N, N m]
+    residual_after: np.ndarray
+    valid: np.ndarray  # (N,) samples the errors are taken over
+
+
+def before_after(diagnosis) -> BeforeAfter:
+    """Apply the diagnosis' effects in order and score them on held-out data."""
+    ctx = diagnosis.context
+    data, design = ctx.data, ctx.design_full
+    scale = data.scale
+    valid = np.ones(len(data.t), bool)
+    y = data.y
+    for e in diagnosis.effects:
+        if e.family == delay.FAMILY:
+            d = e.finding.term["delay_s"]
+            y = delay.shifted_wrench(data, d)
+            valid &= delay.edge_mask(data, abs(d) + 2 * data.dt(0))
+    r = (y - data.yhat) / scale
+    w = ctx.full_weight()  # the diagnosis' run weights: fits weigh every run alike
+    views = _views(ctx.model, data)
+    steps = []
+    for e in diagnosis.effects:
+        fam, term = e.family, e.finding.term
+        if fam in MODEL_TERMS:
+            x, shared = term_design(fam, term, views, scale)
+            xw = x * w.reshape((-1,) + (1,) * (x.ndim - 1))
+            r = r - out_of_fold(xw, r * w[:, None], design, shared=shared,
+                                ridge=ctx.ridge) / w[:, None]
+        elif fam in PER_RUN:
+            r = r - block_fitted(per_run_basis(fam, term, data.t, design), r, design)
+        steps.append({"family": fam, "rmse": rmse((r * scale)[valid])})
+    before = data.r
+    return BeforeAfter(rmse(before[valid]), rmse((r * scale)[valid]), steps, before, r * scale,
+                       valid)
+
+
+@dataclass
+class AugmentedModel:
+    """The base model with the diagnosed effects added.
+
+    Attributes
+    ----------
+    base : the base model (:class:`~tusk.residuals.base.BaseModel`).
+    terms : model terms in order: ``{"family", "term", "coef", "shared"}``; ``coef`` applies to
+        the term's features standardized by ``scale``.
+    scale : (6,) residual scale [N, N m] the coefficients are relative to.
+    wrench_shift_s : compare the model with the wrench at t + this (measurement delay), or 0.
+    per_run : per-run fixes ``{"family", "term"}`` fitted on each run's own residual.
+    """
+
+    base: BaseModel
+    terms: list[dict]
+    scale: np.ndarray
+    wrench_shift_s: float = 0.0
+    per_run: list[dict] = field(default_factory=list)
+    base_path: str | None = None
+
+    @property
+    def actuator(self) -> ActuatorModel | None:
+        """The estimated servo model, for allocation and lag-aware commands, if diagnosed."""
+        for t in self.terms:
+            if t["family"] == actuator.FAMILY:
+                return ActuatorModel.from_dict(t["term"]["actuator"])
+        return None
+
+    @property
+    def input_columns(self) -> tuple[str, ...]:
+        extra = tuple(t["term"]["column"] for t in self.terms if t["family"] == unused.FAMILY)
+        return tuple(self.base.input_columns) + extra
+
+    def observe(self, run: Run) -> np.ndarray:
+        return self.base.observe(run)
+
+    def affine_terms(self, o: np.ndarray):
+        """The base model's A and B (the added terms are not affine in o alone)."""
+        return self.base.affine_terms(o)
+
+    def predict_run(self, run: Run) -> np.ndarray:
+        """Wrench (N, 6) [N, N m] of ``run``: the base model plus every model term."""
+        o = self.base.observe(run)
+        u = run.matrix(("u_la_deg", "u_ra_deg", "u_el_deg", "u_ru_deg"))
+        yhat = predict_run(self.base, run, o=o, u=u)
+        view = RunView(run, self.base, run["t_s"], o, u, yhat)
+        out = yhat.copy()
+        for t in self.terms:
+            x, _ = MODEL_TERMS[t["family"]](view, t["term"])
+            x = x / self.scale[:, None] if x.ndim == 3 else x
+            out += apply_coefficients(x, t["coef"]) * self.scale
+        return out
+
+    def aligned_wrench(self, run: Run) -> np.ndarray:
+        """The run's measured wrench with the measurement-delay fix applied."""
+        y = run.matrix(WRENCH)
+        if not self.wrench_shift_s:
+            return y
+        from .actuator import delayed
+
+        return delayed(run["t_s"], y, -self.wrench_shift_s)
+
+    def save(self, path: str | Path) -> Path:
+        arrays = {"scale": np.asarray(self.scale)}
+        header_terms = []
+        for i, t in enumerate(self.terms):
+            arrays[f"term{i}_coef"] = np.asarray(t["coef"], dtype=float)
+            header_terms.append({"family": t["family"], "term": t["term"],
+                                 "shared": bool(t["shared"])})
+        header = {"base_model": self.base_path, "terms": header_terms,
+                  "wrench_shift_s": self.wrench_shift_s, "per_run": self.per_run}
+        return save_arrays(path, arrays, header, kind=KIND)
+
+
+def augmented_model(diagnosis, *, base_path: str | None = None) -> AugmentedModel:
+    """The model terms fitted on all diagnosis runs (after the fixes), in selection order."""
+    ctx = diagnosis.context
+    data = ctx.data
+    shift = 0.0
+    y = data.y
+    for e in diagnosis.effects:
+        if e.family == delay.FAMILY:
+            shift = float(e.finding.term["delay_s"])
+            y = delay.shifted_wrench(data, shift)
+    r = (y - data.yhat) / data.scale
+    keep = delay.edge_mask(data, abs(shift) + 2 * data.dt(0)) if shift else None
+    w = ctx.full_weight()
+    views = _views(ctx.model, data)
+    terms, per_run = [], []
+    for e in diagnosis.effects:
+        fam, term = e.family, e.finding.term
+        if fam in MODEL_TERMS:
+            x, shared = term_design(fam, term, views, data.scale)
+            xw = x * w.reshape((-1,) + (1,) * (x.ndim - 1))
+            coef = fit_coefficients(xw, r * w[:, None], keep, shared=shared, ridge=ctx.ridge)
+            r = r - apply_coefficients(x, coef)
+            terms.append({"family": fam, "term": term, "coef": coef, "shared": shared})
+        elif fam in PER_RUN:
+            per_run.append({"family": fam, "term": term})
+    return AugmentedModel(ctx.model, terms, data.scale.copy(), shift, per_run, base_path)
+
+
+def load_augmented(path: str | Path, *, base: BaseModel | None = None) -> AugmentedModel:
+    """Read a file written by :meth:`AugmentedModel.save`; the base model is loaded from the
+    path recorded in it (relative to the file, or as written) unless ``base`` is given."""
+    arrays, header = load_arrays(path, kind=KIND)
+    if base is None:
+        from .models import load_base_model
+
+        recorded = header.get("base_model")
+        if not recorded:
+            raise ModelFileError(f"{path}: no base model recorded; pass base=")
+        candidate = Path(path).parent / recorded
+        base = load_base_model(candidate if candidate.is_file() else recorded)
+    terms = [{**t, "coef": arrays[f"term{i}_coef"]} for i, t in enumerate(header["terms"])]
+    return AugmentedModel(base, terms, arrays["scale"], float(header.get("wrench_shift_s", 0.0)),
+                          list(header.get("per_run", [])), header.get("base_model"))

@@ -1,0 +1,168 @@
+"""``actuator-dynamics``: the applied deflection is a delayed, lagged, rate-limited or backlashed
+copy of the command.
+
+If the surfaces sit at u_a = servo(u) rather than u, the residual is about B(o) (u_a - u), with
+B the base model's control matrix. Feature: B(o) (u_a - u) per channel (summed over the
+surfaces, which share one servo model), one coefficient per channel (near 1; a model trained on
+the same lagged data has a smaller B, so it comes out a little above 1). That is the same
+structure as the measurement-delay feature, so the two compete on equal terms. Grid: delay x lag
+(35 points) plus pure rate limits and pure backlash (7 points); the grid search is part of the
+null.
+
+After the test the estimate is refined on all runs: delay and lag continuously, then rate limit
+and backlash on a joint grid; rate limit and backlash are kept only when they raise the held-out
+share (a servo model no more complex than the data supports).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..actuator import ActuatorModel, delayed, first_order_lag, rate_and_backlash
+from ..selection.nulltest import fit_coefficients
+from .common import MODEL_TERM, Context, Finding, RunView
+
+FAMILY = "actuator-dynamics"
+DELAYS_S = (0.0, 0.01, 0.02, 0.035, 0.055, 0.085)
+LAGS_S = (0.0, 0.015, 0.03, 0.05, 0.08, 0.13)
+LOOP_POINTS = ((300.0, 0.0), (150.0, 0.0), (75.0, 0.0), (np.inf, 0.5), (np.inf, 1.0),
+               (np.inf, 2.0), (np.inf, 4.0))
+REFINE_RATES = (600.0, 400.0, 300.0, 220.0, 160.0, 120.0, 90.0, 65.0, 45.0, 30.0)
+REFINE_BACKLASH = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0)
+
+
+def grid() -> list[ActuatorModel]:
+    pts = [ActuatorModel(d, lag) for d in DELAYS_S for lag in LAGS_S if d or lag]
+    return pts + [ActuatorModel(0.0, 0.0, rate, bl) for rate, bl in LOOP_POINTS]
+
+
+def features_from_applied(view: RunView, applied: np.ndarray) -> np.ndarray:
+    """B(o) (u_applied - u): (n, 6, 1) [N, N m]."""
+    return np.einsum("ncj,nj->nc", view.b, applied - view.u)[:, :, None]
+
+
+def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
+    """B (u_applied - u) of the estimated servo, (n, 6, 1), a coefficient per channel."""
+    model = ActuatorModel.from_dict(term["actuator"])
+    return features_from_applied(view, model.response(view.t, view.u)), False
+
+
+def applied_many(view: RunView, models: list[ActuatorModel], stride: int = 1) -> list[np.ndarray]:
+    """Applied deflection of the run's commands for several models, every ``stride``-th sample;
+    the sequential stages (rate limit, backlash) run in one vectorized pass per distinct delay."""
+    out: list[np.ndarray | None] = [None] * len(models)
+    loop: dict[float, list[int]] = {}
+    for i, m in enumerate(models):
+        if np.isfinite(m.rate_dps) or m.backlash_deg > 0:
+            loop.setdefault(m.delay_s, []).append(i)
+        else:
+            lagged = first_order_lag(view.t, delayed(view.t, view.u, m.delay_s), m.lag_s)
+            out[i] = lagged[::stride]
+    for d, idx in loop.items():
+        res = rate_and_backlash(view.t, delayed(view.t, view.u, d),
+                                [models[i].rate_dps for i in idx],
+                                [models[i].backlash_deg for i in idx],
+                                [models[i].lag_s for i in idx], stride=stride)
+        for j, i in enumerate(idx):
+            out[i] = res[j]
+    return out
+
+
+class _Features:
+    """Features of many actuator models, built per run, a chunk of models at a time."""
+
+    def __init__(self, ctx: Context) -> None:
+        self.ctx = ctx
+
+    def of(self, models: list[ActuatorModel]) -> list[np.ndarray]:
+        """Features of each model on the analysis samples (servo simulated at the full rate)."""
+        views, strides = self.ctx.views, self.ctx.analysis.strides
+        per_run = [applied_many(v, models, k) for v, k in zip(views, strides, strict=True)]
+        thin = [(v.b[::k], v.u[::k]) for v, k in zip(views, strides, strict=True)]
+        w = self.ctx.weight[:, None, None]
+        return [self.ctx.standardized(np.concatenate(
+            [np.einsum("ncj,nj->nc", b, per_run[i][g] - u)[:, :, None]
+             for i, (b, u) in enumerate(thin)])) * w for g in range(len(models))]
+
+    def one(self, model: ActuatorModel) -> np.ndarray:
+        return self.of([model])[0]
+
+    def gains(self, models: list[ActuatorModel], r: np.ndarray, *, chunk: int = 128) -> np.ndarray:
+        """In-sample gain of each model's features (for the estimate, not the test)."""
+        out = []
+        for i in range(0, len(models), chunk):
+            out += [self.ctx.gain(x, r, shared=False) for x in self.of(models[i:i + chunk])]
+        return np.array(out)
+
+
+def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
+    """The estimate: delay and lag on local grids around ``start``; then a joint grid of rate
+    limits and backlash widths with the delay and lag at, half of and without their values
+    (a rate limit or backlash also looks like delay and lag, so all must move together); the
+    richer model is kept only if it raises the held-out share."""
+    feats = _Features(ctx)
+    d, lag = start.delay_s, start.lag_s
+    # delay and lag trade against each other along a shallow valley: a local grid, twice
+    for step in (0.005, 0.00125):
+        ds = np.clip(d + step * np.arange(-4, 5), 0.0, 0.3)
+        ls = np.clip(lag + step * np.arange(-4, 5), 0.0, 0.5)
+        models = sorted({ActuatorModel(float(a), float(b)) for a in ds for b in ls},
+                        key=lambda m: (m.delay_s, m.lag_s))
+        gains = feats.gains(models, r)
+        d, lag = models[int(np.argmax(gains))].delay_s, models[int(np.argmax(gains))].lag_s
+    best = ActuatorModel(d, lag)
+    pairs = sorted({(dd, ll) for dd in (d, 0.5 * d, 0.0) for ll in (lag, 0.5 * lag, 0.0)})
+    rate_models = [ActuatorModel(dd, ll, rate) for dd, ll in pairs for rate in REFINE_RATES]
+    bl_models = [ActuatorModel(dd, ll, np.inf, bl) for dd, ll in pairs for bl in REFINE_BACKLASH]
+    g_rate, g_bl = feats.gains(rate_models, r), feats.gains(bl_models, r)
+    best_rate, best_bl = rate_models[int(np.argmax(g_rate))], bl_models[int(np.argmax(g_bl))]
+    lead = best_rate if g_rate.max() >= g_bl.max() else best_bl
+    both = ActuatorModel(lead.delay_s, lead.lag_s, best_rate.rate_dps, best_bl.backlash_deg)
+    options = [best_rate, best_bl, both]
+    top = options[int(np.argmax(feats.gains(options, r)))]
+    if ctx.held_out_share(feats.one(top), r, shared=False) > \
+            ctx.held_out_share(feats.one(best), r, shared=False) + 0.002:
+        best = top
+    return best
+
+
+def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ActuatorModel) -> None:
+    """Set the estimate, its coefficients and its out-of-fold fit on ``finding``."""
+    x = _Features(ctx).one(est)
+    gain = fit_coefficients(ctx.remove(x), r, ridge=ctx.ridge)[:, 0]
+    finding.parameters = {
+        **est.to_dict(), "gain_per_channel": gain.tolist(),
+        "fix": "model the servo: feed the estimated applied deflection to the model, and lead "
+               "the commands (tusk.residuals.actuator.LagAwareCommander)"}
+    finding.term = {"actuator": est.to_dict()}
+    finding.fitted = ctx.fitted(x, r, shared=False)
+
+
+def test(ctx: Context, r: np.ndarray) -> Finding:
+    pts = grid()
+    feats = _Features(ctx)
+    cache = ctx.cache.setdefault(FAMILY, {})
+    loop_idx = [i for i, m in enumerate(pts) if np.isfinite(m.rate_dps) or m.backlash_deg > 0]
+
+    def make(g: int) -> np.ndarray:
+        if g in loop_idx:  # sequential servo stages: simulated once per diagnosis
+            if not cache:
+                cache.update(zip(loop_idx, feats.of([pts[i] for i in loop_idx]), strict=True))
+            return cache[g]
+        return feats.one(pts[g])
+
+    res = ctx.shift_test(make, len(pts), r, shared=False)
+    grid_best = pts[res.best]
+    scan = {"grid": [m.to_dict() for m in pts], "held_out_share": res.grid_share.tolist()}
+    finding = Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value,
+                      res.null, {}, np.zeros_like(r), {}, scan)
+    _finish(finding, ctx, r, grid_best)
+
+    def refine_finding() -> None:
+        start = grid_best
+        if np.isfinite(start.rate_dps) or start.backlash_deg:
+            start = ActuatorModel(0.0, 0.0)
+        _finish(finding, ctx, r, refine(ctx, r, start))
+
+    finding.refine = refine_finding
+    return finding

@@ -1,0 +1,271 @@
+"""What every candidate family shares: the diagnosis context, per-run views, the finding.
+
+A family builds features from the logged data and the base model, one run at a time
+(:class:`RunView`), for each point of its parameter grid; the engine in
+:mod:`tusk.residuals.selection.nulltest` fits them on some runs, scores them on the others and
+compares with the null. A family's :meth:`test` returns a :class:`Finding`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from ...runs import Run
+from ..base import BaseModel, control_matrix
+from ..residual import Analysis, Nuisance, ResidualData
+from ..selection.nulltest import (
+    Design,
+    ShiftResult,
+    in_sample_gain,
+    moment_gain,
+    out_of_fold,
+    shift_test,
+)
+
+MODEL_TERM = "model-term"
+ARTEFACT = "measurement-artefact"
+NUISANCE = "per-run-nuisance"
+
+
+SMOOTH_HZ = 10.0
+
+
+def smooth(t: np.ndarray, x: np.ndarray, *, cutoff_hz: float = SMOOTH_HZ) -> np.ndarray:
+    """Zero-phase second-order Butterworth low-pass along axis 0 (no lag of its own)."""
+    dt = float(np.median(np.diff(t)))
+    wn = min(cutoff_hz, 0.2 / dt) * 2 * dt
+    if len(x) <= 20 or wn >= 1:
+        return x.copy()
+    b, a = signal.butter(2, wn)
+    return signal.filtfilt(b, a, x, axis=0)
+
+
+@dataclass
+class RunView:
+    """One run as the families see it: its streams and the base model's view of it.
+
+    Features are built from the model evaluated at the low-passed observation ``o_s`` (zero
+    phase, 10 Hz): the residual carries the sensor noise of o(t) through the model, and a
+    feature made from o(t) at the same instant would carry the same noise and "explain" it.
+    """
+
+    run: Run
+    model: BaseModel
+    t: np.ndarray
+    o: np.ndarray
+    u: np.ndarray
+    yhat: np.ndarray
+    _cache: dict = field(default_factory=dict)
+
+    @property
+    def o_s(self) -> np.ndarray:
+        if "o_s" not in self._cache:
+            self._cache["o_s"] = smooth(self.t, self.o)
+        return self._cache["o_s"]
+
+    @property
+    def yhat_s(self) -> np.ndarray:
+        """The prediction at the low-passed observation and the commands (n, 6)."""
+        if "yhat_s" not in self._cache:
+            self._cache["yhat_s"] = np.asarray(self.model.predict(self.o_s, self.u), float)
+        return self._cache["yhat_s"]
+
+    @property
+    def b(self) -> np.ndarray:
+        """B (n, 6, 4) of the base model at the low-passed observation, computed once."""
+        if "b" not in self._cache:
+            self._cache["b"] = control_matrix(self.model, self.o_s, self.u)
+        return self._cache["b"]
+
+    @property
+    def dt(self) -> float:
+        return float(np.median(np.diff(self.t)))
+
+
+def run_weights(parts: list[np.ndarray]) -> np.ndarray:
+    """One weight per run, 1 / rms of its standardized residual, normalized to mean square 1
+    over the samples: every run counts alike, so that a run where the model extrapolates badly
+    (a speed outside the training data) does not drown the others (weighted least squares; the
+    weights are fixed before any test and the same for the real fit and the null)."""
+    rms = np.array([np.sqrt(np.mean(p**2)) if len(p) else 1.0 for p in parts])
+    w = 1.0 / np.maximum(rms, 1e-12 * max(rms.max(), 1e-300))
+    n = np.array([len(p) for p in parts], float)
+    return w / np.sqrt(np.sum(n * w**2) / n.sum())
+
+
+@dataclass
+class Context:
+    """Everything a family's test needs.
+
+    The statistics run on the thinned samples of ``analysis`` (``rs``, ``t``, ``design``,
+    ``nuisance``), each run weighted by ``run_weight``; features are built per run at the full
+    rate, thinned and weighted by :meth:`concat`. ``design_full`` is the same split on every
+    sample (for spectra).
+    """
+
+    model: BaseModel
+    data: ResidualData
+    analysis: Analysis
+    design: Design
+    design_full: Design
+    nuisance: Nuisance | None
+    shifts: np.ndarray
+    rng: np.random.Generator
+    ridge: float = 1e-3
+    exclude_columns: tuple[str, ...] = ()
+    include_columns: tuple[str, ...] = ()
+    views: list[RunView] = field(default_factory=list)
+    cache: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.views:
+            d = self.data
+            self.views = [RunView(run, self.model, d.t[d.run_slice(i)], d.o[d.run_slice(i)],
+                                  d.u[d.run_slice(i)], d.yhat[d.run_slice(i)])
+                          for i, run in enumerate(d.runs)]
+        # the residual with each run's mean removed: a per-run offset can be attributed to no
+        # family (model misfit at one speed and a tare error look alike)
+        rs = self.data.rs[self.analysis.idx]
+        b = self.analysis.bounds
+        parts = [rs[b[i]:b[i + 1]] - rs[b[i]:b[i + 1]].mean(axis=0) for i in range(len(b) - 1)]
+        self.run_weight = run_weights(parts)
+        self.weight = np.repeat(self.run_weight, np.diff(b))
+        self.rs = np.concatenate(parts) * self.weight[:, None]
+        self.t = self.data.t[self.analysis.idx]
+
+    @property
+    def n_null(self) -> int:
+        return self.shifts.shape[0] - 1
+
+    @property
+    def total_ss(self) -> float:
+        return float(np.sum(self.rs**2))
+
+    @property
+    def total_ss_per_channel(self) -> np.ndarray:
+        return np.sum(self.rs**2, axis=0)
+
+    def concat(self, per_run: Callable[[RunView], np.ndarray], *,
+               weighted: bool = True) -> np.ndarray:
+        """A per-run feature builder applied to every run at the full rate, thinned to the
+        analysis samples, concatenated and (``weighted``) multiplied by the run weights, as the
+        residual is."""
+        pairs = zip(self.views, self.analysis.strides, strict=True)
+        x = np.concatenate([per_run(v)[::k] for v, k in pairs], axis=0)
+        if not weighted:
+            return x
+        return x * self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
+
+    def full_weight(self) -> np.ndarray:
+        """(N,) the run weights on every sample."""
+        return np.repeat(self.run_weight, np.diff(self.data.bounds))
+
+    def thin(self, x: np.ndarray) -> np.ndarray:
+        """Full-rate samples (N, ...) to the analysis samples."""
+        return x[self.analysis.idx]
+
+    def standardized(self, x: np.ndarray) -> np.ndarray:
+        """Per-channel features in wrench units divided by the residual scale (as r is)."""
+        return x / self.data.scale[:, None] if x.ndim == 3 else x
+
+    def remove(self, x: np.ndarray) -> np.ndarray:
+        return self.nuisance.remove(x) if self.nuisance is not None else x
+
+    def perp(self, key, build: Callable[[], np.ndarray]) -> np.ndarray:
+        """Features with the nuisance basis removed, built once per diagnosis and kept (the
+        features do not change between selection steps, only the residual does)."""
+        if key not in self.cache:
+            self.cache[key] = self.remove(build()).astype(np.float32)
+        return self.cache[key]
+
+    def shift_test(self, make: Callable[[int], np.ndarray], n_grid: int, r: np.ndarray, *,
+                   shared: bool = False, perp: bool = False) -> ShiftResult:
+        """:func:`~tusk.residuals.selection.nulltest.shift_test` with this context's design,
+        null draws and nuisance (``perp``: the features already have it removed)."""
+        return shift_test(make, n_grid, r, self.design, self.shifts, self.total_ss,
+                          shared=shared, ridge=self.ridge,
+                          total_ss_per_channel=self.total_ss_per_channel,
+                          project=None if perp else self.remove)
+
+    def gain(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False) -> float:
+        """In-sample gain of features ``x`` (nuisance removed) on all data: for estimating
+        parameters after the test, never for the test itself."""
+        if self.nuisance is None:
+            return in_sample_gain(x, r, shared=shared, ridge=self.ridge)
+        return moment_gain(*self.nuisance.moments(x, r), shared=shared, ridge=self.ridge)
+
+    def held_out_share(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False) -> float:
+        """Held-out share of features ``x`` (nuisance removed), cross-fitted by fold."""
+        fit = self.fitted(x, r, shared=shared)
+        return float((np.sum(r**2) - np.sum((r - fit) ** 2)) / self.total_ss)
+
+    def fitted(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False,
+               perp: bool = False) -> np.ndarray:
+        """Out-of-fold fit of features ``x`` (nuisance removed unless ``perp``) to ``r``."""
+        x = np.asarray(x if perp else self.remove(x), dtype=float)
+        return out_of_fold(x, r, self.design, shared=shared, ridge=self.ridge)
+
+
+@dataclass
+class Finding:
+    """A family's test result.
+
+    Attributes
+    ----------
+    family : family name.
+    klass : ``model-term``, ``measurement-artefact`` or ``per-run-nuisance``.
+    share : share of the residual variance explained on held-out data (all channels,
+        standardized).
+    share_per_channel : (6,) the same per channel.
+    p_value : from the family's null (grid search or peak picking included).
+    null : the null statistics.
+    parameters : the estimate, JSON-ready, in physical units.
+    fitted : (N, 6) the out-of-fold fitted term in standardized residual units.
+    term : what the augmentation needs to rebuild the term (family-specific, JSON-ready).
+    scan : descriptors for the report (e.g. the delay scan).
+    refine : when set, improves ``parameters``, ``term`` and ``fitted`` in place; the
+        diagnosis calls it only for an effect it selects (the test does not depend on it).
+    """
+
+    family: str
+    klass: str
+    share: float
+    share_per_channel: np.ndarray
+    p_value: float
+    null: np.ndarray
+    parameters: dict
+    fitted: np.ndarray
+    term: dict
+    scan: dict = field(default_factory=dict)
+    refine: Callable[[], None] | None = None  # finer estimate, run for selected effects only
+    statistic: float | None = None  # the test statistic when it is not ``share``
+
+    @property
+    def stat(self) -> float:
+        """The value the null is compared with (the share, unless the family says otherwise)."""
+        return self.share if self.statistic is None else self.statistic
+
+    @property
+    def null_quantile_95(self) -> float:
+        return float(np.quantile(self.null, 0.95)) if len(self.null) else float("nan")
+
+
+def not_applicable(family: str, klass: str, why: str, n: int) -> Finding:
+    """A finding for a family that cannot be tested on this data (e.g. no unused columns)."""
+    return Finding(family, klass, 0.0, np.zeros(6), 1.0, np.zeros(0), {"not_tested": why},
+                   np.zeros((n, 6)), {})
+
+
+def channel_names(share_per_channel: np.ndarray, *, floor: float) -> list[str]:
+    """Channels where the effect explains at least ``floor`` of that channel's residual
+    variance, or the single best channel when none does."""
+    from ...runs import WRENCH
+
+    idx = [c for c in range(len(WRENCH)) if share_per_channel[c] >= floor]
+    if not idx:
+        idx = [int(np.argmax(share_per_channel))]
+    return [WRENCH[c] for c in idx]

@@ -1,0 +1,62 @@
+"""``drift``: a slow trend with time within each run (balance tare drift, thermal drift).
+
+Basis per segment: Legendre polynomials P1..P3 of the time scaled to [-1, 1] (no constant: the
+per-run mean is in the nuisance basis), with coefficients per run and channel. Scored by
+even/odd block cross-fitting within the run; null: the residual's blocks permuted within each
+run (:mod:`tusk.residuals.selection.blocks`). A per-run nuisance: the fix is per run (re-tare
+before each run, or detrend each run's residual), not a model term.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.polynomial import legendre
+
+from ...runs import WRENCH
+from ..selection.blocks import block_coefficients, block_fitted, block_test
+from ..selection.nulltest import p_value
+from .common import NUISANCE, Context, Finding
+
+FAMILY = "drift"
+ORDER = 3
+N_BLOCKS = 16
+
+
+def legendre_basis(t: np.ndarray, order: int = ORDER) -> np.ndarray:
+    """(n, order) P1..P_order of t scaled to [-1, 1]."""
+    x = 2 * (t - t[0]) / max(t[-1] - t[0], 1e-12) - 1
+    return np.column_stack([legendre.legval(x, np.eye(order + 1)[k]) for k in range(1, order + 1)])
+
+
+def make_basis(ctx: Context):
+    """Per-segment Legendre basis with the nuisance basis removed (so that its coefficients are
+    those of the joint fit with the nuisance, Frisch-Waugh-Lovell), each kept on its segment."""
+    t, design = ctx.t, ctx.design
+    full = np.zeros((len(t), design.n_segments, ORDER))
+    for s in range(design.n_segments):
+        sl = design.segment(s)
+        full[sl, s] = legendre_basis(t[sl])
+    full *= ctx.weight[:, None, None]
+    perp = ctx.remove(full.reshape(len(t), -1)).reshape(full.shape)
+
+    def basis(s: int, idx: np.ndarray) -> np.ndarray:
+        return perp[idx, s]
+    return basis
+
+
+def test(ctx: Context, r: np.ndarray) -> Finding:
+    basis = make_basis(ctx)
+    share, per_ch, null = block_test(basis, r, ctx.design, ctx.total_ss, n_blocks=N_BLOCKS,
+                                     n_null=ctx.n_null, rng=ctx.rng)
+    coef = block_coefficients(basis, r, ctx.design)  # (S, 3, C)
+    durations = np.array([np.ptp(ctx.t[ctx.design.segment(s)])
+                          for s in range(ctx.design.n_segments)])
+    slope = coef[:, 0, :] * 2 / durations[:, None] * ctx.data.scale  # d/dt of P1 term
+    rate = np.median(np.abs(slope), axis=0)
+    params = {"rate_per_s": dict(zip(WRENCH, rate.tolist(), strict=True)),
+              "unit": "N/s for forces, N m/s for moments (median |slope| over runs)",
+              "fix": "per run: re-tare the balance before each run, or remove each run's "
+                     "trend from the wrench"}
+    return Finding(FAMILY, NUISANCE, share, per_ch / ctx.total_ss_per_channel,
+                   p_value(share, null), null, params,
+                   block_fitted(basis, r, ctx.design, n_blocks=N_BLOCKS), {"order": ORDER})

@@ -1,0 +1,66 @@
+"""``periodic``: a narrow spectral peak in the residual (a fan, a structural mode, mains pickup).
+
+The peak is picked on some runs and tested on others (:mod:`tusk.residuals.selection.spectral`);
+the nuisance basis has already removed what the model's inputs explain linearly, so a peak that
+remains is one that the observations at the same instant do not explain. The share: sin and cos
+at the refined frequency, with amplitude and phase per run, fitted on even blocks of each run and
+scored on the odd ones. A measurement artefact: the fix is a notch at the frequency, or a
+sinusoid fitted and removed per run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...runs import WRENCH
+from ..selection.blocks import block_coefficients, block_fitted, block_test
+from ..selection.spectral import peak_test, refine_frequency
+from .common import ARTEFACT, Context, Finding
+
+FAMILY = "periodic"
+N_BLOCKS = 16
+
+
+def sinusoid_basis(t: np.ndarray, f_hz: float):
+    def basis(s: int, idx: np.ndarray) -> np.ndarray:
+        w = 2 * np.pi * f_hz * t[idx]
+        return np.column_stack([np.sin(w), np.cos(w)])
+    return basis
+
+
+def full_rate_residual(ctx: Context) -> np.ndarray:
+    """Every sample of the standardized residual, each segment's mean removed (a spectrum needs
+    the full rate; a narrow peak is not confused with the broadband nuisance)."""
+    r = ctx.data.rs.copy()
+    for s in range(ctx.design_full.n_segments):
+        sl = ctx.design_full.segment(s)
+        r[sl] -= r[sl].mean(axis=0)
+    return r * ctx.full_weight()[:, None]
+
+
+def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
+    """Tested on every sample of the base residual (the analysis samples may alias a peak);
+    the fitted term is handed back on the analysis samples."""
+    r = ctx.cache.get((FAMILY, "r"))
+    if r is None:
+        r = ctx.cache[(FAMILY, "r")] = full_rate_residual(ctx)
+    t, design = ctx.data.t, ctx.design_full
+    total = float(np.sum(r**2))
+    stat, null, p, f_peak, freqs, power = peak_test(r, t, design, n_null=ctx.n_null,
+                                                    rng=ctx.rng)
+    scan = {"freqs_hz": freqs.tolist(), "power": power.tolist(), "peak_log_ratio": stat}
+    if not np.isfinite(f_peak):
+        return Finding(FAMILY, ARTEFACT, 0.0, np.zeros(6), 1.0, null,
+                       {"not_tested": "runs too short for a spectrum"},
+                       np.zeros_like(r_analysis), {}, scan, statistic=stat)
+    f_hat = refine_frequency(r, t, design, f_peak, freqs[1] - freqs[0])
+    basis = sinusoid_basis(t, f_hat)
+    share, per_ch, _ = block_test(basis, r, design, total, n_blocks=N_BLOCKS)
+    coef = block_coefficients(basis, r, design)  # (S, 2, C)
+    weights = ctx.run_weight[design.run][:, None]
+    amp = np.median(np.hypot(coef[:, 0], coef[:, 1]) / weights, axis=0) * ctx.data.scale
+    params = {"frequency_hz": f_hat, "amplitude": dict(zip(WRENCH, amp.tolist(), strict=True)),
+              "fix": f"notch the wrench at {f_hat:.2f} Hz, or fit and remove the sinusoid per run"}
+    fitted = ctx.thin(block_fitted(basis, r, design, n_blocks=N_BLOCKS))
+    return Finding(FAMILY, ARTEFACT, share, per_ch / np.sum(r**2, axis=0), p, null,
+                   params, fitted, {"frequency_hz": f_hat}, scan, statistic=stat)

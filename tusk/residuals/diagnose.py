@@ -1,0 +1,195 @@
+"""The diagnosis: test every family, select effects forward, decide the verdict.
+
+1. Residual of the base model on the diagnosis runs, standardized per channel; the nuisance basis
+   (what the model's own inputs explain, per-run means included) is removed.
+2. Every family is fitted on some runs and scored on the others, with its own null (grid search
+   or peak picking included).
+3. A family passes when its p-value is at most alpha / m (Bonferroni over the m families tested
+   in that step) and it explains at least ``min_share`` of the residual variance on held-out
+   data. Of the passing families the one that explains most is selected, its out-of-fold fit is
+   removed, and the remaining families are tested again, up to ``max_effects``.
+4. Time alignment: measurement-delay (the wrench shifted against every other stream) and
+   actuator-dynamics (the commands alone delayed and lagged) are both tested in every step and
+   compete on held-out share, so a clock offset is not taken for servo lag. When the loser still
+   explains within 10 % of the winner's share, the data cannot tell them apart, and the effect
+   says so (``ambiguous_with``).
+5. The verdict is the first selected family, or ``none``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..progress import Progress
+from ..runs import Run
+from .base import BaseModel, as_base_model
+from .candidates import actuator, delay, drift, nonlinear, periodic, sensor, unused
+from .candidates.common import Context, Finding, channel_names
+from .residual import Nuisance, ResidualData, analysis_grid, compute_residuals, make_design
+from .selection.nulltest import draw_shifts
+
+FAMILY_TESTS = {
+    delay.FAMILY: delay.test,
+    actuator.FAMILY: actuator.test,
+    sensor.FAMILY: sensor.test,
+    nonlinear.FAMILY: nonlinear.test,
+    unused.FAMILY: unused.test,
+    periodic.FAMILY: periodic.test,
+    drift.FAMILY: drift.test,
+}
+FAMILIES = tuple(FAMILY_TESTS)
+COMPETING = {delay.FAMILY: actuator.FAMILY, actuator.FAMILY: delay.FAMILY}
+
+
+@dataclass
+class Settings:
+    """Decision rules (documented in docs/diagnosis.md)."""
+
+    alpha: float = 0.05
+    min_share: float = 0.10
+    n_null: int = 300
+    max_effects: int = 3
+    ridge: float = 1e-3
+    nuisance: bool = True
+    seed: int = 0
+    families: tuple[str, ...] = FAMILIES
+    ambiguity: float = 0.10
+    channel_floor: float = 0.05
+    analysis_rate_hz: float = 100.0
+
+    def check(self) -> None:
+        unknown = set(self.families) - set(FAMILIES)
+        if unknown:
+            raise ConfigError("families", f"unknown {sorted(unknown)}; known: {FAMILIES}")
+        need = int(np.ceil(len(self.families) / self.alpha))
+        if self.n_null < need:
+            raise ConfigError("n_null", f"{self.n_null} null draws cannot reach p <= alpha / m "
+                              f"= {self.alpha / len(self.families):.4f}; use at least {need}")
+        if not 0 < self.alpha < 1 or self.min_share < 0:
+            raise ConfigError("alpha", "alpha must be in (0, 1) and min_share >= 0")
+
+
+@dataclass
+class Effect:
+    """A selected effect."""
+
+    finding: Finding
+    channels: list[str]
+    step: int
+    ambiguous_with: str | None = None
+
+    @property
+    def family(self) -> str:
+        return self.finding.family
+
+
+@dataclass
+class Diagnosis:
+    """The outcome: verdict, selected effects, every test of every step, and the data."""
+
+    verdict: str
+    effects: list[Effect]
+    steps: list[dict[str, Finding]]
+    settings: Settings
+    data: ResidualData
+    context: Context
+    notes: list[str] = field(default_factory=list)
+
+
+def _passes(f: Finding, m: int, s: Settings) -> bool:
+    return f.p_value <= s.alpha / m and f.share >= s.min_share
+
+
+def _time_alignment(best: Finding, rival: Finding) -> tuple[Finding, Finding, str]:
+    """Measurement delay and actuator dynamics explain about as much: decide by the alignment
+    of the wrench with the sensor streams. A clock offset shifts the wrench against the sensors
+    too; servo dynamics leave the wrench in step with the taps (both follow the applied
+    deflection). The wrench is taken for shifted when the sensors fit it best at a shift of the
+    same sign as the delay estimate and at least half its size."""
+    dly = best if best.family == delay.FAMILY else rival
+    act = rival if dly is best else best
+    d_hat = float(dly.parameters["delay_s"])
+    align = dly.scan.get("sensor_alignment", {})
+    d_sensor = float(align.get("best_s", 0.0))
+    shifted = (d_hat != 0 and np.sign(d_sensor) == np.sign(d_hat)
+               and abs(d_sensor) >= 0.5 * abs(d_hat))
+    verdict = "the wrench stream is shifted" if shifted else "the wrench is in step with them"
+    chosen, other = (dly, act) if shifted else (act, dly)
+    note = (f"measurement-delay ({100 * dly.share:.1f} %) and actuator-dynamics "
+            f"({100 * act.share:.1f} %) explain about as much; the sensors fit the wrench best "
+            f"at {1000 * d_sensor:+.1f} ms against a delay estimate of {1000 * d_hat:+.1f} ms, "
+            f"so {verdict}: {chosen.family}")
+    return chosen, other, note
+
+
+def diagnose(model, runs: Sequence[Run], *, settings: Settings | None = None,
+             exclude_columns: Sequence[str] = (), include_columns: Sequence[str] = (),
+             quiet: bool = True) -> Diagnosis:
+    """Diagnose the residual of ``model`` on ``runs`` (runs it was not trained on).
+
+    Parameters
+    ----------
+    model : a :class:`~tusk.residuals.base.BaseModel`, or a ``tusk.learning`` model.
+    runs : the diagnosis runs (each with the model's input columns and the wrench).
+    settings : decision rules; defaults of :class:`Settings`.
+    exclude_columns : logged columns the unused-channel family must not consider.
+    include_columns : reference columns (rig attitude, tunnel speed) it should consider.
+    """
+    s = settings or Settings()
+    s.check()
+    model: BaseModel = as_base_model(model)
+    data = compute_residuals(model, runs)
+    analysis = analysis_grid(data, rate_hz=s.analysis_rate_hz)
+    design = make_design(analysis.bounds, seed=s.seed)
+    rng = np.random.default_rng(s.seed)
+    ctx = Context(model, data, analysis, design, make_design(data.bounds, seed=s.seed), None,
+                  draw_shifts(design, s.n_null, rng), rng, s.ridge, tuple(exclude_columns),
+                  tuple(include_columns))
+    if s.nuisance:
+        ctx.nuisance = Nuisance(data, analysis, weight=ctx.weight)
+    r = ctx.remove(ctx.rs)
+    remaining = list(s.families)
+    notes: list[str] = []
+    effects: list[Effect] = []
+    steps: list[dict[str, Finding]] = []
+    with Progress(s.max_effects * len(remaining), "diagnose", quiet=quiet) as bar:
+        for step in range(s.max_effects):
+            found = {}
+            for fam in remaining:
+                found[fam] = FAMILY_TESTS[fam](ctx, r)
+                bar.update(detail=fam)
+            steps.append(found)
+            m = len(found)
+            passing = [f for f in found.values() if _passes(f, m, s)]
+            if not passing:
+                break
+            best = max(passing, key=lambda f: f.share)
+            rival = found.get(COMPETING.get(best.family, ""), None)
+            ambiguous = None
+            if rival is not None and _passes(rival, m, s) and \
+                    rival.share >= (1 - s.ambiguity) * best.share:
+                best, rival, note = _time_alignment(best, rival)
+                ambiguous = rival.family
+                notes.append(note)
+            if best.refine is not None:
+                best.refine()
+            effects.append(Effect(best, channel_names(best.share_per_channel,
+                                                      floor=s.channel_floor), step, ambiguous))
+            r = r - best.fitted
+            if best.family == unused.FAMILY:  # another column may load the balance too
+                ctx.exclude_columns = (*ctx.exclude_columns, best.parameters["column"])
+            else:
+                remaining.remove(best.family)
+            if not remaining:
+                break
+    verdict = effects[0].family if effects else "none"
+    if s.nuisance:
+        misfit = 1.0 - float(np.sum(ctx.remove(ctx.rs) ** 2)) / ctx.total_ss
+        notes.append(f"the base model's own inputs (refit in its class, per-run means "
+                     f"included) explain {100 * misfit:.1f} % of the residual in-sample; "
+                     "effects are measured beyond that")
+    return Diagnosis(verdict, effects, steps, s, data, ctx, notes)

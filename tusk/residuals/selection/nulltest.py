@@ -1,0 +1,341 @@
+"""Held-out explained share and its circular-shift null, for a family of feature sets.
+
+A candidate effect is a list of feature sets X_g (one per point of its parameter grid). For each
+fold, every X_g is fitted to the residual on the other folds by ridge least squares, the grid
+point with the largest in-sample gain is kept, and the reduction of the squared residual on the
+fold is scored. The statistic is the summed held-out reduction over all folds divided by the
+residual's total sum of squares: the share of residual variance the candidate explains on runs
+it was not fitted on.
+
+The null: the same procedure (grid search included) with every X_g circularly shifted within each
+segment by one random offset per segment and draw. Shifting keeps each feature's own colour and
+the residual's, and breaks only their alignment. Because a circular shift leaves X_g' X_g of a
+segment unchanged, a draw needs only the cross-correlation of X_g with the residual at its shift,
+and one FFT per segment gives all of them: the whole null costs about as much as one fit.
+
+Shapes: N samples, C = 6 channels, k features, M null draws (row 0 of every null array is the
+real, unshifted fit). Features are either common to all channels, (N, k), with coefficients per
+channel, or per channel, (N, C, k), with coefficients per channel (``shared=False``) or shared by
+all channels (``shared=True``, e.g. one lag for every channel).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import DimensionError
+
+
+@dataclass
+class Design:
+    """Segments of the concatenated samples and their folds.
+
+    Attributes
+    ----------
+    bounds : (S + 1,) sample offsets; segment s is ``bounds[s]:bounds[s + 1]``.
+    fold : (S,) fold of each segment.
+    run : (S,) run index of each segment.
+    """
+
+    bounds: np.ndarray
+    fold: np.ndarray
+    run: np.ndarray
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.fold)
+
+    @property
+    def n_folds(self) -> int:
+        return int(self.fold.max()) + 1
+
+    def segment(self, s: int) -> slice:
+        return slice(int(self.bounds[s]), int(self.bounds[s + 1]))
+
+    def fold_mask(self, f: int) -> np.ndarray:
+        """Boolean (N,) mask of the samples in fold ``f``."""
+        mask = np.zeros(int(self.bounds[-1]), dtype=bool)
+        for s in np.flatnonzero(self.fold == f):
+            mask[self.segment(s)] = True
+        return mask
+
+
+def draw_shifts(design: Design, n_null: int, rng: np.random.Generator, *,
+                min_frac: float = 0.1) -> np.ndarray:
+    """(n_null + 1, S) circular shifts [samples]; row 0 is zero (the real fit).
+
+    Shifts avoid the ``min_frac`` of the segment length nearest zero, where a smooth feature
+    would still line up with itself.
+    """
+    lengths = np.diff(design.bounds)
+    lo = np.maximum(1, np.round(min_frac * lengths)).astype(int)
+    hi = np.maximum(lo + 1, lengths - lo)
+    shifts = np.zeros((n_null + 1, len(lengths)), dtype=int)
+    shifts[1:] = rng.integers(lo, hi, size=(n_null, len(lengths)))
+    return shifts
+
+
+@dataclass
+class Tables:
+    """Per-segment Gram matrices and shifted cross-products of one feature set."""
+
+    gram: np.ndarray  # (S, C, k, k)
+    cross: np.ndarray  # (S, M + 1, C', k); C' = 1 (summed over channels) when shared
+    cross0: np.ndarray  # (S, C, k) at zero shift, per channel
+    shared: bool
+    scale: np.ndarray  # (k,) the column scale the features were divided by
+
+
+def _gram(x: np.ndarray) -> np.ndarray:
+    """(C, k, k) per-channel Gram matrices of (n, C, k) features, by BLAS."""
+    xt = np.ascontiguousarray(x.transpose(1, 0, 2))
+    return np.matmul(xt.transpose(0, 2, 1), xt)
+
+
+def tables(x: np.ndarray, r: np.ndarray, design: Design, shifts: np.ndarray, *,
+           shared: bool = False, project: Callable[[np.ndarray], np.ndarray] | None = None,
+           r_fft: list | None = None) -> Tables:
+    """Gram matrices and cross-products at ``shifts`` of features ``x`` with residual ``r``.
+
+    Parameters
+    ----------
+    x : (N, k) common or (N, C, k) per-channel features.
+    r : (N, C) residual (standardized).
+    shifts : (M + 1, S) from :func:`draw_shifts`.
+    shared : coefficients shared by the channels (needs per-channel features).
+    project : optional map removing a nuisance basis from the features (applied before
+        scaling), e.g. :meth:`Nuisance.remove`.
+    r_fft : optional cached conjugate FFTs of ``r`` per segment (:func:`residual_ffts`).
+    """
+    x = np.asarray(x, dtype=float)
+    common = x.ndim == 2
+    if x.shape[0] != r.shape[0] or (not common and x.shape[1] != r.shape[1]):
+        raise DimensionError(f"features of shape {x.shape} do not match residual {r.shape}")
+    if shared and common:
+        raise DimensionError("shared coefficients need per-channel features (N, C, k)")
+    if project is not None:
+        x = project(x)
+    axes = (0,) if common else (0, 1)
+    scale = np.sqrt(np.mean(x**2, axis=axes)) + 1e-300
+    x = x / scale
+    n_ch, k = r.shape[1], x.shape[-1]
+    n_seg = design.n_segments
+    r_fft = r_fft if r_fft is not None else residual_ffts(r, design)
+    gram = np.empty((n_seg, n_ch, k, k))
+    cross = np.empty((n_seg, shifts.shape[0], 1 if shared else n_ch, k))
+    cross0 = np.empty((n_seg, n_ch, k))
+    for s in range(n_seg):
+        sl = design.segment(s)
+        xs, rs = x[sl], r[sl]
+        n = len(rs)
+        fr = r_fft[s]  # (nf, C)
+        fx = np.fft.rfft(xs, axis=0)
+        if common:
+            gram[s] = xs.T @ xs
+            cross0[s] = rs.T @ xs
+            corr = np.fft.irfft(fx[:, None, :] * fr[:, :, None], n, axis=0)  # (n, C, k)
+        else:
+            gram[s] = _gram(xs)
+            cross0[s] = np.einsum("nck,nc->ck", xs, rs)
+            prod = fx * fr[:, :, None]
+            if shared:
+                prod = prod.sum(axis=1, keepdims=True)
+            corr = np.fft.irfft(prod, n, axis=0)
+        cross[s] = corr[shifts[:, s] % n]
+    return Tables(gram, cross, cross0, shared, scale)
+
+
+def residual_ffts(r: np.ndarray, design: Design) -> list[np.ndarray]:
+    """Conjugate FFT of the residual of every segment (shared by all feature sets)."""
+    return [np.conj(np.fft.rfft(r[design.segment(s)], axis=0)) for s in range(design.n_segments)]
+
+
+@dataclass
+class FoldFit:
+    """Fits of one feature set on every fold's complement, real and null."""
+
+    fit_gain: np.ndarray  # (M + 1, F) in-sample reduction on the fitting folds
+    score_gain: np.ndarray  # (M + 1, F) held-out reduction on the fold, all channels
+    score0: np.ndarray  # (F, C) held-out reduction of the real fit, per channel
+    coef: np.ndarray  # (F, C or 1, k) real fit per fold (in scaled feature units)
+
+
+def _ridge_solve(g: np.ndarray, h: np.ndarray, ridge: float) -> np.ndarray:
+    """Solve (g + lam I) beta = h; g (C', k, k), h (M+1, C', k) -> (M+1, C', k)."""
+    k = g.shape[-1]
+    lam = ridge * np.trace(g, axis1=1, axis2=2) / k + 1e-12
+    a = g + lam[:, None, None] * np.eye(k)
+    inv = np.linalg.inv(a)
+    return np.einsum("ckl,mcl->mck", inv, h)
+
+
+def fold_fits(tab: Tables, design: Design, *, ridge: float = 1e-3) -> FoldFit:
+    """Ridge fits on each fold's complement and their held-out gains, for every draw."""
+    n_folds = design.n_folds
+    g_f = np.stack([tab.gram[design.fold == f].sum(axis=0) for f in range(n_folds)])  # (F,C,k,k)
+    h_f = np.stack([tab.cross[design.fold == f].sum(axis=0) for f in range(n_folds)], axis=1)
+    h0_f = np.stack([tab.cross0[design.fold == f].sum(axis=0) for f in range(n_folds)])
+    if tab.shared:
+        gs_f = g_f.sum(axis=1, keepdims=True)  # (F, 1, k, k)
+    else:
+        gs_f = g_f
+    gs_tot, h_tot = gs_f.sum(axis=0), h_f.sum(axis=1)  # (C',k,k), (M+1,C',k)
+    m1 = h_tot.shape[0]
+    fit_gain = np.empty((m1, n_folds))
+    score = np.empty((m1, n_folds))
+    score0 = np.empty((n_folds, g_f.shape[1]))
+    coefs = []
+    for f in range(n_folds):
+        g_fit = gs_tot - gs_f[f]
+        h_fit = h_tot - h_f[:, f]
+        beta = _ridge_solve(g_fit, h_fit, ridge)  # (M+1, C', k)
+        fit_gain[:, f] = np.sum(2 * beta * h_fit - beta * np.einsum("ckl,mcl->mck", g_fit, beta),
+                                axis=(1, 2))
+        score[:, f] = np.sum(2 * beta * h_f[:, f]
+                             - beta * np.einsum("ckl,mcl->mck", gs_f[f], beta), axis=(1, 2))
+        b0 = np.broadcast_to(beta[0], h0_f[f].shape)
+        score0[f] = 2 * np.sum(b0 * h0_f[f], axis=1) - np.einsum("ck,ckl,cl->c", b0, g_f[f], b0)
+        coefs.append(beta[0])
+    return FoldFit(fit_gain, score, score0, np.stack(coefs))
+
+
+@dataclass
+class ShiftResult:
+    """Outcome of a candidate's held-out fit and its null."""
+
+    share: float  # held-out explained share (real)
+    share_per_channel: np.ndarray  # (C,)
+    null: np.ndarray  # (M,) the same statistic under shifted features
+    p_value: float
+    chosen: np.ndarray  # (F,) grid index chosen on each fold's complement (real)
+    best: int  # grid index with the largest in-sample gain on all data
+    coef: np.ndarray  # (F, C', k) real coefficients per fold, scaled units
+    grid_share: np.ndarray  # (G,) held-out share of each grid point on its own (real)
+    grid_gain: np.ndarray  # (G,) in-sample gain of each grid point on all data (real)
+
+
+def p_value(stat: float, null: np.ndarray) -> float:
+    """(1 + #{null >= stat}) / (1 + M): never zero, exact under exchangeability."""
+    return float((1 + np.sum(null >= stat)) / (1 + len(null)))
+
+
+def shift_test(make_features: Callable[[int], np.ndarray], n_grid: int, r: np.ndarray,
+               design: Design, shifts: np.ndarray, total_ss: float, *,
+               shared: bool = False, ridge: float = 1e-3, total_ss_per_channel=None,
+               project=None) -> ShiftResult:
+    """Held-out share of the best grid point, with the grid search repeated in every null draw.
+
+    Parameters
+    ----------
+    make_features : g -> features of grid point g (see :func:`tables`).
+    n_grid : number of grid points.
+    r : (N, C) standardized residual (after any nuisance removal).
+    total_ss : the denominator, sum of squares of the residual before nuisance removal.
+    total_ss_per_channel : (C,) the same per channel, for the per-channel shares.
+    """
+    fits, full_gain = [], np.empty(n_grid)
+    r_fft = residual_ffts(r, design)
+    for g in range(n_grid):
+        tab = tables(make_features(g), r, design, shifts, shared=shared, project=project,
+                     r_fft=r_fft)
+        fits.append(fold_fits(tab, design, ridge=ridge))
+        full_gain[g] = _full_gain(tab, ridge)
+    fit_gain = np.stack([f.fit_gain for f in fits])  # (G, M+1, F)
+    chosen = np.argmax(fit_gain, axis=0)  # (M+1, F)
+    score = np.stack([f.score_gain for f in fits])  # (G, M+1, F)
+    m_idx, f_idx = np.meshgrid(np.arange(chosen.shape[0]), np.arange(chosen.shape[1]),
+                               indexing="ij")
+    per_draw = score[chosen, m_idx, f_idx].sum(axis=1) / total_ss
+    per_channel = sum(fits[chosen[0, f]].score0[f] for f in range(chosen.shape[1]))
+    if total_ss_per_channel is not None:
+        per_channel = per_channel / np.asarray(total_ss_per_channel)
+    coef = np.stack([fits[chosen[0, f]].coef[f] for f in range(chosen.shape[1])])
+    grid_share = score[:, 0].sum(axis=1) / total_ss
+    return ShiftResult(float(per_draw[0]), per_channel, per_draw[1:],
+                       p_value(per_draw[0], per_draw[1:]), chosen[0], int(np.argmax(full_gain)),
+                       coef, grid_share, full_gain)
+
+
+def _full_gain(tab: Tables, ridge: float) -> float:
+    """In-sample gain of the real fit on all segments (to pick the parameter estimate)."""
+    g = tab.gram.sum(axis=0)
+    h = tab.cross0.sum(axis=0)
+    if tab.shared:
+        g, h = g.sum(axis=0, keepdims=True), h.sum(axis=0, keepdims=True)
+    k = g.shape[-1]
+    lam = ridge * np.trace(g, axis1=1, axis2=2) / k + 1e-12
+    beta = np.linalg.solve(g + lam[:, None, None] * np.eye(k), h[..., None])[..., 0]
+    return float(np.sum(beta * h))
+
+
+def fit_coefficients(x: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None, *,
+                     shared: bool = False, ridge: float = 1e-3) -> np.ndarray:
+    """Ridge coefficients of features ``x`` for residual ``r`` on the rows in ``mask``.
+
+    Returns (C, k) (per-channel) or (k,) (shared), in the units of ``x``.
+    """
+    if mask is not None:
+        x, r = x[mask], r[mask]
+    common = x.ndim == 2
+    axes = (0,) if common else (0, 1)
+    scale = np.sqrt(np.mean(x**2, axis=axes)) + 1e-300
+    xs = x / scale
+    k = xs.shape[-1]
+    if common:
+        g = np.broadcast_to(xs.T @ xs, (r.shape[1], k, k))
+        h = (xs.T @ r).T  # (C, k)
+    else:
+        g = _gram(xs)
+        h = np.einsum("nck,nc->ck", xs, r)
+    if shared:
+        g, h = g.sum(axis=0, keepdims=True), h.sum(axis=0, keepdims=True)
+    lam = ridge * np.trace(g, axis1=1, axis2=2) / k + 1e-12
+    beta = np.linalg.solve(g + lam[:, None, None] * np.eye(k), h[..., None])[..., 0] / scale
+    return beta[0] if shared else beta
+
+
+def apply_coefficients(x: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """(N, C) contribution of features ``x`` with coefficients from :func:`fit_coefficients`."""
+    if beta.ndim == 1:  # shared: per-channel features, one coefficient vector
+        return x @ beta
+    if x.ndim == 2:
+        return x @ beta.T
+    return np.einsum("nck,ck->nc", x, beta)
+
+
+def moment_gain(g: np.ndarray, h: np.ndarray, *, shared: bool = False,
+                ridge: float = 1e-3) -> float:
+    """Reduction of the sum of squares by a ridge fit, from Gram (C, k, k) and cross (C, k)."""
+    if shared:
+        g, h = g.sum(axis=0, keepdims=True), h.sum(axis=0, keepdims=True)
+    d = np.sqrt(np.maximum(np.einsum("ckk->ck", g), 1e-300))  # column scales per channel
+    gs = g / d[:, :, None] / d[:, None, :]
+    beta = _ridge_solve(gs, (h / d)[None], ridge)[0]
+    return float(np.sum(2 * beta * (h / d) - beta * np.einsum("ckl,cl->ck", gs, beta)))
+
+
+def in_sample_gain(x: np.ndarray, r: np.ndarray, *, shared: bool = False,
+                   ridge: float = 1e-3) -> float:
+    """Reduction of the sum of squares of ``r`` by a ridge fit of ``x`` on all rows."""
+    beta = fit_coefficients(x, r, shared=shared, ridge=ridge)
+    fitted = apply_coefficients(x, beta)
+    return float(np.sum(r**2) - np.sum((r - fitted) ** 2))
+
+
+def out_of_fold(x: np.ndarray, r: np.ndarray, design: Design, *, shared: bool = False,
+                ridge: float = 1e-3) -> np.ndarray:
+    """(N, C) prediction of ``r`` from ``x``, each fold predicted by a fit on the others."""
+    out = np.zeros_like(r)
+    for f in range(design.n_folds):
+        mask = design.fold_mask(f)
+        beta = fit_coefficients(x, r, ~mask, shared=shared, ridge=ridge)
+        out[mask] = apply_coefficients(x[mask], beta)
+    return out
+
+
+def stack_features(parts: Sequence[np.ndarray]) -> np.ndarray:
+    """Concatenate feature blocks along the feature axis (all common or all per-channel)."""
+    return np.concatenate(parts, axis=-1)
