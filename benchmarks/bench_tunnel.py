@@ -73,9 +73,9 @@ def step_cost(config, *, fs: float, steps: int, repeats: int) -> dict:
 
 
 def campaign_time(*, quick: bool, workers: int) -> dict:
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     campaign = simulate_campaign("paper", quick=quick, quiet=True, workers=workers)
-    generated = time.perf_counter() - start
+    generated, cpu = time.perf_counter() - start, time.process_time() - cpu
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         write_campaign(campaign, tmp)
@@ -89,6 +89,7 @@ def campaign_time(*, quick: bool, workers: int) -> dict:
         "samples": samples,
         "simulated_samples": simulated,
         "generate_s": generated,
+        "generate_cpu_s": cpu if workers == 1 else None,  # other processes are not counted
         "write_s": written,
     }
 
@@ -133,8 +134,9 @@ def main() -> None:
         kind = "quick" if c["quick"] else "full"
         print(
             f"paper campaign ({kind}, {c['workers']} worker(s)): {c['runs']} runs, "
-            f"{c['samples']:,} samples, generated in {c['generate_s']:.1f} s, "
-            f"written in {c['write_s']:.1f} s"
+            f"{c['samples']:,} samples, generated in {c['generate_s']:.1f} s"
+            + (f" ({c['generate_cpu_s']:.1f} s CPU)" if c["generate_cpu_s"] is not None else "")
+            + f", written in {c['write_s']:.1f} s"
         )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

@@ -60,7 +60,10 @@ class FilterBank:
         self.z = None  # (2, C) DF2T state; None until the first input sets steady state
         rows = np.concatenate([b, a], axis=1)
         _, group = np.unique(rows, axis=0, return_inverse=True)
-        self._groups = [np.flatnonzero(group.ravel() == g) for g in range(group.max() + 1)]
+        groups = [np.flatnonzero(group.ravel() == g) for g in range(group.max() + 1)]
+        # a group of consecutive channels is filtered through a view, without copies
+        self._groups = [slice(g[0], g[-1] + 1) if g[-1] - g[0] + 1 == len(g) else g
+                        for g in groups]
         self._first_order = not (b[:, 1:].any() or a[:, 2].any())
         self._b0, self._b1, self._b2 = b[:, 0].copy(), b[:, 1].copy(), b[:, 2].copy()
         self._a1, self._a2 = a[:, 1].copy(), a[:, 2].copy()
@@ -91,7 +94,8 @@ class FilterBank:
             return y
         y = np.empty_like(x)
         for idx in self._groups:
-            b, a = self.b[idx[0]], self.a[idx[0]]
+            first = idx.start if isinstance(idx, slice) else idx[0]
+            b, a = self.b[first], self.a[first]
             y[:, idx], zf = lfilter(b, a, x[:, idx], axis=0, zi=self.z[:, idx])
             self.z[:, idx] = zf
         return y

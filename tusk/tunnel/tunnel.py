@@ -149,9 +149,10 @@ class VirtualTunnel:
 
     def _build_filters(self) -> None:
         cfg, n = self.config, self.airframe.n
-        tau = [
-            P.CHORD_M / (2 * self.speed_mps * b) for _, b in (*P.WAGNER, *P.KUSSNER, *P.KUSSNER)
-        ]
+        # channels: motion angle (Wagner poles 1, 2), then gust angle and q ratio (Kussner 1, 2)
+        (_, w1), (_, w2) = P.WAGNER
+        (_, k1), (_, k2) = P.KUSSNER
+        tau = [P.CHORD_M / (2 * self.speed_mps * b) for b in (w1, w2, k1, k1, k2, k2)]
         self.unsteady = FilterBank(*first_order_lag(np.repeat(tau, n), self.dt), 6 * n)
         sd = cfg.sensor_dynamics
         self.tubing = None
@@ -399,12 +400,12 @@ class VirtualTunnel:
         if not self.config.airframe.unsteady:
             return a_m + a_g, g
         n = self.airframe.n
-        y = self.unsteady.run(np.concatenate([a_m, a_m, a_g, a_g, g, g], axis=1))
+        y = self.unsteady.run(np.concatenate([a_m, a_m, a_g, g, a_g, g], axis=1))
         (w1, _), (w2, _) = P.WAGNER
         (k1, _), (k2, _) = P.KUSSNER
         a_dyn = (1 - w1 - w2) * a_m + w1 * y[:, :n] + w2 * y[:, n : 2 * n]
-        a_dyn += k1 * y[:, 2 * n : 3 * n] + k2 * y[:, 3 * n : 4 * n]
-        g_dyn = k1 * y[:, 4 * n : 5 * n] + k2 * y[:, 5 * n :]
+        a_dyn += k1 * y[:, 2 * n : 3 * n] + k2 * y[:, 4 * n : 5 * n]
+        g_dyn = k1 * y[:, 3 * n : 4 * n] + k2 * y[:, 5 * n :]
         return a_dyn, g_dyn
 
     def _sense(self, pressures: np.ndarray, t_out: np.ndarray) -> np.ndarray:
