@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -62,7 +63,12 @@ def register(commands) -> None:
         help="effect config: JSON file or preset name (paper, clean, ideal)",
     )
     p.add_argument("--quick", action="store_true", help="the small version of the campaign")
-    p.add_argument("--workers", type=int, default=1, help="processes to use (default: 1)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes to use; the data do not depend on it (default: up to 2)",
+    )
     add_common(p, json_help="also write a summary (runs, sizes, timing) as JSON")
     p.set_defaults(func=simulate)
 
@@ -79,7 +85,7 @@ def simulate(args: argparse.Namespace) -> int:
         config=config,
         quick=args.quick,
         quiet=args.quiet,
-        workers=args.workers,
+        workers=args.workers if args.workers is not None else min(2, os.cpu_count() or 1),
     )
     generated = time.perf_counter() - start
     write_campaign(campaign, args.out)
