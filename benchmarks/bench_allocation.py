@@ -26,41 +26,36 @@ import numpy as np
 import pytest
 
 from tusk.allocation import Allocator, allocate_batch, available_backends, make_backend
-from tusk.allocation.bench import bench_backends, format_report
+from tusk.allocation.bench import batched_rates, bench_backends, format_report
 from tusk.allocation.family import random_family
 
 
 def time_steps(backend: str, problems, repeats: int = 3) -> dict:
-    """Median and p99 microseconds of ``Allocator.step_terms`` over the problem set."""
+    """Microseconds of ``Allocator.step_terms`` through the family's (A, B, y_des, dt), with
+    ``u_prev`` the allocator's own previous command, as in the loop."""
     alloc = Allocator(None, backend=backend)
     times = []
+    cpu = time.process_time()
     gc.disable()
     try:
         for _ in range(repeats):
             for i in range(len(problems)):
-                alloc.u_prev = problems.u_prev[i]
                 start = time.perf_counter()
                 alloc.step_terms(problems.A[i], problems.B[i], problems.y_des[i],
                                  problems.dt[i])
                 times.append(time.perf_counter() - start)
     finally:
         gc.enable()
+    cpu = time.process_time() - cpu
     us = np.array(times) * 1e6
     return {"backend": backend, "median_us": float(np.median(us)),
-            "p99_us": float(np.percentile(us, 99))}
+            "p99_us": float(np.percentile(us, 99)), "cpu_us": cpu / len(times) * 1e6}
 
 
 def time_batch(n: int, backend: str, repeats: int = 5) -> dict:
-    kwargs = random_family(n, seed=1).batch_kwargs()
-    allocate_batch(**kwargs, backend=backend)
-    best = min(_elapsed(allocate_batch, kwargs, backend) for _ in range(repeats))
-    return {"backend": backend, "problems": n, "per_s": n / best}
-
-
-def _elapsed(fn, kwargs, backend) -> float:
-    start = time.perf_counter()
-    fn(**kwargs, backend=backend)
-    return time.perf_counter() - start
+    """allocate_batch throughput on n family problems: best of ``repeats``, wall and CPU."""
+    wall, cpu = batched_rates(backend, random_family(n, seed=1), repeats)
+    return {"backend": backend, "problems": n, "per_s": wall, "per_cpu_s": cpu}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -75,14 +70,14 @@ def main(argv: list[str] | None = None) -> dict:
     steps = [time_steps(b, problems) for b in ("box", "osqp") if b in available_backends()]
     batches = [time_batch(args.batch, b) for b in ("box", "closed-form")]
     report.update({"allocator_step": steps, "batch": batches,
-                   "load_average": [load_before, os.getloadavg()], "cpus": os.cpu_count()})
+                   "load_average_before_after": [load_before, os.getloadavg()]})
     print(format_report(report))
     for s in steps:
         print(f"Allocator.step_terms [{s['backend']}]: median {s['median_us']:.1f} us, "
-              f"p99 {s['p99_us']:.1f} us")
+              f"p99 {s['p99_us']:.1f} us, CPU {s['cpu_us']:.1f} us")
     for b in batches:
-        print(f"allocate_batch [{b['backend']}]: {b['per_s']:,.0f} problems/s "
-              f"({b['problems']} problems, best of 5)")
+        print(f"allocate_batch [{b['backend']}]: {b['per_s']:,.0f} problems/s wall, "
+              f"{b['per_cpu_s']:,.0f} per CPU-second ({b['problems']} problems, best of 5)")
     print(f"load average {load_before[0]:.1f} -> {os.getloadavg()[0]:.1f} on "
           f"{os.cpu_count()} CPUs")
     if args.json:
@@ -118,7 +113,6 @@ def test_allocator_step_box(benchmark):
 
     def tick():
         i = next(it) % len(problems)
-        alloc.u_prev = problems.u_prev[i]
         alloc.step_terms(problems.A[i], problems.B[i], problems.y_des[i], problems.dt[i])
 
     benchmark(tick)

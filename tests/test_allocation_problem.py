@@ -171,3 +171,13 @@ def test_import_stays_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_save_and_replay(tmp_path):
+    problem = make(u_prev=[1, 2, 3, 4], W=np.arange(1.0, 7.0), rate=150, dt=0.01,
+                   G=np.ones((1, 4)), h=[2.0])
+    path = problem.save(tmp_path / "tick.safetensors")
+    again = AllocationProblem.load(path)
+    for name in ("A", "B", "y_des", "u_prev", "u_trim", "W", "lb", "ub", "rate", "G", "h"):
+        assert np.array_equal(getattr(again, name), getattr(problem, name)), name
+    assert (again.l0, again.l1, again.dt) == (problem.l0, problem.l1, problem.dt)

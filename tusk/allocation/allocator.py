@@ -24,6 +24,7 @@ from .problem import (
     AllocationQP,
     _vector,
     affine_terms_at,
+    frozen_instance,
     rate_box,
     rate_step,
 )
@@ -178,8 +179,8 @@ class Allocator:
         f += self.l1 * self._u_prev + self._l0_trim
         step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
         lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
-        return AllocationQP(H=H, f=f, lo=lo, hi=hi, G=self.G, h=self.h, A=A, B=B, y_des=y,
-                            u_prev=self._u_prev, recovering=recovering)
+        return frozen_instance(AllocationQP, H=H, f=f, lo=lo, hi=hi, G=self.G, h=self.h, A=A,
+                               B=B, y_des=y, u_prev=self._u_prev, recovering=recovering)
 
     def _fail(self, status: Status, info: str, dt, A=None, B=None, y=None) -> AllocationSolution:
         step = rate_step(self.rate, dt if isinstance(dt, float) and dt >= 0 and

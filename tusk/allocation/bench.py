@@ -6,11 +6,16 @@ built once and shared by all backends; the first call (set-up, compilation) is t
 Batched throughput is :func:`allocate_batch` on the whole set, for the backends that have a
 batched form. Accuracy: ``max |u - u_box|`` after the same projection the allocator applies, and
 the largest bound violation of the solver's raw output.
+
+Wall-clock figures (median, p99, batched/s) include what other processes take from the cores;
+``cpu_us`` (the process's CPU time per solve, a mean) and ``batched_per_cpu_s`` do not, so on a
+shared machine they are the steadier measure of the work itself.
 """
 
 from __future__ import annotations
 
 import gc
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass
@@ -30,11 +35,13 @@ class BackendBench:
     backend: str
     median_us: float
     p99_us: float
+    cpu_us: float
     first_call_ms: float
     batched_per_s: float | None
     max_abs_diff_box: float
     max_bound_violation: float
     failures: int
+    batched_per_cpu_s: float | None = None
     vs_daqp: float | None = None
     error: str | None = None
 
@@ -47,13 +54,15 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         backend.solve(qps[0])  # set-up, compilation, first warm start
         first_ms = (time.perf_counter() - start) * 1e3
     except Exception as exc:  # noqa: BLE001 - report a backend that cannot run, keep going
-        return BackendBench(name, float("nan"), float("nan"), float("nan"), None, float("nan"),
-                            float("nan"), len(qps), error=f"{type(exc).__name__}: {exc}")
+        nan = float("nan")
+        return BackendBench(name, nan, nan, nan, nan, None, nan, nan, len(qps),
+                            error=f"{type(exc).__name__}: {exc}")
     times = np.empty(len(qps))
     results = []
     clock = time.perf_counter
     gc_was_enabled = gc.isenabled()
     gc.disable()
+    cpu = time.process_time()
     try:
         for i, qp in enumerate(qps):
             t0 = clock()
@@ -64,6 +73,7 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
             times[i] = clock() - t0
             results.append(result)
     finally:
+        cpu = time.process_time() - cpu
         if gc_was_enabled:
             gc.enable()
     failures, diff, violation = 0, 0.0, 0.0
@@ -79,20 +89,23 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         violation = max(violation, float(np.max(qp.lo - raw)), float(np.max(raw - qp.hi)))
         diff = max(diff, float(np.max(np.abs(sol.u - ref))))
     us = times * 1e6
-    return BackendBench(name, float(np.median(us)), float(np.percentile(us, 99)), first_ms,
-                        None, diff, max(violation, 0.0), failures)
+    return BackendBench(name, float(np.median(us)), float(np.percentile(us, 99)),
+                        cpu / len(qps) * 1e6, first_ms, None, diff, max(violation, 0.0), failures)
 
 
-def _batched_rate(name: str, problems: ProblemSet, repeats: int = 3) -> float | None:
+def batched_rates(name: str, problems: ProblemSet, repeats: int = 3
+                  ) -> tuple[float | None, float | None]:
+    """Problems per second of :func:`allocate_batch`, best of ``repeats``: (wall, CPU time)."""
     if name not in BATCH_BACKENDS:
-        return None
+        return None, None
     kwargs = problems.batch_kwargs()
-    best = np.inf
+    wall = cpu = np.inf
     for _ in range(repeats):
-        start = time.perf_counter()
+        w, c = time.perf_counter(), time.process_time()
         allocate_batch(**kwargs, backend=name)
-        best = min(best, time.perf_counter() - start)
-    return len(problems) / best
+        wall = min(wall, time.perf_counter() - w)
+        cpu = min(cpu, time.process_time() - c)
+    return len(problems) / wall, len(problems) / max(cpu, 1e-9)
 
 
 def bench_backends(problems: ProblemSet, backends: list[str] | None = None, *,
@@ -110,7 +123,7 @@ def bench_backends(problems: ProblemSet, backends: list[str] | None = None, *,
     for name in names:
         row = _time_backend(name, qps, u_ref, options=(options or {}).get(name))
         if row.error is None:
-            row.batched_per_s = _batched_rate(name, problems)
+            row.batched_per_s, row.batched_per_cpu_s = batched_rates(name, problems)
         rows.append(row)
         if progress is not None:
             progress.update(1, detail=name)
@@ -127,8 +140,11 @@ def bench_backends(problems: ProblemSet, backends: list[str] | None = None, *,
                      "l0": problems.l0, "l1": problems.l1},
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "processor": platform.processor() or platform.machine()},
-        "timing": "backend.solve(qp) per stateful solve, first call apart; batched: "
-                  "allocate_batch on the whole set, best of 3",
+        "timing": "backend.solve(qp) per stateful solve, first call apart (median, p99: wall "
+                  "clock; cpu_us: mean process CPU time); batched: allocate_batch on the whole "
+                  "set, best of 3, wall and CPU time",
+        "load_average": list(os.getloadavg()),
+        "cpus": os.cpu_count(),
         "results": [asdict(r) for r in rows],
     }
 
@@ -137,20 +153,26 @@ def format_report(report: dict) -> str:
     """The benchmark as a plain-text table."""
     from ..commands import format_table
 
-    header = ["backend", "median us", "p99 us", "x daqp", "first ms", "batched/s",
-              "max|u-u_box|", "max viol", "fail"]
+    header = ["backend", "median us", "p99 us", "cpu us", "x daqp", "first ms", "batched/s",
+              "batched/cpu-s", "max|u-u_box|", "max viol", "fail"]
     rows = []
+
+    def rate(v):
+        return "-" if v is None else f"{v:,.0f}"
+
     for r in report["results"]:
         if r["error"]:
-            rows.append([r["backend"], "-", "-", "-", "-", "-", "-", "-", f"error: {r['error']}"])
+            rows.append([r["backend"]] + ["-"] * 9 + [f"error: {r['error']}"])
             continue
         rows.append([r["backend"], f"{r['median_us']:.1f}", f"{r['p99_us']:.1f}",
+                     f"{r['cpu_us']:.1f}",
                      "-" if r["vs_daqp"] is None else f"{r['vs_daqp']:.2f}",
-                     f"{r['first_call_ms']:.2f}",
-                     "-" if r["batched_per_s"] is None else f"{r['batched_per_s']:,.0f}",
-                     f"{r['max_abs_diff_box']:.1e}", f"{r['max_bound_violation']:.1e}",
-                     str(r["failures"])])
+                     f"{r['first_call_ms']:.2f}", rate(r["batched_per_s"]),
+                     rate(r["batched_per_cpu_s"]), f"{r['max_abs_diff_box']:.1e}",
+                     f"{r['max_bound_violation']:.1e}", str(r["failures"])])
     p = report["problems"]
+    load = report.get("load_average") or [float("nan")]
     title = (f"{p['n']} problems ({p.get('family', 'terms')}, seed {p.get('seed')}, classes "
-             f"{p.get('classes')}); times per stateful solve")
+             f"{p.get('classes')}); times per stateful solve; load average {load[0]:.1f} on "
+             f"{report.get('cpus')} CPUs")
     return title + "\n" + format_table(header, rows)

@@ -239,24 +239,25 @@ def solve_box_qp(H: list[list[float]], f: list[float], lo: list[float], hi: list
             break
     else:
         return u, [FREE] * n, 1
-    # tie tolerance from the size of the clipped optimum (finite), then the bounds it violates
+    # the bounds the optimum violates, and a tie tolerance from the size of its clipped value
+    start = [FREE] * n
     scale = 1.0
     for i in range(n):
-        x = u[i]
-        c = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
-        if c > scale:
-            scale = c
-        elif -c > scale:
-            scale = -c
-    tau = _TAU * scale
-    start = [FREE] * n
-    for i in range(n):
-        if lo[i] == hi[i]:
+        x, a, b = u[i], lo[i], hi[i]
+        if a == b:
             start[i] = FIXED
-        elif u[i] < lo[i] - tau:
+            x = a
+        elif x < a:
             start[i] = LOWER
-        elif u[i] > hi[i] + tau:
+            x = a
+        elif x > b:
             start[i] = UPPER
+            x = b
+        if x > scale:
+            scale = x
+        elif -x > scale:
+            scale = -x
+    tau = _TAU * scale
     if state and len(state) == n:
         # The previous active set is the better start when it contains every bound the
         # unconstrained optimum violates (slowly varying problems); else start from those.

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -181,6 +182,18 @@ class AllocationQP:
         return 0 if self.G is None else self.G.shape[0]
 
 
+_ARRAY_FIELDS = ("A", "B", "y_des", "u_prev", "u_trim", "W", "lb", "ub", "rate", "G", "h")
+_FILE_KIND = "allocation-problem"
+
+
+def frozen_instance(cls, **fields):
+    """An instance of the frozen dataclass ``cls`` from all its fields, without ``__init__``'s
+    per-field ``object.__setattr__`` (about 3 us saved per object; used once per loop tick)."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
+
+
 def weight_gram(W: np.ndarray) -> np.ndarray:
     """``W'W`` as a (k, k) matrix from diagonal weights (k,) or a matrix (k, k)."""
     return np.diag(W * W) if W.ndim == 1 else W.T @ W
@@ -297,6 +310,23 @@ class AllocationProblem:
         """The unconstrained optimum (the paper's allocation) in [deg]."""
         qp = self.to_qp()
         return np.linalg.solve(qp.H, qp.f)
+
+    def save(self, path) -> Path:
+        """Write the problem to ``path`` (safetensors + JSON header, no pickle) for replay."""
+        from ..persist import save_arrays
+
+        arrays = {name: np.asarray(getattr(self, name), dtype=float)
+                  for name in _ARRAY_FIELDS if getattr(self, name) is not None}
+        header = {"l0": self.l0, "l1": self.l1, "dt": self.dt}
+        return save_arrays(path, arrays, header, kind=_FILE_KIND)
+
+    @classmethod
+    def load(cls, path) -> AllocationProblem:
+        """Read a problem written by :meth:`save` (validated again)."""
+        from ..persist import load_arrays
+
+        arrays, header = load_arrays(path, kind=_FILE_KIND)
+        return cls(**arrays, l0=header["l0"], l1=header["l1"], dt=header["dt"])
 
     def objective(self, u) -> float:
         """The objective at ``u`` (the full one, not the halved standard form)."""

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import AllocationError
 from .backends import Backend, make_backend
-from .problem import AllocationProblem, AllocationQP
+from .problem import AllocationProblem, AllocationQP, frozen_instance
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
@@ -23,12 +23,9 @@ def safe_command(qp: AllocationQP) -> np.ndarray:
 
 def _solution(u, status, backend, active, rows=None, iterations=0, solve_time_s=0.0, info="",
               qp=None) -> AllocationSolution:
-    """An :class:`AllocationSolution` built without the frozen ``__init__``'s per-field
-    ``object.__setattr__`` (0.7 instead of 3.5 us, every tick); same fields, still frozen."""
-    sol = object.__new__(AllocationSolution)
-    sol.__dict__.update(u=u, status=status, backend=backend, active=active, active_rows=rows,
-                        iterations=iterations, solve_time_s=solve_time_s, info=info, qp=qp)
-    return sol
+    return frozen_instance(AllocationSolution, u=u, status=status, backend=backend,
+                           active=active, active_rows=rows, iterations=iterations,
+                           solve_time_s=solve_time_s, info=info, qp=qp)
 
 
 def fallback(qp: AllocationQP, status: Status, info: str, backend: str,

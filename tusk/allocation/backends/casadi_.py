@@ -20,10 +20,11 @@ values change from tick to tick.
 
 ``casadi`` alone means qpOASES (an active-set solver shipped with CasADi). The plugins of
 :data:`PLUGIN_OPTIONS` are listed as backends and checked by the tests; others can be named
-(``casadi:ipqp``, ``casadi:superscs``) but are unchecked: ipqp stops at its iteration limit on
-about 3 % of the benchmark family, superscs is off by about 1e-5. hpipm is refused: it expects an
-optimal-control structure, rejects a dense ``H`` and crashes without linear constraints
-(shared/REFERENCES.md, "Known solver traps").
+(``casadi:ipqp``, ``casadi:highs``, ``casadi:superscs``) but are unchecked: ipqp stops at its
+iteration limit on about 3 % of the benchmark family, highs returned a wrong vertex as "Optimal"
+on one problem in 2000 (qpsolvers:highs solves it), superscs is off by about 1e-5. hpipm is
+refused: it expects an optimal-control structure, rejects a dense ``H`` and crashes without
+linear constraints (shared/REFERENCES.md, "Known solver traps").
 """
 
 from __future__ import annotations
@@ -47,12 +48,14 @@ PLUGIN_OPTIONS: dict[str, dict] = {
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True,
                       "max_iter": 20000}},
     "proxqp": {"proxqp": {"eps_abs": 1e-12}},
-    # HiGHS regularizes QPs by 1e-7 by default, which moves the answer by about 1e-4 deg.
-    "highs": {"highs": {"output_flag": False, "qp_regularization_value": 0.0}},
 }
 # Plugins given the objective scaled to unit curvature (max diag H = 1), so that absolute
 # tolerances mean the same on every problem (HiGHS's QP solver cycles on tiny H otherwise).
 SCALED = frozenset({"highs"})
+_UNCHECKED_OPTIONS = {
+    # HiGHS regularizes QPs by 1e-7 by default, which moves the answer by about 1e-4 deg.
+    "highs": {"highs": {"output_flag": False, "qp_regularization_value": 0.0}},
+}
 # Plugins started cold every time: warm-started from the previous problem's multipliers, qrqp
 # returns wrong answers that it reports as successful (the tests found it).
 COLD = frozenset({"qrqp"})
@@ -99,7 +102,8 @@ class ConicQP:
         if not ca.has_conic(plugin):
             raise BackendNotFound(f"'casadi:{plugin}' not available in this CasADi build "
                                   f"(found: {['casadi:' + p for p in installed_plugins()]})")
-        opts = {**PLUGIN_OPTIONS.get(plugin, {}), **(options or {}), "error_on_fail": False}
+        defaults = PLUGIN_OPTIONS.get(plugin, _UNCHECKED_OPTIONS.get(plugin, {}))
+        opts = {**defaults, **(options or {}), "error_on_fail": False}
         self.n, self.nc = h_sparsity.size1(), a_sparsity.size1()
         self.nnz_h, self.nnz_a = h_sparsity.nnz(), a_sparsity.nnz()
         n, nc = self.n, self.nc
