@@ -152,3 +152,11 @@ def test_stateful_iterative_backends_follow_box_over_a_sequence(backend):
         b = alloc.step_terms(ps.A[i], ps.B[i], ps.y_des[i], ps.dt[i])
         assert np.max(np.abs(a.u - b.u)) <= 1e-5 * 25
         alloc.u_prev = ref.u_prev  # same problems on both sides
+
+
+def test_module_docstring_example_runs():
+    import doctest
+
+    import tusk.allocation.allocator as module
+
+    assert doctest.testmod(module).failed == 0

@@ -36,16 +36,12 @@ class ClosedFormBackend(Backend):
                              status=Status.OPTIMAL if inside else Status.UNCONSTRAINED)
 
 
-class ClosedFormClipBackend(Backend):
+class ClosedFormClipBackend(ClosedFormBackend):
     """The closed form clipped into the box (the naive baseline); no ``G u <= h``."""
 
     name = "closed-form-clip"
     exact = False
     supports_G = False
-
-    def __init__(self, n: int, m: int = 0, **options) -> None:
-        reject_options(self.name, options)
-        super().__init__(n, m)
 
     def solve(self, qp: AllocationQP) -> BackendResult:
         u = np.array(solve_spd(qp.H.tolist(), qp.f.tolist()))
