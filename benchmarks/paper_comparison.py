@@ -50,9 +50,10 @@ MULTISPEED_MPS = (8.0, 9.0, 10.0, 11.0, 12.0, 8.0, 10.0, 12.0)
 def _replace(arrays: list[RunArrays], runs, *, applied=False, true_flow=False) -> list[RunArrays]:
     out = []
     for a, r in zip(arrays, runs, strict=True):
-        o = np.hstack([r.matrix(TRUE_FLOW), r.matrix(TAPS)]) if true_flow else a.o
-        u = r.matrix(APPLIED) if applied else a.u
-        out.append(RunArrays(a.name, o, u, a.y, a.speed_mps, a.stage))
+        rows = slice(None) if a.rows is None else a.rows  # the samples the arrays kept
+        o = np.hstack([r.matrix(TRUE_FLOW), r.matrix(TAPS)])[rows] if true_flow else a.o
+        u = r.matrix(APPLIED)[rows] if applied else a.u
+        out.append(RunArrays(a.name, o, u, a.y, a.speed_mps, a.stage, a.n_dropped, a.rows))
     return out
 
 
@@ -212,6 +213,7 @@ def main(argv=None) -> int:
     )
     result["campaign_time_s"], result["calibration_time_s"] = t_campaign, t_cal
     markdown = comparison_markdown(result) + "\n" + channel_table(result)
+    paths = write_comparison(result, args.out)  # written before the diagnostics, which add to it
     if args.diagnostics:
         diag = diagnostics(
             campaign,
@@ -224,7 +226,6 @@ def main(argv=None) -> int:
         result["diagnostics"] = diag
         markdown += "\n" + diagnostics_markdown(result, diag)
     result["total_time_s"] = time.perf_counter() - t0
-    paths = write_comparison(result, args.out)
     paths["markdown"].write_text(markdown, encoding="utf-8")
     write_json(paths["json"], result)
     print(markdown)

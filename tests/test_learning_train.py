@@ -67,6 +67,47 @@ def test_observation_of_run_and_of_one_frame(campaign):
     np.testing.assert_allclose(frame, o[k], rtol=1e-14)
 
 
+class _HolesIn(LinearProbeCalibration):
+    """A calibration without an estimate (NaN) for every ``every``-th sample."""
+
+    def __init__(self, every: int) -> None:
+        super().__init__()
+        self.every = every
+
+    def flow(self, p, rho):
+        out = super().flow(p, rho)
+        out[:: self.every, 0] = np.nan
+        return out
+
+
+def test_samples_without_flow_estimate_are_left_out_with_a_warning(campaign):
+    from tusk.learning import campaign_arrays
+
+    with pytest.warns(
+        TuskWarning, match=r"left out 40 of 2000 training samples .2.00 %. in 5 run"
+    ):
+        arrays = campaign_arrays(
+            campaign, _HolesIn(50), role="training", taps=True, purpose="test"
+        )
+    assert [len(a.o) for a in arrays] == [392] * 5 and all(a.n_dropped == 8 for a in arrays)
+    assert np.isfinite(arrays[0].o).all()
+    with pytest.raises(
+        CalibrationError, match=r"no flow in 40 of 400 samples .10.0 %, more than 5 %"
+    ):
+        campaign_arrays(campaign, _HolesIn(10), role="training", taps=True, purpose="test")
+
+
+def test_onboard_frame_without_flow_estimate_gives_nan(campaign):
+    run = campaign.runs[0]
+    p, t, rho = run.matrix(PROBE_PORTS)[0], run.matrix(TAPS)[0], run[DENSITY][0]
+    o = observation_frame(p, t, rho, _HolesIn(1))
+    assert np.isnan(o[0]) and np.isfinite(o[1:]).all()
+    with pytest.raises(
+        CalibrationError, match="onboard frame: the probe calibration gives non-finite"
+    ):
+        observation_frame(p, t, rho, _HolesIn(1), invalid="raise")
+
+
 def test_frame_uses_the_calibrations_single_sample_path(campaign):
     run = campaign.runs[0]
     calls = []

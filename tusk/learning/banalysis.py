@@ -59,7 +59,8 @@ def b_analysis_campaign(
     """:func:`b_analysis` over every sample of the campaign's runs of ``role`` (only those at
     ``speed_mps``, to 0.1 m/s, when given; see :func:`tusk.learning.dataset.run_speed_mps`)."""
     runs = runs_with_role(campaign, role, f"B analysis of model '{model.name}'")
-    obs = [model.observation(r, calibration) for r in runs]
+    obs = [model.observation(r, calibration, invalid="nan") for r in runs]
+    obs = [o[np.isfinite(o).all(axis=1)] for o in obs]  # samples without a flow estimate
     if speed_mps is not None:
         obs = [
             o

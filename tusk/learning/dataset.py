@@ -7,13 +7,16 @@ run falls back to holding out that run's last contiguous block.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import RunFormatError
+from ..errors import CalibrationError, RunFormatError, TuskWarning
 from ..runs import CAMPAIGN_FILE, CONTROLS, TUNNEL_SPEED, WRENCH, Campaign, Run
 from .observation import FlowCalibration, controls, observation, wrench
+
+MAX_INVALID_SHARE = 0.05  # largest share of a run's samples that may lack a flow estimate
 
 
 @dataclass
@@ -29,6 +32,8 @@ class RunArrays:
     speed_mps : the run's tunnel speed (metadata, else the median of its speed column, else the
         mean probe airspeed), rounded to 0.1 m/s; used to group evaluation.
     stage : the run's ``stage`` metadata (``"I"``, ``"II"``) or None.
+    n_dropped : samples left out because the probe calibration gives no flow estimate there.
+    rows : indices of the run's samples that are here (None: all, in order).
     """
 
     name: str
@@ -37,6 +42,8 @@ class RunArrays:
     y: np.ndarray
     speed_mps: float
     stage: str | None = None
+    n_dropped: int = 0
+    rows: np.ndarray | None = None
 
 
 def _campaign_path(campaign: Campaign):
@@ -70,26 +77,59 @@ def run_speed_mps(run: Run, o: np.ndarray | None = None) -> float:
     return round(speed, 1)
 
 
-def run_arrays(run: Run, calibration: FlowCalibration, *, taps: bool) -> RunArrays:
-    """One run as :class:`RunArrays` (checks the columns, names what is missing)."""
+def run_arrays(
+    run: Run, calibration: FlowCalibration, *, taps: bool, max_invalid: float = MAX_INVALID_SHARE
+) -> RunArrays:
+    """One run as :class:`RunArrays` (checks the columns, names what is missing).
+
+    Samples where the calibration gives no flow estimate (NaN: a port spread too small, a flow
+    outside the calibrated range, as when a shed vortex passes a probe) are left out and
+    counted in ``n_dropped``; more than ``max_invalid`` of the run raises
+    :class:`CalibrationError`.
+    """
     run.require(CONTROLS + WRENCH, "wrench model data")
-    o = observation(run, calibration, taps=taps)
+    o = observation(run, calibration, taps=taps, invalid="nan")
+    good = np.isfinite(o).all(axis=1)
+    n_bad = int(len(o) - good.sum())
+    if n_bad > max_invalid * len(o):
+        first = int(np.flatnonzero(~good)[0]) + 1
+        raise CalibrationError(
+            f"run '{run.name}': the probe calibration gives no flow in {n_bad} of {len(o)} "
+            f"samples ({100 * n_bad / len(o):.1f} %, more than {100 * max_invalid:g} %; first at "
+            f"data row {first}); check the probe pressures, or calibrate over this flow range"
+        )
     stage = run.meta.get("stage")
     return RunArrays(
         run.name,
-        o,
-        controls(run),
-        wrench(run),
-        run_speed_mps(run, o),
+        o[good],
+        controls(run)[good],
+        wrench(run)[good],
+        run_speed_mps(run, o[good]),
         None if stage is None else str(stage),
+        n_bad,
+        None if n_bad == 0 else np.flatnonzero(good),
     )
 
 
 def campaign_arrays(
     campaign: Campaign, calibration: FlowCalibration, *, role: str, taps: bool, purpose: str
 ) -> list[RunArrays]:
-    """Every run of ``role`` as :class:`RunArrays`."""
-    return [run_arrays(r, calibration, taps=taps) for r in runs_with_role(campaign, role, purpose)]
+    """Every run of ``role`` as :class:`RunArrays`; one warning sums up the samples left out."""
+    out = [run_arrays(r, calibration, taps=taps) for r in runs_with_role(campaign, role, purpose)]
+    dropped = [r for r in out if r.n_dropped]
+    if dropped:
+        total = sum(r.n_dropped for r in dropped)
+        rows = sum(len(r.o) + r.n_dropped for r in out)
+        worst = max(dropped, key=lambda r: r.n_dropped / (len(r.o) + r.n_dropped))
+        share = 100 * worst.n_dropped / (len(worst.o) + worst.n_dropped)
+        warnings.warn(
+            f"{purpose}: left out {total} of {rows} {role} samples ({100 * total / rows:.2f} %) "
+            f"in {len(dropped)} run(s) where the probe calibration gives no flow estimate "
+            f"(most in '{worst.name}': {share:.2f} %)",
+            TuskWarning,
+            stacklevel=2,
+        )
+    return out
 
 
 def split_runs(n_runs: int, holdout_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -111,10 +111,12 @@ class WrenchModel:
             )
         return self.fast.predict(o, u)
 
-    def observation(self, run: Run, calibration: FlowCalibration | None = None) -> np.ndarray:
+    def observation(
+        self, run: Run, calibration: FlowCalibration | None = None, *, invalid: str = "raise"
+    ) -> np.ndarray:
         """The observation of every sample of ``run`` for this model (its own calibration unless
-        one is given)."""
-        return observation(run, calibration or self.calibration, taps=self.taps)
+        one is given; ``invalid`` as :func:`tusk.learning.observation`)."""
+        return observation(run, calibration or self.calibration, taps=self.taps, invalid=invalid)
 
     def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float) -> np.ndarray:
         """One onboard frame (probe pressures (10,) [Pa], taps (7,) [Pa], density) -> o."""

@@ -32,7 +32,11 @@ class FlowCalibration(Protocol):
 
 
 def _flow(
-    calibration: FlowCalibration, pressures_pa: np.ndarray, rho_kgm3: np.ndarray, where: str
+    calibration: FlowCalibration,
+    pressures_pa: np.ndarray,
+    rho_kgm3: np.ndarray,
+    where: str,
+    invalid: str = "raise",
 ) -> np.ndarray:
     if calibration is None:
         raise CalibrationError(
@@ -47,17 +51,20 @@ def _flow(
             f"shape {flow.shape}, expected ({len(pressures_pa)}, {N_FLOW})"
         )
     bad = ~np.isfinite(flow).all(axis=1)
-    if bad.any():
+    if bad.any() and invalid == "raise":
         rows = np.flatnonzero(bad)
         raise CalibrationError(
             f"{where}: the probe calibration gives non-finite flow in "
             f"{len(rows)} of {len(flow)} samples (first at row {rows[0] + 1}); "
-            "check the probe pressures there (tunnel off, blocked port)"
+            "check the probe pressures there (tunnel off, blocked port, flow outside "
+            "the calibrated range)"
         )
     return flow
 
 
-def observation(run: Run, calibration: FlowCalibration, *, taps: bool = True) -> np.ndarray:
+def observation(
+    run: Run, calibration: FlowCalibration, *, taps: bool = True, invalid: str = "raise"
+) -> np.ndarray:
     """The observation of every sample of ``run``: (N, 13), or (N, 6) with ``taps=False``.
 
     Parameters
@@ -67,6 +74,8 @@ def observation(run: Run, calibration: FlowCalibration, *, taps: bool = True) ->
         wing tap columns.
     calibration : the probe calibration (see the module docstring).
     taps : include ps0..ps6.
+    invalid : ``"raise"``: a sample without a flow estimate (the calibration gives NaN, as
+        outside its calibrated range) raises; ``"nan"``: such rows are returned with NaN.
 
     Raises
     ------
@@ -76,12 +85,22 @@ def observation(run: Run, calibration: FlowCalibration, *, taps: bool = True) ->
         No calibration, or it gives non-finite flow.
     """
     run.require(PROBE_PORTS + (TAPS if taps else ()), "observation for the wrench model")
-    flow = _flow(calibration, run.matrix(PROBE_PORTS), air_density(run), f"run '{run.name}'")
+    if invalid not in ("raise", "nan"):
+        raise ValueError(f"invalid must be 'raise' or 'nan', got {invalid!r}")
+    flow = _flow(
+        calibration, run.matrix(PROBE_PORTS), air_density(run), f"run '{run.name}'", invalid
+    )
     return np.hstack([flow, run.matrix(TAPS)]) if taps else flow
 
 
 def observation_frame(
-    pressures_pa, taps_pa, rho_kgm3: float, calibration: FlowCalibration, *, taps: bool = True
+    pressures_pa,
+    taps_pa,
+    rho_kgm3: float,
+    calibration: FlowCalibration,
+    *,
+    taps: bool = True,
+    invalid: str = "nan",
 ) -> np.ndarray:
     """The observation of one onboard frame: (13,), or (6,) with ``taps=False``.
 
@@ -92,17 +111,21 @@ def observation_frame(
     rho_kgm3 : air density [kg/m^3].
     calibration : the probe calibration; its ``flow_one(pressures (10,), rho)`` is used when it
         has one (a calibration's single-sample fast path), else ``flow``.
+    invalid : ``"nan"`` (default): a frame without a flow estimate gives NaN flow entries, so
+        the onboard loop does not raise (``tusk.allocation.Allocator.step`` answers a NaN
+        observation with a safe command); ``"raise"``: raise :class:`CalibrationError`.
     """
     p = np.asarray(pressures_pa, dtype=float).reshape(1, -1)
     if p.shape[1] != len(PROBE_PORTS):
         raise DimensionError(f"pressures_pa must hold {len(PROBE_PORTS)} values, got {p.shape[1]}")
     one = getattr(calibration, "flow_one", None)  # a calibration's own single-sample path
-    if one is not None:
-        flow = np.asarray(one(p[0], float(rho_kgm3)), dtype=float)
-        if flow.shape != (N_FLOW,) or not np.isfinite(flow).all():
-            flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame")[0]
-    else:
-        flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame")[0]
+    flow = None if one is None else np.asarray(one(p[0], float(rho_kgm3)), dtype=float)
+    if (
+        flow is None
+        or flow.shape != (N_FLOW,)
+        or (invalid == "raise" and not np.isfinite(flow).all())
+    ):
+        flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame", invalid)[0]
     if not taps:
         return flow
     t = np.asarray(taps_pa, dtype=float).ravel()
