@@ -1,4 +1,4 @@
-"""`tusk calibrate` on a campaign folder and on PCF files: table, JSON, calibration file, figures."""
+"""`tusk calibrate` on a campaign folder and PCF files: table, JSON, calibration, figures."""
 
 from __future__ import annotations
 
@@ -109,8 +109,9 @@ def test_bad_input_ends_with_a_clear_error(tmp_path, capsys):
     assert main(["calibrate", str(bad), "--method", "polynomial", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "line 15" in err and "field 'Ps'" in err
-    assert main(["calibrate", str(bad), "--degree", "3", "--quiet"]) == 2
-    assert "--degree applies to --method polynomial" in capsys.readouterr().err
+    mixed = [str(bad), str(tmp_path / "run.csv")]
+    assert main(["calibrate", *mixed, "--quiet"]) == 2
+    assert "mixes .pcf files with other data" in capsys.readouterr().err
 
 
 def test_help_imports_neither_torch_nor_matplotlib():

@@ -175,3 +175,23 @@ def test_low_dp_in_predict_raises_or_flags(fitted_nn):
     )
     assert np.isnan(fitted_nn.predict_one(p[1])).all()
     assert np.isnan(est.speed_mps(1.2)[1]) and np.isfinite(est.speed_mps(1.2)[0])
+
+
+@pytest.mark.parametrize("method", ["nn", "polynomial"])
+def test_out_of_range_samples_are_clipped_or_flagged(fitted_nn, method):
+    p, a, b, q = sphere_points(200, seed=1)
+    clip = fitted_nn if method == "nn" else ProbeCalibrator("polynomial").fit(p, a, b, q)
+    far = sphere_pressures_pa([0.0, 20.0, 35.0], [0.0, 25.0, -30.0], 80.0)  # fit: |angles| < 12
+    est = clip.predict(far)
+    assert est.in_range.tolist() == [True, False, False]
+    # clipped: bounded estimates near the edge of the calibrated range, never a runaway
+    assert np.all(np.abs(est.alpha_deg[1:]) < 20.0) and np.all(np.abs(est.beta_deg[1:]) < 20.0)
+    for i in range(3):
+        np.testing.assert_allclose(
+            clip.predict_one(far[i]), [est.q_pa[i], est.alpha_deg[i], est.beta_deg[i]], rtol=1e-9
+        )
+    flag = ProbeCalibrator(**{**clip.get_params(), "out_of_range": "nan"})
+    flag.__dict__.update({k: v for k, v in vars(clip).items() if k.endswith("_")})
+    nan = flag.predict(far)
+    assert np.isfinite(nan.alpha_deg[0]) and np.isnan(nan.alpha_deg[1:]).all()
+    assert np.isnan(flag.predict_one(far[2])).all()

@@ -218,6 +218,11 @@ class AircraftCalibration:
         on_low_dp : ``"nan"`` (default) gives NaN for samples of a probe whose port spread is
             too small; ``"raise"`` raises.
         """
+        return self.flow_in_range(pressures_pa, rho_kgm3, on_low_dp=on_low_dp)[0]
+
+    def flow_in_range(self, pressures_pa, rho_kgm3, *, on_low_dp: str = "nan"):
+        """:meth:`flow` and an (N, 2) bool array: whether each probe's sample lies inside its
+        calibrated range (outside it, the estimate is clipped; see ``ProbeCalibrator``)."""
         self._require_fitted()
         p = np.asarray(pressures_pa, dtype=float)
         if p.ndim == 1:
@@ -228,12 +233,14 @@ class AircraftCalibration:
             )
         rho = np.broadcast_to(np.asarray(rho_kgm3, dtype=float), (len(p),))
         out = np.empty((len(p), 6))
+        in_range = np.empty((len(p), 2), dtype=bool)
         for probe, cal in enumerate(self.probes_):
             est = cal.predict(p[:, 5 * probe : 5 * probe + 5], on_low_dp=on_low_dp)
             out[:, 3 * probe] = est.speed_mps(rho)
             out[:, 3 * probe + 1] = est.alpha_deg
             out[:, 3 * probe + 2] = est.beta_deg
-        return out
+            in_range[:, probe] = est.in_range
+        return out, in_range
 
     def flow_one(self, pressures_pa, rho_kgm3: float) -> np.ndarray:
         """Fast path for one sample: (10,) port pressures [Pa] -> (6,) as :meth:`flow`."""
@@ -307,6 +314,7 @@ class SubsetResult:
     name: str
     points: steady.SteadyPoints
     flow: np.ndarray  # (N, 6) as AircraftCalibration.flow
+    in_range: np.ndarray  # (N, 2) each probe's sample inside its calibrated range
     in_sample: bool = False
     stats: dict = field(default_factory=dict)
 
@@ -350,6 +358,7 @@ def _subset_stats(result: SubsetResult) -> dict:
             speed_mps=hold_est[:, c],
             speed_true_mps=hold_truth[:, 0],
         )
+        samples["out_of_range_pct"] = 100.0 * float(np.mean(~result.in_range[:, probe]))
         stats[f"probe{probe}"] = {"points": holds, "samples": samples}
     return stats
 
@@ -373,12 +382,15 @@ def evaluate_campaign(calibration: AircraftCalibration, campaign) -> dict[str, S
         if not in_sample:
             clean = clean.select(_in_attitudes(clean, held, calibration.attitude_tol_deg))
         out["clean"] = SubsetResult(
-            "clean", clean, calibration.flow(clean.pressures_pa, clean.rho_kgm3), in_sample
+            "clean",
+            clean,
+            *calibration.flow_in_range(clean.pressures_pa, clean.rho_kgm3),
+            in_sample,
         )
     gust = points.select(points.gust)
     if len(gust):
         out["gust"] = SubsetResult(
-            "gust", gust, calibration.flow(gust.pressures_pa, gust.rho_kgm3)
+            "gust", gust, *calibration.flow_in_range(gust.pressures_pa, gust.rho_kgm3)
         )
     for result in out.values():
         if len(result.points):

@@ -25,9 +25,10 @@ from ..errors import CalibrationError, DimensionError, NotFittedError
 from ..persist import fingerprint
 from . import neural, polynomial
 from .features import MIN_DP_PA, as_pressures, speed_from_q, treaster_yocum
-from .nn_design import INPUTS, OUTPUTS, POLY_SCALE, nn_design, skip_targets, skip_terms
+from .nn_design import INPUTS, POLY_SCALE, nn_design, skip_targets, skip_terms
 
 METHODS = ("nn", "polynomial")
+OUT_OF_RANGE = ("clip", "nan", "extrapolate")
 
 
 @dataclass
@@ -40,6 +41,8 @@ class ProbeEstimate:
     q_pa : (N,) dynamic pressure [Pa].
     dp_pa : (N,) port pressure spread p_max - p_min [Pa].
     valid : (N,) False where the spread was too small (then the other fields are NaN).
+    in_range : (N,) False where the sample lies outside the calibrated range (see the
+        calibrator's ``out_of_range``).
     """
 
     alpha_deg: np.ndarray
@@ -47,6 +50,7 @@ class ProbeEstimate:
     q_pa: np.ndarray
     dp_pa: np.ndarray
     valid: np.ndarray
+    in_range: np.ndarray | None = None
 
     @property
     def cd(self) -> np.ndarray:
@@ -80,6 +84,13 @@ class ProbeCalibrator:
         stopping after ``patience`` outer steps without improvement on the held-out folds.
     min_dp_pa : smallest usable port pressure spread [Pa] (see
         :func:`~tusk.calibration.features.probe_features`).
+    out_of_range : what :meth:`predict` does with a sample outside the calibrated range (the
+        box of the calibration points' Treaster-Yocum coefficients C_alpha, C_beta, widened by
+        ``range_margin`` of its size on each side): ``"clip"`` (default) evaluates the
+        polynomial terms at the nearest point of the box, so estimates stay bounded, ``"nan"``
+        returns NaN, ``"extrapolate"`` evaluates the map as it is (a polynomial can then run
+        away). The estimate's ``in_range`` flags such samples.
+    range_margin : widening of the calibrated box, as a fraction of its size.
     quiet : no progress display while fitting.
     """
 
@@ -90,7 +101,7 @@ class ProbeCalibrator:
         degree: int | None = None,
         degrees: tuple[int, ...] = polynomial.DEGREES,
         inputs: str = "cp+cs",
-        width: int = 32,
+        width: int = 16,
         depth: int = 2,
         folds: int = 5,
         repeats: int = 1,
@@ -98,6 +109,8 @@ class ProbeCalibrator:
         inner_iter: int = 20,
         patience: int = 15,
         min_dp_pa: float = MIN_DP_PA,
+        out_of_range: str = "clip",
+        range_margin: float = 0.05,
         quiet: bool = True,
     ) -> None:
         self.method = method
@@ -112,6 +125,8 @@ class ProbeCalibrator:
         self.inner_iter = inner_iter
         self.patience = patience
         self.min_dp_pa = min_dp_pa
+        self.out_of_range = out_of_range
+        self.range_margin = range_margin
         self.quiet = quiet
 
     # -- scikit-learn style parameters ------------------------------------------------------
@@ -128,6 +143,8 @@ class ProbeCalibrator:
         "inner_iter",
         "patience",
         "min_dp_pa",
+        "out_of_range",
+        "range_margin",
         "quiet",
     )
 
@@ -140,6 +157,12 @@ class ProbeCalibrator:
     def _check_params(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.out_of_range not in OUT_OF_RANGE:
+            raise ValueError(
+                f"out_of_range must be one of {OUT_OF_RANGE}, got {self.out_of_range!r}"
+            )
+        if not float(self.range_margin) >= 0:
+            raise ValueError(f"range_margin must be >= 0, got {self.range_margin!r}")
         if self.inputs not in INPUTS:
             raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
         for name in ("width", "depth", "repeats", "max_steps", "inner_iter", "patience"):
@@ -195,6 +218,7 @@ class ProbeCalibrator:
         if (q <= 0).any():
             raise CalibrationError(f"q_pa must be positive, got min {q.min():g} Pa")
         quiet = self.quiet if quiet is None else quiet
+        self.__dict__.pop("_fast_cache", None)  # constants of the fast path of an earlier fit
         if self.method == "nn":
             self._fit_nn(p, alpha, beta, q, seed, quiet)
         else:
@@ -211,6 +235,7 @@ class ProbeCalibrator:
         y = np.column_stack([cd, alpha, beta])
         targets = skip_targets(design, cd, alpha, beta, self.inputs)
         self.skip_degree_, self.cv_rmse_ = self._choose_degrees(design.u, design.v, targets, seed)
+        self.range_ = self._box(np.column_stack([design.u, design.v]))
         phi, offset = skip_terms(design, self.skip_degree_, self.inputs)
         self.x_mean_, self.x_std_ = design.x.mean(axis=0), design.x.std(axis=0)
         self.x_std_[self.x_std_ == 0] = 1.0
@@ -234,6 +259,22 @@ class ProbeCalibrator:
             quiet=quiet,
         )
 
+    def _box(self, z: np.ndarray) -> np.ndarray:
+        """(2, n) calibrated range of the columns of ``z``, widened by ``range_margin``."""
+        lo, hi = z.min(axis=0), z.max(axis=0)
+        pad = float(self.range_margin) * (hi - lo)
+        return np.stack([lo - pad, hi + pad])
+
+    def _in_box(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Apply ``out_of_range`` to the rows of ``z``; return them and the in-range flags."""
+        lo, hi = self.range_[0, : z.shape[1]], self.range_[1, : z.shape[1]]
+        inside = np.all((z >= lo) & (z <= hi), axis=1)
+        if self.out_of_range == "clip":
+            z = np.clip(z, lo, hi)
+        elif self.out_of_range == "nan":
+            z = np.where(inside[:, None], z, np.nan)
+        return z, inside
+
     def _choose_degrees(self, u, v, targets: dict, seed: int) -> tuple[dict, dict]:
         """Degree per output: the fixed ``degree`` or the CV choice among ``degrees``."""
         degrees, scores = {}, {}
@@ -249,6 +290,7 @@ class ProbeCalibrator:
     def _fit_polynomial(self, p, alpha, beta, q, seed) -> None:
         c_alpha, c_beta, _, d = treaster_yocum(p, min_dp_pa=self.min_dp_pa)
         u, v = c_alpha / POLY_SCALE, c_beta / POLY_SCALE
+        self.range_ = self._box(np.column_stack([u, v]))
         targets = {"alpha_deg": alpha, "beta_deg": beta, "ct": (p[:, 0] - q) / d}
         self.degree_, self.cv_rmse_ = self._choose_degrees(u, v, targets, seed)
         self.coef_ = {
@@ -267,161 +309,60 @@ class ProbeCalibrator:
         p = as_pressures(pressures_pa)
         if self.method_ == "nn":
             design = nn_design(p, self.inputs, min_dp_pa=self.min_dp_pa, on_low_dp=on_low_dp)
+            z, inside = self._in_box(np.column_stack([design.u, design.v]))
+            design.u, design.v = z[:, 0], z[:, 1]
             phi, offset = skip_terms(design, self.skip_degree_, self.inputs)
             xn = np.nan_to_num((design.x - self.x_mean_) / self.x_std_)
-            yn = neural.forward(
+            yn = neural.ensemble_mean(
                 self.params_, xn, phi / self.y_std_, (offset - self.y_mean_) / self.y_std_
-            ).mean(axis=0)
+            )
             y = (yn * self.y_std_ + self.y_mean_).T
-            y[:, ~design.valid] = np.nan
+            y[:, ~(design.valid & np.isfinite(z).all(axis=1))] = np.nan
             dp = design.feats.dp_pa
-            return ProbeEstimate(y[1], y[2], y[0] * dp, dp, design.valid)
+            return ProbeEstimate(y[1], y[2], y[0] * dp, dp, design.valid, inside & design.valid)
         c_alpha, c_beta, _, d = treaster_yocum(p, min_dp_pa=self.min_dp_pa, on_low_dp=on_low_dp)
-        u, v = c_alpha / POLY_SCALE, c_beta / POLY_SCALE
-        out = {k: polynomial.eval_polynomial(u, v, c) for k, c in self.coef_.items()}
+        uv, inside = self._in_box(np.column_stack([c_alpha, c_beta]) / POLY_SCALE)
+        out = {k: polynomial.eval_polynomial(uv[:, 0], uv[:, 1], c) for k, c in self.coef_.items()}
         q = p[:, 0] - out["ct"] * d
-        valid = np.isfinite(d) & np.isfinite(q)
+        valid = np.isfinite(d)
         return ProbeEstimate(
-            out["alpha_deg"], out["beta_deg"], q, p.max(axis=1) - p.min(axis=1), valid
+            out["alpha_deg"],
+            out["beta_deg"],
+            q,
+            p.max(axis=1) - p.min(axis=1),
+            valid,
+            inside & valid,
         )
 
     def predict_one(self, pressures_pa) -> tuple[float, float, float]:
         """Fast path for one sample of 5 port pressures [Pa]: ``(q_pa, alpha_deg, beta_deg)``.
 
-        For the onboard loop: no validation beyond the spread guard, which gives NaNs.
+        For the onboard loop: no validation beyond the spread guard, which gives NaNs; equal
+        to :meth:`predict` to rounding.
         """
         self._require_fitted()
         p = np.asarray(pressures_pa, dtype=float)
         if self.method_ != "nn":
             est = self.predict(p[None, :], on_low_dp="nan")
             return float(est.q_pa[0]), float(est.alpha_deg[0]), float(est.beta_deg[0])
-        p_max = p.max()
-        dp = p_max - p.min()
-        if not dp >= self.min_dp_pa:
-            return float("nan"), float("nan"), float("nan")
-        cp = (p_max - p) / dp
-        e = 0.25 * (cp[1] + cp[2] + cp[3] + cp[4]) - cp[0]
-        if not e * dp >= self.min_dp_pa:
-            return float("nan"), float("nan"), float("nan")
-        fast = self._fast_
-        u, v = (cp[1] - cp[2]) / (e * POLY_SCALE), (cp[3] - cp[4]) / (e * POLY_SCALE)
-        mono = u ** fast["pu"] * v ** fast["pv"]
-        phi = mono[:, None] * fast["mask"]
-        if self.inputs == "cp+cs":
-            cs = p_max / dp
-            phi[:, 0] *= -e
-            x = np.append(cp, cs)
-            offset = fast["offset0"].copy()
-            offset[0] += (cs - cp[0]) * fast["inv_std"][0]
-        else:
-            phi[:, 0] *= e
-            x = cp
-            offset = fast["offset0"]
-        y = neural.forward_one(
-            self.params_,
-            (x - self.x_mean_) * fast["inv_x_std"],
-            phi * fast["inv_std"],
-            offset,
-            int(self.depth),
-        )
-        y = y * self.y_std_ + self.y_mean_
-        return float(y[0] * dp), float(y[1]), float(y[2])
+        from .fastpath import nn_predict_one
 
-    @property
-    def _fast_(self) -> dict:
-        """Constants of :meth:`predict_one`, computed once."""
-        cache = getattr(self, "_fast_cache", None)
-        if cache is None:
-            k = self.params_["w_skip"].shape[1]
-            degree = max(int(d) for d in self.skip_degree_.values())
-            pu = np.array([t - j for t in range(degree + 1) for j in range(t + 1)], dtype=float)[
-                :k
-            ]
-            pv = np.array([j for t in range(degree + 1) for j in range(t + 1)], dtype=float)[:k]
-            mask = np.zeros((k, len(OUTPUTS)))
-            for o, name in enumerate(OUTPUTS):
-                mask[: polynomial.n_terms(int(self.skip_degree_[name])), o] = 1.0
-            cache = {
-                "pu": pu,
-                "pv": pv,
-                "mask": mask,
-                "inv_std": 1.0 / self.y_std_,
-                "inv_x_std": 1.0 / self.x_std_,
-                "offset0": -self.y_mean_ / self.y_std_,
-            }
-            self._fast_cache = cache
-        return cache
+        return nn_predict_one(self, p)
 
     # -- persistence ----------------------------------------------------------------------------
     def to_arrays(self) -> tuple[dict[str, np.ndarray], dict]:
         """Fitted state as (arrays, JSON header), for :mod:`tusk.persist`."""
+        from .persistence import probe_to_arrays
+
         self._require_fitted()
-        header = {
-            "method": self.method_,
-            "params": self.get_params(),
-            "n_points": self.n_points_,
-            "fingerprint": self.fingerprint_,
-            "seed": self.seed_,
-        }
-        if self.method_ == "nn":
-            arrays = {f"nn.{k}": v for k, v in self.params_.items()}
-            arrays.update(
-                {
-                    "x_mean": self.x_mean_,
-                    "x_std": self.x_std_,
-                    "y_mean": self.y_mean_,
-                    "y_std": self.y_std_,
-                }
-            )
-            header["train_info"] = self.train_info_
-            header["outputs"] = list(OUTPUTS)
-            header["skip_degree"] = self.skip_degree_
-            header["cv_rmse"] = {
-                k: {str(d): s for d, s in v.items()} for k, v in self.cv_rmse_.items()
-            }
-            header["poly_scale"] = POLY_SCALE
-        else:
-            arrays = {f"poly.{k}": v for k, v in self.coef_.items()}
-            header["degree"] = self.degree_
-            header["cv_rmse"] = {
-                k: {str(d): s for d, s in v.items()} for k, v in self.cv_rmse_.items()
-            }
-            header["poly_scale"] = POLY_SCALE
-        return arrays, header
+        return probe_to_arrays(self)
 
     @classmethod
-    def from_arrays(
-        cls, arrays: dict[str, np.ndarray], header: dict, *, source: str = ""
-    ) -> ProbeCalibrator:
+    def from_arrays(cls, arrays: dict, header: dict, *, source: str = "") -> ProbeCalibrator:
         """Rebuild a fitted calibrator from :meth:`to_arrays` output."""
-        from ..errors import ModelFileError
+        from .persistence import probe_from_arrays
 
-        try:
-            params = dict(header["params"])
-            params["degrees"] = tuple(params["degrees"])
-            cal = cls(**params)
-            cal.method_ = header["method"]
-            cal.n_points_ = int(header["n_points"])
-            cal.fingerprint_ = header["fingerprint"]
-            cal.seed_ = int(header["seed"])
-            if cal.method_ == "nn":
-                cal.params_ = {k[3:]: v for k, v in arrays.items() if k.startswith("nn.")}
-                cal.x_mean_, cal.x_std_ = arrays["x_mean"], arrays["x_std"]
-                cal.y_mean_, cal.y_std_ = arrays["y_mean"], arrays["y_std"]
-                cal.train_info_ = header.get("train_info", {})
-                cal.skip_degree_ = {k: int(d) for k, d in header["skip_degree"].items()}
-                cal.cv_rmse_ = {
-                    k: {int(d): s for d, s in v.items()} for k, v in header["cv_rmse"].items()
-                }
-            else:
-                cal.coef_ = {k[5:]: v for k, v in arrays.items() if k.startswith("poly.")}
-                cal.degree_ = dict(header["degree"])
-                cal.cv_rmse_ = {
-                    k: {int(d): s for d, s in v.items()} for k, v in header["cv_rmse"].items()
-                }
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelFileError(f"{source}: not a valid probe calibration ({exc!r})") from exc
-        return cal
+        return probe_from_arrays(cls, arrays, header, source=source)
 
     def save(self, path):
         """Write the fitted calibration as safetensors weights plus a JSON header."""

@@ -52,16 +52,32 @@ def depth_of(params: dict[str, np.ndarray]) -> int:
     return sum(1 for k in params if k.startswith("w_hidden"))
 
 
-def forward(
-    params: dict[str, np.ndarray], x: np.ndarray, phi: np.ndarray, offset: np.ndarray
-) -> np.ndarray:
+def _hidden(params: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
+    """Last hidden layer of every member, (M, N, width)."""
+    w0 = params["w_hidden0"]  # (M, n_in, width): one GEMM for all members
+    m_count, n_in, width = w0.shape
+    h = x @ w0.transpose(1, 0, 2).reshape(n_in, m_count * width)
+    h = np.tanh(
+        h.reshape(len(x), m_count, width).transpose(1, 0, 2) + params["b_hidden0"][:, None, :]
+    )
+    for i in range(1, depth_of(params)):
+        h = np.tanh(h @ params[f"w_hidden{i}"] + params[f"b_hidden{i}"][:, None, :])
+    return h
+
+
+def forward(params: dict[str, np.ndarray], x, phi, offset) -> np.ndarray:
     """Every member on normalized inputs ``x`` (N, n_in), skip design ``phi`` (N, K, n_out) and
     offsets (N, n_out); returns (M, N, n_out)."""
-    h = x[None, :, :]
-    for i in range(depth_of(params)):
-        h = np.tanh(h @ params[f"w_hidden{i}"] + params[f"b_hidden{i}"][:, None, :])
-    skip = np.einsum("nko,mko->mno", phi, params["w_skip"])
-    return h @ params["w_out"] + params["b_out"][:, None, :] + skip + offset[None]
+    skip = np.einsum("nko,mko->mno", phi, params["w_skip"], optimize=True)
+    return _hidden(params, x) @ params["w_out"] + params["b_out"][:, None, :] + skip + offset[None]
+
+
+def ensemble_mean(params: dict[str, np.ndarray], x, phi, offset) -> np.ndarray:
+    """The members' mean (N, n_out): :func:`forward` averaged over members, but cheaper, as the
+    skip term is linear in its weights and is evaluated once with their mean."""
+    mlp = (_hidden(params, x) @ params["w_out"]).mean(axis=0)
+    w_skip = params["w_skip"].mean(axis=0)
+    return mlp + params["b_out"].mean(axis=0) + np.einsum("nko,ko->no", phi, w_skip) + offset
 
 
 def forward_one(

@@ -53,8 +53,11 @@ def score_pcf(
     return calibrator, errors
 
 
+DEFAULT_VARIANTS = {"nn": ("nn", {}), "polynomial": ("polynomial", {})}
+
+
 def _file_row(args) -> dict:
-    path, methods, seed, options = args
+    path, variants, seed, keep, out_path = args
     pcf = read_pcf(path)
     row = {
         "file": Path(path).name,
@@ -64,22 +67,32 @@ def _file_row(args) -> dict:
         "n_test": len(pcf.test),
         "missing_test_rows": pcf.missing_test_rows,
     }
-    for method in methods:
-        row[method] = score_pcf(path, method, seed=seed, **options.get(method, {}))[1]
+    for label, (method, options) in variants.items():
+        calibrator, row[label] = score_pcf(path, method, seed=seed, **options)
+        if label == keep:
+            est = calibrator.predict(pcf.test.pressures_pa)
+            row["_estimate"] = {
+                "alpha_deg": est.alpha_deg,
+                "beta_deg": est.beta_deg,
+                "q_pa": est.q_pa,
+            }
+            if out_path is not None:
+                row["calibration_file"] = str(calibrator.save(out_path))
     return row
 
 
-def summarize(rows: list[dict], methods=("nn", "polynomial")) -> dict:
-    """Medians per Mach and method, and whether nn is no worse than polynomial on each metric."""
+def summarize(rows: list[dict], labels) -> dict:
+    """Medians per Mach and variant; with ``nn`` and ``polynomial``, whether the nn median is no
+    worse on each of alpha, beta and q rms, and the files where nn is worse."""
     out = {}
     for mach in sorted({r["mach"] for r in rows}):
         group = [r for r in rows if r["mach"] == mach]
         entry = {"n_files": len(group), "medians": {}}
-        for method in methods:
-            entry["medians"][method] = {
-                k: float(np.median([r[method][k] for r in group])) for k in REPORTED
+        for label in labels:
+            entry["medians"][label] = {
+                k: float(np.median([r[label][k] for r in group])) for k in REPORTED
             }
-        if {"nn", "polynomial"} <= set(methods):
+        if {"nn", "polynomial"} <= set(labels):
             med = entry["medians"]
             entry["target_met"] = {k: med["nn"][k] <= med["polynomial"][k] for k in METRICS}
             entry["files_nn_worse"] = {
@@ -92,27 +105,32 @@ def summarize(rows: list[dict], methods=("nn", "polynomial")) -> dict:
 def pcf_study(
     paths,
     *,
-    methods=("nn", "polynomial"),
+    variants: dict | None = None,
     seed: int = 0,
     jobs: int = 1,
-    options: dict | None = None,
+    keep: str | None = None,
+    out_paths: dict | None = None,
     progress=None,
 ) -> dict:
     """Run the study on PCF files ``paths``.
 
     Parameters
     ----------
-    methods : which calibrators to fit on each file.
+    variants : label -> (method, ProbeCalibrator options); default ``nn`` and ``polynomial``
+        (the degree chosen by cross-validation on the calibration points).
     seed : fit seed (the same for every file).
     jobs : worker processes (each fit runs on one core).
-    options : per-method ProbeCalibrator options, e.g. ``{"polynomial": {"degree": 6}}``.
+    keep : label of a variant whose test-point estimates each row keeps (``row["_estimate"]``,
+        arrays, for figures) and whose calibration is saved to ``out_paths[path]`` when given.
     progress : a :class:`tusk.progress.Progress` (or None), advanced once per file.
 
     Returns
     -------
     ``{"files": [per-file rows], "summary": per-Mach medians and target checks}``.
     """
-    tasks = [(str(p), tuple(methods), seed, options or {}) for p in paths]
+    variants = dict(variants or DEFAULT_VARIANTS)
+    out_paths = {str(k): v for k, v in (out_paths or {}).items()}
+    tasks = [(str(p), variants, seed, keep, out_paths.get(str(p))) for p in paths]
     rows = []
     if jobs > 1 and len(tasks) > 1:
         import multiprocessing as mp
@@ -128,4 +146,4 @@ def pcf_study(
             rows.append(_file_row(task))
             if progress is not None:
                 progress.update(1, rows[-1]["file"])
-    return {"files": rows, "summary": summarize(rows, methods)}
+    return {"files": rows, "summary": summarize(rows, list(variants))}

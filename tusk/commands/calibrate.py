@@ -28,6 +28,7 @@ _COLUMNS = (
     ("q_max_pct", "q max %"),
     ("speed_rms_pct", "V rms %"),
     ("speed_max_pct", "V max %"),
+    ("out_of_range_pct", "out of range %"),
 )
 
 
@@ -107,10 +108,11 @@ def register(commands) -> None:
     p.set_defaults(func=run)
 
 
-def _probe_options(args) -> dict:
-    if args.method == "polynomial":
-        return {"degree": args.degree} if args.degree is not None else {}
-    return {"inputs": args.inputs}
+def _probe_options(args, method: str) -> dict:
+    options = {} if args.degree is None else {"degree": args.degree}
+    if method == "nn":
+        options["inputs"] = args.inputs
+    return options
 
 
 def run(args: argparse.Namespace) -> int:
@@ -122,8 +124,6 @@ def run(args: argparse.Namespace) -> int:
             "DATA mixes .pcf files with other data; give either .pcf files or a "
             "campaign / run files"
         )
-    if args.degree is not None and args.method != "polynomial":
-        raise CalibrationError("--degree applies to --method polynomial")
     return _run_pcf(args, pcf) if pcf else _run_campaign(args)
 
 
@@ -135,17 +135,27 @@ def _pcf_out_path(args, path: Path, n_files: int) -> Path | None:
 
 
 def _run_pcf(args, paths: list[Path]) -> int:
+    import numpy as np
+
     from ..calibration import read_pcf
-    from ..calibration.study import pcf_study, score_pcf
+    from ..calibration.study import pcf_study
     from ..progress import Progress
 
-    methods = ("nn", "polynomial") if args.compare else (args.method,)
-    options = {args.method: _probe_options(args)}
+    labels = ("nn", "polynomial") if args.compare else (args.method,)
+    variants = {m: (m, _probe_options(args, m)) for m in labels}
+    out_paths = {p: _pcf_out_path(args, p, len(paths)) for p in paths} if args.out else None
+    keep = args.method if (args.out is not None or args.figures is not None) else None
     with Progress(len(paths), "pcf files", quiet=args.quiet) as bar:
         result = pcf_study(
-            paths, methods=methods, seed=args.seed, jobs=args.jobs, options=options, progress=bar
+            paths,
+            variants=variants,
+            seed=args.seed,
+            jobs=args.jobs,
+            keep=keep,
+            out_paths=out_paths,
+            progress=bar,
         )
-    rows = [([r["file"], f"{r['mach']:g}", m], r[m]) for r in result["files"] for m in methods]
+    rows = [([r["file"], f"{r['mach']:g}", m], r[m]) for r in result["files"] for m in labels]
     print(error_table(rows, ["file", "Mach", "method"]))
     for r in result["files"]:
         if r["missing_test_rows"]:
@@ -157,7 +167,7 @@ def _run_pcf(args, paths: list[Path]) -> int:
     med = [
         ([mach, m, str(s["n_files"])], s["medians"][m])
         for mach, s in result["summary"].items()
-        for m in methods
+        for m in labels
     ]
     print("medians over files")
     print(error_table(med, ["Mach", "method", "files"]))
@@ -167,38 +177,39 @@ def _run_pcf(args, paths: list[Path]) -> int:
                 f"{k}: {'ok' if v else 'NOT met'}" for k, v in s["target_met"].items()
             )
             print(f"Mach {mach}: nn median <= polynomial median? {verdict}")
-    saved = []
-    if args.out is not None or args.figures is not None:
-        for path in paths:
-            calibrator, _ = score_pcf(path, args.method, seed=args.seed, **options[args.method])
-            out = _pcf_out_path(args, path, len(paths))
-            if out is not None:
-                saved.append(str(calibrator.save(out)))
-            if args.figures is not None:
-                from ..calibration.figures import plot_pcf_errors
+    estimates = {r["file"]: r.pop("_estimate") for r in result["files"] if "_estimate" in r}
+    saved = [r["calibration_file"] for r in result["files"] if "calibration_file" in r]
+    if saved:
+        print(
+            f"wrote {len(saved)} calibration file(s): {saved[0]}{' ...' if len(saved) > 1 else ''}"
+        )
+    if args.figures is not None:
+        from ..calibration.calibrator import ProbeEstimate
+        from ..calibration.figures import plot_pcf_errors
 
-                test = read_pcf(path).test
-                plot_pcf_errors(
-                    test,
-                    calibrator.predict(test.pressures_pa),
-                    args.figures / f"{path.stem}_{args.method}.png",
-                    title=f"{path.name}: {args.method} calibration, test points",
-                )
-        if saved:
-            print(
-                f"wrote {len(saved)} calibration file(s): {saved[0]}"
-                f"{' ...' if len(saved) > 1 else ''}"
+        for path in paths:
+            test, e = read_pcf(path).test, estimates[path.name]
+            est = ProbeEstimate(
+                e["alpha_deg"],
+                e["beta_deg"],
+                e["q_pa"],
+                e["q_pa"] * np.nan,
+                np.isfinite(e["q_pa"]),
             )
-        if args.figures is not None:
-            print(f"wrote figures to {args.figures}")
+            plot_pcf_errors(
+                test,
+                est,
+                args.figures / f"{path.stem}_{args.method}.png",
+                title=f"{path.name}: {args.method} calibration, test points",
+            )
+        print(f"wrote figures to {args.figures}")
     emit_json(
         args,
         {
             "mode": "pcf",
-            "methods": list(methods),
+            "variants": {k: list(v) for k, v in variants.items()},
             "seed": args.seed,
             **result,
-            "calibration_files": saved,
         },
     )
     return 0
@@ -217,7 +228,7 @@ def _run_campaign(args) -> int:
     if args.holdout is not None:
         options["holdout_fraction"] = args.holdout
     calibration = AircraftCalibration(
-        args.method, probe_options=_probe_options(args), quiet=args.quiet, **options
+        args.method, probe_options=_probe_options(args, args.method), quiet=args.quiet, **options
     )
     calibration.fit_campaign(campaign, seed=args.seed)
     evaluation = evaluate_campaign(calibration, campaign)
