@@ -43,7 +43,7 @@ APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg
 TRUE_FLOW = tuple(
     f"true_probe{p}_{q}" for p in (0, 1) for q in ("speed_mps", "alpha_deg", "beta_deg")
 )
-DIAGNOSTIC_MODELS = ("affine-sym", "affine", "unstructured")
+DIAGNOSTIC_MODELS = ("affine-sym", "affine", "affine-nows", "unstructured")
 MULTISPEED_MPS = (8.0, 9.0, 10.0, 11.0, 12.0, 8.0, 10.0, 12.0)
 
 
@@ -134,12 +134,13 @@ def diagnostics_markdown(base: dict, diag: dict) -> str:
         "| abs(B_Fz,la)/abs(B_Fz,ra) |",
         "|---|---|---|---|---|---|",
     ]
-    for label, res in [
+    experiments = [
         ("as the paper (baseline)", base),
         ("applied deflections", diag["applied"]),
         ("true probe flow", diag["true_flow"]),
         ("training at 8-12 m/s", diag["multispeed"]),
-    ]:
+    ]
+    for label, res in experiments:
         for name in DIAGNOSTIC_MODELS:
             if name in res["models"]:
                 rows.append(
@@ -147,6 +148,12 @@ def diagnostics_markdown(base: dict, diag: dict) -> str:
                     f"{cell(res, name, '14')} | {cell(res, name, 'deg')} | "
                     f"{cell(res, name, 'ratio')} |"
                 )
+    taps = []
+    for label, res in experiments:
+        red = res["tap_reduction_pct"].get("affine_vs_affine-nows")
+        if red is not None:
+            taps.append(f"{label}: {red['rmse']['mean']:.1f} ± {red['rmse']['std']:.1f} %")
+    rows.append("\nTaps cut the 10 m/s RMSE of Affine (vs Affine w/o WS): " + "; ".join(taps))
     return (
         "**Diagnostics: one change each (mean ± std over the seeds)**\n\n" + "\n".join(rows) + "\n"
     )
