@@ -342,12 +342,11 @@ class ProbeCalibrator:
         """
         self._require_fitted()
         p = np.asarray(pressures_pa, dtype=float)
-        if self.method_ != "nn":
-            est = self.predict(p[None, :], on_low_dp="nan")
-            return float(est.q_pa[0]), float(est.alpha_deg[0]), float(est.beta_deg[0])
-        from .fastpath import nn_predict_one
+        from .fastpath import nn_predict_one, polynomial_predict_one
 
-        return nn_predict_one(self, p)
+        if self.method_ == "nn":
+            return nn_predict_one(self, p)
+        return polynomial_predict_one(self, p)
 
     # -- persistence ----------------------------------------------------------------------------
     def to_arrays(self) -> tuple[dict[str, np.ndarray], dict]:

@@ -34,24 +34,29 @@ def constants(cal) -> dict:
             "offset0": -cal.y_mean_ / cal.y_std_,
             "lo": cal.range_[0],
             "hi": cal.range_[1],
-            "depth": int(cal.depth),
+            "stacked": neural.stack_members(cal.params_),
         }
         cal._fast_cache = cache
     return cache
 
 
 def nn_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
-    """``(q_pa, alpha_deg, beta_deg)`` of one sample ``p`` (5,) [Pa]; NaNs when unusable."""
-    p_max = p.max()
-    dp = p_max - p.min()
+    """``(q_pa, alpha_deg, beta_deg)`` of one sample ``p`` (5,) [Pa]; NaNs when unusable.
+
+    Scalars in plain Python floats (numpy's per-call overhead dominates on five numbers),
+    the network in numpy.
+    """
+    p1, p2, p3, p4, p5 = (float(v) for v in p)
+    p_max = max(p1, p2, p3, p4, p5)
+    dp = p_max - min(p1, p2, p3, p4, p5)
     if not dp >= cal.min_dp_pa:
         return _NAN3
-    cp = (p_max - p) / dp
-    e = 0.25 * (cp[1] + cp[2] + cp[3] + cp[4]) - cp[0]
+    c1, c2, c3, c4, c5 = ((p_max - v) / dp for v in (p1, p2, p3, p4, p5))
+    e = 0.25 * (c2 + c3 + c4 + c5) - c1
     if not e * dp >= cal.min_dp_pa:
         return _NAN3
     fast = constants(cal)
-    u, v = (cp[1] - cp[2]) / (e * POLY_SCALE), (cp[3] - cp[4]) / (e * POLY_SCALE)
+    u, v = (c2 - c3) / (e * POLY_SCALE), (c4 - c5) / (e * POLY_SCALE)
     if cal.out_of_range != "extrapolate":
         lo, hi = fast["lo"], fast["hi"]
         if not (lo[0] <= u <= hi[0] and lo[1] <= v <= hi[1]):
@@ -61,20 +66,44 @@ def nn_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
     phi = (u ** fast["pu"] * v ** fast["pv"])[:, None] * fast["mask"]
     if cal.inputs == "cp+cs":
         cs = p_max / dp
-        x = np.append(cp, cs)
+        x = np.array((c1, c2, c3, c4, c5, cs))
         phi[:, 0] *= -e
         offset = fast["offset0"].copy()
-        offset[0] += (cs - cp[0]) * fast["inv_std"][0]
+        offset[0] += (cs - c1) * fast["inv_std"][0]
     else:
-        x = cp
+        x = np.array((c1, c2, c3, c4, c5))
         phi[:, 0] *= e
         offset = fast["offset0"]
     y = neural.forward_one(
-        cal.params_,
-        (x - cal.x_mean_) * fast["inv_x_std"],
-        phi * fast["inv_std"],
-        offset,
-        fast["depth"],
+        fast["stacked"], (x - cal.x_mean_) * fast["inv_x_std"], phi * fast["inv_std"], offset
     )
     y = y * cal.y_std_ + cal.y_mean_
     return float(y[0] * dp), float(y[1]), float(y[2])
+
+
+def polynomial_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
+    """The polynomial baseline's ``(q_pa, alpha_deg, beta_deg)`` of one sample ``p`` (5,)."""
+    p1, p2, p3, p4, p5 = (float(v) for v in p)
+    d = p1 - 0.25 * (p2 + p3 + p4 + p5)
+    if not d >= cal.min_dp_pa:
+        return _NAN3
+    u, v = (p3 - p2) / (d * POLY_SCALE), (p5 - p4) / (d * POLY_SCALE)
+    lo, hi = cal.range_
+    if cal.out_of_range != "extrapolate" and not (lo[0] <= u <= hi[0] and lo[1] <= v <= hi[1]):
+        if cal.out_of_range == "nan":
+            return _NAN3
+        u, v = min(max(u, lo[0]), hi[0]), min(max(v, lo[1]), hi[1])
+    cache = getattr(cal, "_fast_cache", None)
+    if cache is None:
+        degree = max(int(d) for d in cal.degree_.values())
+        powers = [(t - j, j) for t in range(degree + 1) for j in range(t + 1)]
+        coef = np.zeros((len(powers), 3))
+        for o, name in enumerate(("ct", "alpha_deg", "beta_deg")):
+            coef[: len(cal.coef_[name]), o] = cal.coef_[name]
+        cache = cal._fast_cache = {
+            "pu": np.array([a for a, _ in powers], dtype=float),
+            "pv": np.array([b for _, b in powers], dtype=float),
+            "coef": coef,
+        }
+    ct, alpha, beta = (u ** cache["pu"] * v ** cache["pv"]) @ cache["coef"]
+    return p1 - float(ct) * d, float(alpha), float(beta)

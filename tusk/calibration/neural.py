@@ -80,16 +80,36 @@ def ensemble_mean(params: dict[str, np.ndarray], x, phi, offset) -> np.ndarray:
     return mlp + params["b_out"].mean(axis=0) + np.einsum("nko,ko->no", phi, w_skip) + offset
 
 
-def forward_one(
-    params: dict[str, np.ndarray], x: np.ndarray, phi: np.ndarray, offset: np.ndarray, depth: int
-) -> np.ndarray:
-    """Members' mean on one sample: ``x`` (n_in,), ``phi`` (K, n_out), ``offset`` (n_out,)."""
-    h = np.tanh(x @ params["w_hidden0"] + params["b_hidden0"])  # (M, width)
-    for i in range(1, depth):
-        h = np.tanh((h[:, None, :] @ params[f"w_hidden{i}"])[:, 0, :] + params[f"b_hidden{i}"])
-    mlp = (h[:, None, :] @ params["w_out"])[:, 0, :] + params["b_out"]
-    skip = (phi[None] * params["w_skip"]).sum(axis=1)
-    return (mlp + skip).mean(axis=0) + offset
+def stack_members(params: dict[str, np.ndarray]) -> dict:
+    """The ensemble folded into one wide network for single samples: the members' hidden
+    layers side by side (block-diagonal weights), the output layer and the skip term averaged
+    over members (both are linear), so the mean costs a few small matmuls."""
+    from scipy.linalg import block_diag
+
+    m_count = params["w_hidden0"].shape[0]
+    w0 = params["w_hidden0"]
+    stacked = {
+        "w0": w0.transpose(1, 0, 2).reshape(w0.shape[1], -1),
+        "b0": params["b_hidden0"].reshape(-1),
+        "hidden": [
+            (block_diag(*params[f"w_hidden{i}"]), params[f"b_hidden{i}"].reshape(-1))
+            for i in range(1, depth_of(params))
+        ],
+        "w_out": params["w_out"].reshape(-1, params["w_out"].shape[2]) / m_count,
+        "b_out": params["b_out"].mean(axis=0),
+        "w_skip": params["w_skip"].mean(axis=0),
+    }
+    return stacked
+
+
+def forward_one(stacked: dict, x: np.ndarray, phi: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Members' mean on one sample (the fast path): ``x`` (n_in,), ``phi`` (K, n_out),
+    ``offset`` (n_out,); ``stacked`` from :func:`stack_members`."""
+    h = np.tanh(x @ stacked["w0"] + stacked["b0"])
+    for w, b in stacked["hidden"]:
+        h = np.tanh(h @ w + b)
+    skip = (phi * stacked["w_skip"]).sum(axis=0)
+    return h @ stacked["w_out"] + stacked["b_out"] + skip + offset
 
 
 def torch_forward(torch, params, x, phi, offset):

@@ -36,7 +36,7 @@ def error_table(rows: list[tuple[list, dict]], label_header: list[str]) -> str:
     """Plain-text table of error dicts; ``rows`` are (labels, errors) pairs."""
     present = [(k, h) for k, h in _COLUMNS if any(k in e for _, e in rows)]
     header = list(label_header) + [h for _, h in present]
-    body = [list(labels) + [e.get(k, float("nan")) for k, _ in present] for labels, e in rows]
+    body = [list(labels) + [e.get(k, "-") for k, _ in present] for labels, e in rows]
     return format_table(header, body, floatfmt=".3f")
 
 
