@@ -22,6 +22,7 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.train",
     "tusk.commands.allocate",
     "tusk.commands.diagnose",
+    "tusk.commands.onboard",
 ]
 
 DESCRIPTION = """\

@@ -1,7 +1,7 @@
 """``tusk tunnel ...``: the virtual wind tunnel.
 
 ``tusk tunnel simulate`` generates a campaign (runs in the run format) in the virtual tunnel;
-``tusk tunnel serve`` (added with the onboard loop) runs the tunnel behind a pseudo-terminal.
+``tusk tunnel serve`` runs the tunnel behind a pseudo-terminal as the onboard loop's device.
 """
 
 from __future__ import annotations
@@ -71,6 +71,7 @@ def register(commands) -> None:
     )
     add_common(p, json_help="also write a summary (runs, sizes, timing) as JSON")
     p.set_defaults(func=simulate)
+    _register_serve(commands)
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -125,4 +126,105 @@ def simulate(args: argparse.Namespace) -> int:
             ],
         },
     )
+    return 0
+
+
+SERVE_DESCRIPTION = """\
+Serve the virtual tunnel as the onboard loop's device: behind a pseudo-terminal it speaks tusk's
+protocol as the Teensy does (HELLO, sensor frames at --rate on a fixed schedule, commands
+clamped to the limits, the command watchdog, arming, sequence checks: the firmware's logic in
+its Python twin), the tunnel's servos move the surfaces and its probes and taps fill the frames.
+It prints `PTY <path>` on stdout (the rest on stderr) and serves until Ctrl-C or SIGTERM, so
+
+  tusk onboard --port <path> --model MODEL ...
+
+runs the whole system without hardware. A run starts when the host arms the device: the tunnel
+is reset then (same seed, servos at the armed command, rig and vane at the schedule's start) and
+the rig and vane follow --setup (a tracking set-up's rig_* and gust_* columns, interpolated to
+--rate; its speed unless --speed) or hold --alpha/--beta/--gust/--gust-x. Before that the tunnel
+idles at the start with the servos at trim; a re-arm after a watchdog failsafe continues the
+run, a new session starts a new one.
+
+The balance is not on the wire. --log DIR writes DIR/tunnel_NNN.csv: every sample with the
+device's seq, status and last accepted command, the command the servos got, the balance, the
+tunnel's truth and run time (run_t_s); `tusk onboard --balance-log` joins it with the onboard
+log by seq to give the closed-loop tracking error.
+
+examples:
+  tusk tunnel serve --pty --setup data/paper/track_v10_stage1.csv --seed 1 --log runs/tunnel
+  tusk tunnel serve --pty --speed 14 --alpha 4 --gust 20 --rate 200
+"""
+
+
+def _register_serve(commands) -> None:
+    p = commands.add("serve", "serve the virtual tunnel as a serial device (pty)",
+                     group="tunnel", description=SERVE_DESCRIPTION)
+    p.add_argument("--pty", action="store_true", required=True,
+                   help="behind a pseudo-terminal (the only transport)")
+    p.add_argument("--rate", type=float, default=400.0, metavar="HZ",
+                   help="sensor rate (default 400, the Teensy's)")
+    p.add_argument("--speed", type=float, metavar="V",
+                   help="tunnel speed [m/s] (default: the set-up's, else 10)")
+    p.add_argument("--setup", type=Path, metavar="RUN",
+                   help="tracking set-up run: rig and vane schedule (rig_*, gust_* columns)")
+    p.add_argument("--alpha", type=float, help="rig angle of attack [deg] (default 0)")
+    p.add_argument("--beta", type=float, help="rig sideslip [deg] (default 0)")
+    p.add_argument("--gust", type=float, metavar="DEG", help="gust vane yaw [deg] (default 0)")
+    p.add_argument("--gust-x", type=float, metavar="M",
+                   help="gust vane stage position [m] (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="tunnel seed (default 0)")
+    p.add_argument("--config", metavar="FILE",
+                   help="effect config: JSON file or preset name (paper, clean, ideal)")
+    p.add_argument("--watchdog-ms", type=float, default=50.0, help="command watchdog [ms]")
+    p.add_argument("--log", type=Path, metavar="DIR", help="folder for the tunnel's log")
+    p.add_argument("--link", type=Path, metavar="PATH",
+                   help="also create this symlink to the pty (a stable device name)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
+    add_common(p, json_help="also write the device counters as JSON")
+    p.set_defaults(func=serve)
+
+
+def serve(args: argparse.Namespace) -> int:
+    import sys
+
+    from ..errors import ConfigError
+    from ..io.device import serve_pty
+    from ..io.join import next_log_path
+    from ..io.loop import set_realtime
+    from ..io.safety import SafetyConfig
+    from ..io.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
+    from ..runs import read_run
+
+    constants = {"rig_alpha_deg": args.alpha, "rig_beta_deg": args.beta,
+                 "gust_yaw_deg": args.gust, "gust_x_m": args.gust_x}
+    given = {k: v for k, v in constants.items() if v is not None}
+    if args.setup is not None and given:
+        raise ConfigError("--setup", "give a set-up run or --alpha/--beta/--gust/--gust-x, "
+                          "not both")
+    setup = read_run(args.setup) if args.setup is not None else None
+    tunnel, schedule, speed = tunnel_from_options(config=args.config, seed=args.seed,
+                                                  speed_mps=args.speed, rate_hz=args.rate,
+                                                  setup=setup)
+    schedule = schedule or RigSchedule.constant(**given)
+    limit = tunnel.config.servo.limit_deg
+    safety = SafetyConfig((-limit,) * 4, (limit,) * 4, (0.0,) * 4, round(args.watchdog_ms * 1e3))
+    plant = TunnelPlant(tunnel, schedule, trim_deg=safety.trim_deg)
+    log_path = None if args.log is None else next_log_path(args.log, "tunnel")
+    realtime = set_realtime() if args.realtime else False
+    what = (f"set-up {args.setup} ({schedule.end_s:g} s)" if setup is not None else
+            "rig and vane held at " + ", ".join(f"{k} {v:g}" for k, v in
+                                               schedule.at(0.0).items()))
+    print(f"virtual tunnel '{tunnel.config.name}', {speed:g} m/s, seed {args.seed}, "
+          f"{args.rate:g} Hz, servo limits +-{limit:g} deg, watchdog {args.watchdog_ms:g} ms"
+          f"{', SCHED_FIFO' if realtime else ''}; {what}"
+          + (f"; log {log_path}" if log_path else ""), file=sys.stderr, flush=True)
+    stats = serve_pty(plant, rate_hz=args.rate, safety=safety, link_path=args.link,
+                      duration_s=args.duration, firmware_id="tusk-tunnel", log_path=log_path)
+    print(f"served {stats.frames} frames, {plant.run_index + 1} run(s); dropped "
+          f"{stats.tx_dropped}, bad packets {stats.rx_bad}, rejected commands "
+          f"{stats.cmd_rejected}, schedule overruns {stats.overruns}", flush=True)
+    emit_json(args, {**stats.__dict__, "runs": plant.run_index + 1, "speed_mps": speed,
+                     "seed": args.seed, "rate_hz": args.rate,
+                     "log": None if log_path is None else str(log_path)})
     return 0

@@ -11,8 +11,10 @@ produces the sensor values:
 failsafe) and returns run-format columns: at least ``probe0_p1_pa .. probe1_p5_pa`` and
 ``ps0_pa .. ps6_pa``; ``applied_la_deg .. applied_ru_deg`` when it models the servos (else the
 command is reported as applied); anything else (balance, rig state) only goes to the
-emulator's own log. :class:`StandInPlant` is a simple one for tests and benchmarks; the virtual
-tunnel plugs in through a small adapter (see docs/onboard.md).
+emulator's own log. A plant with a ``bind(emulator)`` method gets the emulator once, so it can
+read the device state (``emulator.core.safety.status``) when it steps.
+:class:`StandInPlant` is a simple one for tests and benchmarks; the virtual tunnel plugs in
+through :class:`tusk.io.tunnel_plant.TunnelPlant`.
 """
 
 from __future__ import annotations
@@ -126,8 +128,9 @@ class DeviceEmulator:
     safety : limits, trim and watchdog (default +-25 deg, trim 0, 50 ms).
     firmware_id : reported in HELLO.
     clock_start_us : the emulated ``micros()`` at start (near 2^32 to exercise the wrap).
-    log_path : optional run file of every step: ``t_s``, ``seq``, the command given to the
-        plant (``u_*_deg``) and the plant's columns.
+    log_path : optional run file of every step: ``t_s``, ``seq``, the device ``status`` and
+        ``last_cmd_seq`` at the sample (as in its sensor frame), the command given to the plant
+        (``u_*_deg``) and the plant's columns; flushed every 0.1 s of rows.
 
     Use :meth:`start` / :meth:`stop` (a background thread, for tests) or :meth:`serve`.
     """
@@ -152,6 +155,9 @@ class DeviceEmulator:
         self.core = DeviceCore(self._sample, self._write, safety=safety,
                                period_us=round(1e6 / rate_hz), firmware_id=firmware_id,
                                now_us=self.micros(), micros=self.micros)
+        bind = getattr(plant, "bind", None)
+        if callable(bind):
+            bind(self)
 
     def micros(self) -> int:
         """The emulated device clock (u32 microseconds)."""
@@ -183,13 +189,17 @@ class DeviceEmulator:
     def _sample(self, output_deg: np.ndarray) -> Sample:
         sample = self._port(output_deg)
         if self._log_path is not None:
+            safety = self.core.safety
             row = {"t_s": (time.monotonic_ns() - self._t0_ns) * 1e-9, "seq": float(self.core.seq),
+                   "status": float(safety.status),
+                   "last_cmd_seq": float(safety.last_seq if safety.have_seq else 0),
                    **dict(zip(COMMANDED, self._port.command_deg.tolist(), strict=True)),
                    **self._port.row}
             if self._log is None:
                 self._log = RunWriter(self._log_path, list(row), {
                     "sample_rate_hz": self.rate_hz,
-                    "description": "device emulator: plant input and output"})
+                    "description": "device emulator: plant input and output"},
+                    flush_rows=max(1, round(0.1 * self.rate_hz)))
             self._log.append([row.get(c, 0.0) for c in self._log.columns])
         return sample
 

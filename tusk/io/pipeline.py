@@ -1,0 +1,174 @@
+"""The onboard pipeline as the loop's ``compute``: sensor frame -> WrenchController -> command.
+
+:class:`OnboardCompute` wraps the one per-tick step shared with in-process tracking
+(:class:`tusk.controller.WrenchController`: calibration -> observation -> A(o), B(o) -> the
+Allocator) for :class:`~tusk.io.loop.OnboardLoop`, and adds what a serial link needs:
+
+- **Runs and run time.** A run starts at the first frame the device reports live after a frame
+  that was not armed (the first arming of a session; the device's DISARM or a new HELLO end a
+  run); a re-arm after a watchdog failsafe continues it. Run time is counted in device samples,
+  ``run_t_s = (seq - seq_start + 1) / rate_hz``: the device samples on an absolute schedule, so
+  this is the sample instant on the device's clock, and exactly the time the served tunnel's
+  rig schedule and an in-process loop use (:mod:`tusk.io.tunnel_plant`).
+- **Trim while not live.** Before a run and in failsafe the device holds trim and ignores
+  commands; the compute then sends trim without stepping the controller and resets the
+  allocator to trim, so a run starts from the servos' true position and rate limits.
+- **dt from the device's counter.** The allocator's rate limit gets the time since the previous
+  command's frame, ``(seq - seq_prev) / rate_hz``: after a skipped frame the servos had two
+  periods to move.
+- **A target by default.** Without one, the run holds the wrench the model predicts at trim on
+  its first live frame (a regulator against gusts).
+
+Every tick returns the same extras (finite floats, unit suffixes): run time and index, the air
+density used, the target, the predicted wrench, the observation's flow part, allocation status,
+and whether the observation was valid (non-finite values are logged as 0 with ``obs_valid`` 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..runs import DENSITY, TARGETS, WRENCH
+from . import protocol as P
+
+FLOW_EXTRAS = ("o_V0_mps", "o_alpha0_deg", "o_beta0_deg", "o_V1_mps", "o_alpha1_deg",
+               "o_beta1_deg")
+PRED_EXTRAS = tuple(f"pred_{c}" for c in WRENCH)
+EXTRAS = ("run_t_s", "run_index", DENSITY, *TARGETS, *PRED_EXTRAS, *FLOW_EXTRAS, "obs_valid",
+          "alloc_status", "alloc_saturated")
+_LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
+
+
+def _status_codes() -> dict[str, float]:
+    from ..allocation import Status
+
+    return {s.value: float(i) for i, s in enumerate(Status)}
+
+
+def _finite(values, n: int) -> tuple[list[float], bool]:
+    v = np.asarray(values, dtype=float).ravel()
+    if v.shape != (n,) or not np.isfinite(v).all():
+        out = np.zeros(n)
+        if v.shape == (n,):
+            out[np.isfinite(v)] = v[np.isfinite(v)]
+        return out.tolist(), False
+    return v.tolist(), True
+
+
+class OnboardCompute:
+    """``compute(frame) -> (u_cmd_deg, extras)`` for the onboard loop (see the module doc).
+
+    Parameters
+    ----------
+    controller : a :class:`tusk.controller.WrenchController`; its ``target`` may be None (hold
+        the trim wrench of the first live frame).
+    rate_hz : the device's sensor rate [Hz].
+    rho_kgm3 : air density [kg/m^3] for the probe calibration (the frame carries none).
+    trim_deg : the device's trim [deg], sent while it is not live.
+    """
+
+    def __init__(self, controller, *, rate_hz: float, rho_kgm3: float,
+                 trim_deg=(0.0,) * P.N_SERVO) -> None:
+        self.controller = controller
+        self.rate_hz = float(rate_hz)
+        self.rho_kgm3 = float(rho_kgm3)
+        self.trim_deg = np.asarray(trim_deg, dtype=float).reshape(P.N_SERVO)
+        self.hold_trim = controller.target is None
+        self.run_index = -1
+        self.start_seq: int | None = None
+        self.last_seq: int | None = None
+        self.live_ticks = 0
+        self._was_armed = False
+        self._was_live = False
+        self._codes = _status_codes()
+
+    def run_t_s(self, seq: int) -> float:
+        """Run time of frame ``seq`` [s] (0 before the first run)."""
+        if self.start_seq is None:
+            return 0.0
+        return ((seq - self.start_seq) % 2**32 + 1) / self.rate_hz
+
+    def _begin(self, frame: P.Sensor, starts_run: bool) -> float:
+        """dt [s] of this live tick; starts a run or resumes after a failsafe."""
+        if starts_run:
+            self.run_index += 1
+            self.start_seq = frame.seq
+            if self.hold_trim:
+                self.controller.target = None
+        if starts_run or not self._was_live:
+            self.controller.allocator.reset(self.trim_deg)
+            return 1.0 / self.rate_hz
+        return ((frame.seq - self.last_seq) % 2**32) / self.rate_hz
+
+    def _hold_target(self, frame: P.Sensor) -> None:
+        from ..controller import WrenchTarget
+
+        model = self.controller.model
+        o = model.observation_frame(frame.probe_pa, frame.tap_pa, self.rho_kgm3)
+        A, B = model.affine_terms(o)
+        y_trim = np.asarray(A) + np.asarray(B) @ self.trim_deg
+        self.controller.target = WrenchTarget.constant(y_trim)
+
+    def __call__(self, frame: P.Sensor):
+        status = int(frame.status)
+        live = status & _LIVE_BITS == int(P.Status.ARMED)
+        starts_run = live and not self._was_armed
+        self._was_armed = bool(status & P.Status.ARMED)
+        if live:
+            dt_s = self._begin(frame, starts_run)
+            t_s = self.run_t_s(frame.seq)
+            if self.controller.target is None:
+                self._hold_target(frame)
+            step = self.controller.step(t_s, frame.probe_pa, frame.tap_pa, self.rho_kgm3, dt_s)
+            u, o, y_des, y_pred = step.u_deg, step.o, step.y_des, step.y_pred
+            code, saturated = self._codes.get(step.status, -1.0), float(step.saturated)
+            self.live_ticks += 1
+            self.last_seq = frame.seq
+        else:
+            t_s = self.run_t_s(frame.seq) if self.start_seq is not None else 0.0
+            u, code, saturated = self.trim_deg, -1.0, 0.0
+            o, y_des, y_pred = self._idle_terms(frame)
+        self._was_live = live
+        flow, valid_o = _finite(np.asarray(o, dtype=float).ravel()[:6], 6)
+        pred, valid_y = _finite(y_pred, 6)
+        target, _ = _finite(y_des, 6)
+        extras = dict(zip(EXTRAS[:3], (t_s, float(max(self.run_index, 0)), self.rho_kgm3),
+                          strict=True))
+        extras.update(zip(TARGETS, target, strict=True))
+        extras.update(zip(PRED_EXTRAS, pred, strict=True))
+        extras.update(zip(FLOW_EXTRAS, flow, strict=True))
+        extras["obs_valid"] = float(valid_o and valid_y)
+        extras["alloc_status"] = code
+        extras["alloc_saturated"] = saturated
+        return u, extras
+
+    def _idle_terms(self, frame: P.Sensor):
+        """Observation, target and the wrench predicted at trim, for the log while not live."""
+        model = self.controller.model
+        try:
+            o = np.asarray(model.observation_frame(frame.probe_pa, frame.tap_pa, self.rho_kgm3))
+            A, B = model.affine_terms(o)
+            y_pred = np.asarray(A) + np.asarray(B) @ self.trim_deg
+        except Exception:  # noqa: BLE001 - a bad idle frame is only logged (obs_valid 0)
+            o, y_pred = np.full(6, math.nan), np.full(6, math.nan)
+        target = self.controller.target
+        y_des = target.at(self.run_t_s(frame.seq)) if target is not None else np.zeros(6)
+        return o, y_des, y_pred
+
+
+def device_allocator(model, *, lower_deg, upper_deg, trim_deg, backend: str = "box",
+                     rate_dps: float | None = None, l0: float | None = None,
+                     l1: float | None = None):
+    """The :class:`tusk.allocation.Allocator` for a device: its position limits and trim (from
+    its HELLO), a rate limit (default the reference servos' 150 deg/s, shared/REFERENCES.md
+    "Servos") and the allocation weights (default the package's ``l0``, ``l1``)."""
+    from ..allocation import DEFAULT_L0, DEFAULT_L1, ActuatorLimits, Allocator
+
+    rate = ActuatorLimits().rate if rate_dps is None else float(rate_dps)
+    limits = {"lb": np.asarray(lower_deg, dtype=float), "ub": np.asarray(upper_deg, dtype=float),
+              "rate": rate}
+    return Allocator(model, backend=backend, limits=limits,
+                     l0=DEFAULT_L0 if l0 is None else l0, l1=DEFAULT_L1 if l1 is None else l1,
+                     u_trim=np.asarray(trim_deg, dtype=float))
