@@ -67,6 +67,7 @@ def test_train_calibrates_and_model_carries_the_calibration(small_paper, tmp_pat
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::tusk.errors.TuskWarning")  # samples without a flow estimate
 def test_embedded_calibration_is_restored_exactly(small_paper, tmp_path):
     from tusk.calibration import calibrate_campaign
     from tusk.learning import TrainConfig, fit, load_model, observation

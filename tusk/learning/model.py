@@ -165,20 +165,10 @@ class WrenchModel:
 
 
 def _read_any(path: Path) -> tuple[dict, dict]:
-    """Arrays and tusk header of a tusk safetensors file of any kind."""
-    import json
+    """Arrays and header of a tusk.persist file of any kind."""
+    from ..calibration.persistence import file_kind
 
-    from safetensors import SafetensorError, safe_open
-
-    try:
-        with safe_open(str(path), framework="numpy") as fh:
-            meta = fh.metadata() or {}
-            arrays = {k: fh.get_tensor(k) for k in fh.keys()}
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise ModelFileError(f"{path}: not a safetensors file ({exc})") from exc
-    if "tusk" not in meta:
-        raise ModelFileError(f"{path}: safetensors file without a tusk header")
-    return arrays, json.loads(meta["tusk"])
+    return load_arrays(path, kind=file_kind(path))
 
 
 def _calibration_payload(calibration) -> tuple[dict, dict] | None:
