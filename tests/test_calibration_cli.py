@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -93,8 +94,12 @@ def test_pcf_mode(tmp_path, capsys):
         str(js),
         "--quiet",
     ]
+    if importlib.util.find_spec("matplotlib") is not None:
+        argv += ["--figures", str(tmp_path / "figs")]
     assert main(argv) == 0
     text = capsys.readouterr().out
+    if "--figures" in argv:
+        assert (tmp_path / "figs" / "S-1_M050_polynomial.png").is_file()
     assert "S-1_M050.pcf" in text and "q rms %" in text and "medians over files" in text
     payload = json.loads(js.read_text())
     (row_,) = payload["files"]

@@ -151,3 +151,18 @@ def test_every_real_file_reads(aeroprobe_dir):
     assert sum(isinstance(w.message, PcfWarning) for w in caught) == sum(
         read_pcf(p).missing_test_rows for p in files
     )
+
+
+@pytest.mark.slow
+def test_real_probe_nn_is_no_worse_than_the_polynomial(aeroprobe_dir):
+    """Issue 3's comparison on one real probe (the full table: benchmarks/pcf_accuracy.py)."""
+    from tusk.calibration.study import score_pcf
+
+    path = aeroprobe_dir / "16328-1_M050.pcf"
+    _, nn = score_pcf(path, "nn", seed=0)
+    _, poly = score_pcf(path, "polynomial", seed=0)
+    for key in ("alpha_rms_deg", "beta_rms_deg", "q_rms_pct"):
+        assert nn[key] <= poly[key], (key, nn, poly)
+    # the baseline is at the bar REFERENCES.md quotes for a TY reduction (about 0.04 deg)
+    assert poly["alpha_rms_deg"] < 0.05 and poly["beta_rms_deg"] < 0.05
+    assert nn["n_invalid"] == 0 and nn["n"] == 95
