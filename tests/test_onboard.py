@@ -377,3 +377,19 @@ def test_serve_prints_the_pty_and_its_counters(tmp_path, capsys):
     assert "rig_alpha_deg 3" in out.err and "tunnel_000.csv" in out.err
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["frames"] >= 20 and stats["runs"] == 0  # nobody armed it
+
+
+def test_loop_reports_only_what_happened_while_it_ran():
+    import time
+
+    from tusk.io import OnboardLoop, SerialLink
+    from tusk.io.device import DeviceEmulator, StandInPlant
+
+    with DeviceEmulator(StandInPlant()) as emu, SerialLink(emu.start()) as link:
+        time.sleep(0.1)  # frames pile up (a warm-up, say); the first read skips them
+        link.read_sensor(0.5)
+        before = link.stats.skipped
+        assert before >= 10
+        loop = OnboardLoop(link, lambda f: ((0.0,) * 4, {}))
+        stats = loop.run(max_ticks=20)
+    assert stats.skipped_frames == link.stats.skipped - before < before

@@ -145,6 +145,7 @@ def onboard(args: argparse.Namespace) -> int:
             print(f"model '{model.name}' ({args.model}), backend '{allocator.backend_name}', "
                   f"target {args.target or 'hold trim wrench'}"
                   + (f", log {log_path}" if log_path else ""), flush=True)
+            compute.warm_up(link)
             end_s = None if target is None else float(target.t_s[-1])
             loop = OnboardLoop(link, compute, rate_hz=rate, log_path=log_path, meta=meta,
                                rearm=args.rearm, realtime=args.realtime)

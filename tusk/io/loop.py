@@ -33,6 +33,8 @@ from .link import Link
 log = logging.getLogger("tusk.io.loop")
 
 Compute = Callable[[P.Sensor], "tuple[np.ndarray, Mapping[str, float]]"]
+_LINK_COUNTERS = ("skipped", "lost", "stale", "corrupted", "reconnects", "disconnects",
+                  "tx_dropped", "device_errors")
 
 # Log layout before the extras. Times in [s] on the host clock since the loop started.
 BASE_COLUMNS = (
@@ -160,7 +162,10 @@ class OnboardLoop:
         self._start_us = self.link.now_us()
         self._last_t_s = -math.inf
         self._last_rx_us: int | None = None
-        self._prev_counts = (0, 0, 0)
+        # the link's counters when the loop starts: the loop reports what happened while it ran
+        ls = link.stats
+        self._base = {k: getattr(ls, k) for k in _LINK_COUNTERS}
+        self._prev_counts = (ls.skipped, ls.lost, ls.corrupted)
         self._compute_s: list[float] = []
         self._latency_s: list[float] = []
         self._age_s: list[float] = []
@@ -337,10 +342,11 @@ class OnboardLoop:
         s.compute_ms = _percentiles_ms(self._compute_s)
         s.latency_ms = _percentiles_ms(self._latency_s)
         s.age_ms = _percentiles_ms(self._age_s)
-        s.skipped_frames, s.lost_frames = ls.skipped, ls.lost
-        s.stale_frames, s.corrupted_frames = ls.stale, ls.corrupted
-        s.reconnects, s.disconnects = ls.reconnects, ls.disconnects
-        s.tx_dropped, s.device_errors = ls.tx_dropped, ls.device_errors
+        n = {k: getattr(ls, k) - self._base[k] for k in _LINK_COUNTERS}
+        s.skipped_frames, s.lost_frames = n["skipped"], n["lost"]
+        s.stale_frames, s.corrupted_frames = n["stale"], n["corrupted"]
+        s.reconnects, s.disconnects = n["reconnects"], n["disconnects"]
+        s.tx_dropped, s.device_errors = n["tx_dropped"], n["device_errors"]
         expected = s.ticks + s.skipped_frames + s.lost_frames
         missed = s.missed_deadlines + s.skipped_frames + s.lost_frames
         s.missed_fraction = missed / expected if expected else 0.0

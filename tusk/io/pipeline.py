@@ -144,6 +144,15 @@ class OnboardCompute:
         extras["alloc_saturated"] = saturated
         return u, extras
 
+    def warm_up(self, link, timeout_s: float = 1.0) -> None:
+        """Evaluate the calibration and the model once on a frame from ``link`` without
+        changing any state, then drop the frames that arrived meanwhile: their first call
+        builds caches (about 0.5 s for a neural calibration), which must not land on the
+        loop's first tick."""
+        self._idle_terms(link.read_sensor(timeout_s))
+        while link.read_frames(0.0):
+            pass
+
     def _idle_terms(self, frame: P.Sensor):
         """Observation, target and the wrench predicted at trim, for the log while not live."""
         model = self.controller.model
