@@ -59,8 +59,13 @@ def test_campaign_mode_writes_calibration_json_and_figures(tmp_path, campaign_di
 
 def test_run_files_mode(tmp_path, campaign_dir, capsys):
     files = sorted(str(p) for p in campaign_dir.glob("*clean.csv"))
-    assert main(["calibrate", *files, "--method", "polynomial", "--degree", "3", "--quiet"]) == 0
+    js = tmp_path / "runs.json"
+    argv = ["calibrate", *files, "--method", "polynomial", "--degree", "3", "--json", str(js)]
+    assert main([*argv, "--quiet"]) == 0
     assert "clean" in capsys.readouterr().out
+    # holds last 1 s: asking for 2 s of steadiness leaves none, and says how to fix it
+    assert main([*argv, "--settle-s", "2", "--tol-deg", "0.1", "--quiet"]) == 2
+    assert "no steady holds" in capsys.readouterr().err
 
 
 def test_pcf_mode(tmp_path, capsys):

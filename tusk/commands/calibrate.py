@@ -95,7 +95,15 @@ def register(commands) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="campaigns: seconds dropped at the start of each hold (default 0.5)",
+        help="campaigns: rig attitude and speed must be steady this long before a sample "
+        "counts (default 0.3)",
+    )
+    p.add_argument(
+        "--tol-deg",
+        type=float,
+        default=None,
+        metavar="D",
+        help="campaigns: rig attitude range allowed over that time (default 0.2)",
     )
     p.add_argument(
         "--holdout",
@@ -227,6 +235,8 @@ def _run_campaign(args) -> int:
         options["settle_s"] = args.settle_s
     if args.holdout is not None:
         options["holdout_fraction"] = args.holdout
+    if args.tol_deg is not None:
+        options["tol_deg"] = args.tol_deg
     calibration = AircraftCalibration(
         args.method, probe_options=_probe_options(args, args.method), quiet=args.quiet, **options
     )
