@@ -57,32 +57,48 @@ def rate_and_backlash(t: np.ndarray, x: np.ndarray, rates_dps: np.ndarray,
     -------
     (G, ceil(N / stride), m)
     """
-    n = len(x)
-    dt = np.diff(t, prepend=t[0] - np.median(np.diff(t)))
-    uniform = np.ptp(dt) <= 1e-9 * np.max(dt)
-    rates = np.asarray(rates_dps, float)[:, None]
-    half = 0.5 * np.asarray(backlashes_deg, float)[:, None]
+    return rate_and_backlash_runs([t], [x], rates_dps, backlashes_deg, lags_s, stride=stride)[0]
+
+
+def rate_and_backlash_runs(ts: list[np.ndarray], xs: list[np.ndarray], rates_dps,
+                           backlashes_deg, lags_s=None, *, stride: int = 1) -> list[np.ndarray]:
+    """:func:`rate_and_backlash` for several runs in one pass (the runs side by side, the
+    shorter ones padded with their last sample), which is what makes it fast: the loop over
+    time is the only sequential part. Returns one (G, ceil(n_i / stride), m) array per run."""
+    n_runs, m = len(xs), xs[0].shape[1]
+    n_max = max(len(x) for x in xs)
+    x_all = np.empty((n_max, n_runs, m))
+    dt_all = np.empty((n_max, n_runs))
+    for i, (t, x) in enumerate(zip(ts, xs, strict=True)):
+        dt = np.diff(t, prepend=t[0] - np.median(np.diff(t)))
+        x_all[: len(x), i], x_all[len(x):, i] = x, x[-1]
+        dt_all[: len(x), i], dt_all[len(x):, i] = dt, dt[-1]
+    uniform = bool(np.all(np.ptp(dt_all, axis=0) <= 1e-9 * np.max(dt_all, axis=0)))
+    rates = np.asarray(rates_dps, float)[:, None, None]
+    half = 0.5 * np.asarray(backlashes_deg, float)[:, None, None]
     lags = np.zeros(len(rates)) if lags_s is None else np.asarray(lags_s, float)
 
-    def alpha_of(step):
-        a = np.where(lags > 0, 1.0 - np.exp(-step / np.maximum(lags, 1e-12)), 1.0)
-        return a[:, None]
+    def steps(dt):  # (G, R, 1) rate limit per step and lag gain
+        a = np.where(lags[:, None] > 0,
+                     1.0 - np.exp(-dt[None, :] / np.maximum(lags[:, None], 1e-12)), 1.0)
+        return rates * dt[None, :, None], a[:, :, None]
 
     g = len(rates)
-    motor = np.broadcast_to(x[0], (g, x.shape[1])).copy()
+    motor = np.broadcast_to(x_all[0], (g, n_runs, m)).copy()
     shaft = motor.copy()
-    out = np.empty(((n + stride - 1) // stride, g, x.shape[1]))
-    limit, alpha = rates * dt[0], alpha_of(dt[0])
+    out = np.empty(((n_max + stride - 1) // stride, g, n_runs, m))
+    limit, alpha = steps(dt_all[0])
     maximum, minimum = np.maximum, np.minimum
-    for k in range(n):
+    for k in range(n_max):
         if not uniform:
-            limit, alpha = rates * dt[k], alpha_of(dt[k])
-        motor += minimum(maximum(alpha * (x[k] - motor), -limit), limit)
+            limit, alpha = steps(dt_all[k])
+        motor += minimum(maximum(alpha * (x_all[k] - motor), -limit), limit)
         # backlash: the surface stays put until the motor has taken up half the play
         shaft = minimum(maximum(shaft, motor - half), motor + half)
         if k % stride == 0:
             out[k // stride] = shaft
-    return out.transpose(1, 0, 2)
+    return [out[: (len(x) + stride - 1) // stride, :, i].transpose(1, 0, 2)
+            for i, x in enumerate(xs)]
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from .candidates import actuator, delay, drift, nonlinear, periodic, sensor, unu
 from .candidates.common import RunView
 from .selection.blocks import block_fitted
 from .selection.nulltest import apply_coefficients, fit_coefficients, out_of_fold
+from .threads import single_blas_thread
 
 KIND = "tusk-augmented-model"
 MODEL_TERMS = {
@@ -88,6 +89,11 @@ class BeforeAfter:
 
 def before_after(diagnosis) -> BeforeAfter:
     """Apply the diagnosis' effects in order and score them on held-out data."""
+    with single_blas_thread():
+        return _before_after(diagnosis)
+
+
+def _before_after(diagnosis) -> BeforeAfter:
     ctx = diagnosis.context
     data, design = ctx.data, ctx.design_full
     scale = data.scale

@@ -31,6 +31,7 @@ from .candidates import actuator, delay, drift, nonlinear, periodic, sensor, unu
 from .candidates.common import Context, Finding, channel_names
 from .residual import Nuisance, ResidualData, analysis_grid, compute_residuals, make_design
 from .selection.nulltest import draw_shifts
+from .threads import single_blas_thread
 
 FAMILY_TESTS = {
     delay.FAMILY: delay.test,
@@ -60,6 +61,7 @@ class Settings:
     ambiguity: float = 0.10
     channel_floor: float = 0.05
     analysis_rate_hz: float = 100.0
+    min_line_db: float = 10.0
 
     def check(self) -> None:
         unknown = set(self.families) - set(FAMILIES)
@@ -100,8 +102,20 @@ class Diagnosis:
     notes: list[str] = field(default_factory=list)
 
 
-def _passes(f: Finding, m: int, s: Settings) -> bool:
-    return f.p_value <= s.alpha / m and f.share >= s.min_share
+def significant(f: Finding, m: int, s: Settings) -> bool:
+    """Significant (Bonferroni over the step's m families) and material: at least
+    ``min_share`` of the residual variance, or a narrow line ``min_line_db`` above its
+    neighbourhood (a line carries little broadband variance however clear it is)."""
+    if f.p_value > s.alpha / m:
+        return False
+    return f.share >= s.min_share or (f.line_db is not None and f.line_db >= s.min_line_db
+                                      and f.share > 0)
+
+
+def passes(f: Finding, m: int, s: Settings) -> bool:
+    """:func:`significant`, and the estimate is one the data resolve (``f.unresolved`` empty;
+    known only after ``f.refine``)."""
+    return significant(f, m, s) and not f.unresolved
 
 
 def _time_alignment(best: Finding, rival: Finding) -> tuple[Finding, Finding, str]:
@@ -138,8 +152,15 @@ def diagnose(model, runs: Sequence[Run], *, settings: Settings | None = None,
     settings : decision rules; defaults of :class:`Settings`.
     exclude_columns : logged columns the unused-channel family must not consider.
     include_columns : reference columns (rig attitude, tunnel speed) it should consider.
+    quiet : no progress display.
     """
-    s = settings or Settings()
+    with single_blas_thread():
+        return _diagnose(model, runs, settings or Settings(), tuple(exclude_columns),
+                         tuple(include_columns), quiet)
+
+
+def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
+              include_columns: tuple, quiet: bool) -> Diagnosis:
     s.check()
     model: BaseModel = as_base_model(model)
     data = compute_residuals(model, runs)
@@ -164,19 +185,24 @@ def diagnose(model, runs: Sequence[Run], *, settings: Settings | None = None,
                 bar.update(detail=fam)
             steps.append(found)
             m = len(found)
-            passing = [f for f in found.values() if _passes(f, m, s)]
+            for f in found.values():  # the estimate decides whether the effect is resolved
+                if significant(f, m, s) and f.refine is not None:
+                    f.refine()
+                    f.refine = None
+                    if f.unresolved:
+                        notes.append(f"{f.family} (held-out share {100 * f.share:.1f} %, p "
+                                     f"{f.p_value:.3g}) is not reported: {f.unresolved}")
+            passing = [f for f in found.values() if passes(f, m, s)]
             if not passing:
                 break
             best = max(passing, key=lambda f: f.share)
             rival = found.get(COMPETING.get(best.family, ""), None)
             ambiguous = None
-            if rival is not None and _passes(rival, m, s) and \
+            if rival is not None and passes(rival, m, s) and \
                     rival.share >= (1 - s.ambiguity) * best.share:
                 best, rival, note = _time_alignment(best, rival)
                 ambiguous = rival.family
                 notes.append(note)
-            if best.refine is not None:
-                best.refine()
             effects.append(Effect(best, channel_names(best.share_per_channel,
                                                       floor=s.channel_floor), step, ambiguous))
             r = r - best.fitted

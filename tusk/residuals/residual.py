@@ -199,8 +199,13 @@ class Nuisance:
         basis = np.hstack(blocks)
         if weight is not None:  # the same weighted least squares as the tests
             basis = basis * weight[:, None]
-        q, rdiag = np.linalg.qr(basis)
-        self.q = np.ascontiguousarray(q[:, np.abs(np.diag(rdiag)) > 1e-9 * np.abs(rdiag).max()])
+        # orthonormal basis from the Gram matrix's eigenvectors (cheaper than a QR of the tall
+        # matrix; directions with no variance are dropped)
+        scale = np.sqrt(np.sum(basis**2, axis=0)) + 1e-300
+        basis = basis / scale
+        lam, vec = np.linalg.eigh(basis.T @ basis)
+        keep = lam > 1e-10 * lam.max()
+        self.q = np.ascontiguousarray(basis @ (vec[:, keep] / np.sqrt(lam[keep])))
         # float32 copies for removing the basis from features: twice as fast, and the
         # statistics need nowhere near float64 accuracy in the features
         self._q32 = self.q.astype(np.float32)

@@ -18,7 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..actuator import ActuatorModel, delayed, first_order_lag, rate_and_backlash
+from ..actuator import (
+    ActuatorModel,
+    delayed,
+    first_order_lag,
+    rate_and_backlash,
+    rate_and_backlash_runs,
+)
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView
 
@@ -47,24 +53,27 @@ def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
     return features_from_applied(view, model.response(view.t, view.u)), False
 
 
-def applied_many(view: RunView, models: list[ActuatorModel], stride: int = 1) -> list[np.ndarray]:
-    """Applied deflection of the run's commands for several models, every ``stride``-th sample;
-    the sequential stages (rate limit, backlash) run in one vectorized pass per distinct delay."""
-    out: list[np.ndarray | None] = [None] * len(models)
+def applied_runs(views: list[RunView], models: list[ActuatorModel],
+                 strides) -> list[list[np.ndarray]]:
+    """Applied deflections [run][model] (n_i / stride_i, 4); the sequential servo stages of all
+    runs and models run in one pass per distinct delay."""
+    out = [[None] * len(models) for _ in views]
     loop: dict[float, list[int]] = {}
-    for i, m in enumerate(models):
-        if np.isfinite(m.rate_dps) or m.backlash_deg > 0:
-            loop.setdefault(m.delay_s, []).append(i)
-        else:
-            lagged = first_order_lag(view.t, delayed(view.t, view.u, m.delay_s), m.lag_s)
-            out[i] = lagged[::stride]
+    for g, mdl in enumerate(models):
+        if np.isfinite(mdl.rate_dps) or mdl.backlash_deg > 0:
+            loop.setdefault(mdl.delay_s, []).append(g)
+            continue
+        for i, (v, k) in enumerate(zip(views, strides, strict=True)):
+            out[i][g] = first_order_lag(v.t, delayed(v.t, v.u, mdl.delay_s), mdl.lag_s)[::k]
+    k_min = int(np.gcd.reduce(np.asarray(strides, dtype=int)))
     for d, idx in loop.items():
-        res = rate_and_backlash(view.t, delayed(view.t, view.u, d),
-                                [models[i].rate_dps for i in idx],
-                                [models[i].backlash_deg for i in idx],
-                                [models[i].lag_s for i in idx], stride=stride)
-        for j, i in enumerate(idx):
-            out[i] = res[j]
+        res = rate_and_backlash_runs([v.t for v in views], [delayed(v.t, v.u, d) for v in views],
+                                     [models[g].rate_dps for g in idx],
+                                     [models[g].backlash_deg for g in idx],
+                                     [models[g].lag_s for g in idx], stride=k_min)
+        for i, k in enumerate(strides):
+            for j, g in enumerate(idx):
+                out[i][g] = res[i][j][:: int(k) // k_min]
     return out
 
 
@@ -77,7 +86,7 @@ class _Features:
     def of(self, models: list[ActuatorModel]) -> list[np.ndarray]:
         """Features of each model on the analysis samples (servo simulated at the full rate)."""
         views, strides = self.ctx.views, self.ctx.analysis.strides
-        per_run = [applied_many(v, models, k) for v, k in zip(views, strides, strict=True)]
+        per_run = applied_runs(views, models, strides)
         thin = [(v.b[::k], v.u[::k]) for v, k in zip(views, strides, strict=True)]
         w = self.ctx.weight[:, None, None]
         return [self.ctx.standardized(np.concatenate(
@@ -103,15 +112,15 @@ def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
     feats = _Features(ctx)
     d, lag = start.delay_s, start.lag_s
     # delay and lag trade against each other along a shallow valley: a local grid, twice
-    for step in (0.005, 0.00125):
-        ds = np.clip(d + step * np.arange(-4, 5), 0.0, 0.3)
-        ls = np.clip(lag + step * np.arange(-4, 5), 0.0, 0.5)
+    for step in (0.005, 0.0015):
+        ds = np.clip(d + step * np.arange(-3, 4), 0.0, 0.3)
+        ls = np.clip(lag + step * np.arange(-3, 4), 0.0, 0.5)
         models = sorted({ActuatorModel(float(a), float(b)) for a in ds for b in ls},
                         key=lambda m: (m.delay_s, m.lag_s))
         gains = feats.gains(models, r)
         d, lag = models[int(np.argmax(gains))].delay_s, models[int(np.argmax(gains))].lag_s
     best = ActuatorModel(d, lag)
-    pairs = sorted({(dd, ll) for dd in (d, 0.5 * d, 0.0) for ll in (lag, 0.5 * lag, 0.0)})
+    pairs = sorted({(d, lag), (d, 0.5 * lag), (0.5 * d, lag), (0.0, lag), (d, 0.0), (0.0, 0.0)})
     rate_models = [ActuatorModel(dd, ll, rate) for dd, ll in pairs for rate in REFINE_RATES]
     bl_models = [ActuatorModel(dd, ll, np.inf, bl) for dd, ll in pairs for bl in REFINE_BACKLASH]
     g_rate, g_bl = feats.gains(rate_models, r), feats.gains(bl_models, r)
@@ -120,10 +129,51 @@ def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
     both = ActuatorModel(lead.delay_s, lead.lag_s, best_rate.rate_dps, best_bl.backlash_deg)
     options = [best_rate, best_bl, both]
     top = options[int(np.argmax(feats.gains(options, r)))]
+    # finer: the grids above are ~30 % apart in rate and 0.25-1 deg in backlash
+    fine = [ActuatorModel(top.delay_s, top.lag_s, top.rate_dps * f, top.backlash_deg)
+            for f in (0.8, 0.87, 0.93, 1.0, 1.07, 1.15, 1.25)] if np.isfinite(top.rate_dps) else []
+    fine += [ActuatorModel(top.delay_s, top.lag_s, top.rate_dps, top.backlash_deg * f)
+             for f in (0.8, 0.9, 1.0, 1.1, 1.2)] if top.backlash_deg > 0 else []
+    if fine:
+        top = fine[int(np.argmax(feats.gains(fine, r)))]
     if ctx.held_out_share(feats.one(top), r, shared=False) > \
             ctx.held_out_share(feats.one(best), r, shared=False) + 0.002:
         best = top
     return best
+
+
+def weighted_gain(gain: np.ndarray, share_per_channel: np.ndarray) -> float:
+    """The per-channel coefficients averaged with the channels' held-out shares as weights."""
+    weight = np.maximum(np.asarray(share_per_channel), 0.0)
+    if weight.sum() <= 0:
+        return float(np.median(gain))
+    return float(np.sum(np.asarray(gain) * weight) / weight.sum())
+
+
+GAIN_RANGE = (0.5, 2.0)
+
+
+def _unresolved(finding: Finding, ctx: Context, est: ActuatorModel, share_pc) -> str:
+    """Why the estimate is not servo dynamics the data resolve, or "".
+
+    The coefficient of B (u_applied - u) is the share of the control effect that lags. A servo
+    delays the deflection itself, so the coefficient is near 1 (a little above: the model was
+    trained on the lagged data); a coefficient far below says only part of the control effect
+    lags (the unsteady aerodynamics of the surface, Wagner), and in the linear regime it scales
+    the grid's time constant, so gain x (delay + lag) under one sample period resolves nothing.
+    """
+    g = weighted_gain(finding.parameters["gain_per_channel"], share_pc)
+    dt = ctx.sample_period_s
+    if not (np.isfinite(est.rate_dps) or est.backlash_deg):
+        effective = g * (est.delay_s + est.lag_s)
+        if effective < dt:
+            return (f"servo delay + lag of about {1000 * effective:.2f} ms is under one sample "
+                    f"period ({1000 * dt:.2f} ms)")
+    if not GAIN_RANGE[0] <= g <= GAIN_RANGE[1]:
+        return (f"the lagging part is {g:.2f} of the model's control effect, not all of it: a "
+                f"lag of the surfaces' aerodynamics (unsteady lift), not of the servos "
+                f"(delay {1000 * est.delay_s:.0f} ms, lag {1000 * est.lag_s:.0f} ms)")
+    return ""
 
 
 def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ActuatorModel) -> None:
@@ -157,12 +207,13 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     finding = Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value,
                       res.null, {}, np.zeros_like(r), {}, scan)
     _finish(finding, ctx, r, grid_best)
-
     def refine_finding() -> None:
         start = grid_best
         if np.isfinite(start.rate_dps) or start.backlash_deg:
             start = ActuatorModel(0.0, 0.0)
-        _finish(finding, ctx, r, refine(ctx, r, start))
+        est = refine(ctx, r, start)
+        _finish(finding, ctx, r, est)
+        finding.unresolved = _unresolved(finding, ctx, est, res.share_per_channel)
 
     finding.refine = refine_finding
     return finding

@@ -160,6 +160,11 @@ class Context:
             return x
         return x * self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
 
+    @property
+    def sample_period_s(self) -> float:
+        """The shortest median sample period of the runs [s]: what time shifts resolve."""
+        return min(self.data.dt(i) for i in range(self.data.n_runs))
+
     def full_weight(self) -> np.ndarray:
         """(N,) the run weights on every sample."""
         return np.repeat(self.run_weight, np.diff(self.data.bounds))
@@ -229,6 +234,9 @@ class Finding:
     scan : descriptors for the report (e.g. the delay scan).
     refine : when set, improves ``parameters``, ``term`` and ``fitted`` in place; the
         diagnosis calls it only for an effect it selects (the test does not depend on it).
+    unresolved : set when the estimate is finer than the data resolve (a delay or lag under
+        one sample period): then the effect is not reported whatever its share.
+    line_db : for a narrow spectral line, its height over the neighbouring spectrum [dB].
     """
 
     family: str
@@ -243,6 +251,8 @@ class Finding:
     scan: dict = field(default_factory=dict)
     refine: Callable[[], None] | None = None  # finer estimate, run for selected effects only
     statistic: float | None = None  # the test statistic when it is not ``share``
+    unresolved: str = ""  # why the effect is below what the data can resolve (not reported)
+    line_db: float | None = None  # a narrow line's height over its neighbourhood [dB]
 
     @property
     def stat(self) -> float:

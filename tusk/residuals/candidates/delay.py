@@ -17,6 +17,8 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from ..actuator import delayed
+from ..selection.nulltest import fit_coefficients
+from .actuator import GAIN_RANGE, weighted_gain
 from .common import ARTEFACT, Context, Finding
 
 FAMILY = "measurement-delay"
@@ -129,18 +131,26 @@ def test(ctx: Context, r: np.ndarray, *, grid=GRID_S) -> Finding:
                         lambda: ctx.standardized(ctx.concat(lambda v: features(v, d))))
 
     res = ctx.shift_test(make, len(grid), r, perp=True)
+    d_hat = estimate(ctx, r, grid)
     finding = Finding(FAMILY, ARTEFACT, res.share, res.share_per_channel, res.p_value, res.null,
-                      _parameters(float(grid[res.best])), ctx.fitted(make(res.best), r, perp=True),
-                      {"delay_s": float(grid[res.best])},
+                      _parameters(d_hat), ctx.fitted(make(res.best), r, perp=True),
+                      {"delay_s": d_hat},
                       scan={"delay_s": grid.tolist(), "held_out_share": res.grid_share.tolist(),
                             "sensor_alignment": sensor_alignment(ctx)})
-
-    def refine() -> None:
-        d_hat = estimate(ctx, r, grid)
-        finding.parameters = _parameters(d_hat)
-        finding.term = {"delay_s": d_hat}
-
-    finding.refine = refine
+    dt = ctx.sample_period_s
+    if abs(d_hat) < dt:
+        # a shift of less than one sample is the balance's bandwidth, not a shifted stream
+        finding.unresolved = (f"delay {1000 * d_hat:.2f} ms is under one sample period "
+                              f"({1000 * dt:.2f} ms)")
+    else:
+        # a shifted stream shifts the whole wrench: the feature's coefficient is near 1
+        x = ctx.standardized(ctx.concat(lambda v: features(v, d_hat)))
+        gain = fit_coefficients(ctx.remove(x), r, ridge=ctx.ridge)[:, 0]
+        g = weighted_gain(gain, res.share_per_channel)
+        finding.parameters["gain_per_channel"] = gain.tolist()
+        if not GAIN_RANGE[0] <= g <= GAIN_RANGE[1]:
+            finding.unresolved = (f"the shifted part is {g:.2f} of the predicted wrench, not all "
+                                  "of it: a dynamic of part of the load, not a shifted stream")
     return finding
 
 

@@ -53,7 +53,7 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
         return Finding(FAMILY, ARTEFACT, 0.0, np.zeros(6), 1.0, null,
                        {"not_tested": "runs too short for a spectrum"},
                        np.zeros_like(r_analysis), {}, scan, statistic=stat)
-    f_hat = refine_frequency(r, t, design, f_peak, freqs[1] - freqs[0])
+    f_hat = refine_frequency(r, t, design, f_peak, 2 * (freqs[1] - freqs[0]), n=161)
     basis = sinusoid_basis(t, f_hat)
     share, per_ch, _ = block_test(basis, r, design, total, n_blocks=N_BLOCKS)
     coef = block_coefficients(basis, r, design)  # (S, 2, C)
@@ -62,5 +62,8 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
     params = {"frequency_hz": f_hat, "amplitude": dict(zip(WRENCH, amp.tolist(), strict=True)),
               "fix": f"notch the wrench at {f_hat:.2f} Hz, or fit and remove the sinusoid per run"}
     fitted = ctx.thin(block_fitted(basis, r, design, n_blocks=N_BLOCKS))
-    return Finding(FAMILY, ARTEFACT, share, per_ch / np.sum(r**2, axis=0), p, null,
-                   params, fitted, {"frequency_hz": f_hat}, scan, statistic=stat)
+    finding = Finding(FAMILY, ARTEFACT, share, per_ch / np.sum(r**2, axis=0), p, null,
+                      params, fitted, {"frequency_hz": f_hat}, scan, statistic=stat)
+    finding.line_db = float(10 * np.log10(np.e) * stat)  # stat is a natural log power ratio
+    params["line_height_db"] = finding.line_db
+    return finding

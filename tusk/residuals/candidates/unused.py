@@ -2,7 +2,8 @@
 
 Candidates: every column present in all runs except the model's inputs, time, the wrench, the
 tracking targets (set points, not measurements), columns that hold simulator truth
-(``applied_*``, ``true_*``, ``truth_*``) and columns the user excludes. Features per column:
+(``applied_*``, ``true_*``, ``truth_*``) or what a tracking loop derives from the model
+(``pred_*``, ``alloc_*``), and columns the user excludes. Features per column:
 z and z^2 (z standardized), coefficients per channel. The nuisance basis (what the model's own
 inputs explain) is removed from the features too, so a column that repeats what o says (a
 tunnel speed beside the probe airspeed, a rig angle beside the probe angle) adds nothing; per-run
@@ -19,7 +20,9 @@ from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView, not_applicable
 
 FAMILY = "unused-channel"
-TRUTH_PREFIXES = ("applied_", "true_", "truth_")
+# simulator truth, and what a tracking loop derives from the model (its prediction, the
+# allocator's own deflection and status): none of it is an independent measurement
+TRUTH_PREFIXES = ("applied_", "true_", "truth_", "pred_", "alloc_")
 # The run format's references of the flow state the probes measure (calibration truth): they
 # carry the same information as o without its sensor noise, so they would "explain" the noise
 # the model inherits from its sensors. Tested only when asked for (``include``).

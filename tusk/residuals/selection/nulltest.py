@@ -212,7 +212,7 @@ class ShiftResult:
     p_value: float
     chosen: np.ndarray  # (F,) grid index chosen on each fold's complement (real)
     best: int  # grid index with the largest in-sample gain on all data
-    coef: np.ndarray  # (F, C', k) real coefficients per fold, scaled units
+    coef: list  # per fold, (C', k) real coefficients (scaled units) of the chosen grid point
     grid_share: np.ndarray  # (G,) held-out share of each grid point on its own (real)
     grid_gain: np.ndarray  # (G,) in-sample gain of each grid point on all data (real)
 
@@ -252,7 +252,7 @@ def shift_test(make_features: Callable[[int], np.ndarray], n_grid: int, r: np.nd
     per_channel = sum(fits[chosen[0, f]].score0[f] for f in range(chosen.shape[1]))
     if total_ss_per_channel is not None:
         per_channel = per_channel / np.asarray(total_ss_per_channel)
-    coef = np.stack([fits[chosen[0, f]].coef[f] for f in range(chosen.shape[1])])
+    coef = [fits[chosen[0, f]].coef[f] for f in range(chosen.shape[1])]
     grid_share = score[:, 0].sum(axis=1) / total_ss
     return ShiftResult(float(per_draw[0]), per_channel, per_draw[1:],
                        p_value(per_draw[0], per_draw[1:]), chosen[0], int(np.argmax(full_gain)),

@@ -1,0 +1,144 @@
+"""The diagnosis on data tusk did not make: the independent plant (tests/independent_plant.py),
+its own aerodynamics, one undeclared effect at a time, a least-squares base model trained on the
+same kind of data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tusk.residuals import LinearAffineModel, Settings, before_after, diagnose
+
+from .independent_plant import Effects, effect, simulate_campaign
+
+SEED = 1
+
+
+def run(effects: Effects, *, seed: int = SEED, max_effects: int = 1):
+    camp = simulate_campaign(effects, seed=seed)
+    model = LinearAffineModel().fit(camp.by_role("training"))
+    d = diagnose(model, camp.by_role("validation"),
+                 settings=Settings(seed=seed, max_effects=max_effects, n_null=150))
+    return d, before_after(d)
+
+
+def first(d):
+    tested = [(f.family, round(f.share, 3), f.p_value) for f in d.steps[0].values()]
+    assert d.effects, f"verdict none; step 0: {tested}"
+    return d.effects[0].finding.parameters
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_clean_plant_gives_none(seed):
+    d, ba = run(effect("none"), seed=seed)
+    assert d.verdict == "none" and d.effects == []
+    np.testing.assert_allclose(ba.rmse_after["per_channel"], ba.rmse_before["per_channel"],
+                               rtol=1e-12)  # nothing added
+
+
+def check_rmse(d, ba):
+    before, after = ba.rmse_before, ba.rmse_after
+    assert after["aggregate"] < before["aggregate"]
+    for name in d.effects[0].channels:
+        c = before["channels"].index(name)
+        assert after["per_channel"][c] < before["per_channel"][c], name
+
+
+def test_servo_delay_and_lag():
+    e = effect("actuator-dynamics", seed=SEED)
+    d, ba = run(e)
+    p = first(d)
+    assert d.verdict == "actuator-dynamics"
+    assert p["delay_s"] == pytest.approx(e.servo_delay_s, abs=0.004)
+    assert p["lag_s"] == pytest.approx(e.servo_lag_s, rel=0.15)
+    check_rmse(d, ba)
+
+
+def test_servo_rate_limit():
+    e = effect("actuator-rate", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "actuator-dynamics"
+    assert first(d)["rate_dps"] == pytest.approx(e.servo_rate_dps, rel=0.15)
+    check_rmse(d, ba)
+
+
+def test_servo_backlash():
+    e = effect("actuator-backlash", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "actuator-dynamics"
+    assert first(d)["backlash_deg"] == pytest.approx(e.servo_backlash_deg, rel=0.2)
+    check_rmse(d, ba)
+
+
+def test_tubing_lag():
+    e = effect("sensor-dynamics", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "sensor-dynamics"
+    # per-port lags 0.7-1.3 x the nominal; the model, trained on the lagged probes, leans on
+    # the taps, and noise in dp/dt biases the estimate low (errors in variables)
+    assert 0.5 * e.tubing_lag_s < first(d)["lag_s"] < 1.2 * e.tubing_lag_s
+    check_rmse(d, ba)
+
+
+def test_clock_offset_is_not_taken_for_servo_lag():
+    e = effect("measurement-delay", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "measurement-delay"
+    assert d.effects[0].finding.klass == "measurement-artefact"
+    assert first(d)["delay_s"] == pytest.approx(e.wrench_delay_s, abs=0.003)
+    # the trap was there: servo dynamics alone explain much of it too
+    assert d.steps[0]["actuator-dynamics"].share > 0.3
+    check_rmse(d, ba)
+
+
+def test_control_nonlinearity():
+    e = effect("control-nonlinearity", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "control-nonlinearity"
+    eff = first(d)["effectiveness"]
+    for surface in ("la", "el", "ru"):  # d_ra also drives the taps, which the model leans on
+        assert eff[surface]["at_plus_20deg"] == pytest.approx(1 - e.softening, abs=0.08)
+    check_rmse(d, ba)
+
+
+def test_unused_channel_is_named():
+    d, ba = run(effect("unused-channel", seed=SEED))
+    assert d.verdict == "unused-channel"
+    p = first(d)
+    assert p["column"] == "motor_rpm"
+    # references of the flow state (rig attitude, tunnel speed) are not candidates by default
+    assert "rig_alpha_deg" not in p["columns_tested"]
+    assert "Fx_n" in d.effects[0].channels
+    check_rmse(d, ba)
+
+
+def test_periodic_disturbance():
+    e = effect("periodic", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "periodic"
+    p = first(d)
+    assert p["frequency_hz"] == pytest.approx(e.periodic_hz, abs=0.05)
+    assert p["amplitude"]["Fz_n"] == pytest.approx(e.periodic_n, rel=0.2)
+    check_rmse(d, ba)
+
+
+def test_drift_is_a_per_run_nuisance():
+    e = effect("drift", seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == "drift"
+    assert d.effects[0].finding.klass == "per-run-nuisance"
+    # per run a random sign and 0.6-1.0 of the rate: the median |rate| is 0.8 of it
+    assert first(d)["rate_per_s"]["Fz_n"] == pytest.approx(0.8 * e.drift_n_per_s, rel=0.35)
+    check_rmse(d, ba)
+
+
+def test_two_effects_are_found_in_order_of_what_they_explain():
+    e = Effects(servo_delay_s=0.012, servo_lag_s=0.045, periodic_hz=7.7, periodic_n=0.3)
+    d, ba = run(e, max_effects=3)
+    families = [x.family for x in d.effects]
+    assert families[:2] == ["actuator-dynamics", "periodic"]
+    shares = [x.finding.share for x in d.effects]
+    assert shares == sorted(shares, reverse=True)
+    assert [s["rmse"]["aggregate"] for s in ba.steps] == sorted(
+        (s["rmse"]["aggregate"] for s in ba.steps), reverse=True)
+    assert np.isfinite(ba.rmse_after["aggregate"])
