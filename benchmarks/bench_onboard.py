@@ -22,7 +22,6 @@ frames and their share, the device's schedule overruns, and the load average bef
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import signal
@@ -40,7 +39,7 @@ from tusk.controller import WrenchController, WrenchTarget  # noqa: E402
 from tusk.io import OnboardLoop, SerialLink  # noqa: E402
 from tusk.io.pipeline import OnboardCompute, device_allocator  # noqa: E402
 from tusk.learning import load_model  # noqa: E402
-from tusk.runs import read_run  # noqa: E402
+from tusk.runs import read_run, write_json  # noqa: E402
 
 RHO_KGM3 = 1.2041  # the tunnel's nominal air (20 degC, 101325 Pa)
 
@@ -133,12 +132,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['load_avg_before'][0]:.2f} -> {r['load_avg_after'][0]:.2f}; meets aims: "
               f"{r['meets_aims']}\n        device: {r['device_report']}", flush=True)
         time.sleep(1.0)
-    ok = [r["target_rate_hz"] for r in result["loop"] if r["meets_aims"]]
-    result["highest_rate_meeting_aims_hz"] = max(ok) if ok else None
-    if args.sweep:
-        print(f"highest rate meeting the aims: {result['highest_rate_meeting_aims_hz']}")
+    best = max((r["target_rate_hz"] for r in result["loop"] if r["meets_aims"]), default=None)
+    result["highest_rate_meeting_aims_hz"] = best
+    print(f"highest rate meeting the aims: {best}")
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
         print(f"wrote {args.json}")
     return 0
 

@@ -204,10 +204,13 @@ def test_compute_resumes_a_run_after_a_watchdog_and_restarts_after_a_new_session
 def test_compute_holds_the_trim_wrench_without_a_target_and_logs_bad_frames_finite():
     compute, _ = make_compute(None)
     compute(frame(0, FAILSAFE))
-    u, e = compute(frame(1, ARMED, p=2.0))
+    u, e = compute(frame(1, ARMED, p=float("nan")))  # no trim wrench in this frame: wait
+    assert list(u) == [0.0] * 4 and e["alloc_status"] == -1 and e["obs_valid"] == 0
+    u, e = compute(frame(2, ARMED, p=2.0))
+    assert e["run_t_s"] == pytest.approx(0.02)  # the run started at frame 1
     np.testing.assert_allclose([e[c] for c in TARGETS], 0.1 * np.full(6, 0.2))
     np.testing.assert_allclose(u, 0.0, atol=1e-6)  # trim already meets it
-    u, e = compute(frame(2, ARMED, p=float("nan")))
+    u, e = compute(frame(3, ARMED, p=float("nan")))
     assert e["obs_valid"] == 0.0 and all(np.isfinite(list(e.values())))
     assert np.isfinite(u).all()
 

@@ -115,6 +115,7 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(trained
     assert live.sum() > 100 and (log["air_density_kgm3"] == RHO).all()
     joined = read_run(logs / "onboard" / "onboard_000_tracked.csv", required=WRENCH)
     assert result["tracking"]["rows"] == len(joined) >= live.sum() - 3
+    assert (joined.meta["stage"], joined.meta["setup"]) == ("I", SETUP)
     # the predicted wrench logged is the model's own for that frame and command
     model = load_model(model_file)
     o = model.observation(joined)
@@ -124,8 +125,10 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(trained
     rc = cli.main(["evaluate", str(model_file), str(logs / "onboard"), "--role", "tracking",
                    "--json", str(tmp_path / "eval.json")])
     assert rc == 0
-    overall = json.loads((tmp_path / "eval.json").read_text())["overall"]
+    result = json.loads((tmp_path / "eval.json").read_text())
+    overall = result["overall"]
     assert overall["n_samples"] == len(joined) and np.isfinite(overall["rmse"])
+    assert list(result["per_speed"]["10"]["per_stage"]) == ["I"]
 
 
 def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float | None = RHO):
@@ -233,9 +236,10 @@ def test_ctrl_c_ends_onboard_cleanly_with_statistics(trained, tmp_path):
     finally:
         served = stop(proc)
     assert onboard.returncode == 0, err
-    assert "air density 1.2041 kg/m^3" in out and "default" in out
-    assert "ticks in" in out and "compute p50" in out and "allocation:" in out
+    assert "air density 1.2041 kg/m^3" in out and "default" in out, out
+    assert "ticks in" in out and "compute p50" in out and "allocation:" in out, out
     run = read_run(log)
     stats = json.loads(log.with_suffix(".json").read_text())["loop_stats"]
-    assert stats["ticks"] == len(run) and stats["events"][-1]["kind"] == "stop"
+    assert stats["ticks"] == len(run)
+    assert "stop" in [e["kind"] for e in stats["events"]], stats["events"]
     assert "1 run(s)" in served

@@ -106,12 +106,15 @@ def _load_model(args: argparse.Namespace):
 
 
 def _target(args: argparse.Namespace):
+    """The target and what the log keeps of its run (name, stage)."""
     if args.target is None:
-        return None
+        return None, {}
     from ..controller import WrenchTarget
     from ..runs import read_run
 
-    return WrenchTarget.from_run(read_run(args.target))
+    run = read_run(args.target)
+    keep = {"setup": run.name, **({"stage": run.meta["stage"]} if "stage" in run.meta else {})}
+    return WrenchTarget.from_run(run), keep
 
 
 def onboard(args: argparse.Namespace) -> int:
@@ -125,7 +128,7 @@ def onboard(args: argparse.Namespace) -> int:
         raise ConfigError("--balance-log", "needs --log DIR (the joined run is written there)")
     rho, how = air_density(args)
     model = _load_model(args)
-    target = _target(args)
+    target, target_meta = _target(args)
     print(f"air density {rho:.4f} kg/m^3 ({how})")
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
@@ -138,7 +141,7 @@ def onboard(args: argparse.Namespace) -> int:
             controller = WrenchController(model, allocator, target)
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
             log_path = None if args.log is None else next_log_path(args.log, "onboard")
-            meta = _meta(args, model, allocator, dev, rate, rho, how)
+            meta = {**_meta(args, model, allocator, dev, rate, rho, how), **target_meta}
             print(f"device '{dev.firmware_id}' on {args.port}: {rate:g} Hz, limits "
                   f"{list(dev.lower_deg)}..{list(dev.upper_deg)} deg, trim {list(dev.trim_deg)}, "
                   f"watchdog {dev.watchdog_ms} ms")
@@ -146,12 +149,9 @@ def onboard(args: argparse.Namespace) -> int:
                   f"target {args.target or 'hold trim wrench'}"
                   + (f", log {log_path}" if log_path else ""), flush=True)
             compute.warm_up(link)
-            end_s = None if target is None else float(target.t_s[-1])
             loop = OnboardLoop(link, compute, rate_hz=rate, log_path=log_path, meta=meta,
                                rearm=args.rearm, realtime=args.realtime)
-            stats = loop.run(duration_s=args.duration, should_stop=None if end_s is None else
-                             lambda: compute.start_seq is not None and
-                             compute.run_t_s(compute.last_seq or compute.start_seq) >= end_s)
+            stats = loop.run(duration_s=args.duration, should_stop=_target_done(compute, target))
     finally:
         signal.signal(signal.SIGTERM, previous)
     print(stats.summary())
@@ -163,6 +163,14 @@ def onboard(args: argparse.Namespace) -> int:
         payload["tracking"] = _join(log_path, args.balance_log)
     emit_json(args, payload)
     return 0
+
+
+def _target_done(compute, target):
+    """``should_stop`` for the loop: the run is past the target's last row (None: no end)."""
+    if target is None:
+        return None
+    end_s = float(target.t_s[-1])
+    return lambda: compute.last_seq is not None and compute.run_t_s(compute.last_seq) >= end_s
 
 
 def _interrupt(signum, frame):  # SIGTERM ends the run like Ctrl-C

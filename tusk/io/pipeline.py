@@ -102,14 +102,15 @@ class OnboardCompute:
             return 1.0 / self.rate_hz
         return ((frame.seq - self.last_seq) % 2**32) / self.rate_hz
 
-    def _hold_target(self, frame: P.Sensor) -> None:
+    def _hold_target(self, frame: P.Sensor) -> bool:
+        """Hold the trim wrench of ``frame`` as the target; False if the frame gives none."""
         from ..controller import WrenchTarget
 
-        model = self.controller.model
-        o = model.observation_frame(frame.probe_pa, frame.tap_pa, self.rho_kgm3)
-        A, B = model.affine_terms(o)
-        y_trim = np.asarray(A) + np.asarray(B) @ self.trim_deg
+        _, _, y_trim = self._idle_terms(frame)
+        if not np.isfinite(y_trim).all():
+            return False
         self.controller.target = WrenchTarget.constant(y_trim)
+        return True
 
     def __call__(self, frame: P.Sensor):
         status = int(frame.status)
@@ -119,15 +120,16 @@ class OnboardCompute:
         if live:
             dt_s = self._begin(frame, starts_run)
             t_s = self.run_t_s(frame.seq)
-            if self.controller.target is None:
-                self._hold_target(frame)
+            if self.controller.target is None and not self._hold_target(frame):
+                live = False  # no trim wrench to hold yet: trim, and start over next frame
+        if live:
             step = self.controller.step(t_s, frame.probe_pa, frame.tap_pa, self.rho_kgm3, dt_s)
             u, o, y_des, y_pred = step.u_deg, step.o, step.y_des, step.y_pred
             code, saturated = self._codes.get(step.status, -1.0), float(step.saturated)
             self.live_ticks += 1
             self.last_seq = frame.seq
         else:
-            t_s = self.run_t_s(frame.seq) if self.start_seq is not None else 0.0
+            t_s = self.run_t_s(frame.seq)
             u, code, saturated = self.trim_deg, -1.0, 0.0
             o, y_des, y_pred = self._idle_terms(frame)
         self._was_live = live
@@ -164,7 +166,7 @@ class OnboardCompute:
             o, y_pred = np.full(6, math.nan), np.full(6, math.nan)
         target = self.controller.target
         y_des = target.at(self.run_t_s(frame.seq)) if target is not None else np.zeros(6)
-        return o, y_des, y_pred
+        return o, y_des, np.asarray(y_pred, dtype=float).ravel()
 
 
 def device_allocator(model, *, lower_deg, upper_deg, trim_deg, backend: str = "box",
