@@ -112,25 +112,40 @@ def _calibration(cache: Path):
         return cal
 
 
-def tunnel_case(family: str, strength: float, seed: int, cache: str) -> dict:
-    from tusk.learning import fit
+def tunnel_data(family: str, strength: float, seed: int, cache: str):
+    """The case's campaign and trained model, kept under the output folder for reruns."""
+    from tusk.learning import fit, load_model
     from tusk.residuals.base import FiniteFlow
-    from tusk.runs import Campaign
+    from tusk.runs import Campaign, read_campaign, write_campaign
     from tusk.tunnel import TunnelConfig, simulate_run
 
     cfg = TunnelConfig.preset("clean")
     if family != "none":
         cfg = cfg.with_effect(family, strength)
-    _, specs = _tunnel_specs()
-    runs = [simulate_run(s, cfg, seed) for s in specs]
-    camp = Campaign("study", runs, {})
+    root = Path(cache).parent / "cases" / f"{family}_{strength:g}_{seed}"
+    if (root / "campaign.json").is_file():
+        camp = read_campaign(root)
+    else:
+        _, specs = _tunnel_specs()
+        camp = Campaign("study", [simulate_run(s, cfg, seed) for s in specs], {})
+        write_campaign(camp, root)
     calibration = _calibration(Path(cache))
-    # FiniteFlow: the calibration gives no flow where a shed vortex crosses probe 0 (a few
-    # samples per run in the clean preset); bridged so that training does not stop there
-    model = fit(camp, "affine-sym", calibration=FiniteFlow(calibration), seed=seed, quiet=True)
+    try:
+        model = load_model(root / "model.safetensors")
+    except Exception:  # noqa: BLE001 - absent or from an older tusk: train again
+        # FiniteFlow: the calibration gives no flow where a shed vortex crosses probe 0 (a few
+        # samples per run in the clean preset); bridged so that training does not stop there
+        model = fit(camp, "affine-sym", calibration=FiniteFlow(calibration), seed=seed,
+                    quiet=True)
+        model.calibration = calibration
+        model.save(root / "model.safetensors")
     model.calibration = FiniteFlow(calibration)
-    truth = cfg.to_dict()
-    return _diagnose(model, camp.by_role("validation"), seed, truth)
+    return camp, model, cfg
+
+
+def tunnel_case(family: str, strength: float, seed: int, cache: str) -> dict:
+    camp, model, cfg = tunnel_data(family, strength, seed, cache)
+    return _diagnose(model, camp.by_role("validation"), seed, cfg.to_dict())
 
 
 def tunnel_truth(family: str, cfg: dict) -> dict:

@@ -138,51 +138,52 @@ class ActuatorModel:
 
 
 class LagAwareCommander:
-    """Commands that make a lagged, delayed servo reach the wanted deflection one tick later.
+    """Commands that make a lagged, delayed servo reach the wanted deflection sooner.
 
-    With a first-order lag, x+ = x + a (c - x), a = 1 - exp(-dt / lag), so the command
-    c = x + (u_want - x) / a puts the applied deflection x at ``u_want`` after one tick. The delay
-    is bridged by extrapolating the wanted deflection ``delay_s`` ahead from its last change. The
-    command is clipped to ``[lower, upper]``; the internal state (the estimated applied
-    deflection) follows the servo model, rate limit included (backlash is not undone).
+    A predictor of the servo (Smith-predictor style): the commands still in the delay line are
+    run through the servo model to predict where the motor will be when this tick's command
+    reaches it, x_p; the command is then x_p + k (u_want - x_p) with the lead factor
+    k = min(1 / a, ``gain_limit``), a = 1 - exp(-dt / lag) (k = 1 / a would put the motor on
+    the wanted value one tick after the command arrives). The motor's speed limit is in the
+    model; backlash is not undone. The command is clipped to ``[lower, upper]``. The lead also
+    amplifies the jitter of the wanted deflection, which is why the factor is capped.
 
     Parameters
     ----------
     actuator : the estimated :class:`ActuatorModel`.
     dt_s : control period [s].
     lower, upper : command limits [deg] (scalars or per-surface arrays).
-    gain_limit : cap on the lead factor 1 / a, so that noise is not amplified without bound.
+    gain_limit : cap on the lead factor.
     """
 
     def __init__(self, actuator: ActuatorModel, dt_s: float, *, lower=-25.0, upper=25.0,
-                 gain_limit: float = 4.0, n_controls: int = 4) -> None:
+                 gain_limit: float = 2.0, n_controls: int = 4) -> None:
         self.actuator = actuator
         self.dt_s = float(dt_s)
         self.lower, self.upper = lower, upper
         self.alpha = 1.0 - np.exp(-self.dt_s / actuator.lag_s) if actuator.lag_s > 0 else 1.0
         self.lead = min(1.0 / self.alpha, gain_limit)
-        self.state = np.zeros(n_controls)
-        self._last_want = None
+        self.n_delay = int(round(actuator.delay_s / self.dt_s))
+        self.limit = actuator.rate_dps * self.dt_s
+        self.reset(np.zeros(n_controls))
 
     def reset(self, applied_deg) -> None:
-        """Start from a known applied deflection [deg]."""
+        """Start at rest at a known deflection [deg], the delay line full of it."""
         self.state = np.asarray(applied_deg, dtype=float).copy()
-        self._last_want = self.state.copy()
+        self.queue = [self.state.copy() for _ in range(self.n_delay)]
+
+    def _move(self, x: np.ndarray, command: np.ndarray) -> np.ndarray:
+        return x + np.clip(self.alpha * (command - x), -self.limit, self.limit)
 
     def step(self, u_want_deg) -> np.ndarray:
-        """The command [deg] for this tick, given the deflection wanted at the next one."""
+        """The command [deg] for this tick, given the deflection wanted."""
         want = np.asarray(u_want_deg, dtype=float)
-        if self._last_want is None:
-            self.reset(want)
-        slope = (want - self._last_want) / self.dt_s
-        self._last_want = want.copy()
-        target = want + slope * self.actuator.delay_s
-        command = np.clip(self.state + self.lead * (target - self.state), self.lower, self.upper)
-        move = self.alpha * (command - self.state)
-        if np.isfinite(self.actuator.rate_dps):  # the motor cannot go faster, whatever we ask
-            limit = self.actuator.rate_dps * self.dt_s
-            move = np.clip(move, -limit, limit)
-        self.state = self.state + move
+        x_p = self.state
+        for queued in self.queue:  # where the motor will be when this command arrives
+            x_p = self._move(x_p, queued)
+        command = np.clip(x_p + self.lead * (want - x_p), self.lower, self.upper)
+        self.queue.append(command)
+        self.state = self._move(self.state, self.queue.pop(0))
         return command
 
 

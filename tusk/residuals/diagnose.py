@@ -118,6 +118,10 @@ def passes(f: Finding, m: int, s: Settings) -> bool:
     return significant(f, m, s) and not f.unresolved
 
 
+def _compared_share(f: Finding) -> float:
+    return f.share if f.refined_share is None else f.refined_share
+
+
 def _time_alignment(best: Finding, rival: Finding) -> tuple[Finding, Finding, str]:
     """Measurement delay and actuator dynamics explain about as much: decide by the alignment
     of the wrench with the sensor streams. A clock offset shifts the wrench against the sensors
@@ -198,11 +202,13 @@ def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
             best = max(passing, key=lambda f: f.share)
             rival = found.get(COMPETING.get(best.family, ""), None)
             ambiguous = None
-            if rival is not None and passes(rival, m, s) and \
-                    rival.share >= (1 - s.ambiguity) * best.share:
-                best, rival, note = _time_alignment(best, rival)
-                ambiguous = rival.family
-                notes.append(note)
+            if rival is not None and passes(rival, m, s):
+                # compare the two at their refined estimates (the grids differ in resolution)
+                best, rival = sorted((best, rival), key=_compared_share, reverse=True)
+                if _compared_share(rival) >= (1 - s.ambiguity) * _compared_share(best):
+                    best, rival, note = _time_alignment(best, rival)
+                    ambiguous = rival.family
+                    notes.append(note)
             effects.append(Effect(best, channel_names(best.share_per_channel,
                                                       floor=s.channel_floor), step, ambiguous))
             r = r - best.fitted

@@ -86,6 +86,14 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
     if actuator.FAMILY in first:
         align["actuator_dynamics_share"] = first[actuator.FAMILY].share
     data = diagnosis.data
+    notes = list(diagnosis.notes)
+    b, a = before_after.rmse_before, before_after.rmse_after
+    worse = [c for c, x, y in zip(b["channels"], b["per_channel"], a["per_channel"], strict=True)
+             if y > x]
+    if diagnosis.effects and worse:
+        notes.append(f"adding the effects raises the held-out RMSE of {', '.join(worse)}: the "
+                     "model may compensate part of the effect where it was trained (through "
+                     "the wing taps); retraining with the effect's terms is the better fix")
     out = {
         "verdict": diagnosis.verdict,
         "effects": effects,
@@ -104,7 +112,7 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
                  "samples": int(len(data.t)), "analysis_samples": int(len(ctx.rs)),
                  "folds": int(ctx.design.n_folds), "segments": int(ctx.design.n_segments)},
         "model": model_name,
-        "notes": diagnosis.notes,
+        "notes": notes,
     }
     return _clean(out)
 

@@ -6,8 +6,8 @@ B the base model's control matrix. Feature: B(o) (u_a - u) per channel (summed o
 surfaces, which share one servo model), one coefficient per channel (near 1; a model trained on
 the same lagged data has a smaller B, so it comes out a little above 1). That is the same
 structure as the measurement-delay feature, so the two compete on equal terms. Grid: delay x lag
-(35 points) plus pure rate limits and pure backlash (7 points); the grid search is part of the
-null.
+(48 points), rate limits on a coarser delay x lag subset (48 points) and backlash (4 points);
+the grid search is part of the null.
 
 After the test the estimate is refined on all runs: delay and lag continuously, then rate limit
 and backlash on a joint grid; rate limit and backlash are kept only when they raise the held-out
@@ -22,24 +22,28 @@ from ..actuator import (
     ActuatorModel,
     delayed,
     first_order_lag,
-    rate_and_backlash,
     rate_and_backlash_runs,
 )
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView
 
 FAMILY = "actuator-dynamics"
-DELAYS_S = (0.0, 0.01, 0.02, 0.035, 0.055, 0.085)
-LAGS_S = (0.0, 0.015, 0.03, 0.05, 0.08, 0.13)
-LOOP_POINTS = ((300.0, 0.0), (150.0, 0.0), (75.0, 0.0), (np.inf, 0.5), (np.inf, 1.0),
-               (np.inf, 2.0), (np.inf, 4.0))
+DELAYS_S = (0.0, 0.01, 0.02, 0.035, 0.055, 0.085, 0.13)
+LAGS_S = (0.0, 0.015, 0.03, 0.05, 0.08, 0.13, 0.2)
+# rate limits and backlash on a coarser (delay, lag) subset: slow servos are often all three
+LOOP_DELAYS_S = (0.0, 0.02, 0.055, 0.13)
+LOOP_LAGS_S = (0.0, 0.03, 0.08, 0.2)
+LOOP_RATES_DPS = (150.0, 60.0, 25.0)
+LOOP_BACKLASH = ((0.0, 0.0, 1.0), (0.0, 0.0, 3.0), (0.02, 0.03, 1.0), (0.02, 0.03, 3.0))
 REFINE_RATES = (600.0, 400.0, 300.0, 220.0, 160.0, 120.0, 90.0, 65.0, 45.0, 30.0)
 REFINE_BACKLASH = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0)
 
 
 def grid() -> list[ActuatorModel]:
     pts = [ActuatorModel(d, lag) for d in DELAYS_S for lag in LAGS_S if d or lag]
-    return pts + [ActuatorModel(0.0, 0.0, rate, bl) for rate, bl in LOOP_POINTS]
+    pts += [ActuatorModel(d, lag, rate) for d in LOOP_DELAYS_S for lag in LOOP_LAGS_S
+            for rate in LOOP_RATES_DPS]
+    return pts + [ActuatorModel(d, lag, np.inf, bl) for d, lag, bl in LOOP_BACKLASH]
 
 
 def features_from_applied(view: RunView, applied: np.ndarray) -> np.ndarray:
@@ -197,8 +201,9 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     def make(g: int) -> np.ndarray:
         if g in loop_idx:  # sequential servo stages: simulated once per diagnosis
             if not cache:
-                cache.update(zip(loop_idx, feats.of([pts[i] for i in loop_idx]), strict=True))
-            return cache[g]
+                made = feats.of([pts[i] for i in loop_idx])
+                cache.update(zip(loop_idx, (x.astype(np.float32) for x in made), strict=True))
+            return np.asarray(cache[g], dtype=float)
         return feats.one(pts[g])
 
     res = ctx.shift_test(make, len(pts), r, shared=False)
@@ -214,6 +219,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         est = refine(ctx, r, start)
         _finish(finding, ctx, r, est)
         finding.unresolved = _unresolved(finding, ctx, est, res.share_per_channel)
+        finding.refined_share = ctx.held_out_share(feats.one(est), r)
 
     finding.refine = refine_finding
     return finding

@@ -252,6 +252,7 @@ class Finding:
     refine: Callable[[], None] | None = None  # finer estimate, run for selected effects only
     statistic: float | None = None  # the test statistic when it is not ``share``
     unresolved: str = ""  # why the effect is below what the data can resolve (not reported)
+    refined_share: float | None = None  # held-out share at the refined estimate
     line_db: float | None = None  # a narrow line's height over its neighbourhood [dB]
 
     @property

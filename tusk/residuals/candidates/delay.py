@@ -145,6 +145,7 @@ def test(ctx: Context, r: np.ndarray, *, grid=GRID_S) -> Finding:
     else:
         # a shifted stream shifts the whole wrench: the feature's coefficient is near 1
         x = ctx.standardized(ctx.concat(lambda v: features(v, d_hat)))
+        finding.refined_share = ctx.held_out_share(x, r)
         gain = fit_coefficients(ctx.remove(x), r, ridge=ctx.ridge)[:, 0]
         g = weighted_gain(gain, res.share_per_channel)
         finding.parameters["gain_per_channel"] = gain.tolist()

@@ -4,10 +4,11 @@ Two feature sets, the better one picked on each fold's fitting runs (the pick is
 ``q-poly``, common to the six channels with coefficients per channel, scaled by a dynamic
 pressure proxy (loads scale with q): v_j^2, |v_j| v_j, v_j^3 for each surface and v_i v_j for
 each pair, v = u / 20 deg; ``through-B``, the effective deflection bent by the same terms and
-seen through the model's own control matrix: B[:, j] (v_j^2, |v_j| v_j, v_j^3, v_j v_i). The proxy is the mean of the probes' centre ports (at small flow
-angles a centre port reads about q), relative to its mean; without probe columns, the norm of
-the model's B. The affine part (u times functions of o) is in the nuisance basis, so only what an
-affine model cannot represent counts.
+seen through the model's own control matrix: B[:, j] (v_j^2, |v_j| v_j, v_j^3, v_j v_i).
+The q proxy is the mean of the probes' centre ports (at small flow angles a centre port reads
+about q), relative to its mean; without probe columns, the norm of the model's B. The affine
+part (u times functions of o) is in the nuisance basis, so only what an affine model cannot
+represent counts.
 
 For the estimate, the effective deflection per surface is fitted through the model's B:
 g_j(u) = (1 + e) u + a u|u|/20 + b u^3/400 + c u^2/20, and reported as the effectiveness at
