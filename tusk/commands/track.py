@@ -1,0 +1,133 @@
+"""``tusk track``: closed-loop force tracking in the virtual tunnel."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+
+from ..errors import ConfigError
+from . import add_common, emit_json, format_table
+
+EPILOG = """\
+Every tick the tunnel's probes and taps go through the model's calibration to the observation,
+the model gives A(o), B(o), the allocator the command for the target wrench, the tunnel's servos
+apply it and the balance measures the result. Every model gets the same allocator. Stage I
+sweeps alpha, beta and the gust vane while the target is tracked; Stage II holds the rig at
+set-points with the vane active. Targets: the set-ups' own (trim, Fz steps of 6 % of q S and a
+0.1 Hz sinusoid), or --target FILE (a run with target_Fx_n .. target_Tz_nm). Saturation (a
+bound active) is reported as saturation, never as failure.
+
+examples:
+  tusk track affine_sym.safetensors --campaign paper-campaign --seeds 3 --json track.json
+  tusk track a.safetensors b.safetensors --speed 10 14 --stage II --oracle --record runs/
+"""
+
+
+def register(commands) -> None:
+    p = commands.add("track", "force tracking in the virtual tunnel (closed loop)",
+                     description=EPILOG)
+    p.add_argument("models", nargs="+", metavar="MODEL",
+                   help="model file(s) written by `tusk train` (or `oracle`)")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--campaign", type=Path, help="campaign folder with tracking set-ups")
+    where.add_argument("--speed", type=float, nargs="+", metavar="V",
+                       help="generate the paper's set-ups at these speeds [m/s] (7 9 10 14)")
+    p.add_argument("--stage", choices=("I", "II"), action="append",
+                   help="only this stage (repeat for both; default both)")
+    p.add_argument("--backend", default="box", help="allocation backend (default box, exact)")
+    p.add_argument("--seeds", type=int, default=3, help="rounds with different tunnel seeds "
+                   "(default 3)")
+    p.add_argument("--target", type=Path, help="run file whose target_* columns replace the "
+                   "set-ups' targets")
+    p.add_argument("--oracle", action="store_true",
+                   help="also track with the tunnel's own quasi-steady A, B (the reference)")
+    p.add_argument("--config", type=Path, help="tunnel config JSON (default: the set-ups' own, "
+                   "else the paper preset)")
+    p.add_argument("--l0", type=float, help="weight of ||u - u_trim||^2 (default 1e-4)")
+    p.add_argument("--l1", type=float, help="weight of ||u - u_prev||^2 (default 1e-3)")
+    p.add_argument("--limit", type=float, default=25.0, help="position limit +-[deg] (25)")
+    p.add_argument("--rate", type=float, default=150.0, help="rate limit [deg/s] (150; inf: none)")
+    p.add_argument("--linearize", choices=("previous", "trim"), default="previous",
+                   help="where unstructured models are linearized (default previous command)")
+    p.add_argument("--quick", action="store_true", help="with --speed: the short set-ups")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="track only the first S seconds of each set-up (default all of it)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes (default up to 2)")
+    p.add_argument("--record", type=Path, metavar="DIR",
+                   help="write every closed-loop run there as a campaign (role tracking)")
+    add_common(p)
+    p.set_defaults(func=_track)
+
+
+def _settings(args):
+    from ..tracking import TrackingSettings
+
+    changes = {k: getattr(args, k) for k in ("l0", "l1") if getattr(args, k) is not None}
+    if not (args.limit > 0 and args.rate > 0):
+        raise ConfigError("--limit/--rate", f"must be positive, got {args.limit}, {args.rate}")
+    return TrackingSettings(backend=args.backend, lb_deg=-args.limit, ub_deg=args.limit,
+                            rate_dps=args.rate, linearize=args.linearize, **changes)
+
+
+def _setups(args):
+    from ..runs import read_campaign
+    from ..tracking import campaign_setups, truncated, tunnel_setups
+
+    stages = tuple(args.stage) if args.stage else None
+    if args.campaign is not None:
+        setups = campaign_setups(read_campaign(args.campaign), stages=stages)
+    else:
+        setups = tunnel_setups(args.speed, stages=stages or ("I", "II"), quick=args.quick,
+                               config=args.config)
+    return [truncated(s, args.duration) for s in setups]
+
+
+def _track(args: argparse.Namespace) -> int:
+    from ..controller import WrenchTarget
+    from ..runs import read_run
+    from ..tracking import ORACLE, tracking_experiment, write_tracking_runs
+
+    if args.seeds < 1:
+        raise ConfigError("--seeds", f"must be at least 1, got {args.seeds}")
+    for m in args.models:
+        if m != ORACLE and not Path(m).is_file():
+            raise ConfigError("MODEL", f"{m}: no such model file")
+    sources = {(ORACLE if m == ORACLE else Path(m).stem): m for m in args.models}
+    if args.oracle:
+        sources[ORACLE] = ORACLE
+    setups = _setups(args)
+    target = WrenchTarget.from_run(read_run(args.target)) if args.target else None
+    result = tracking_experiment(sources, setups, rounds=args.seeds, settings=_settings(args),
+                                 config=args.config, target=target, workers=args.workers,
+                                 keep_runs=args.record is not None, quiet=args.quiet)
+    if args.record is not None:
+        write_tracking_runs(result.pop("runs"), args.record)
+        print(f"wrote {args.record}")
+    print(_summary(result))
+    emit_json(args, result)
+    return 0
+
+
+def _ms(stat: dict, i: int | None = None, scale: float = 1.0) -> str:
+    m, s = (stat["mean"], stat["std"]) if i is None else (stat["mean"][i], stat["std"][i])
+    return f"{scale * m:.3g} ± {scale * s:.2g}"
+
+
+def _summary(result: dict) -> str:
+    rows = []
+    for label, m in result["models"].items():
+        for v, g in m["summary"]["per_speed"].items():
+            for stage, gs in [("all", g), *g["per_stage"].items()]:
+                rows.append([label, v, stage, _ms(gs["rmse"]), _ms(gs["rmse_per_channel"], 2),
+                             _ms(gs["rmssd_mean_deg"]), _ms(gs["saturated_share"], scale=100),
+                             _ms(gs["failed_share"], scale=100)])
+    header = ["model", "V [m/s]", "stage", "RMSE 6-D", "Fz RMSE [N]", "RMSSD [deg]",
+              "saturated [%]", "failed [%]"]
+    s = result["settings"]
+    rate = "none" if s["rate_dps"] is None or not math.isfinite(s["rate_dps"]) else s["rate_dps"]
+    return (f"force tracking, {result['rounds']} round(s), backend {s['backend']}, l0 {s['l0']:g}"
+            f", l1 {s['l1']:g}, rate {rate} deg/s (mean ± std over rounds)\n"
+            + format_table(header, rows))

@@ -1,0 +1,46 @@
+"""Force tracking in the virtual tunnel: probes and taps -> model -> allocator -> servos ->
+balance, in closed loop, tick by tick (see docs/tracking.md).
+
+- :func:`track_run`: one closed-loop run of a set-up with one model, recorded as a run;
+- :func:`tracking_experiment`: several models x set-ups x rounds with one allocator, metrics
+  and their mean and std over rounds;
+- :class:`TrackingSettings`: the allocator every model shares;
+- :class:`TunnelOracle`: the tunnel's own quasi-steady wrench as a model (the reference);
+- set-ups: :func:`campaign_setups`, :func:`tunnel_setups`, :func:`truncated`;
+- metrics: :func:`tracking_metrics`, :func:`group_metrics`, :func:`summarize_rounds`,
+  :func:`paired_reduction`.
+
+Importing this package imports neither torch nor matplotlib.
+"""
+
+from .experiment import tracking_experiment, write_tracking_runs
+from .loop import TrackingSettings, round_seed, track_run
+from .metrics import (
+    balance_noise_floor,
+    group_metrics,
+    paired_reduction,
+    summarize_rounds,
+    tracking_metrics,
+)
+from .oracle import ORACLE, TunnelOracle
+from .setups import campaign_setups, is_setup, select_setups, truncated, tunnel_setups
+
+__all__ = [
+    "ORACLE",
+    "TrackingSettings",
+    "TunnelOracle",
+    "balance_noise_floor",
+    "campaign_setups",
+    "group_metrics",
+    "is_setup",
+    "paired_reduction",
+    "round_seed",
+    "select_setups",
+    "summarize_rounds",
+    "track_run",
+    "tracking_experiment",
+    "tracking_metrics",
+    "truncated",
+    "tunnel_setups",
+    "write_tracking_runs",
+]
