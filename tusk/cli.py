@@ -23,6 +23,8 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.allocate",
     "tusk.commands.diagnose",
     "tusk.commands.onboard",
+    "tusk.commands.track",
+    "tusk.commands.demo",
 ]
 
 DESCRIPTION = """\

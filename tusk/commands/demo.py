@@ -1,0 +1,51 @@
+"""``tusk demo``: the whole pipeline on the embedded default, and its report."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from . import add_common, emit_json
+
+EPILOG = """\
+Generates the paper campaign in the virtual tunnel, calibrates the probes, trains the five
+models (one per seed), evaluates them, runs force tracking with Affine Sym, Affine and
+Unstructured (and the tunnel's own quasi-steady model as the reference), and writes
+DIR/report.md (every table, the paper's claims checked), DIR/*.png and DIR/results.json, with
+the campaign, the models and round 0's tracking runs beside them. Progress stage by stage on
+standard error, the total time at the end.
+
+  tusk demo                      # full: 3 seeds, about 15 minutes on two cores
+  tusk demo --quick --out demo-q # small campaign, short training, one seed: about 2 minutes
+"""
+
+
+def register(commands) -> None:
+    p = commands.add("demo", "run the whole pipeline in the virtual tunnel and write a report",
+                     description=EPILOG)
+    p.add_argument("--out", type=Path, default=Path("tusk-demo"),
+                   help="output folder (default tusk-demo)")
+    p.add_argument("--quick", action="store_true",
+                   help="the small version: quick campaign, short training, one seed")
+    p.add_argument("--seeds", type=int, help="training seeds = tracking rounds (default 3; 1 "
+                   "with --quick)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes for the campaign, training and tracking (default up to 2)")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    add_common(p, json_help="also write results.json to this path")
+    p.set_defaults(func=_demo)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from ..report import DemoPlan, run_demo
+
+    plan = DemoPlan.make(quick=args.quick, seeds=args.seeds, workers=args.workers,
+                         campaign_seed=args.seed)
+    results = run_demo(args.out, plan=plan, quiet=args.quiet)
+    for c in results["claims"]:
+        print(f"{c['verdict']:>24}  {c['claim']}: {c['tunnel']}")
+    print(f"done in {results['timing_s']['total']:.0f} s; wrote {args.out / 'report.md'}, "
+          f"{args.out / 'results.json'} and {len(results['figures'])} figures")
+    emit_json(args, results)
+    return 0

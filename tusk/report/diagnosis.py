@@ -1,0 +1,99 @@
+"""The report's residual-diagnosis section: tracking runs with slower servos than the model was
+trained with, diagnosed by :mod:`tusk.residuals`, and tracking with the lag-aware command.
+
+The demo records Affine Sym (seed 0) tracking the 10 m/s set-ups in the campaign's tunnel with
+the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: delay, lag,
+deadband and backlash multiplied, the rate limit divided), an effect its training data did not
+have. ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config,
+seed, settings)`` finds the residual, names the effect, adds it, reports the errors before and
+after, and flies the set-ups again with the lag-aware command. Where :mod:`tusk.residuals`
+does not offer it (an older build), the section says so; if it raises, the rest of the report
+is still written and the section names the error.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+PROVIDER = ("tusk.residuals.closing", "diagnosis_section")
+SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
+DIAGNOSIS_SPEED_MPS = 10.0  # in distribution: the residual is the servo's, not extrapolation
+DIAGNOSIS_ROUND = 100  # tunnel seeds apart from the tracking rounds'
+
+PENDING = (
+    "*Not available in this build:* `tusk.residuals.closing.diagnosis_section` is missing, so "
+    "this section (a recorded tracking run with servo lag, its residual, the diagnosis, the "
+    "effect added, the errors before and after, and a lag-aware command) is left out. "
+    "`tusk diagnose DIR/models/affine-sym_seed0.safetensors DIR/tracking_runs` diagnoses the "
+    "demo's own tracking runs.\n"
+)
+
+
+def _provider():
+    module_name, attr = PROVIDER
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError:
+        return None
+    return getattr(module, attr, None)
+
+
+def servo_truth(config) -> dict:
+    """The servo parameters the tunnel config applies (the truth the diagnosis estimates)."""
+    ad = config.actuator_dynamics
+    s = ad.strength if ad.enabled else 0.0
+    return {"strength": s, "delay_s": ad.delay_s * s, "lag_s": ad.lag_s * s,
+            "rate_dps": ad.rate_dps / s if s else None, "deadband_deg": ad.deadband_deg * s,
+            "backlash_deg": ad.backlash_deg * s}
+
+
+def _demote(markdown: str) -> str:
+    """The provider's headings one level down, under the report's own section heading."""
+    return "\n".join("#" + line if line.startswith("## ") else line
+                     for line in markdown.splitlines())
+
+
+def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0) -> dict:
+    """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready)."""
+    provider = _provider()
+    if provider is None:
+        return {"markdown": PENDING, "figures": [],
+                "results": {"status": "pending", "provider": ".".join(PROVIDER)}}
+    from ..learning import load_model
+    from ..runs import Campaign, write_campaign
+    from ..tracking import TrackingSettings, round_seed, track_run
+    from ..tracking.setups import select_setups
+    from ..tunnel import TunnelConfig
+
+    chosen = select_setups(setups, speeds_mps=[DIAGNOSIS_SPEED_MPS]) or setups[:1]
+    config = TunnelConfig.coerce(chosen[0].meta.get("effects")).updated(
+        {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS})
+    truth = servo_truth(config)
+    settings = TrackingSettings()
+    try:
+        model = load_model(model_file)
+        recorded = [track_run(model, s, config=config, seed=round_seed(s, DIAGNOSIS_ROUND),
+                              settings=settings, label="affine-sym",
+                              name=f"{s.name}_slow_servos") for s in chosen]
+        write_campaign(Campaign("slow-servos", recorded), out / "diagnosis_runs")
+        section = provider(model, recorded, out / "diagnosis", setups=chosen, config=config,
+                           seed=seed, settings=settings)
+    except Exception as exc:  # noqa: BLE001 - one section must not cost the whole report
+        message = f"{type(exc).__name__}: {exc}"
+        return {"markdown": f"*The diagnosis section failed:* `{message}`\n", "figures": [],
+                "results": {"status": "failed", "error": message, "truth": truth}}
+    figures = sorted((out / "diagnosis").glob("*.png"))
+    intro = (
+        f"Affine Sym (seed 0) tracks the {DIAGNOSIS_SPEED_MPS:g} m/s set-ups in the campaign's "
+        f"tunnel with servos {SLOW_SERVOS:g} times slower than in its training data (the truth: "
+        f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
+        f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
+        f"{truth['deadband_deg']:.1f} deg); the recorded runs are in `diagnosis_runs/`."
+    )
+    links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)
+    markdown = "\n".join([intro, "", _demote(section.get("markdown", "")), "",
+                          f"Figures: {links}." if links else ""])
+    results = {"status": "ok", "truth": truth, "runs": [r.name for r in recorded],
+               "diagnosis": section.get("payload"), "tracking": section.get("tracking")}
+    return {"markdown": markdown, "figures": [], "results": results}
