@@ -211,7 +211,9 @@ def estimate_vs_truth(family: str, case: dict, truth: dict) -> str:
         if key in truth and truth[key]:
             parts.append(f"{key[:-2]} {1000 * p.get(key, 0):.0f}/{1000 * truth[key]:.0f} ms")
     if truth.get("rate_dps"):
-        parts.append(f"rate {p.get('rate_dps') or 'inf'}/{truth['rate_dps']:.0f} deg/s")
+        rate = p.get("rate_dps")
+        parts.append(f"rate {'none' if rate is None else f'{rate:.0f}'}/{truth['rate_dps']:.0f}"
+                     " deg/s")
     if truth.get("backlash_deg"):
         parts.append(f"backlash {p.get('backlash_deg', 0):.2f}/{truth['backlash_deg']:.2f} deg")
     if "effectiveness" in p:

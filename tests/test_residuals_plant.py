@@ -54,19 +54,14 @@ def test_servo_delay_and_lag():
     check_rmse(d, ba)
 
 
-def test_servo_rate_limit():
-    e = effect("actuator-rate", seed=SEED)
+@pytest.mark.parametrize("name, key, truth", [("actuator-rate", "rate_dps", "servo_rate_dps"),
+                                              ("actuator-backlash", "backlash_deg",
+                                               "servo_backlash_deg")])
+def test_servo_rate_limit_and_backlash(name, key, truth):
+    e = effect(name, seed=SEED)
     d, ba = run(e)
     assert d.verdict == "actuator-dynamics"
-    assert first(d)["rate_dps"] == pytest.approx(e.servo_rate_dps, rel=0.15)
-    check_rmse(d, ba)
-
-
-def test_servo_backlash():
-    e = effect("actuator-backlash", seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "actuator-dynamics"
-    assert first(d)["backlash_deg"] == pytest.approx(e.servo_backlash_deg, rel=0.2)
+    assert first(d)[key] == pytest.approx(getattr(e, truth), rel=0.1)
     check_rmse(d, ba)
 
 

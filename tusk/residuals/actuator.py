@@ -73,7 +73,7 @@ def rate_and_backlash_runs(ts: list[np.ndarray], xs: list[np.ndarray], rates_dps
         dt = np.diff(t, prepend=t[0] - np.median(np.diff(t)))
         x_all[: len(x), i], x_all[len(x):, i] = x, x[-1]
         dt_all[: len(x), i], dt_all[len(x):, i] = dt, dt[-1]
-    uniform = bool(np.all(np.ptp(dt_all, axis=0) <= 1e-9 * np.max(dt_all, axis=0)))
+    uniform = bool(np.all(np.ptp(dt_all, axis=0) <= 1e-6 * np.max(dt_all, axis=0)))
     rates = np.asarray(rates_dps, float)[:, None, None]
     half = 0.5 * np.asarray(backlashes_deg, float)[:, None, None]
     lags = np.zeros(len(rates)) if lags_s is None else np.asarray(lags_s, float)
@@ -81,7 +81,8 @@ def rate_and_backlash_runs(ts: list[np.ndarray], xs: list[np.ndarray], rates_dps
     def steps(dt):  # (G, R, 1) rate limit per step and lag gain
         a = np.where(lags[:, None] > 0,
                      1.0 - np.exp(-dt[None, :] / np.maximum(lags[:, None], 1e-12)), 1.0)
-        return rates * dt[None, :, None], a[:, :, None]
+        limit = np.where(np.isfinite(rates), rates * dt[None, :, None], np.inf)
+        return limit, a[:, :, None]
 
     g = len(rates)
     motor = np.broadcast_to(x_all[0], (g, n_runs, m)).copy()

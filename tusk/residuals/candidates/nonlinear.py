@@ -1,10 +1,14 @@
 """``control-nonlinearity``: control effectiveness depends on the deflection itself.
 
-Two feature sets, the better one picked on each fold's fitting runs (the pick is in the null):
-``q-poly``, common to the six channels with coefficients per channel, scaled by a dynamic
-pressure proxy (loads scale with q): v_j^2, |v_j| v_j, v_j^3 for each surface and v_i v_j for
-each pair, v = u / 20 deg; ``through-B``, the effective deflection bent by the same terms and
-seen through the model's own control matrix: B[:, j] (v_j^2, |v_j| v_j, v_j^3, v_j v_i).
+Terms (v = u / 20 deg) in two parts: *even*, v_j^2 and the products v_j v_i (control power
+that differs between up and down, or depends on another surface: a symmetric surface has none
+of it), and *odd*, |v_j| v_j and v_j^3 (control power that grows or fades alike both ways). Each
+part comes in two forms: ``q-poly``, the terms scaled by a dynamic pressure proxy (loads scale
+with q), common to the channels with coefficients per channel; ``through-B``, the effective
+deflection bent by the terms and seen through the model's own control matrix,
+B[:, j] (terms of surface j). The best of the four sets is picked on each fold's fitting runs
+(the pick is in the null). Every real surface fades at large deflection (tanh-like, about 10 %
+at 20 deg): an odd finding is reported only when the change at 20 deg exceeds 25 %.
 The q proxy is the mean of the probes' centre ports (at small flow angles a centre port reads
 about q), relative to its mean; without probe columns, the norm of the model's B. The affine
 part (u times functions of o) is in the nuisance basis, so only what an affine model cannot
@@ -38,21 +42,51 @@ def q_proxy(view: RunView) -> np.ndarray:
     return smooth(view.t, q, cutoff_hz=1.0)
 
 
+def _monomials(v: np.ndarray, part: str) -> list[tuple[str, int, np.ndarray]]:
+    """(name, surface, values) of the terms of one part: ``even`` (u_j^2 and products
+    u_j u_i, which a symmetric surface does not have) or ``odd`` (|u_j| u_j and u_j^3: control
+    power that grows or fades alike in both directions)."""
+    out = []
+    for j, s in enumerate(SURFACES):
+        if part == "even":
+            out.append((f"u_{s}^2", j, v[:, j] ** 2))
+            out += [(f"u_{s}*u_{o}", j, v[:, j] * v[:, i])
+                    for i, o in enumerate(SURFACES) if i != j]
+        else:
+            out += [(f"|u_{s}|u_{s}", j, np.abs(v[:, j]) * v[:, j]), (f"u_{s}^3", j, v[:, j] ** 3)]
+    return out
+
+
+def term_names(term: dict) -> list[str]:
+    fake = np.zeros((1, 4))
+    terms = _monomials(fake, term["part"])
+    if term["kind"] == "through-B":
+        return [f"B_{SURFACES[j]}*{name}" for name, j, _ in terms]
+    seen = []
+    for name, _, _ in terms:  # q-poly: each product once
+        key = "*".join(sorted(name.split("*")))
+        if key not in seen:
+            seen.append(key)
+    return [f"q*{k}" for k in seen]
+
+
 def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
-    """``q-poly``: (n, 18) q-scaled monomials; ``through-B``: (n, 6, 24) B's columns times
-    each surface's own nonlinear terms and its products with the others."""
+    """``through-B``: (n, 6, k), B's column of each surface times that surface's terms;
+    ``q-poly``: (n, k) the terms scaled by the dynamic pressure proxy, coefficients per
+    channel."""
     v = view.u / U_REF_DEG
-    if term.get("kind", "q-poly") == "through-B":
-        cols = []
-        for j in range(4):
-            own = (v[:, j] ** 2, np.abs(v[:, j]) * v[:, j], v[:, j] ** 3)
-            cross = tuple(v[:, j] * v[:, i] for i in range(4) if i != j)
-            cols += [view.b[:, :, j] * (U_REF_DEG * k)[:, None] for k in own + cross]
-        return np.stack(cols, axis=2), False
+    terms = _monomials(v, term["part"])
+    if term["kind"] == "through-B":
+        return np.stack([view.b[:, :, j] * (U_REF_DEG * x)[:, None] for _, j, x in terms],
+                        axis=2), False
     q = q_proxy(view)[:, None] / term["q_ref"]
-    cols = [v**2, np.abs(v) * v, v**3]
-    cols += [v[:, [i]] * v[:, [j]] for i in range(4) for j in range(i + 1, 4)]
-    return q * np.hstack(cols), False
+    seen, cols = set(), []
+    for name, _, x in terms:
+        key = "*".join(sorted(name.split("*")))
+        if key not in seen:
+            seen.add(key)
+            cols.append(x)
+    return q * np.column_stack(cols), False
 
 
 def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
@@ -73,9 +107,13 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
     return out
 
 
+FADING = 0.25  # largest symmetric change of effectiveness at 20 deg taken as physical fading
+
+
 def test(ctx: Context, r: np.ndarray) -> Finding:
     q_ref = float(np.mean(ctx.concat(q_proxy, weighted=False))) or 1.0
-    terms = [{"kind": "q-poly", "q_ref": q_ref}, {"kind": "through-B", "q_ref": q_ref}]
+    terms = [{"kind": kind, "part": part, "q_ref": q_ref}
+             for part in ("even", "odd") for kind in ("q-poly", "through-B")]
 
     def make(g: int) -> np.ndarray:
         return ctx.perp((FAMILY, g), lambda: ctx.standardized(
@@ -85,21 +123,24 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     term = terms[res.best]
     x = np.asarray(make(res.best), float)
     coef = fit_coefficients(x, r, ridge=ctx.ridge)  # (6, k)
-    if term["kind"] == "q-poly":
-        names = ([f"q*u_{s}^2" for s in SURFACES] + [f"q*|u_{s}|u_{s}" for s in SURFACES]
-                 + [f"q*u_{s}^3" for s in SURFACES]
-                 + [f"q*u_{SURFACES[i]}*u_{SURFACES[j]}" for i in range(4)
-                    for j in range(i + 1, 4)])
-        size = np.sqrt(np.mean(x**2, axis=0)) * np.abs(coef).sum(axis=0)
-    else:
-        names = [f"B_{s}*{k}" for j, s in enumerate(SURFACES)
-                 for k in (f"u_{s}^2", f"|u_{s}|u_{s}", f"u_{s}^3",
-                           *(f"u_{s}*u_{o}" for o in SURFACES if o != s))]
-        size = np.sqrt(np.mean(x**2, axis=(0, 1))) * np.abs(coef).sum(axis=0)
+    axes = (0,) if term["kind"] == "q-poly" else (0, 1)
+    size = np.sqrt(np.mean(x**2, axis=axes)) * np.abs(coef).sum(axis=0)
+    names = term_names(term)
     top = [names[i] for i in np.argsort(size)[::-1][:3]]
-    params = {"effectiveness": _effectiveness(ctx, r), "leading_terms": top,
-              "features": term["kind"],
+    eff = _effectiveness(ctx, r)
+    params = {"effectiveness": eff, "leading_terms": top, "features": term["kind"],
+              "part": term["part"],
               "fix": "add the nonlinear control terms to the model (retrain with them, or a "
                      "model that is not affine in u over the range used)"}
-    return Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value, res.null,
-                   params, ctx.fitted(x, r, perp=True), term)
+    finding = Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value,
+                      res.null, params, ctx.fitted(x, r, perp=True), term)
+    if term["part"] == "odd":
+        # every real surface loses control power at large deflection alike in both directions
+        # (about 10 % at 20 deg for a flap, tanh-like): a symmetric change up to FADING is that
+        change = max(abs(0.5 * (e["at_plus_20deg"] + e["at_minus_20deg"]) - 1)
+                     for e in eff.values())
+        if change < FADING:
+            finding.unresolved = (f"a symmetric change of control power of at most "
+                                  f"{100 * change:.0f} % at 20 deg is the surfaces' own fading, "
+                                  "which an affine model is expected to miss")
+    return finding

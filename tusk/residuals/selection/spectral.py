@@ -102,9 +102,12 @@ def refine_frequency(r: np.ndarray, t: np.ndarray, design: Design, f0_hz: float,
     phase (a zero-padded periodogram summed over segments and channels)."""
     grid = np.linspace(f0_hz - width_hz, f0_hz + width_hz, n)
     total = np.zeros(n)
+    chunk = 4096  # samples at a time: (n, chunk) complex stays small at any sample rate
     for s in range(design.n_segments):
         sl = design.segment(s)
-        ts = t[sl] - t[sl][0]
-        e = np.exp(-2j * np.pi * np.outer(grid, ts))  # (n, L)
-        total += np.sum(np.abs(e @ r[sl]) ** 2, axis=1)
+        ts, rs = t[sl] - t[sl][0], r[sl]
+        acc = np.zeros((n, rs.shape[1]), dtype=complex)
+        for a in range(0, len(ts), chunk):
+            acc += np.exp(-2j * np.pi * np.outer(grid, ts[a:a + chunk])) @ rs[a:a + chunk]
+        total += np.sum(np.abs(acc) ** 2, axis=1)
     return float(grid[int(np.argmax(total))])
