@@ -108,8 +108,8 @@ def significant(f: Finding, m: int, s: Settings) -> bool:
     neighbourhood (a line carries little broadband variance however clear it is)."""
     if f.p_value > s.alpha / m:
         return False
-    return f.share >= s.min_share or (f.line_db is not None and f.line_db >= s.min_line_db
-                                      and f.share > 0)
+    return f.share >= f.min_share_factor * s.min_share or (
+        f.line_db is not None and f.line_db >= s.min_line_db and f.share > 0)
 
 
 def passes(f: Finding, m: int, s: Settings) -> bool:

@@ -8,7 +8,7 @@ with q), common to the channels with coefficients per channel; ``through-B``, th
 deflection bent by the terms and seen through the model's own control matrix,
 B[:, j] (terms of surface j). The best of the four sets is picked on each fold's fitting runs
 (the pick is in the null). Every real surface fades at large deflection (tanh-like, about 10 %
-at 20 deg): an odd finding is reported only when the change at 20 deg exceeds 25 %.
+at 20 deg): an odd finding must explain twice the materiality threshold (``ODD_FACTOR``).
 The q proxy is the mean of the probes' centre ports (at small flow angles a centre port reads
 about q), relative to its mean; without probe columns, the norm of the model's B. The affine
 part (u times functions of o) is in the nuisance basis, so only what an affine model cannot
@@ -107,7 +107,12 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
     return out
 
 
-FADING = 0.25  # largest symmetric change of effectiveness at 20 deg taken as physical fading
+# An odd finding (control power changing alike up and down) must explain this many times the
+# materiality threshold: every real surface fades at large deflection (tanh-like, about 10 % at
+# 20 deg), which an affine model misses; on clean tunnel data that alone explained up to 11 % of
+# the residual, and the fitted size of the fading is too noisy to tell it from more (up to 18 %
+# at 20 deg on clean data)
+ODD_FACTOR = 2.0
 
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
@@ -135,12 +140,5 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     finding = Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value,
                       res.null, params, ctx.fitted(x, r, perp=True), term)
     if term["part"] == "odd":
-        # every real surface loses control power at large deflection alike in both directions
-        # (about 10 % at 20 deg for a flap, tanh-like): a symmetric change up to FADING is that
-        change = max(abs(0.5 * (e["at_plus_20deg"] + e["at_minus_20deg"]) - 1)
-                     for e in eff.values())
-        if change < FADING:
-            finding.unresolved = (f"a symmetric change of control power of at most "
-                                  f"{100 * change:.0f} % at 20 deg is the surfaces' own fading, "
-                                  "which an affine model is expected to miss")
+        finding.min_share_factor = ODD_FACTOR
     return finding
