@@ -13,7 +13,9 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 AEROPROBE_DIR = SHARED / "data" / "aeroprobe"
 
 
-def make_run(n: int = 20, *, seed: int = 0, role: str | None = "training", extra: dict | None = None) -> runs.Run:
+def make_run(
+    n: int = 20, *, seed: int = 0, role: str | None = "training", extra: dict | None = None
+) -> runs.Run:
     """A small valid run with every model column, random values, for format tests."""
     rng = np.random.default_rng(seed)
     data = {runs.TIME: np.arange(n) * 0.01}

@@ -20,7 +20,9 @@ def write_text(path, text):
 
 def test_round_trip_is_lossless_and_keeps_extra_columns(tmp_path):
     rng = np.random.default_rng(1)
-    run = make_run(50, extra={"motor_rpm": rng.normal(size=50) * 1e4, "weird": rng.normal(size=50) * 1e-300})
+    run = make_run(
+        50, extra={"motor_rpm": rng.normal(size=50) * 1e4, "weird": rng.normal(size=50) * 1e-300}
+    )
     run.meta.update({"tunnel_speed_mps": 10.0, "description": "round trip"})
     runs.write_run(run, tmp_path / "a.csv")
     back = runs.read_run(tmp_path / "a.csv")
@@ -32,7 +34,9 @@ def test_round_trip_is_lossless_and_keeps_extra_columns(tmp_path):
 
 
 def test_campaign_round_trip_and_roles(tmp_path):
-    camp = runs.Campaign("c", [make_run(seed=s, role=r) for s, r in enumerate(["training", "validation"])])
+    camp = runs.Campaign(
+        "c", [make_run(seed=s, role=r) for s, r in enumerate(["training", "validation"])]
+    )
     camp.runs[0].meta["name"] = "train_000"
     camp.runs[1].meta.update(name="val_000", tunnel_speed_mps=14, stage="I")
     runs.write_campaign(camp, tmp_path)
@@ -63,7 +67,9 @@ def test_unit_suffix_mismatch_names_expected_column(tmp_path):
 
 def test_non_numeric_cell_names_row_and_column(tmp_path):
     path = write_text(tmp_path / "r.csv", "t_s,Fz_n\n0.0,1.0\n0.1,abc\n")
-    with pytest.raises(RunFormatError, match=r"r.csv, column 'Fz_n', row 2: non-numeric value 'abc'"):
+    with pytest.raises(
+        RunFormatError, match=r"r.csv, column 'Fz_n', row 2: non-numeric value 'abc'"
+    ):
         runs.read_run(path)
 
 
@@ -75,13 +81,18 @@ def test_ragged_row_is_reported(tmp_path):
 
 def test_nan_and_inf_are_counted_and_located(tmp_path):
     path = write_text(tmp_path / "r.csv", "t_s,Fz_n\n0,1\n1,nan\n2,3\n3,inf\n")
-    with pytest.raises(RunFormatError, match=r"column 'Fz_n', row 2: 2 of 4 values are NaN or inf \(50.0 %\), at data rows 2, 4"):
+    with pytest.raises(
+        RunFormatError,
+        match=r"column 'Fz_n', row 2: 2 of 4 values are NaN or inf \(50.0 %\), at data rows 2, 4",
+    ):
         runs.read_run(path)
 
 
 def test_time_not_increasing(tmp_path):
     path = write_text(tmp_path / "r.csv", "t_s,Fz_n\n0,1\n1,2\n1,3\n")
-    with pytest.raises(RunFormatError, match=r"column 't_s', row 3: time is not strictly increasing"):
+    with pytest.raises(
+        RunFormatError, match=r"column 't_s', row 3: time is not strictly increasing"
+    ):
         runs.read_run(path)
 
 
@@ -98,7 +109,9 @@ def test_empty_file_and_header_only(tmp_path, text, message):
 
 
 def test_campaign_listing_a_missing_run(tmp_path):
-    write_text(tmp_path / "campaign.json", json.dumps({"name": "x", "runs": [{"file": "gone.csv"}]}))
+    write_text(
+        tmp_path / "campaign.json", json.dumps({"name": "x", "runs": [{"file": "gone.csv"}]})
+    )
     with pytest.raises(RunFormatError, match="lists 'gone.csv', which is not there"):
         runs.read_campaign(tmp_path)
 
@@ -112,8 +125,10 @@ def test_conflicting_metadata_between_sidecar_and_campaign(tmp_path):
     run = make_run()
     run.meta["tunnel_speed_mps"] = 10
     runs.write_run(run, tmp_path / "a.csv")
-    write_text(tmp_path / "campaign.json",
-               json.dumps({"runs": [{"file": "a.csv", "role": "training", "tunnel_speed_mps": 12}]}))
+    write_text(
+        tmp_path / "campaign.json",
+        json.dumps({"runs": [{"file": "a.csv", "role": "training", "tunnel_speed_mps": 12}]}),
+    )
     with pytest.raises(RunFormatError, match="'tunnel_speed_mps' is 10 in the sidecar but 12"):
         runs.read_campaign(tmp_path)
 
@@ -135,7 +150,9 @@ def test_air_density_sources():
 
 def test_run_writer_output_is_a_valid_run_at_every_flush(tmp_path):
     path = tmp_path / "log.csv"
-    with runs.RunWriter(path, ["t_s", "Fz_n"], {"description": "onboard log"}, flush_rows=3) as writer:
+    with runs.RunWriter(
+        path, ["t_s", "Fz_n"], {"description": "onboard log"}, flush_rows=3
+    ) as writer:
         for i in range(7):
             writer.append([i * 0.01, float(i)])
             if i == 3:

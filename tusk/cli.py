@@ -37,7 +37,7 @@ Pipeline: tunnel simulate -> calibrate -> train -> evaluate -> track / onboard -
 
 
 class _Commands:
-    """What command modules use to add subcommands, optionally inside a group (`tusk tunnel ...`)."""
+    """What command modules use to add subcommands, optionally in a group (`tusk tunnel ...`)."""
 
     def __init__(self, subparsers) -> None:
         self._top = subparsers
@@ -46,18 +46,26 @@ class _Commands:
     def group(self, name: str, help: str) -> None:
         if name not in self._groups:
             parser = self._top.add_parser(name, help=help, description=help)
-            self._groups[name] = parser.add_subparsers(dest=f"{name}_command", metavar="COMMAND",
-                                                       required=True)
+            self._groups[name] = parser.add_subparsers(
+                dest=f"{name}_command", metavar="COMMAND", required=True
+            )
 
-    def add(self, name: str, help: str, *, group: str | None = None, description: str | None = None):
+    def add(
+        self, name: str, help: str, *, group: str | None = None, description: str | None = None
+    ):
         where = self._groups[group] if group else self._top
-        return where.add_parser(name, help=help, description=description or help,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+        return where.add_parser(
+            name,
+            help=help,
+            description=description or help,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tusk", description=DESCRIPTION,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="tusk", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--version", action="version", version=f"tusk {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     commands = _Commands(sub)

@@ -92,7 +92,9 @@ class WrenchController:
         a NaN observation, which answers with its safe fallback command.
         """
         try:
-            o = np.asarray(self.model.observation_frame(pressures_pa, taps_pa, rho_kgm3), dtype=float)
+            o = np.asarray(
+                self.model.observation_frame(pressures_pa, taps_pa, rho_kgm3), dtype=float
+            )
         except Exception:  # noqa: BLE001 - a bad frame must not stop the loop; the allocator falls back
             o = np.full(1, np.nan)
         y_des = self.target.at(t_s)

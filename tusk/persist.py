@@ -20,7 +20,9 @@ from .runs import CONVENTIONS
 _HEADER_KEY = "tusk"
 
 
-def save_arrays(path: str | Path, arrays: dict[str, np.ndarray], header: dict, *, kind: str) -> Path:
+def save_arrays(
+    path: str | Path, arrays: dict[str, np.ndarray], header: dict, *, kind: str
+) -> Path:
     """Write ``arrays`` and ``header`` (JSON-serializable) to ``path`` as one safetensors file."""
     from safetensors.numpy import save_file
 

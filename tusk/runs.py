@@ -145,7 +145,11 @@ class Run:
     def matrix(self, columns: Sequence[str]) -> np.ndarray:
         """Columns stacked as an (N, len(columns)) float array."""
         self.require(columns, "requested")
-        return np.column_stack([self.data[c] for c in columns]) if columns else np.empty((len(self), 0))
+        return (
+            np.column_stack([self.data[c] for c in columns])
+            if columns
+            else np.empty((len(self), 0))
+        )
 
     def require(self, columns: Iterable[str], purpose: str) -> None:
         """Raise :class:`RunFormatError` naming every column of ``columns`` that is missing."""
@@ -154,7 +158,9 @@ class Run:
             raise self._missing(missing, purpose)
 
     def _missing(self, missing: list[str], purpose: str) -> RunFormatError:
-        shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        shown = ", ".join(missing[:6]) + (
+            f" and {len(missing) - 6} more" if len(missing) > 6 else ""
+        )
         return RunFormatError(
             self.path,
             f"missing required column(s) {shown} ({purpose})",
@@ -169,7 +175,8 @@ class Run:
             values = np.asarray(values, dtype=float)
             if values.shape != (len(self),):
                 raise RunFormatError(
-                    self.path, f"new column has shape {values.shape}, run has {len(self)} rows",
+                    self.path,
+                    f"new column has shape {values.shape}, run has {len(self)} rows",
                     column=name,
                 )
             data[name] = values
@@ -180,7 +187,9 @@ class Run:
         return Run({k: v[rows] for k, v in self.data.items()}, dict(self.meta), self.path)
 
 
-def run_from_arrays(columns: Mapping[str, Sequence[float] | np.ndarray], meta: dict | None = None) -> Run:
+def run_from_arrays(
+    columns: Mapping[str, Sequence[float] | np.ndarray], meta: dict | None = None
+) -> Run:
     """Build and validate an in-memory run from column arrays."""
     run = Run({k: np.asarray(v, dtype=float) for k, v in columns.items()}, dict(meta or {}))
     validate_run(run)
@@ -207,7 +216,10 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
     role = run.meta.get("role")
     if role is not None and role not in ROLES:
         raise RunFormatError(path, f"unknown role {role!r}", fix=f"use one of {', '.join(ROLES)}")
-    run.require([TIME, *required, *REQUIRED_BY_ROLE.get(role, ())], f"role {role!r}" if role else "run format")
+    run.require(
+        [TIME, *required, *REQUIRED_BY_ROLE.get(role, ())],
+        f"role {role!r}" if role else "run format",
+    )
     for name, values in run.data.items():
         bad = ~np.isfinite(values)
         if bad.any():
@@ -215,8 +227,8 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
             shown = ", ".join(map(str, rows[:5])) + (", ..." if len(rows) > 5 else "")
             raise RunFormatError(
                 path,
-                f"{len(rows)} of {len(values)} values are NaN or inf ({100 * len(rows) / len(values):.1f} %), "
-                f"at data rows {shown}",
+                f"{len(rows)} of {len(values)} values are NaN or inf "
+                f"({100 * len(rows) / len(values):.1f} %), at data rows {shown}",
                 column=name,
                 row=int(rows[0]),
                 fix="repair or drop those rows; tusk does not interpolate silently",
@@ -224,9 +236,10 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
     dt = np.diff(run.data[TIME])
     if (dt <= 0).any():
         row = int(np.flatnonzero(dt <= 0)[0]) + 2
+        before, after = float(run.data[TIME][row - 2]), float(run.data[TIME][row - 1])
         raise RunFormatError(
             path,
-            f"time is not strictly increasing ({run.data[TIME][row - 2]!r} then {run.data[TIME][row - 1]!r})",
+            f"time is not strictly increasing ({before!r} then {after!r})",
             column=TIME,
             row=row,
             fix="sort the rows by time and remove duplicates",
@@ -243,7 +256,9 @@ def _read_json(path: Path) -> dict:
         with open(path, encoding="utf-8") as fh:
             value = json.load(fh)
     except json.JSONDecodeError as exc:
-        raise RunFormatError(path, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from exc
+        raise RunFormatError(
+            path, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from exc
     if not isinstance(value, dict):
         raise RunFormatError(path, f"expected a JSON object, got {type(value).__name__}")
     return value
@@ -253,14 +268,21 @@ def _parse_header(path: Path, text: str) -> list[str]:
     header = next(csv.reader(io.StringIO(text.partition("\n")[0])), [])
     header = [h.strip() for h in header]
     if not any(header):
-        raise RunFormatError(path, "empty file: no header row", fix="the first line names the columns")
+        raise RunFormatError(
+            path, "empty file: no header row", fix="the first line names the columns"
+        )
     seen: set[str] = set()
     for i, name in enumerate(header):
         if not name:
             raise RunFormatError(path, f"header field {i + 1} is empty", row=0)
         if name in seen:
-            raise RunFormatError(path, "duplicate column", column=name, row=0,
-                                 fix="each column name may appear once")
+            raise RunFormatError(
+                path,
+                "duplicate column",
+                column=name,
+                row=0,
+                fix="each column name may appear once",
+            )
         seen.add(name)
     return header
 
@@ -273,13 +295,20 @@ def _locate_bad_cell(path: Path, text: str, header: list[str]) -> RunFormatError
         if not row:
             continue
         if len(row) != len(header):
-            return RunFormatError(path, f"has {len(row)} fields, the header has {len(header)}", row=row_no)
-        for name, cell in zip(header, row):
+            return RunFormatError(
+                path, f"has {len(row)} fields, the header has {len(header)}", row=row_no
+            )
+        for name, cell in zip(header, row, strict=True):
             try:
                 float(cell)
             except ValueError:
-                return RunFormatError(path, f"non-numeric value {cell.strip()!r}", column=name, row=row_no,
-                                      fix="every cell must be a number")
+                return RunFormatError(
+                    path,
+                    f"non-numeric value {cell.strip()!r}",
+                    column=name,
+                    row=row_no,
+                    fix="every cell must be a number",
+                )
     return RunFormatError(path, "could not be parsed as numbers")
 
 
@@ -314,11 +343,14 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
         if key in run_meta and run_meta[key] != value:
             raise RunFormatError(
                 path,
-                f"metadata '{key}' is {run_meta[key]!r} in the sidecar but {value!r} in campaign.json",
+                f"metadata '{key}' is {run_meta[key]!r} in the sidecar "
+                f"but {value!r} in campaign.json",
                 fix="make the two agree",
             )
         run_meta[key] = value
-    run = Run({name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(header)}, run_meta, path)
+    run = Run(
+        {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(header)}, run_meta, path
+    )
     validate_run(run, required)
     return run
 
@@ -371,8 +403,14 @@ class RunWriter:
     is written on open, so the metadata survives a crash.
     """
 
-    def __init__(self, path: str | Path, columns: Sequence[str], meta: dict | None = None,
-                 *, flush_rows: int = 50) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        columns: Sequence[str],
+        meta: dict | None = None,
+        *,
+        flush_rows: int = 50,
+    ) -> None:
         self.path = Path(path)
         self.columns = list(columns)
         if len(set(self.columns)) != len(self.columns):
@@ -392,7 +430,9 @@ class RunWriter:
     def append(self, values: Sequence[float]) -> None:
         """Queue one row (values in column order); flushes every ``flush_rows`` rows."""
         if len(values) != len(self.columns):
-            raise RunFormatError(self.path, f"row has {len(values)} values, layout has {len(self.columns)}")
+            raise RunFormatError(
+                self.path, f"row has {len(values)} values, layout has {len(self.columns)}"
+            )
         self._pending.append(",".join(map(repr, map(float, values))) + "\n")
         if len(self._pending) >= self._flush_rows:
             self.flush()
@@ -452,24 +492,35 @@ def read_campaign(root: str | Path) -> Campaign:
     root = Path(root)
     index_path = root / CAMPAIGN_FILE
     if not index_path.is_file():
-        raise RunFormatError(index_path, "campaign index not found",
-                             fix="a campaign folder needs a campaign.json that lists its runs")
+        raise RunFormatError(
+            index_path,
+            "campaign index not found",
+            fix="a campaign folder needs a campaign.json that lists its runs",
+        )
     index = _read_json(index_path)
     entries = index.get("runs")
     if not isinstance(entries, list) or not entries:
-        raise RunFormatError(index_path, "'runs' must be a non-empty list of {\"file\": ...} entries")
+        raise RunFormatError(
+            index_path, "'runs' must be a non-empty list of {\"file\": ...} entries"
+        )
     conventions = index.get("conventions", CONVENTIONS)
     if conventions != CONVENTIONS:
-        raise RunFormatError(index_path, f"conventions {conventions!r} are not {CONVENTIONS!r}",
-                             fix="convert the data to tusk's axes, signs and units first")
+        raise RunFormatError(
+            index_path,
+            f"conventions {conventions!r} are not {CONVENTIONS!r}",
+            fix="convert the data to tusk's axes, signs and units first",
+        )
     runs = []
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict) or "file" not in entry:
             raise RunFormatError(index_path, f"runs[{i}] has no 'file' key")
         run_path = root / entry["file"]
         if not run_path.is_file():
-            raise RunFormatError(index_path, f"runs[{i}] lists '{entry['file']}', which is not there",
-                                 fix="add the file or remove the entry")
+            raise RunFormatError(
+                index_path,
+                f"runs[{i}] lists '{entry['file']}', which is not there",
+                fix="add the file or remove the entry",
+            )
         runs.append(read_run(run_path, meta={k: v for k, v in entry.items() if k != "file"}))
     meta = {k: v for k, v in index.items() if k not in ("name", "runs")}
     return Campaign(str(index.get("name", root.name)), runs, meta, root)
@@ -486,7 +537,9 @@ def write_campaign(campaign: Campaign, root: str | Path) -> Path:
     for run in campaign.runs:
         write_run(run, root / f"{run.name}.csv")
         entry = {"file": f"{run.name}.csv"}
-        entry.update({k: run.meta[k] for k in ("role", "tunnel_speed_mps", "stage") if k in run.meta})
+        entry.update(
+            {k: run.meta[k] for k in ("role", "tunnel_speed_mps", "stage") if k in run.meta}
+        )
         entries.append(entry)
     meta = {"conventions": CONVENTIONS, **campaign.meta}
     write_json(root / CAMPAIGN_FILE, {"name": campaign.name, **meta, "runs": entries})

@@ -14,7 +14,9 @@ from pathlib import Path
 from ..runs import write_json
 
 
-def add_common(parser: argparse.ArgumentParser, *, json_help: str = "also write the results as JSON") -> None:
+def add_common(
+    parser: argparse.ArgumentParser, *, json_help: str = "also write the results as JSON"
+) -> None:
     """The options every command has: ``--json PATH`` and ``--quiet``."""
     parser.add_argument("--json", metavar="PATH", type=Path, help=json_help)
     parser.add_argument("--quiet", action="store_true", help="no progress display")
@@ -29,14 +31,19 @@ def emit_json(args: argparse.Namespace, payload: dict) -> None:
 
 def format_table(header: list[str], rows: list[list], *, floatfmt: str = ".4g") -> str:
     """A plain-text table with right-aligned columns (numbers formatted with ``floatfmt``)."""
+
     def cell(v) -> str:
         if isinstance(v, float):
             return format(v, floatfmt)
         return str(v)
 
     cells = [[cell(v) for v in row] for row in rows]
-    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(header)]
-    lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths)),
-             "  ".join("-" * w for w in widths)]
-    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in cells]
+    widths = [
+        max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(header)
+    ]
+    lines = [
+        "  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True)),
+        "  ".join("-" * w for w in widths),
+    ]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells]
     return "\n".join(lines)
