@@ -36,6 +36,15 @@ def test_clean_plant_gives_none(seed):
                                rtol=1e-12)  # nothing added
 
 
+def found(name: str, family: str, klass: str = "model-term"):
+    """Diagnose the plant with effect ``name``; the verdict must be ``family`` of ``klass``."""
+    e = effect(name, seed=SEED)
+    d, ba = run(e)
+    assert d.verdict == family
+    assert d.effects[0].finding.klass == klass
+    return e, first(d), d, ba
+
+
 def check_rmse(d, ba):
     before, after = ba.rmse_before, ba.rmse_after
     assert after["aggregate"] < before["aggregate"]
@@ -45,10 +54,7 @@ def check_rmse(d, ba):
 
 
 def test_servo_delay_and_lag():
-    e = effect("actuator-dynamics", seed=SEED)
-    d, ba = run(e)
-    p = first(d)
-    assert d.verdict == "actuator-dynamics"
+    e, p, d, ba = found("actuator-dynamics", "actuator-dynamics")
     assert p["delay_s"] == pytest.approx(e.servo_delay_s, abs=0.004)
     assert p["lag_s"] == pytest.approx(e.servo_lag_s, rel=0.15)
     check_rmse(d, ba)
@@ -58,48 +64,37 @@ def test_servo_delay_and_lag():
                                               ("actuator-backlash", "backlash_deg",
                                                "servo_backlash_deg")])
 def test_servo_rate_limit_and_backlash(name, key, truth):
-    e = effect(name, seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "actuator-dynamics"
-    assert first(d)[key] == pytest.approx(getattr(e, truth), rel=0.1)
+    e, p, d, ba = found(name, "actuator-dynamics")
+    assert p[key] == pytest.approx(getattr(e, truth), rel=0.1)
     check_rmse(d, ba)
 
 
 def test_tubing_lag():
-    e = effect("sensor-dynamics", seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "sensor-dynamics"
+    e, p, d, ba = found("sensor-dynamics", "sensor-dynamics")
     # per-port lags 0.7-1.3 x the nominal; the model, trained on the lagged probes, leans on
     # the taps, and noise in dp/dt biases the estimate low (errors in variables)
-    assert 0.5 * e.tubing_lag_s < first(d)["lag_s"] < 1.2 * e.tubing_lag_s
+    assert 0.5 * e.tubing_lag_s < p["lag_s"] < 1.2 * e.tubing_lag_s
     check_rmse(d, ba)
 
 
 def test_clock_offset_is_not_taken_for_servo_lag():
-    e = effect("measurement-delay", seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "measurement-delay"
-    assert d.effects[0].finding.klass == "measurement-artefact"
-    assert first(d)["delay_s"] == pytest.approx(e.wrench_delay_s, abs=0.003)
+    e, p, d, ba = found("measurement-delay", "measurement-delay", "measurement-artefact")
+    assert p["delay_s"] == pytest.approx(e.wrench_delay_s, abs=0.003)
     # the trap was there: servo dynamics alone explain much of it too
     assert d.steps[0]["actuator-dynamics"].share > 0.3
     check_rmse(d, ba)
 
 
 def test_control_nonlinearity():
-    e = effect("control-nonlinearity", seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "control-nonlinearity"
-    eff = first(d)["effectiveness"]
+    e, p, d, ba = found("control-nonlinearity", "control-nonlinearity")
+    eff = p["effectiveness"]
     for surface in ("la", "el", "ru"):  # d_ra also drives the taps, which the model leans on
         assert eff[surface]["at_plus_20deg"] == pytest.approx(1 - e.softening, abs=0.08)
     check_rmse(d, ba)
 
 
 def test_unused_channel_is_named():
-    d, ba = run(effect("unused-channel", seed=SEED))
-    assert d.verdict == "unused-channel"
-    p = first(d)
+    _, p, d, ba = found("unused-channel", "unused-channel")
     assert p["column"] == "motor_rpm"
     # references of the flow state (rig attitude, tunnel speed) are not candidates by default
     assert "rig_alpha_deg" not in p["columns_tested"]
@@ -108,22 +103,16 @@ def test_unused_channel_is_named():
 
 
 def test_periodic_disturbance():
-    e = effect("periodic", seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "periodic"
-    p = first(d)
+    e, p, d, ba = found("periodic", "periodic", "measurement-artefact")
     assert p["frequency_hz"] == pytest.approx(e.periodic_hz, abs=0.05)
     assert p["amplitude"]["Fz_n"] == pytest.approx(e.periodic_n, rel=0.2)
     check_rmse(d, ba)
 
 
 def test_drift_is_a_per_run_nuisance():
-    e = effect("drift", seed=SEED)
-    d, ba = run(e)
-    assert d.verdict == "drift"
-    assert d.effects[0].finding.klass == "per-run-nuisance"
+    e, p, d, ba = found("drift", "drift", "per-run-nuisance")
     # per run a random sign and 0.6-1.0 of the rate: the median |rate| is 0.8 of it
-    assert first(d)["rate_per_s"]["Fz_n"] == pytest.approx(0.8 * e.drift_n_per_s, rel=0.35)
+    assert p["rate_per_s"]["Fz_n"] == pytest.approx(0.8 * e.drift_n_per_s, rel=0.35)
     check_rmse(d, ba)
 
 
