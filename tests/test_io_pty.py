@@ -177,10 +177,12 @@ def test_device_never_blocks_when_the_host_stops_reading(device):
         got = sensors(collect(link, 0.3))
         elapsed = time.monotonic() - t0
     # a device that blocked on writes would never drop a frame; this one dropped what did not
-    # fit and flagged it, and kept sampling (a frozen one would stop near the 190 frames that
-    # fit in the buffer)
+    # fit and flagged it, and kept sampling: a frozen one would stop near the 190 frames that
+    # fit in the buffer, fewer than half a second's worth at RATE_HZ. (How many it dropped
+    # depends on how much CPU the peer got while the host slept, so only its sign is checked.)
     assert any(f.status & P.Status.TX_DROPPED for f in got)
-    assert got[-1].tx_dropped > 100
+    assert got[-1].tx_dropped - first.tx_dropped > 0
+    assert 0.5 * RATE_HZ * elapsed > 190
     assert got[-1].seq - first.seq >= 0.5 * RATE_HZ * elapsed
     assert all(genuine(f) for f in got)
 
