@@ -36,6 +36,31 @@ def save_arrays(
     return path
 
 
+def read_header(path: str | Path) -> dict:
+    """The JSON header of a file written by :func:`save_arrays`, without reading its arrays."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: file not found")
+    try:
+        with safe_open(str(path), framework="numpy") as fh:
+            meta = fh.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelFileError(f"{path}: not a tusk safetensors file ({exc})") from exc
+    if _HEADER_KEY not in meta:
+        raise ModelFileError(f"{path}: safetensors file without a tusk header")
+    try:
+        return json.loads(meta[_HEADER_KEY])
+    except json.JSONDecodeError as exc:
+        raise ModelFileError(f"{path}: unreadable tusk header ({exc})") from exc
+
+
+def file_kind(path: str | Path) -> str:
+    """What a tusk file holds (the header's ``kind``: a model, a calibration, ...)."""
+    return str(read_header(path).get("kind"))
+
+
 def load_arrays(path: str | Path, *, kind: str) -> tuple[dict[str, np.ndarray], dict]:
     """Read a file written by :func:`save_arrays`; check its ``kind`` and conventions."""
     from safetensors import SafetensorError, safe_open

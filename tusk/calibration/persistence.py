@@ -7,32 +7,16 @@ Two kinds of file: ``probe_calibration`` (one :class:`ProbeCalibrator`) and
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ModelFileError
-from ..persist import load_arrays, save_arrays
+from ..persist import file_kind, load_arrays, save_arrays
 
 PROBE_KIND = "probe_calibration"
 AIRCRAFT_KIND = "aircraft_calibration"
 KINDS = (PROBE_KIND, AIRCRAFT_KIND)
-
-
-def file_kind(path) -> str:
-    """The ``kind`` recorded in a tusk safetensors file's header."""
-    from safetensors import SafetensorError, safe_open
-
-    path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"{path}: file not found")
-    try:
-        with safe_open(str(path), framework="numpy") as fh:
-            meta = fh.metadata() or {}
-        return str(json.loads(meta["tusk"]).get("kind"))
-    except (SafetensorError, OSError, ValueError, KeyError) as exc:
-        raise ModelFileError(f"{path}: not a tusk calibration file ({exc!r})") from exc
 
 
 def save_calibration(calibration, path) -> Path:
@@ -57,7 +41,13 @@ def load_calibration(path):
     from .aircraft import AircraftCalibration
     from .calibrator import ProbeCalibrator
 
-    kind = file_kind(path)
+    if not Path(path).is_file():
+        raise ModelFileError(f"{path}: file not found")
+    try:
+        kind = file_kind(path)
+    except ModelFileError as exc:
+        reason = exc.__cause__ or exc
+        raise ModelFileError(f"{path}: not a tusk calibration file ({reason})") from exc
     if kind not in KINDS:
         raise ModelFileError(f"{path}: holds a {kind!r}, not a calibration ({' or '.join(KINDS)})")
     arrays, header = load_arrays(path, kind=kind)
