@@ -5,9 +5,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.tusk-installed
-OUT    ?= demo-out
+OUT    ?= tusk-demo
 
-.PHONY: install test test-fast demo bench clean
+.PHONY: install test test-fast demo bench study clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,8 +26,25 @@ test-fast: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/tusk demo --out $(OUT)
 
+# Benchmarks (figures in README.md): each script writes JSON under bench-out/. One BLAS thread:
+# these are small problems, and BLAS worker threads only add contention on two cores.
+BENCH := OPENBLAS_NUM_THREADS=1 $(BIN)/python
 bench: $(STAMP)
-	$(BIN)/python -m pytest benchmarks -q --benchmark-only
+	mkdir -p bench-out
+	$(BENCH) benchmarks/bench_tunnel.py --json bench-out/tunnel.json
+	$(BENCH) benchmarks/bench_allocation.py --json bench-out/allocation.json
+	$(BENCH) benchmarks/bench_calibration.py --json bench-out/calibration.json
+	$(BENCH) benchmarks/bench_learning.py --campaign paper --json bench-out/learning.json
+	$(BENCH) benchmarks/bench_tracking.py --json bench-out/tracking.json
+	$(BENCH) benchmarks/bench_io.py --json bench-out/io.json
+
+# The long studies behind README's accuracy tables (tens of minutes each on two cores).
+study: $(STAMP)
+	mkdir -p bench-out
+	$(BENCH) benchmarks/pcf_accuracy.py --jobs 2 --paper-inputs --json bench-out/pcf_accuracy.json
+	$(BENCH) benchmarks/paper_comparison.py --seeds 0 1 2 --jobs 2 --out bench-out/paper_comparison
+	$(BENCH) benchmarks/diagnose_study.py --plant independent --jobs 2 --out bench-out/diagnose_independent
+	$(BENCH) benchmarks/diagnose_study.py --plant tunnel --strengths 1,3 --seeds 0,1 --jobs 2 --out bench-out/diagnose_tunnel
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache
