@@ -1,4 +1,5 @@
-"""Wrench networks, their affine terms, and the numpy fast path against torch."""
+"""Wrench networks, their affine terms, and the numpy fast path against torch, for both
+parameterizations (dynamic-pressure scaling and the dimensional "none")."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from tusk.errors import DimensionError
-from tusk.learning import MODEL_NAMES, WrenchModel, model_spec
+from tusk.learning import MODEL_NAMES, SCALINGS, WrenchModel, model_spec
 
 torch = pytest.importorskip("torch")
 from tusk.learning.nets import build_net, weights  # noqa: E402
@@ -16,7 +17,13 @@ UNSTRUCTURED = [n for n in MODEL_NAMES if model_spec(n).structure == "unstructur
 
 
 def random_model(
-    name: str, *, seed: int = 0, width: int = 16, depth: int = 3, u0=(0.0,) * 4
+    name: str,
+    *,
+    seed: int = 0,
+    width: int = 16,
+    depth: int = 3,
+    u0=(0.0,) * 4,
+    scaling: str = "none",
 ) -> WrenchModel:
     """An untrained model with random weights and a non-trivial normalization."""
     spec = model_spec(name)
@@ -31,12 +38,19 @@ def random_model(
         "y_mean": rng.normal(size=6),
         "y_scale": rng.uniform(0.1, 5.0, 6),
     }
-    return WrenchModel(spec, weights(net), norm, width=width, depth=depth, u0_deg=u0)
+    return WrenchModel(
+        spec, weights(net), norm, width=width, depth=depth, u0_deg=u0, scaling=scaling
+    )
 
 
 def inputs(model: WrenchModel, n: int = 32, seed: int = 1):
+    """Physical observations (probe speeds 6-15 m/s, taps of the order of q) and controls."""
     rng = np.random.default_rng(seed)
-    o = model.norm["o_mean"] + model.norm["o_scale"] * rng.normal(size=(n, model.n_obs))
+    v0 = rng.uniform(6.0, 15.0, n)
+    v1 = v0 * (1 + 0.05 * rng.normal(size=n))  # either probe may be the faster
+    angles = rng.normal(0.0, 5.0, size=(n, 4))
+    taps = 0.6 * v0[:, None] ** 2 * rng.normal(0.0, 0.5, size=(n, 7))
+    o = np.column_stack([v0, angles[:, :2], v1, angles[:, 2:], taps])[:, : model.n_obs]
     u = rng.uniform(-15, 15, size=(n, 4))
     return o, u
 
@@ -48,9 +62,10 @@ def assert_close_rel(actual, expected, rel=1e-5):
     assert np.abs(actual - expected).max() <= rel * scale
 
 
+@pytest.mark.parametrize("scaling", SCALINGS)
 @pytest.mark.parametrize("name", AFFINE)
-def test_affine_terms_reproduce_predict_exactly(name):
-    model = random_model(name)
+def test_affine_terms_reproduce_predict_exactly(name, scaling):
+    model = random_model(name, scaling=scaling)
     o, u = inputs(model)
     A, B = model.affine_terms(o)
     np.testing.assert_array_equal(model.predict(o, u), A + np.einsum("nij,nj->ni", B, u))
@@ -61,9 +76,10 @@ def test_affine_terms_reproduce_predict_exactly(name):
     torch.testing.assert_close(y, At + torch.einsum("nij,nj->ni", Bt, ut), rtol=1e-13, atol=1e-12)
 
 
+@pytest.mark.parametrize("scaling", SCALINGS)
 @pytest.mark.parametrize("name", MODEL_NAMES)
-def test_numpy_path_matches_torch(name):
-    model = random_model(name, u0=(1.0, -2.0, 0.5, 3.0))
+def test_numpy_path_matches_torch(name, scaling):
+    model = random_model(name, u0=(1.0, -2.0, 0.5, 3.0), scaling=scaling)
     o, u = inputs(model, n=50)
     net = model.to_torch()  # float32, as trained
     ot, ut = torch.tensor(o, dtype=torch.float32), torch.tensor(u, dtype=torch.float32)
@@ -85,7 +101,7 @@ def test_numpy_path_matches_torch(name):
 
 @pytest.mark.parametrize("name", AFFINE)
 def test_single_sample_result_is_not_overwritten_by_next_call(name):
-    model = random_model(name)
+    model = random_model(name, scaling="dynamic-pressure")
     o, _ = inputs(model, n=2)
     A0, B0 = model.affine_terms(o[0])
     A0c, B0c = A0.copy(), B0.copy()
@@ -94,10 +110,11 @@ def test_single_sample_result_is_not_overwritten_by_next_call(name):
     np.testing.assert_array_equal(B0, B0c)
 
 
+@pytest.mark.parametrize("scaling", SCALINGS)
 @pytest.mark.parametrize("name", UNSTRUCTURED)
-def test_unstructured_linearization_matches_finite_differences(name):
+def test_unstructured_linearization_matches_finite_differences(name, scaling):
     u0 = np.array([2.0, -1.0, 4.0, 0.5])
-    model = random_model(name, u0=u0)
+    model = random_model(name, u0=u0, scaling=scaling)
     o, _ = inputs(model, n=8)
     A, B = model.affine_terms(o)
     h = 1e-5
@@ -122,17 +139,20 @@ def test_unstructured_linearization_matches_finite_differences(name):
     np.testing.assert_allclose(A2, model.predict(o, np.zeros((len(o), 4))), rtol=1e-12, atol=1e-10)
 
 
+@pytest.mark.parametrize("scaling", SCALINGS)
 @pytest.mark.parametrize("name", ["affine-sym", "unstructured"])
-def test_gradcheck_forward_float64(name):
-    net = random_model(name, width=8).to_torch(torch.float64)
-    o, u = inputs(random_model(name, width=8), n=3)
+def test_gradcheck_forward_float64(name, scaling):
+    model = random_model(name, width=8, scaling=scaling)
+    net = model.to_torch(torch.float64)
+    o, u = inputs(model, n=3)
     ot = torch.tensor(o, requires_grad=True)
     ut = torch.tensor(u, requires_grad=True)
     assert torch.autograd.gradcheck(net, (ot, ut))
 
 
-def test_gradcheck_unstructured_B_wrt_observation():
-    model = random_model("unstructured-nows", width=8)
+@pytest.mark.parametrize("scaling", SCALINGS)
+def test_gradcheck_unstructured_B_wrt_observation(scaling):
+    model = random_model("unstructured-nows", width=8, scaling=scaling)
     net = model.to_torch(torch.float64)
     o, _ = inputs(model, n=2)
     ot = torch.tensor(o, requires_grad=True)
@@ -141,7 +161,7 @@ def test_gradcheck_unstructured_B_wrt_observation():
 
 @pytest.mark.parametrize("name", ["affine-nows", "unstructured-nows"])
 def test_model_without_taps_accepts_full_observation(name):
-    model = random_model(name)
+    model = random_model(name, scaling="dynamic-pressure")
     o6, u = inputs(model, n=5)
     o13 = np.hstack([o6, np.full((5, 7), 123.0)])
     np.testing.assert_array_equal(model.predict(o13, u), model.predict(o6, u))

@@ -283,6 +283,7 @@ def test_save_load_reproduces_predictions_and_carries_calibration(campaign, trai
     assert len(header["normalization"]["o_scale"]) == 13
     assert header["data"]["fingerprint"] == trained.info["data"]["fingerprint"]
     assert header["calibration"]["kind"] == "tusk.synthetic-probe-calibration"
+    assert header["scaling"] == "dynamic-pressure" == loaded.scaling  # the default
 
 
 def test_loading_a_foreign_file_fails_clearly(tmp_path):
@@ -366,6 +367,8 @@ def test_cli_train_and_evaluate(campaign, tmp_path, capsys):
             str(cal),
             "--config",
             str(tmp_path / "cfg.json"),
+            "--scaling",
+            "none",
             "--json",
             str(tmp_path / "train.json"),
             "--quiet",
@@ -374,6 +377,7 @@ def test_cli_train_and_evaluate(campaign, tmp_path, capsys):
     assert rc == 0 and model_file.is_file()
     train_info = json.loads((tmp_path / "train.json").read_text())
     assert train_info["training"]["seed"] == 2 and train_info["training"]["config"]["width"] == 8
+    assert train_info["scaling"] == "none" == load_model(model_file).scaling
     rc = cli.main(["evaluate", str(model_file), str(root), "--json", str(tmp_path / "eval.json")])
     assert rc == 0
     out = capsys.readouterr().out

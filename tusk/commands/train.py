@@ -17,6 +17,10 @@ models: affine-sym (the paper's, with the symmetry prior), affine, affine-nows (
 unstructured, unstructured-nows. Without --calibration the probes are calibrated from the
 campaign's calibration runs; the model file carries its calibration.
 
+scaling: dynamic-pressure (default) learns y / V_r^2 from speed-free observations
+(V/V_r, alpha, beta, taps / V_r^2; V_r = max(V0, V1)), so the model carries the V^2 growth
+of the loads to speeds it was not trained at; none is the paper's dimensional y = A(o) + B(o) u.
+
 example:
   tusk train paper-campaign --model affine-sym --out affine_sym.safetensors --seed 0
 """
@@ -32,7 +36,7 @@ example:
 
 
 def register(commands) -> None:
-    from ..learning.specs import MODEL_NAMES
+    from ..learning.specs import MODEL_NAMES, SCALINGS
 
     p = commands.add(
         "train", "train a wrench model on a campaign's training runs", description=TRAIN_EPILOG
@@ -57,6 +61,11 @@ def register(commands) -> None:
         'e.g. {"max_epochs": 100, "sym_lambda": 0.5})',
     )
     p.add_argument("--max-epochs", type=int, help="override the maximum number of epochs")
+    p.add_argument(
+        "--scaling",
+        choices=SCALINGS,
+        help="parameterization (default dynamic-pressure; none: the paper's dimensional one)",
+    )
     p.add_argument("--device", choices=("cpu", "cuda"), help="default: cuda when available")
     add_common(p)
     p.set_defaults(func=_train)
@@ -104,6 +113,8 @@ def _config(args: argparse.Namespace):
             raise ConfigError(str(args.config), "must hold a JSON object of TrainConfig fields")
     if args.max_epochs is not None:
         values["max_epochs"] = args.max_epochs
+    if args.scaling is not None:
+        values["scaling"] = args.scaling
     return TrainConfig.from_dict(values)
 
 
@@ -129,10 +140,14 @@ def _train(args: argparse.Namespace) -> int:
     print(
         f"trained {model.name} on {len(t['runs_train'])} runs ({t['rows_train']} rows, "
         f"held out {len(t['runs_holdout'])}): {t['epochs']} epochs in {t['time_s']:.1f} s on "
-        f"{t['device']}, best held-out MSE {t['holdout_mse_normalized']:.4g} (normalized)"
+        f"{t['device']}, best held-out MSE {t['holdout_mse_normalized']:.4g} (normalized), "
+        f"scaling {model.scaling}"
     )
     print(f"wrote {args.out}")
-    emit_json(args, {"model": model.name, "file": str(args.out), **model.info})
+    emit_json(
+        args,
+        {"model": model.name, "file": str(args.out), "scaling": model.scaling, **model.info},
+    )
     return 0
 
 

@@ -12,6 +12,10 @@ Typical use::
     y = model.predict(o, u)
     report = evaluate(model, campaign)                 # per speed / stage RMSE, degradation
 
+Models learn in the dynamic-pressure scaling by default (:mod:`tusk.learning.scaling`: y / V_r^2
+from speed-free observations, so they carry the V^2 growth of the loads to other speeds);
+``TrainConfig(scaling="none")`` is the paper's dimensional parameterization.
+
 Importing this package does not import torch; training and :meth:`WrenchModel.to_torch` do.
 """
 
@@ -20,14 +24,27 @@ from .dataset import RunArrays, campaign_arrays
 from .evaluate import evaluate, evaluate_arrays, metrics
 from .model import WrenchModel, load_model
 from .observation import FlowCalibration, controls, observation, observation_frame, wrench
-from .specs import MODEL_NAMES, MODELS, OBS_NAMES, SIGN, ModelSpec, TrainConfig, model_spec
+from .scaling import scale_observation
+from .specs import (
+    DEFAULT_SCALING,
+    MODEL_NAMES,
+    MODELS,
+    OBS_NAMES,
+    SCALINGS,
+    SIGN,
+    ModelSpec,
+    TrainConfig,
+    model_spec,
+)
 from .symmetry import symmetry_residual
 from .train import default_calibration, fit, fit_arrays
 
 __all__ = [
+    "DEFAULT_SCALING",
     "MODELS",
     "MODEL_NAMES",
     "OBS_NAMES",
+    "SCALINGS",
     "SIGN",
     "FlowCalibration",
     "ModelSpec",
@@ -48,6 +65,7 @@ __all__ = [
     "model_spec",
     "observation",
     "observation_frame",
+    "scale_observation",
     "symmetry_residual",
     "wrench",
 ]

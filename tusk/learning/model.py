@@ -16,15 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DimensionError, ModelFileError, TuskWarning
+from ..errors import ConfigError, DimensionError, ModelFileError, TuskWarning
 from ..persist import load_arrays, save_arrays
 from ..runs import CONTROLS, WRENCH, Run
 from .fastpath import FastWrench
 from .observation import FlowCalibration, observation, observation_frame
-from .specs import N_FLOW, N_OBS, N_U, ModelSpec, model_spec
+from .specs import N_FLOW, N_OBS, N_U, ModelSpec, check_scaling, model_spec
 
 MODEL_KIND = "tusk.wrench-model"
-FORMAT_VERSION = 1
+# 2: the header's "scaling" says the parameterization (version 1 files have none and are
+# dimensional, "none"); a reader of version 1 only would misread a scaled model, so it refuses.
+FORMAT_VERSION = 2
+READ_VERSIONS = (1, 2)
 _CAL_PREFIX = "calibration::"
 _NORM_KEYS = ("o_mean", "o_scale", "u_scale", "y_mean", "y_scale")
 # Loader of an embedded calibration by its file kind; anything else goes to tusk.calibration.
@@ -45,6 +48,9 @@ class WrenchModel:
         ``y_mean, y_scale`` (6,) in physical units.
     width, depth : the network's size.
     u0_deg : linearization point of the unstructured models [deg] (ignored by affine ones).
+    scaling : the parameterization the weights and ``norm`` are in
+        (:mod:`tusk.learning.scaling`): ``"dynamic-pressure"`` (what training gives by default)
+        or ``"none"`` (dimensional, the paper's; the default here, as for files without it).
     calibration : the probe calibration the observations come from (or None).
     info : what it was trained on and how (stored in the file header).
     """
@@ -58,17 +64,21 @@ class WrenchModel:
         width: int,
         depth: int,
         u0_deg=(0.0,) * N_U,
+        scaling: str = "none",
         calibration: FlowCalibration | None = None,
         info: dict | None = None,
     ) -> None:
         self.spec = spec
+        self.scaling = check_scaling(scaling)
         self.weights = {k: np.asarray(v) for k, v in weights.items()}
         self.norm = {k: np.asarray(norm[k], dtype=float) for k in _NORM_KEYS}
         self.width, self.depth = int(width), int(depth)
         self.u0_deg = np.array(u0_deg, dtype=float)
         self.calibration = calibration
         self.info = dict(info or {})
-        self.fast = FastWrench(spec.structure, self.weights, self.norm, self.u0_deg)
+        self.fast = FastWrench(
+            spec.structure, self.weights, self.norm, self.u0_deg, scaling=self.scaling
+        )
 
     name = property(lambda self: self.spec.name)
     taps = property(lambda self: self.spec.taps)
@@ -76,7 +86,10 @@ class WrenchModel:
     obs_names = property(lambda self: self.spec.obs_names)
 
     def __repr__(self) -> str:
-        return f"WrenchModel({self.name!r}, width={self.width}, depth={self.depth})"
+        return (
+            f"WrenchModel({self.name!r}, width={self.width}, depth={self.depth}, "
+            f"scaling={self.scaling!r})"
+        )
 
     # -- inference ---------------------------------------------------------------------
     def _obs(self, o) -> np.ndarray:
@@ -97,6 +110,8 @@ class WrenchModel:
 
         Exact for affine models; for unstructured models the linearization at ``u0`` (default
         :attr:`u0_deg`, zero unless set at training): B = dF/du (o, u0), A = F(o, u0) - B u0.
+        With dynamic-pressure scaling both include the factor V_r^2; an observation without a
+        usable V_r (not finite or not positive) gives NaN.
         """
         return self.fast.affine_terms(self._obs(o), u0)
 
@@ -123,12 +138,20 @@ class WrenchModel:
         return observation_frame(pressures_pa, taps_pa, rho_kgm3, self.calibration, taps=self.taps)
 
     def to_torch(self, dtype=None):
-        """The torch network with these weights and normalization (for tests and fine-tuning)."""
+        """The torch network with these weights, normalization and scaling: its ``forward`` and
+        ``affine_terms`` compute what :meth:`predict` and :meth:`affine_terms` do (for tests,
+        gradients and fine-tuning)."""
         import torch
 
         from .nets import build_net, set_normalization
 
-        net = build_net(self.spec.structure, self.n_obs, width=self.width, depth=self.depth)
+        net = build_net(
+            self.spec.structure,
+            self.n_obs,
+            width=self.width,
+            depth=self.depth,
+            scaling=self.scaling,
+        )
         net.load_state_dict({k: torch.as_tensor(v) for k, v in self.weights.items()})
         net = net.to(dtype or torch.float32)
         set_normalization(net, self.norm)
@@ -146,6 +169,7 @@ class WrenchModel:
             "controls": list(CONTROLS),
             "wrench": list(WRENCH),
             "architecture": {"width": self.width, "depth": self.depth, "activation": "tanh"},
+            "scaling": self.scaling,
             "normalization": {k: v.tolist() for k, v in self.norm.items()},
             "u0_deg": self.u0_deg.tolist(),
             **self.info,
@@ -233,10 +257,10 @@ def load_model(path: str | Path) -> WrenchModel:
     """
     path = Path(path)
     arrays, header = load_arrays(path, kind=MODEL_KIND)
-    if header.get("format_version") != FORMAT_VERSION:
+    if header.get("format_version") not in READ_VERSIONS:
         raise ModelFileError(
             f"{path}: model format {header.get('format_version')!r}, this tusk "
-            f"reads {FORMAT_VERSION}"
+            f"reads {' and '.join(map(str, READ_VERSIONS))}"
         )
     try:
         spec = model_spec(header["model"])
@@ -261,10 +285,13 @@ def load_model(path: str | Path) -> WrenchModel:
             width=arch["width"],
             depth=arch["depth"],
             u0_deg=header.get("u0_deg", (0.0,) * N_U),
+            scaling=header.get("scaling", "none"),  # files from before the option: dimensional
             calibration=calibration,
             info=info,
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ModelFileError):
             raise
+        if isinstance(exc, ConfigError):
+            raise ModelFileError(f"{path}: {exc}") from exc
         raise ModelFileError(f"{path}: malformed wrench-model header ({exc!r})") from exc

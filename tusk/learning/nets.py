@@ -14,7 +14,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .specs import N_U, N_Y
+from .scaling import scale_observation
+from .specs import N_U, N_Y, check_scaling
 
 _NORM = ("o_mean", "o_scale", "u_scale", "y_mean", "y_scale")
 
@@ -28,9 +29,12 @@ class _WrenchNet(nn.Module):
 
     structure = ""
 
-    def __init__(self, n_obs: int, n_in: int, *, width: int, depth: int) -> None:
+    def __init__(
+        self, n_obs: int, n_in: int, *, width: int, depth: int, scaling: str = "none"
+    ) -> None:
         super().__init__()
         self.n_obs = n_obs
+        self.scaling = check_scaling(scaling)
         self.hidden = _hidden(n_in, width, depth - 1)
         for name, size in zip(_NORM, (n_obs, n_obs, N_U, N_Y, N_Y), strict=True):
             fill = torch.zeros if name.endswith("mean") else torch.ones
@@ -41,7 +45,15 @@ class _WrenchNet(nn.Module):
             h = torch.tanh(layer(h))
         return h
 
+    def scale(self, o: torch.Tensor):
+        """(o~, V_r^2 (N, 1)) with dynamic-pressure scaling, else (o, None)."""
+        if self.scaling == "none":
+            return o, None
+        o_s, q = scale_observation(o)
+        return o_s, q[..., None]
+
     def normalize(self, o: torch.Tensor, u: torch.Tensor | None = None):
+        """Normalized inputs of o (in the parameterization's units: o~ when scaled)."""
         x = (o - self.o_mean) / self.o_scale
         return x if u is None else (x, u / self.u_scale)
 
@@ -53,9 +65,11 @@ class _WrenchNet(nn.Module):
 
     def forward(self, o: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """The wrench y (N, 6) [N, N m] for o (N, n_obs) and controls u (N, 4) [deg]."""
+        o, q = self.scale(o)
         x, v = self.normalize(o, u)
         y_n, _ = self.forward_normalized(x, v)
-        return self.y_mean + self.y_scale * y_n
+        y = self.y_mean + self.y_scale * y_n
+        return y if q is None else q * y
 
 
 class AffineWrenchNet(_WrenchNet):
@@ -63,8 +77,10 @@ class AffineWrenchNet(_WrenchNet):
 
     structure = "affine"
 
-    def __init__(self, n_obs: int, *, width: int = 64, depth: int = 3) -> None:
-        super().__init__(n_obs, n_obs, width=width, depth=depth)
+    def __init__(
+        self, n_obs: int, *, width: int = 64, depth: int = 3, scaling: str = "none"
+    ) -> None:
+        super().__init__(n_obs, n_obs, width=width, depth=depth, scaling=scaling)
         self.head_a = nn.Linear(width, N_Y)
         self.head_b = nn.Linear(width, N_Y * N_U)
 
@@ -85,7 +101,10 @@ class AffineWrenchNet(_WrenchNet):
 
         Detached unless ``create_graph`` (then differentiable, for gradcheck).
         """
+        o, q = self.scale(o)
         A, B = self.denormalize_terms(*self.terms_normalized(self.normalize(o)))
+        if q is not None:
+            A, B = q * A, q[..., None] * B
         return (A, B) if create_graph else (A.detach(), B.detach())
 
 
@@ -94,8 +113,10 @@ class UnstructuredWrenchNet(_WrenchNet):
 
     structure = "unstructured"
 
-    def __init__(self, n_obs: int, *, width: int = 64, depth: int = 3) -> None:
-        super().__init__(n_obs, n_obs + N_U, width=width, depth=depth)
+    def __init__(
+        self, n_obs: int, *, width: int = 64, depth: int = 3, scaling: str = "none"
+    ) -> None:
+        super().__init__(n_obs, n_obs + N_U, width=width, depth=depth, scaling=scaling)
         self.head = nn.Linear(width, N_Y)
 
     def forward_normalized(self, x: torch.Tensor, v: torch.Tensor):
@@ -134,9 +155,11 @@ class UnstructuredWrenchNet(_WrenchNet):
 NETS = {"affine": AffineWrenchNet, "unstructured": UnstructuredWrenchNet}
 
 
-def build_net(structure: str, n_obs: int, *, width: int, depth: int) -> _WrenchNet:
-    """A fresh network of ``structure`` (``"affine"`` or ``"unstructured"``)."""
-    return NETS[structure](n_obs, width=width, depth=depth)
+def build_net(
+    structure: str, n_obs: int, *, width: int, depth: int, scaling: str = "none"
+) -> _WrenchNet:
+    """A fresh network of ``structure`` (``"affine"`` or ``"unstructured"``) with ``scaling``."""
+    return NETS[structure](n_obs, width=width, depth=depth, scaling=scaling)
 
 
 def set_normalization(net: _WrenchNet, norm: dict) -> None:

@@ -37,6 +37,20 @@ TAP_NAMES = tuple(f"ps{i}_pa" for i in range(7))
 OBS_NAMES = FLOW_NAMES + TAP_NAMES
 N_FLOW, N_OBS, N_U, N_Y = len(FLOW_NAMES), len(OBS_NAMES), len(CONTROLS), len(WRENCH)
 
+# Parameterizations of the wrench (tusk.learning.scaling): "dynamic-pressure" predicts
+# y / V_r^2 from speed-free observations; "none" is the paper's dimensional y = A(o) + B(o) u.
+SCALINGS = ("dynamic-pressure", "none")
+DEFAULT_SCALING = "dynamic-pressure"
+
+
+def check_scaling(scaling) -> str:
+    """``scaling`` if it is one of :data:`SCALINGS`, else :class:`ConfigError` listing them."""
+    if scaling not in SCALINGS:
+        raise ConfigError(
+            "scaling", f"unknown scaling {scaling!r}; the scalings are {', '.join(SCALINGS)}"
+        )
+    return scaling
+
 
 @dataclass(frozen=True)
 class ModelSpec:
@@ -117,6 +131,10 @@ class TrainConfig:
         from more (measured: 1.07 ms per Adam step of 256 rows with 1 or 2 threads), training is
         then deterministic on any machine, and several threads slow training many times over
         when other processes share the cores. None leaves torch's setting alone.
+    scaling : the parameterization (:mod:`tusk.learning.scaling`): ``"dynamic-pressure"``
+        (default) learns y / V_r^2 from speed-free observations, so the model carries the V^2
+        growth of the loads to other speeds; ``"none"`` is the paper's dimensional y = A(o) +
+        B(o) u.
     """
 
     width: int = 64
@@ -132,6 +150,7 @@ class TrainConfig:
     sym_delta: tuple[float, ...] = (0.1,) * N_Y
     u0_deg: tuple[float, ...] = (0.0,) * N_U
     threads: int | None = 1
+    scaling: str = DEFAULT_SCALING
 
     def __post_init__(self) -> None:
         if isinstance(self.sym_delta, (int, float)):
@@ -164,6 +183,7 @@ class TrainConfig:
             )
         if len(self.u0_deg) != N_U or not np.all(np.isfinite(self.u0_deg)):
             raise ConfigError("u0_deg", f"needs {N_U} finite values, got {self.u0_deg}")
+        check_scaling(self.scaling)
         if self.threads is not None and self.threads < 1:
             raise ConfigError(
                 "threads", f"must be a positive integer or None, got {self.threads!r}"

@@ -1,7 +1,9 @@
 """Training: a campaign's training runs -> a :class:`~tusk.learning.model.WrenchModel`.
 
 Steps: observations through the probe calibration; a split by run (held-out runs for early
-stopping, never random rows); normalization from the training rows only; Adam on the mean squared
+stopping, never random rows); the dynamic-pressure scaling of o and y unless
+``TrainConfig.scaling == "none"`` (:mod:`tusk.learning.scaling`); normalization from the
+(scaled) training rows only; Adam on the mean squared
 error in normalized units (each wrench channel divided by its standard deviation, so N and N m
 weigh alike), plus the symmetry loss for ``affine-sym``; early stopping on the held-out runs'
 error, keeping the best state.
@@ -25,6 +27,7 @@ from ..runs import CONTROLS, Campaign
 from .dataset import RunArrays, auto_stride, campaign_arrays, split_runs, stack
 from .model import WrenchModel
 from .observation import FlowCalibration
+from .scaling import scale_data
 from .specs import FLAPERONS, ModelSpec, TrainConfig, model_spec
 
 
@@ -85,6 +88,35 @@ def _device(device: str | None, torch) -> str:
     if device is None:
         return "cuda" if torch.cuda.is_available() else "cpu"
     return device
+
+
+# Training rows whose V_r is below this share of the median V_r: the scaled wrench y / V_r^2 of
+# nearly still air is dominated by whatever offset the balance has left, so say so.
+SLOW_SHARE = 0.3
+
+
+def _scaled(o, y, where: str):
+    """(o~, y~) of one set of training rows; rows without a usable V_r raise."""
+    o_s, y_s, q = scale_data(o, y)
+    bad = ~np.isfinite(q)
+    if bad.any():
+        raise ValueError(
+            f"{where}: {int(bad.sum())} of {len(q)} rows have no usable reference speed "
+            "max(V0, V1) (not finite or not positive) for the dynamic-pressure scaling; "
+            'leave them out or train with scaling "none"'
+        )
+    vr = np.sqrt(q)
+    slow = vr < SLOW_SHARE * np.median(vr)
+    if slow.any():
+        warnings.warn(
+            f"{where}: {int(slow.sum())} of {len(q)} rows have max(V0, V1) below "
+            f"{SLOW_SHARE:g} x the median ({np.median(vr):.2f} m/s); the dynamic-pressure "
+            "scaling divides their wrench by V_r^2, so a load offset there weighs heavily "
+            '(scaling "none" avoids that)',
+            TuskWarning,
+            stacklevel=4,
+        )
+    return o_s, y_s
 
 
 def _split(runs: list[RunArrays], config: TrainConfig, seed: int, n_obs: int):
@@ -178,6 +210,9 @@ def fit_arrays(
     if min(r.o.shape[1] for r in runs) < spec.n_obs:
         raise ValueError(f"model '{spec.name}' needs {spec.n_obs} observation columns")
     (o, u, y), (oh, uh, yh), stride, names_tr, names_ho = _split(runs, config, seed, spec.n_obs)
+    if config.scaling == "dynamic-pressure":
+        o, y = _scaled(o, y, "training rows")
+        oh, yh = _scaled(oh, yh, "held-out rows")
     norm = normalization(o, u, y)
     dev = _device(device, torch)
     saved_threads = torch.get_num_threads()
@@ -185,7 +220,13 @@ def fit_arrays(
     torch.set_num_threads(threads)
     try:
         torch.manual_seed(seed)
-        net = build_net(spec.structure, spec.n_obs, width=config.width, depth=config.depth)
+        net = build_net(
+            spec.structure,
+            spec.n_obs,
+            width=config.width,
+            depth=config.depth,
+            scaling=config.scaling,
+        )
         set_normalization(net, norm)
         net = net.to(dev)
 
@@ -240,6 +281,7 @@ def fit_arrays(
         width=config.width,
         depth=config.depth,
         u0_deg=config.u0_deg,
+        scaling=config.scaling,
         calibration=calibration,
         info=info,
     )
