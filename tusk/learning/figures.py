@@ -8,7 +8,7 @@ scale), so a column reads the same way in every panel; the numbers are in physic
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -73,11 +73,14 @@ def plot_b_heatmaps(analyses: Mapping[str, dict], path: str | Path) -> Path:
     return path
 
 
-def plot_rmse_by_speed(summaries: Mapping[str, dict], path: str | Path) -> Path:
+def plot_rmse_by_speed(
+    summaries: Mapping[str, dict], path: str | Path, *, dashed: Sequence[str] = ()
+) -> Path:
     """6-D RMSE (mean ± std over seeds) against validation speed, one line per model.
 
     ``summaries``: label -> a model's ``summary`` from
-    :func:`tusk.learning.comparison.paper_comparison`.
+    :func:`tusk.learning.comparison.paper_comparison`; the labels in ``dashed`` (the
+    dimensional ablation) are drawn dashed with open markers.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
@@ -86,7 +89,8 @@ def plot_rmse_by_speed(summaries: Mapping[str, dict], path: str | Path) -> Path:
         v = [float(k) for k in keys]
         m = [s["per_speed"][k]["rmse"]["mean"] for k in keys]
         e = [s["per_speed"][k]["rmse"]["std"] for k in keys]
-        ax.errorbar(v, m, yerr=e, marker="o", capsize=3, label=label)
+        style = dict(ls="--", mfc="none") if label in dashed else {}
+        ax.errorbar(v, m, yerr=e, marker="o", capsize=3, label=label, **style)
     ax.axvline(10.0, color="0.7", lw=1, ls="--", label="training speed")
     ax.set_xlabel("tunnel speed [m/s]")
     ax.set_ylabel("RMSE over the 6-D wrench [N, N m]")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..learning.comparison import labelled_models, scaling_note
 from ..learning.specs import MODELS
 
 CHANNELS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
@@ -72,25 +73,28 @@ def estimation_table(comparison: dict, key: str = "10") -> str:
 
 
 def speed_table(comparison: dict) -> str:
-    """Table II: 6-D RMSE per validation speed and the change from 10 to 14 m/s."""
+    """Table II: 6-D RMSE per validation speed and the change from 10 to 14 m/s, with the
+    dimensional ablation's rows (:mod:`tusk.learning.comparison`) and a note on both."""
     models = comparison["models"]
     speeds = list(next(iter(models.values()))["summary"]["per_speed"])
     rows = []
-    for name, r in models.items():
+    for name, r in labelled_models(comparison):
         s = r["summary"]
         d = s["degradation_pct"]
-        rows.append([label(name), *(ms(s["per_speed"][v]["rmse"]) for v in speeds),
+        rows.append([name, *(ms(s["per_speed"][v]["rmse"]) for v in speeds),
                      ms(d["rmse"], fmt="+.1f") + " %" if d else "n/a"])
-    return md_table(["model", *(f"{v} m/s" for v in speeds), "10 -> 14 m/s"], rows)
+    table = md_table(["model", *(f"{v} m/s" for v in speeds), "10 -> 14 m/s"], rows)
+    return table + "\n" + scaling_note(comparison) + "\n"
 
 
 def b_table(comparison: dict) -> str:
-    """Flaperon balance |B_Fz,la| / |B_Fz,ra| and relative symmetry residual per channel."""
+    """Flaperon balance |B_Fz,la| / |B_Fz,ra| and relative symmetry residual per channel (with
+    the dimensional ablation's rows)."""
     rows = []
-    for name, r in comparison["models"].items():
+    for name, r in labelled_models(comparison):
         b = r["summary"]["b_10"]
         if b is not None:
-            rows.append([label(name), ms(b["ratio_fz"], fmt=".2f"),
+            rows.append([name, ms(b["ratio_fz"], fmt=".2f"),
                          *(ms(b["symmetry_residual_rel"], i, ".2f") for i in FZ_FIRST)])
     header = ["model", "abs(B_Fz,la) / abs(B_Fz,ra)",
               *(f"sym. residual {CHANNELS[i]}" for i in FZ_FIRST)]
