@@ -59,7 +59,8 @@ def main() -> None:
         model = load_model(args.model)
     else:
         model = TunnelOracle(tunnel)
-    allocator = TrackingSettings().allocator(model)
+    settings = TrackingSettings.experiment()  # the tracking experiment's allocator
+    allocator = settings.allocator(model, speed_mps=10.0)
     ctrl = WrenchController(model, allocator, WrenchTarget.from_run(setup))
     p, taps = [sample[c] for c in PROBE_PORTS], [sample[c] for c in TAPS]
 
@@ -68,7 +69,7 @@ def main() -> None:
 
     short = setup.slice(slice(0, n + 1))
     t0 = time.process_time()
-    track_run(model if args.model else ORACLE, short, seed=1)
+    track_run(model if args.model else ORACLE, short, seed=1, settings=settings)
     loop = (time.process_time() - t0) / n
     out = {
         "tunnel_step_us": 1e6 * _cpu_per_call(tunnel_step, n),

@@ -33,6 +33,13 @@ def register(commands) -> None:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="processes for the campaign, training and tracking (default up to 2)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    p.add_argument("--target", choices=("attitude", "setup"), default="attitude",
+                   help="tracking target: attitude (default: the set-ups' program on the trim "
+                   "at each instant's rig attitude) or setup (their own target_* columns: the "
+                   "trim at the run's mean attitude)")
+    p.add_argument("--weights", choices=("coefficients", "fixed"), default="coefficients",
+                   help="allocator weights rule: coefficients (default, docs/tracking.md) or "
+                   "fixed (W = I, l0 1e-4, l1 1e-3: the allocation defaults)")
     add_common(p, json_help="also write results.json to this path")
     p.set_defaults(func=_demo)
 
@@ -41,7 +48,7 @@ def _demo(args: argparse.Namespace) -> int:
     from ..report import DemoPlan, run_demo
 
     plan = DemoPlan.make(quick=args.quick, seeds=args.seeds, workers=args.workers,
-                         campaign_seed=args.seed)
+                         campaign_seed=args.seed, target=args.target, weights=args.weights)
     results = run_demo(args.out, plan=plan, quiet=args.quiet)
     for c in results["claims"]:
         print(f"{c['verdict']:>24}  {c['claim']}: {c['tunnel']}")

@@ -13,11 +13,16 @@ from . import add_common, emit_json, format_table
 EPILOG = """\
 Every tick the tunnel's probes and taps go through the model's calibration to the observation,
 the model gives A(o), B(o), the allocator the command for the target wrench, the tunnel's servos
-apply it and the balance measures the result. Every model gets the same allocator. Stage I
+apply it and the balance measures the result. Every model gets the same allocator: by default
+W, l0, l1 by the coefficients rule (W: Fz, Tx, Ty, Tz as coefficients, Fx and Fy unweighted; l1
+= kappa x the surfaces' mean control power: half-way each tick at kappa 1; docs/tracking.md);
+--weights fixed gives the allocation defaults W = I, l0 1e-4, l1 1e-3 (or --l0/--l1). Stage I
 sweeps alpha, beta and the gust vane while the target is tracked; Stage II holds the rig at
-set-points with the vane active. Targets: the set-ups' own (trim, Fz steps of 6 % of q S and a
-0.1 Hz sinusoid), or --target FILE (a run with target_Fx_n .. target_Tz_nm). Saturation (a
-bound active) is reported as saturation, never as failure.
+set-points with the vane active. Targets: attitude (default: the set-up's Fz steps of 6 % of
+q S and 0.1 Hz sinusoid on the trim at each instant's rig attitude, reachable by design),
+setup (the set-ups' own target_* columns: the trim at the run's mean attitude), or a run file
+with target_Fx_n .. target_Tz_nm. Saturation (a bound active) is reported as saturation, never
+as failure.
 
 examples:
   tusk track affine_sym.safetensors --campaign paper-campaign --seeds 3 --json track.json
@@ -39,14 +44,23 @@ def register(commands) -> None:
     p.add_argument("--backend", default="box", help="allocation backend (default box, exact)")
     p.add_argument("--seeds", type=int, default=3, help="rounds with different tunnel seeds "
                    "(default 3)")
-    p.add_argument("--target", type=Path, help="run file whose target_* columns replace the "
-                   "set-ups' targets")
+    p.add_argument("--target", default="attitude", metavar="attitude|setup|FILE",
+                   help="the target: attitude (default: trim at each instant's rig attitude "
+                   "plus the set-up's program), setup (the set-ups' own target_* columns), or "
+                   "a run file whose target_* columns replace them")
     p.add_argument("--oracle", action="store_true",
                    help="also track with the tunnel's own quasi-steady A, B (the reference)")
     p.add_argument("--config", type=Path, help="tunnel config JSON (default: the set-ups' own, "
                    "else the paper preset)")
-    p.add_argument("--l0", type=float, help="weight of ||u - u_trim||^2 (default 1e-4)")
-    p.add_argument("--l1", type=float, help="weight of ||u - u_prev||^2 (default 1e-3)")
+    p.add_argument("--weights", choices=("coefficients", "fixed"), default="coefficients",
+                   help="allocator weights rule: coefficients (default) or fixed (W = I and "
+                   "--l0/--l1, the allocation defaults)")
+    p.add_argument("--kappa", type=float, help="coefficients rule: l1 over the mean control "
+                   "power (default 1)")
+    p.add_argument("--l0", type=float, help="fixed rule: weight of ||u - u_trim||^2 "
+                   "(default 1e-4)")
+    p.add_argument("--l1", type=float, help="fixed rule: weight of ||u - u_prev||^2 "
+                   "(default 1e-3)")
     p.add_argument("--limit", type=float, default=25.0, help="position limit +-[deg] (25)")
     p.add_argument("--rate", type=float, default=150.0, help="rate limit [deg/s] (150; inf: none)")
     p.add_argument("--linearize", choices=("previous", "trim"), default="previous",
@@ -65,16 +79,21 @@ def register(commands) -> None:
 def _settings(args):
     from ..tracking import TrackingSettings
 
-    changes = {k: getattr(args, k) for k in ("l0", "l1") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("l0", "l1", "kappa") if getattr(args, k) is not None}
+    wrong = [k for k in given if (k == "kappa") != (args.weights == "coefficients")]
+    if wrong:
+        raise ConfigError(f"--{wrong[0]}", f"does not apply to --weights {args.weights} "
+                          "(--kappa: coefficients; --l0, --l1: fixed)")
     if not (args.limit > 0 and args.rate > 0):
         raise ConfigError("--limit/--rate", f"must be positive, got {args.limit}, {args.rate}")
     return TrackingSettings(backend=args.backend, lb_deg=-args.limit, ub_deg=args.limit,
-                            rate_dps=args.rate, linearize=args.linearize, **changes)
+                            rate_dps=args.rate, linearize=args.linearize,
+                            weights_rule=args.weights, **given)
 
 
 def _setups(args):
     from ..runs import read_campaign
-    from ..tracking import campaign_setups, truncated, tunnel_setups
+    from ..tracking import TARGET_MODES, campaign_setups, truncated, tunnel_setups, with_target
 
     stages = tuple(args.stage) if args.stage else None
     if args.campaign is not None:
@@ -82,13 +101,15 @@ def _setups(args):
     else:
         setups = tunnel_setups(args.speed, stages=stages or ("I", "II"), quick=args.quick,
                                config=args.config)
+    if args.target in TARGET_MODES:  # before truncating: the program is relative to the mean
+        setups = with_target(setups, args.target)
     return [truncated(s, args.duration) for s in setups]
 
 
 def _track(args: argparse.Namespace) -> int:
     from ..controller import WrenchTarget
     from ..runs import read_run
-    from ..tracking import ORACLE, tracking_experiment, write_tracking_runs
+    from ..tracking import ORACLE, TARGET_MODES, tracking_experiment, write_tracking_runs
 
     if args.seeds < 1:
         raise ConfigError("--seeds", f"must be at least 1, got {args.seeds}")
@@ -98,9 +119,14 @@ def _track(args: argparse.Namespace) -> int:
     sources = {(ORACLE if m == ORACLE else Path(m).stem): m for m in args.models}
     if args.oracle:
         sources[ORACLE] = ORACLE
+    settings, target = _settings(args), None
+    if args.target not in TARGET_MODES:
+        if not Path(args.target).is_file():
+            raise ConfigError("--target", f"{args.target}: neither {' nor '.join(TARGET_MODES)} "
+                              "nor a run file")
+        target = WrenchTarget.from_run(read_run(args.target))
     setups = _setups(args)
-    target = WrenchTarget.from_run(read_run(args.target)) if args.target else None
-    result = tracking_experiment(sources, setups, rounds=args.seeds, settings=_settings(args),
+    result = tracking_experiment(sources, setups, rounds=args.seeds, settings=settings,
                                  config=args.config, target=target, workers=args.workers,
                                  keep_runs=args.record is not None, quiet=args.quiet)
     if args.record is not None:
@@ -128,6 +154,9 @@ def _summary(result: dict) -> str:
               "saturated [%]", "failed [%]"]
     s = result["settings"]
     rate = "none" if s["rate_dps"] is None or not math.isfinite(s["rate_dps"]) else s["rate_dps"]
-    return (f"force tracking, {result['rounds']} round(s), backend {s['backend']}, l0 {s['l0']:g}"
-            f", l1 {s['l1']:g}, rate {rate} deg/s (mean ± std over rounds)\n"
-            + format_table(header, rows))
+    if s["weights_rule"] == "coefficients":
+        weights = f"weights by the coefficients rule (kappa {s['kappa']:g})"
+    else:
+        weights = f"W {s['weights'] or 'I'}, l0 {s['l0']:g}, l1 {s['l1']:g}"
+    return (f"force tracking, {result['rounds']} round(s), backend {s['backend']}, {weights}, "
+            f"rate {rate} deg/s (mean ± std over rounds)\n" + format_table(header, rows))

@@ -42,6 +42,9 @@ class DemoPlan:
     ``track_s``: the tracking set-ups are tracked for their first 20 s in the full demo: one
     whole cycle of the target (the four 5 s Fz steps 0, +, 0, -, two periods of the 0.1 Hz
     sinusoid) where the 30 s set-up would add half a cycle more, and a third less tracking time.
+    ``target``: ``attitude`` (the program on the trim at each instant's rig attitude) or
+    ``setup`` (the set-ups' own columns); ``weights``: the allocator's weights rule,
+    ``coefficients`` or ``fixed`` (:class:`tusk.tracking.TrackingSettings`).
     """
 
     quick: bool = False
@@ -52,15 +55,29 @@ class DemoPlan:
     patience: int = 20
     oracle: bool = True
     track_s: float | None = 20.0
+    target: str = "attitude"
+    weights: str = "coefficients"
 
     @classmethod
     def make(cls, *, quick: bool = False, seeds: int | None = None, workers: int = 2,
-             campaign_seed: int = 0) -> DemoPlan:
+             campaign_seed: int = 0, target: str = "attitude",
+             weights: str = "coefficients") -> DemoPlan:
+        from ..tracking import TARGET_MODES, WEIGHT_RULES
+
         if seeds is not None and seeds < 1:
             raise ConfigError("seeds", f"must be at least 1, got {seeds}")
+        if target not in TARGET_MODES or weights not in WEIGHT_RULES:
+            raise ConfigError("target, weights", f"{target!r}, {weights!r}: targets are "
+                              f"{TARGET_MODES}, weights rules {WEIGHT_RULES}")
         return cls(quick=quick, seeds=seeds or (1 if quick else 3), workers=max(1, workers),
                    campaign_seed=campaign_seed, max_epochs=60 if quick else 200,
-                   patience=10 if quick else 20, track_s=None if quick else 20.0)
+                   patience=10 if quick else 20, track_s=None if quick else 20.0,
+                   target=target, weights=weights)
+
+    def tracking_settings(self):
+        from ..tracking import TrackingSettings
+
+        return TrackingSettings(weights_rule=self.weights)
 
     def train_config(self):
         from ..learning import TrainConfig
@@ -102,7 +119,13 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
     from ..calibration.figures import plot_campaign_evaluation
     from ..learning import MODEL_NAMES, campaign_arrays
     from ..learning.comparison import compare_arrays
-    from ..tracking import campaign_setups, tracking_experiment, truncated, write_tracking_runs
+    from ..tracking import (
+        campaign_setups,
+        tracking_experiment,
+        truncated,
+        with_target,
+        write_tracking_runs,
+    )
     from ..tunnel import simulate_campaign
     from .diagnosis import diagnosis_section
     from .markdown import paper_claims, report_markdown
@@ -146,8 +169,10 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         sources = dict(model_files)
         if plan.oracle:  # a reference: one round is enough (a sixth less tracking than three)
             sources[ORACLE_LABEL] = [ORACLE_LABEL]
-        setups = [truncated(s, plan.track_s) for s in campaign_setups(campaign)]
+        setups = [truncated(s, plan.track_s)  # the target first: it needs the whole schedule
+                  for s in with_target(campaign_setups(campaign), plan.target)]
         tracking = tracking_experiment(sources, setups, rounds=plan.seeds, workers=plan.workers,
+                                       settings=plan.tracking_settings(),
                                        keep_runs=lambda label, r, run: r == 0, quiet=quiet)
         kept = tracking.pop("runs")
         write_tracking_runs(kept, out / "tracking_runs", name="tracking-round0")

@@ -126,22 +126,54 @@ def _estimation(results: dict) -> list[str]:
     return lines
 
 
-def _settings_text(tracking: dict, track_s: float | None) -> str:
+def _weights_text(tracking: dict) -> str:
     s = tracking["settings"]
+    if s["weights_rule"] != "coefficients":
+        w = "identity" if s["weights"] is None else s["weights"]
+        return f"W = {w}, l0 = {s['l0']:g}, l1 = {s['l1']:g} (N^2/deg^2; the allocation defaults)"
+    ref = tracking.get("weights_reference") or {}
+    tau = ref.get("time_constant_ticks", [])
+    at = tracking.get("allocator", {})
+    ws = "; ".join(f"{v} m/s: 1/W = " + ", ".join(
+        "-" if w == 0 else f"{1 / w:.3g}" for w in a["weights"]) for v, a in at.items())
+    spread = (f"; the four directions of the surfaces take {min(tau):.1f}-{max(tau):.1f} ticks"
+              if tau else "")
+    return (
+        "weights by the `coefficients` rule, fixed before any tracking: W weights Fz, Tx, Ty, "
+        "Tz as coefficients (1/(q S), 1/(q S b), 1/(q S c), 1/(q S b) at the set-up's speed) "
+        "and leaves Fx and Fy unweighted (no surface sets drag; the one rudder ties side force "
+        f"to yaw moment) [{ws}]; l1 = {s['kappa']:g} x the surfaces' mean squared control power "
+        f"in coefficients ({ref.get('lambda0', float('nan')):.3g} per deg^2, the tunnel's B at "
+        "10 m/s, alpha = beta = 0): at the mean power the command moves half-way to the "
+        f"unsmoothed optimum each tick{spread}; l0 = {s['l0_rel']:g} x that power"
+    )
+
+
+def _target_text(mode: str) -> str:
+    if mode == "attitude":
+        return ("Target (`attitude`): Fz steps of 6 % of q S and a 0.1 Hz sinusoid of 3 % on the "
+                "trim at each instant's rig attitude (the tunnel's noise-free quasi-steady wrench "
+                "at zero deflection, vane parked), the other channels held at that trim: "
+                "reachable by design, so the error is the model's and the gust's, not the "
+                "limits'")
+    return ("Target (`setup`, the set-ups' own columns): the trim at the run's mean attitude "
+            "with the vane parked, Fz steps of 6 % of q S and a 0.1 Hz sinusoid; the other "
+            "channels held at that trim (in Stage I often out of reach)")
+
+
+def _settings_text(tracking: dict, plan: dict) -> str:
+    s, track_s = tracking["settings"], plan.get("track_s")
     span = "the whole set-up" if track_s is None else (
         f"its first {track_s:g} s (one whole cycle of the target)")
     bound = lambda x: "none" if x is None else f"{x:g}"  # noqa: E731
     return (
-        f"One allocator for every model: backend `{s['backend']}`, W = "
-        f"{'identity' if s['weights'] is None else s['weights']}, l0 = {s['l0']:g}, "
-        f"l1 = {s['l1']:g} (N^2/deg^2), limits {bound(s['lb_deg'])} .. {bound(s['ub_deg'])} deg "
+        f"One allocator for every model: backend `{s['backend']}`, {_weights_text(tracking)}; "
+        f"limits {bound(s['lb_deg'])} .. {bound(s['ub_deg'])} deg "
         f"and {bound(s['rate_dps'])} deg/s, unstructured models linearized at the "
-        f"{s['linearize']} command. Target: the tunnel's set-ups (trim at the run's mean "
-        "attitude with the vane parked, Fz steps of 6 % of q S and a 0.1 Hz sinusoid; the other "
-        "channels held at trim); Stage I sweeps alpha, beta and the vane while the target is "
-        "tracked, Stage II holds two rig set-points with the vane active; each is tracked for "
-        f"{span}. The tunnel is the campaign's (servo delay, lag, rate limit and backlash, "
-        "probe tubing lag on). "
+        f"{s['linearize']} command. {_target_text(plan.get('target', 'setup'))}. Stage I "
+        "sweeps alpha, beta and the vane while the target is tracked, Stage II holds two rig "
+        f"set-points with the vane active; each is tracked for {span}. The tunnel is the "
+        "campaign's (servo delay, lag, rate limit and backlash, probe tubing lag on). "
         f"{tracking['rounds']} round(s) per learned model. The oracle is the tunnel's own "
         "noise-free quasi-steady A, B: what a perfect instantaneous model could do with the "
         f"same allocator ({_rounds(tracking, 'oracle')} round(s): a reference, not a contender)."
@@ -158,7 +190,7 @@ def _tracking(results: dict) -> list[str]:
     return [
         "## 3. Force tracking in the virtual tunnel",
         "",
-        _settings_text(tracking, results["plan"].get("track_s")),
+        _settings_text(tracking, results["plan"]),
         "",
         "**Table III. Tracking RMSE, measured - target, over both stages** (per channel, Fz "
         "first; saturated: share of ticks with a position or rate bound active, which is "

@@ -14,12 +14,14 @@ from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from ..learning.evaluate import speed_key
 from ..progress import Progress
 from ..runs import CONTROLS, WRENCH, Campaign, Run, write_campaign
 from .loop import TrackingSettings, round_seed, track_run
 from .metrics import summarize_rounds, tracking_metrics
 from .oracle import ORACLE
 from .setups import setup_speed_mps
+from .weights import reference_control_power
 
 _MODELS: dict[str, object] = {}  # per process: model file -> loaded model
 
@@ -80,7 +82,8 @@ def tracking_experiment(
         object, or ``"oracle"``.
     setups : tracking set-ups (:mod:`tusk.tracking.setups`).
     rounds : rounds of the models given one source (at least 3 for a mean and std).
-    settings : the allocator, the same for every model (default :class:`TrackingSettings`).
+    settings : the allocator, the same for every model (default
+        :meth:`TrackingSettings.experiment`: the ``coefficients`` weights rule).
     config : tunnel config for every run (default each set-up's own ``effects``).
     target : a :class:`~tusk.controller.WrenchTarget` replacing every set-up's own target.
     workers : processes (1: in this one).
@@ -91,13 +94,15 @@ def tracking_experiment(
     Returns
     -------
     ``models`` -> label -> ``per_round`` (:func:`~tusk.tracking.metrics.tracking_metrics` with
-    ``round``) and ``summary`` (mean/std over rounds); ``settings``, ``setups``, ``rounds``,
-    ``channels``, ``controls``, ``wall_time_s``; and ``runs`` (label -> list) if kept.
+    ``round``) and ``summary`` (mean/std over rounds); ``settings`` (the rule), ``allocator``
+    (speed key -> the W, l0, l1 used there), ``weights_reference`` (the rule's reference
+    control power, or None), ``setups``, ``rounds``, ``channels``, ``controls``,
+    ``wall_time_s``; and ``runs`` (label -> list) if kept.
     """
     if rounds < 1:
         raise ValueError(f"rounds must be at least 1, got {rounds}")
     start = time.perf_counter()
-    settings = settings or TrackingSettings()
+    settings = settings or TrackingSettings.experiment()
     sources = _sources(models, rounds)
     jobs = [(label, r, src, s, settings, config, target)
             for label, srcs in sources.items() for r, src in enumerate(srcs) for s in setups]
@@ -127,8 +132,12 @@ def tracking_experiment(
         result["models"][label] = {"per_round": per_round, "summary": summarize_rounds(per_round)}
     if not keep_runs:
         del result["runs"]
+    speeds = sorted({setup_speed_mps(s) for s in setups})
     result.update(
         settings=settings.to_dict(),
+        allocator={speed_key(v): settings.resolved(v).to_dict() for v in speeds},
+        weights_reference=(reference_control_power()
+                           if settings.weights_rule == "coefficients" else None),
         rounds=rounds,
         setups=[{"name": s.name, "speed_mps": setup_speed_mps(s), "stage": s.meta.get("stage"),
                  "duration_s": float(s["t_s"][-1] - s["t_s"][0])} for s in setups],

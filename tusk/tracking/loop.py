@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from ..errors import ConfigError, DimensionError
 from ..runs import CONTROLS, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
 from .oracle import ORACLE, TunnelOracle
 from .setups import schedule, setup_rate_hz, setup_speed_mps
+from .weights import DEFAULT_KAPPA, DEFAULT_L0_REL, WEIGHT_RULES, coefficient_weights
 
 PRED = tuple(f"pred_{c}" for c in WRENCH)
 ALLOC_U = tuple(c.replace("u_", "alloc_", 1) for c in CONTROLS)
@@ -49,11 +50,17 @@ class TrackingSettings:
     Attributes
     ----------
     backend : allocation backend (``box``: exact, the default).
-    l0, l1 : weights of ||u - u_trim||^2 and ||u - u_prev||^2 [N^2/deg^2] (the allocation
-        defaults, 1e-4 and 1e-3).
+    weights_rule : ``fixed`` (``weights``, ``l0``, ``l1`` as given; the defaults are the
+        allocation package's, W = I, 1e-4 and 1e-3, as the onboard loop uses) or
+        ``coefficients`` (W, l0, l1 from the airframe at each set-up's speed,
+        :mod:`tusk.tracking.weights`; :meth:`experiment` gives it, and the tracking experiment
+        uses it unless told otherwise).
+    l0, l1 : weights of ||u - u_trim||^2 and ||u - u_prev||^2 [N^2/deg^2] (rule ``fixed``).
+    kappa, l0_rel : rule ``coefficients``: l1 = kappa lambda0, l0 = l0_rel lambda0, lambda0 the
+        surfaces' mean squared control power in coefficients (1: half-way each tick).
     lb_deg, ub_deg : position limits [deg] (the reference servos: +-25 deg).
     rate_dps : rate limit [deg/s] (150 deg/s); ``inf`` for none.
-    weights : wrench weights W (6,) or None for identity (the paper's objective).
+    weights : wrench weights W (6,) or None for identity (rule ``fixed``).
     u_trim_deg : trim command [deg] (zeros), also the command before the first tick.
     linearize : where models that are not control-affine (the unstructured ones) are linearized:
         ``previous`` (at the previous command, a successive linearization) or ``trim``.
@@ -68,20 +75,45 @@ class TrackingSettings:
     weights: tuple[float, ...] | None = None
     u_trim_deg: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     linearize: str = "previous"
+    weights_rule: str = "fixed"
+    kappa: float = DEFAULT_KAPPA
+    l0_rel: float = DEFAULT_L0_REL
 
     def __post_init__(self) -> None:
         if self.linearize not in LINEARIZE:
             raise ConfigError("linearize", f"{self.linearize!r}; use one of {LINEARIZE}")
+        if self.weights_rule not in WEIGHT_RULES:
+            raise ConfigError("weights_rule", f"{self.weights_rule!r}; use one of {WEIGHT_RULES}")
+        if not (self.kappa > 0 and self.l0_rel >= 0):
+            raise ConfigError("kappa, l0_rel", f"need kappa > 0 and l0_rel >= 0, got "
+                              f"{self.kappa!r}, {self.l0_rel!r}")
+
+    @classmethod
+    def experiment(cls, **changes) -> TrackingSettings:
+        """The tracking experiment's allocator: the ``coefficients`` rule."""
+        return cls(**{"weights_rule": "coefficients", **changes})
 
     @classmethod
     def unbounded(cls, **changes) -> TrackingSettings:
         """No position or rate limit (the allocator's bounds; the servos keep their own)."""
         return cls(lb_deg=-math.inf, ub_deg=math.inf, rate_dps=math.inf, **changes)
 
-    def allocator(self, model) -> Allocator:
-        limits = {"lb": self.lb_deg, "ub": self.ub_deg, "rate": self.rate_dps}
-        return Allocator(model, backend=self.backend, limits=limits, weights=self.weights,
-                         l0=self.l0, l1=self.l1, u_trim=self.u_trim_deg)
+    def resolved(self, speed_mps: float | None) -> TrackingSettings:
+        """The settings with W, l0, l1 as numbers at tunnel speed ``speed_mps`` [m/s] (rule
+        ``coefficients``; needs the speed) or as they are (rule ``fixed``)."""
+        if self.weights_rule == "fixed":
+            return self
+        if speed_mps is None:
+            raise ConfigError("speed_mps", "the coefficients rule scales W with the tunnel "
+                              "speed: call settings.resolved(speed_mps) first")
+        w, l0, l1 = coefficient_weights(speed_mps, kappa=self.kappa, l0_rel=self.l0_rel)
+        return replace(self, weights=tuple(float(x) for x in w), l0=l0, l1=l1)
+
+    def allocator(self, model, *, speed_mps: float | None = None) -> Allocator:
+        s = self.resolved(speed_mps)
+        limits = {"lb": s.lb_deg, "ub": s.ub_deg, "rate": s.rate_dps}
+        return Allocator(model, backend=s.backend, limits=limits, weights=s.weights,
+                         l0=s.l0, l1=s.l1, u_trim=s.u_trim_deg)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -136,7 +168,9 @@ def track_run(
         :class:`tusk.learning.WrenchModel`), or ``"oracle"`` for the tunnel's own quasi-steady
         wrench (:class:`~tusk.tracking.oracle.TunnelOracle`).
     setup : the tracking set-up (schedule and target, see :mod:`tusk.tracking.setups`).
-    settings : the allocator (default :class:`TrackingSettings`).
+    settings : the allocator (default :class:`TrackingSettings`: the allocation defaults; the
+        tracking experiment's is :meth:`TrackingSettings.experiment`), resolved at the set-up's
+        speed (the sidecar's ``tracking.allocator`` holds the W, l0, l1 used).
     config : tunnel config (a :class:`~tusk.tunnel.TunnelConfig`, mapping, preset or path);
         default the set-up's ``effects`` metadata, else ``paper``.
     seed : tunnel seed (noise, turbulence, vortex shedding); see :func:`round_seed`.
@@ -169,7 +203,7 @@ def track_run(
     label = label or getattr(model, "name", type(model).__name__)
     shim = _LinearizedAtPrevious(model) if (
         settings.linearize == "previous" and _needs_linearization(model)) else model
-    allocator = settings.allocator(shim)
+    allocator = settings.allocator(shim, speed_mps=speed)
     if shim is not model:
         shim.allocator = allocator
     controller = WrenchController(shim, allocator, target)
@@ -215,6 +249,7 @@ def track_run(
         tracking={
             "model": label,
             "settings": settings.to_dict(),
+            "allocator": settings.resolved(speed).to_dict(),
             "command_filter": None if command_filter is None else type(command_filter).__name__,
             "status_codes": STATUS_CODES,
             "status_counts": controller.status_counts,
