@@ -25,7 +25,7 @@ def delayed_campaign(tmp_path_factory):
 def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_path, capsys):
     out_json, report, aug = tmp_path / "d.json", tmp_path / "report", tmp_path / "aug.safetensors"
     code = main(["diagnose", "linear", str(delayed_campaign), "--json", str(out_json),
-                 "--report", str(report), "--augment", str(aug), "--null", "150", "--quiet"])
+                 "--report", str(report), "--augment", str(aug), "--null", "300", "--quiet"])
     assert code == 0
     text = capsys.readouterr().out
     assert "verdict: measurement-delay" in text and "held-out RMSE" in text

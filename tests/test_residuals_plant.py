@@ -18,7 +18,7 @@ def run(effects: Effects, *, seed: int = SEED, max_effects: int = 1):
     camp = simulate_campaign(effects, seed=seed)
     model = LinearAffineModel().fit(camp.by_role("training"))
     d = diagnose(model, camp.by_role("validation"),
-                 settings=Settings(seed=seed, max_effects=max_effects, n_null=150))
+                 settings=Settings(seed=seed, max_effects=max_effects, n_null=300))
     return d, before_after(d)
 
 

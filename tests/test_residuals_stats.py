@@ -98,22 +98,30 @@ def test_moment_gain_equals_fit_on_explicit_features():
     assert moment_gain(g, h, ridge=1e-12) == pytest.approx(explicit, rel=1e-6)
 
 
-def test_block_null_ignores_colour_and_finds_a_trend():
+def test_block_null_keeps_slow_colour_and_finds_a_trend():
     rng = np.random.default_rng(5)
     d = design(4, 1600, 2)
     t = np.arange(1600) / 100.0
+    shifts = draw_shifts(d, 199, rng)
 
     def basis(s, idx):
         tt = t[idx - d.segment(s).start]
-        return (tt - tt.mean())[:, None]
+        return np.column_stack([tt - tt.mean(), (tt - tt.mean()) ** 2 - np.var(tt)])
 
-    noise = ar(rng, (6400, 6), 0.9)
-    share, _, null = block_test(basis, noise, d, float(np.sum(noise**2)), n_null=199, rng=rng)
-    assert np.mean(null >= share) > 0.02
-    trend = noise + 0.1 * np.tile(t - t.mean(), 4)[:, None]  # variance 0.1^2 16^2 / 12
-    share, _, null = block_test(basis, trend, d, float(np.sum(trend**2)), n_null=199, rng=rng)
-    assert share == pytest.approx(0.213 / 1.213, abs=0.04)
-    assert np.all(null < share)
+    def p_of(r):
+        share, _, null, _ = block_test(basis, r, d, float(np.sum(r**2)), shifts=shifts)
+        return share, float(np.mean(np.concatenate([[share], null]) >= share))
+
+    # slow colour (a misfit that wanders over seconds, no trend): the null must keep it
+    slow = signal.filtfilt(*signal.butter(2, 0.3 / 50), rng.normal(size=(6400, 6)), axis=0)
+    ps = [p_of(signal.filtfilt(*signal.butter(2, 0.3 / 50), rng.normal(size=(6400, 6)),
+                               axis=0))[1] for _ in range(20)]
+    assert np.mean(np.array(ps) <= 0.05) <= 0.15  # about 5 % under the null
+    noise = ar(rng, (6400, 6), 0.9) + 0.5 * slow / slow.std()
+    trend = noise + 0.15 * np.tile(t - t.mean(), 4)[:, None]  # variance 0.15^2 16^2 / 12
+    share, p = p_of(trend)
+    assert share == pytest.approx(0.48 / 1.73, abs=0.06)
+    assert p == pytest.approx(1 / 200)
 
 
 def test_peak_is_found_on_other_runs_and_coloured_noise_is_not_a_peak():

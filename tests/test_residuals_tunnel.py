@@ -30,7 +30,7 @@ def tunnel_runs(family: str | None, seed: int = 0):
 def diagnosis(family):
     train, val, cfg = tunnel_runs(family)
     model = LinearAffineModel().fit(train)
-    d = diagnose(model, val, settings=Settings(max_effects=1, n_null=150))
+    d = diagnose(model, val, settings=Settings(max_effects=1, n_null=300))
     return d, before_after(d), cfg
 
 

@@ -47,12 +47,6 @@ def rmse(r: np.ndarray) -> dict:
             "per_channel": np.sqrt(np.mean(r**2, axis=0)).tolist(), "channels": list(WRENCH)}
 
 
-def _views(model: BaseModel, data) -> list[RunView]:
-    return [RunView(run, model, data.t[data.run_slice(i)], data.o[data.run_slice(i)],
-                    data.u[data.run_slice(i)], data.yhat[data.run_slice(i)])
-            for i, run in enumerate(data.runs)]
-
-
 def term_design(family: str, term: dict, views: list[RunView], scale: np.ndarray):
     """Features of a model term on every sample, standardized like the residual."""
     parts, shared = [], False
@@ -90,28 +84,28 @@ class BeforeAfter:
 def before_after(diagnosis) -> BeforeAfter:
     """Apply the diagnosis' effects in order and score them on held-out data."""
     with single_blas_thread():
-        return _before_after(diagnosis)
+        return effects_before_after(diagnosis.context, diagnosis.effects)
 
 
-def _before_after(diagnosis) -> BeforeAfter:
-    ctx = diagnosis.context
+def effects_before_after(ctx, effects) -> BeforeAfter:
+    """:func:`before_after` for a list of effects (the diagnosis checks each candidate with it:
+    an effect that raises the held-out error is not claimed)."""
     data, design = ctx.data, ctx.design_full
     scale = data.scale
     valid = np.ones(len(data.t), bool)
     y = data.y
-    for e in diagnosis.effects:
+    for e in effects:
         if e.family == delay.FAMILY:
             d = e.finding.term["delay_s"]
             y = delay.shifted_wrench(data, d)
             valid &= delay.edge_mask(data, abs(d) + 2 * data.dt(0))
     r = (y - data.yhat) / scale
     w = ctx.full_weight()  # the diagnosis' run weights: fits weigh every run alike
-    views = _views(ctx.model, data)
     steps = []
-    for e in diagnosis.effects:
+    for e in effects:
         fam, term = e.family, e.finding.term
         if fam in MODEL_TERMS:
-            x, shared = term_design(fam, term, views, scale)
+            x, shared = term_design(fam, term, ctx.views, scale)
             xw = x * w.reshape((-1,) + (1,) * (x.ndim - 1))
             r = r - out_of_fold(xw, r * w[:, None], design, shared=shared,
                                 ridge=ctx.ridge) / w[:, None]
@@ -211,12 +205,11 @@ def augmented_model(diagnosis, *, base_path: str | None = None) -> AugmentedMode
     r = (y - data.yhat) / data.scale
     keep = delay.edge_mask(data, abs(shift) + 2 * data.dt(0)) if shift else None
     w = ctx.full_weight()
-    views = _views(ctx.model, data)
     terms, per_run = [], []
     for e in diagnosis.effects:
         fam, term = e.family, e.finding.term
         if fam in MODEL_TERMS:
-            x, shared = term_design(fam, term, views, data.scale)
+            x, shared = term_design(fam, term, ctx.views, data.scale)
             xw = x * w.reshape((-1,) + (1,) * (x.ndim - 1))
             coef = fit_coefficients(xw, r * w[:, None], keep, shared=shared, ridge=ctx.ridge)
             r = r - apply_coefficients(x, coef)

@@ -67,10 +67,11 @@ class Settings:
         unknown = set(self.families) - set(FAMILIES)
         if unknown:
             raise ConfigError("families", f"unknown {sorted(unknown)}; known: {FAMILIES}")
-        need = int(np.ceil(len(self.families) / self.alpha))
+        need = int(np.ceil(2 * len(self.families) / self.alpha))
         if self.n_null < need:
-            raise ConfigError("n_null", f"{self.n_null} null draws cannot reach p <= alpha / m "
-                              f"= {self.alpha / len(self.families):.4f}; use at least {need}")
+            raise ConfigError("n_null", f"{self.n_null} null draws cannot reach p <= alpha / (2 m)"
+                              f" = {self.alpha / (2 * len(self.families)):.4f} (two statistics "
+                              f"per family); use at least {need}")
         if not 0 < self.alpha < 1 or self.min_share < 0:
             raise ConfigError("alpha", "alpha must be in (0, 1) and min_share >= 0")
 
@@ -103,13 +104,21 @@ class Diagnosis:
 
 
 def significant(f: Finding, m: int, s: Settings) -> bool:
-    """Significant (Bonferroni over the step's m families) and material: at least
-    ``min_share`` of the residual variance, or a narrow line ``min_line_db`` above its
-    neighbourhood (a line carries little broadband variance however clear it is)."""
-    if f.p_value > s.alpha / m:
+    """Significant and material, on held-out data.
+
+    Two statistics per family, so Bonferroni over 2 m tests: the aggregate share (all channels,
+    standardized) and the largest share of one channel's residual (the pick of the channel is in
+    its null). Material: at least ``min_share`` of one channel's residual variance (an effect
+    that explains a large part of one channel is material for that channel, however little it
+    adds to the others), or a narrow line ``min_line_db`` above its neighbourhood (a line
+    carries little broadband variance however clear it is).
+    """
+    n_tests = 2 * m if f.p_channel is not None else m
+    p = min(f.p_value, f.p_channel if f.p_channel is not None else 1.0)
+    if p > s.alpha / n_tests:
         return False
-    return f.share >= f.min_share_factor * s.min_share or (
-        f.line_db is not None and f.line_db >= s.min_line_db and f.share > 0)
+    material = max(f.share, f.top_channel_share) >= f.min_share_factor * s.min_share
+    return material or (f.line_db is not None and f.line_db >= s.min_line_db and f.share > 0)
 
 
 def passes(f: Finding, m: int, s: Settings) -> bool:
@@ -197,25 +206,24 @@ def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
                         notes.append(f"{f.family} (held-out share {100 * f.share:.1f} %, p "
                                      f"{f.p_value:.3g}) is not reported: {f.unresolved}")
             passing = [f for f in found.values() if passes(f, m, s)]
-            if not passing:
+            chosen = None
+            while passing and chosen is None:
+                best, ambiguous = _pick(passing, found, m, s, notes)
+                candidate = Effect(best, channel_names(best.share_per_channel,
+                                                       floor=s.channel_floor), step, ambiguous)
+                harm = _raises_error(ctx, effects, candidate)
+                if harm:
+                    notes.append(harm)
+                    best.unresolved = harm
+                    passing = [f for f in passing if f is not best]
+                    _drop(best, remaining, ctx)
+                else:
+                    chosen = candidate
+            if chosen is None:
                 break
-            best = max(passing, key=lambda f: f.share)
-            rival = found.get(COMPETING.get(best.family, ""), None)
-            ambiguous = None
-            if rival is not None and passes(rival, m, s):
-                # compare the two at their refined estimates (the grids differ in resolution)
-                best, rival = sorted((best, rival), key=_compared_share, reverse=True)
-                if _compared_share(rival) >= (1 - s.ambiguity) * _compared_share(best):
-                    best, rival, note = _time_alignment(best, rival)
-                    ambiguous = rival.family
-                    notes.append(note)
-            effects.append(Effect(best, channel_names(best.share_per_channel,
-                                                      floor=s.channel_floor), step, ambiguous))
-            r = r - best.fitted
-            if best.family == unused.FAMILY:  # another column may load the balance too
-                ctx.exclude_columns = (*ctx.exclude_columns, best.parameters["column"])
-            else:
-                remaining.remove(best.family)
+            effects.append(chosen)
+            r = r - chosen.finding.fitted
+            _drop(chosen.finding, remaining, ctx)
             if not remaining:
                 break
     verdict = effects[0].family if effects else "none"
@@ -225,3 +233,47 @@ def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
                      f"included) explain {100 * misfit:.1f} % of the residual in-sample; "
                      "effects are measured beyond that")
     return Diagnosis(verdict, effects, steps, s, data, ctx, notes)
+
+
+def _pick(passing: list[Finding], found: dict, m: int, s: Settings,
+          notes: list[str]) -> tuple[Finding, str | None]:
+    """The passing family that explains most; measurement delay and actuator dynamics compared
+    at their refined estimates and, when they explain about as much, by time alignment."""
+    best = max(passing, key=lambda f: f.share)
+    rival = found.get(COMPETING.get(best.family, ""), None)
+    if rival is None or not any(rival is f for f in passing):
+        return best, None
+    # compare the two at their refined estimates (the grids differ in resolution)
+    best, rival = sorted((best, rival), key=_compared_share, reverse=True)
+    if _compared_share(rival) < (1 - s.ambiguity) * _compared_share(best):
+        return best, None
+    best, rival, note = _time_alignment(best, rival)
+    notes.append(note)
+    return best, rival.family
+
+
+def _raises_error(ctx: Context, effects: list[Effect], candidate: Effect) -> str:
+    """Why adding ``candidate`` after ``effects`` is not claimed, or "": the base model with the
+    effect added must not have a larger held-out RMSE (6-D, physical units, every sample) than
+    without it. The tests score the weighted, standardized residual; a term that helps there
+    can still raise the physical error where the model compensates part of the effect."""
+    from .augment import effects_before_after
+
+    ba = effects_before_after(ctx, [*effects, candidate])
+    before = ba.steps[-2]["rmse"]["aggregate"] if effects else ba.rmse_before["aggregate"]
+    after = ba.steps[-1]["rmse"]["aggregate"]
+    if after <= before:
+        return ""
+    f = candidate.finding
+    return (f"{f.family} explains {100 * f.share:.1f} % of the weighted residual (p "
+            f"{f.p_value:.3g}) but adding it raises the held-out RMSE from {before:.4g} to "
+            f"{after:.4g}: not claimed")
+
+
+def _drop(f: Finding, remaining: list[str], ctx: Context) -> None:
+    """Take a selected (or rejected) family out of the next steps; for an unused channel only
+    that column (another column may load the balance too)."""
+    if f.family == unused.FAMILY and "column" in f.parameters:
+        ctx.exclude_columns = (*ctx.exclude_columns, f.parameters["column"])
+    elif f.family in remaining:
+        remaining.remove(f.family)

@@ -209,8 +209,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     res = ctx.shift_test(make, len(pts), r, shared=False)
     grid_best = pts[res.best]
     scan = {"grid": [m.to_dict() for m in pts], "held_out_share": res.grid_share.tolist()}
-    finding = Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value,
-                      res.null, {}, np.zeros_like(r), {}, scan)
+    finding = Finding.of_shift(FAMILY, MODEL_TERM, res, {}, np.zeros_like(r), {}, scan)
     _finish(finding, ctx, r, grid_best)
     def refine_finding() -> None:
         start = grid_best

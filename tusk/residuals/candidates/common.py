@@ -255,6 +255,22 @@ class Finding:
     refined_share: float | None = None  # held-out share at the refined estimate
     min_share_factor: float = 1.0  # this finding must explain this many times ``min_share``
     line_db: float | None = None  # a narrow line's height over its neighbourhood [dB]
+    p_channel: float | None = None  # p of the largest per-channel share (None: not tested)
+    channel_null: np.ndarray | None = None  # (M,) the largest per-channel share per null draw
+
+    @classmethod
+    def of_shift(cls, family: str, klass: str, res: ShiftResult, parameters: dict,
+                 fitted: np.ndarray, term: dict, scan: dict | None = None) -> Finding:
+        """A finding from a :func:`~tusk.residuals.selection.nulltest.shift_test` result:
+        the aggregate share and its null, and the largest per-channel share and its null."""
+        return cls(family, klass, res.share, res.share_per_channel, res.p_value, res.null,
+                   parameters, fitted, term, scan or {}, p_channel=res.p_channel,
+                   channel_null=res.channel_null)
+
+    @property
+    def top_channel_share(self) -> float:
+        """The largest held-out share of one channel's residual variance."""
+        return float(np.max(self.share_per_channel)) if len(self.share_per_channel) else 0.0
 
     @property
     def stat(self) -> float:

@@ -132,11 +132,11 @@ def test(ctx: Context, r: np.ndarray, *, grid=GRID_S) -> Finding:
 
     res = ctx.shift_test(make, len(grid), r, perp=True)
     d_hat = estimate(ctx, r, grid)
-    finding = Finding(FAMILY, ARTEFACT, res.share, res.share_per_channel, res.p_value, res.null,
-                      _parameters(d_hat), ctx.fitted(make(res.best), r, perp=True),
-                      {"delay_s": d_hat},
-                      scan={"delay_s": grid.tolist(), "held_out_share": res.grid_share.tolist(),
-                            "sensor_alignment": sensor_alignment(ctx)})
+    finding = Finding.of_shift(FAMILY, ARTEFACT, res, _parameters(d_hat),
+                               ctx.fitted(make(res.best), r, perp=True), {"delay_s": d_hat},
+                               scan={"delay_s": grid.tolist(),
+                                     "held_out_share": res.grid_share.tolist(),
+                                     "sensor_alignment": sensor_alignment(ctx)})
     dt = ctx.sample_period_s
     if abs(d_hat) < dt:
         # a shift of less than one sample is the balance's bandwidth, not a shifted stream

@@ -2,9 +2,10 @@
 
 Basis per segment: Legendre polynomials P1..P3 of the time scaled to [-1, 1] (no constant: the
 per-run mean is in the nuisance basis), with coefficients per run and channel. Scored by
-even/odd block cross-fitting within the run; null: the residual's blocks permuted within each
-run (:mod:`tusk.residuals.selection.blocks`). A per-run nuisance: the fix is per run (re-tare
-before each run, or detrend each run's residual), not a model term.
+even/odd block cross-fitting within the run; null: the residual circularly shifted within each
+run against the basis (:mod:`tusk.residuals.selection.blocks`), which keeps its slow colour. A
+per-run nuisance: the fix is per run (re-tare before each run, or detrend each run's residual),
+not a model term.
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ def make_basis(ctx: Context):
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
     basis = make_basis(ctx)
-    share, per_ch, null = block_test(basis, r, ctx.design, ctx.total_ss, n_blocks=N_BLOCKS,
-                                     n_null=ctx.n_null, rng=ctx.rng)
+    share, per_ch, null, null_ch = block_test(basis, r, ctx.design, ctx.total_ss,
+                                              n_blocks=N_BLOCKS, shifts=ctx.shifts)
     coef = block_coefficients(basis, r, ctx.design)  # (S, 3, C)
     durations = np.array([np.ptp(ctx.t[ctx.design.segment(s)])
                           for s in range(ctx.design.n_segments)])
@@ -57,6 +58,8 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
               "unit": "N/s for forces, N m/s for moments (median |slope| over runs)",
               "fix": "per run: re-tare the balance before each run, or remove each run's "
                      "trend from the wrench"}
-    return Finding(FAMILY, NUISANCE, share, per_ch / ctx.total_ss_per_channel,
-                   p_value(share, null), null, params,
-                   block_fitted(basis, r, ctx.design, n_blocks=N_BLOCKS), {"order": ORDER})
+    top = per_ch / ctx.total_ss_per_channel
+    channel_null = (null_ch / ctx.total_ss_per_channel).max(axis=1)
+    return Finding(FAMILY, NUISANCE, share, top, p_value(share, null), null, params,
+                   block_fitted(basis, r, ctx.design, n_blocks=N_BLOCKS), {"order": ORDER},
+                   p_channel=p_value(top.max(), channel_null), channel_null=channel_null)

@@ -137,8 +137,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
               "part": term["part"],
               "fix": "add the nonlinear control terms to the model (retrain with them, or a "
                      "model that is not affine in u over the range used)"}
-    finding = Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value,
-                      res.null, params, ctx.fitted(x, r, perp=True), term)
+    finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
     if term["part"] == "odd":
         finding.min_share_factor = ODD_FACTOR
     return finding

@@ -55,7 +55,7 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
                        np.zeros_like(r_analysis), {}, scan, statistic=stat)
     f_hat = refine_frequency(r, t, design, f_peak, 2 * (freqs[1] - freqs[0]), n=161)
     basis = sinusoid_basis(t, f_hat)
-    share, per_ch, _ = block_test(basis, r, design, total, n_blocks=N_BLOCKS)
+    share, per_ch, _, _ = block_test(basis, r, design, total, n_blocks=N_BLOCKS)
     coef = block_coefficients(basis, r, design)  # (S, 2, C)
     weights = ctx.run_weight[design.run][:, None]
     amp = np.median(np.hypot(coef[:, 0], coef[:, 1]) / weights, axis=0) * ctx.data.scale

@@ -96,5 +96,5 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
               "derivative_cutoff_hz": term["cutoff_hz"],
               "fix": "undo the tubing lag in preprocessing (p + lag dp/dt per column) or model "
                      "it; shorter or wider tubing"}
-    return Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value, res.null,
-                   params, ctx.fitted(x, r, shared=True, perp=True), term)
+    return Finding.of_shift(FAMILY, MODEL_TERM, res, params,
+                            ctx.fitted(x, r, shared=True, perp=True), term)

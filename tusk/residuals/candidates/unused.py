@@ -72,5 +72,4 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
               "held_out_share_per_column": dict(zip(cols, res.grid_share.tolist(), strict=True)),
               "fix": f"add '{term['column']}' to the model's inputs (or remove its load "
                      "in preprocessing)"}
-    return Finding(FAMILY, MODEL_TERM, res.share, res.share_per_channel, res.p_value, res.null,
-                   params, ctx.fitted(x, r, perp=True), term)
+    return Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)

@@ -1,15 +1,20 @@
-"""Within-run cross-fitting and the block-permutation null, for per-run effects.
+"""Within-run cross-fitting and its circular-shift null, for per-run effects.
 
 Per-run effects (a tare drift, a periodic disturbance with its own phase in each run) have
 coefficients of their own in every run, so they cannot be fitted on some runs and scored on
 others. Instead each segment is cut into ``n_blocks`` equal blocks; the effect's basis is fitted
 on the even blocks and scored on the odd ones, and the other way round. The statistic is the
-summed held-out reduction of the squared residual over the total sum of squares.
+summed held-out reduction of the squared residual over the total sum of squares, in all and
+per channel.
 
-Null for slow effects: the residual's blocks are permuted within each segment (the basis stays
-in place). This keeps the residual's short-range colour and destroys any trend longer than a
-block. Because only whole blocks move, every draw is a sum over a block-by-block table of inner
-products, so the null is vectorized over the draws.
+Null for slow effects: the residual circularly shifted within each segment by a random offset
+(the basis stays in place), with the same cross-fitting. A shift keeps the residual's colour at
+every time scale, slow model misfit included, and breaks only its alignment with the basis (a
+trend becomes a sawtooth with its jump at a random place). Permuting the residual's blocks
+instead would destroy every slow component, so that a residual with slow misfit and no trend
+would look like a trend (measured: on clean tunnel data the permuted null's 95 % quantile was
+several per cent below the real, trend-free share). The basis' cross-products with the
+shifted residual for every draw come from one FFT per segment.
 """
 
 from __future__ import annotations
@@ -38,40 +43,49 @@ def _solve(g: np.ndarray, h: np.ndarray, ridge: float) -> np.ndarray:
 
 
 def block_test(basis: Basis, r: np.ndarray, design: Design, total_ss: float, *,
-               n_blocks: int = 16, n_null: int = 0, rng: np.random.Generator | None = None,
-               ridge: float = 1e-6) -> tuple[float, np.ndarray, np.ndarray]:
-    """Held-out share of a per-segment basis by even/odd block cross-fitting.
+               n_blocks: int = 16, shifts: np.ndarray | None = None,
+               ridge: float = 1e-6) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Held-out share of a per-segment basis by even/odd block cross-fitting, and its null.
+
+    Parameters
+    ----------
+    shifts : (M + 1, S) circular shifts of the residual per segment and draw, row 0 zero
+        (:func:`~tusk.residuals.selection.nulltest.draw_shifts`); None: no null.
 
     Returns
     -------
     share : the real statistic.
-    per_channel : (C,) held-out reduction per channel (not yet divided).
-    null : (n_null,) the statistic with the residual's blocks permuted within each segment.
+    per_channel : (C,) held-out reduction per channel of the real fit (not yet divided).
+    null : (M,) the statistic with the residual shifted.
+    null_channel : (M, C) the per-channel reductions of the null draws (not yet divided).
     """
     n_ch = r.shape[1]
-    stats = np.zeros(n_null + 1)
-    per_channel = np.zeros(n_ch)
+    shifts = np.zeros((1, design.n_segments), int) if shifts is None else shifts
+    gains = np.zeros((shifts.shape[0], n_ch))
     even = np.arange(n_blocks) % 2 == 0
     for s in range(design.n_segments):
+        sl = design.segment(s)
+        n = sl.stop - sl.start
         idx = _layout(design, s, n_blocks)
-        pb = basis(s, idx.ravel()).reshape(n_blocks, idx.shape[1], -1)  # (B, L, k)
-        rb = r[idx]  # (B, L, C)
-        ip = np.einsum("blk,slc->bskc", pb, rb)  # basis at block b, residual from block s
-        pp = np.einsum("blk,blj->bkj", pb, pb)
-        perms = np.tile(np.arange(n_blocks), (n_null + 1, 1))
-        if n_null:
-            perms[1:] = np.argsort(rng.random((n_null, n_blocks)), axis=1)
-        pos = np.arange(n_blocks)
-        h = ip[pos[None, :], perms]  # (M+1, B, k, C)
+        p = basis(s, np.arange(sl.start, sl.stop))  # (n, k) on the whole segment
+        fr = np.fft.rfft(r[sl], axis=0)  # (nf, C)
         for fit_set in (even, ~even):
-            g_fit, g_sc = pp[fit_set].sum(axis=0), pp[~fit_set].sum(axis=0)
-            h_fit, h_sc = h[:, fit_set].sum(axis=1), h[:, ~fit_set].sum(axis=1)  # (M+1, k, C)
+            masks = []
+            for blocks in (fit_set, ~fit_set):
+                m = np.zeros(n, bool)
+                m[idx[blocks].ravel() - sl.start] = True
+                masks.append(m)
+            (pf, ps) = (p * m[:, None] for m in masks)
+            g_fit, g_sc = pf.T @ pf, ps.T @ ps
+            # h(shift) = sum_l p(l) r(l + shift), every shift at once: (n, k, C)
+            h_fit, h_sc = (np.fft.irfft(np.conj(np.fft.rfft(q, axis=0))[:, :, None]
+                                        * fr[:, None, :], n, axis=0)[shifts[:, s] % n]
+                           for q in (pf, ps))
             beta = _solve(g_fit, h_fit, ridge)  # (M+1, k, C)
-            gain = 2 * np.sum(beta * h_sc, axis=1) - np.einsum("mkc,kj,mjc->mc", beta, g_sc, beta)
-            stats += gain.sum(axis=1)
-            per_channel += gain[0]
-    stats /= total_ss
-    return float(stats[0]), per_channel, stats[1:]
+            gains += 2 * np.sum(beta * h_sc, axis=1) - np.einsum("mkc,kj,mjc->mc", beta, g_sc,
+                                                                  beta)
+    stats = gains.sum(axis=1) / total_ss
+    return float(stats[0]), gains[0], stats[1:], gains[1:]
 
 
 def block_fitted(basis: Basis, r: np.ndarray, design: Design, *, n_blocks: int = 16,

@@ -83,7 +83,7 @@ class Tables:
     """Per-segment Gram matrices and shifted cross-products of one feature set."""
 
     gram: np.ndarray  # (S, C, k, k)
-    cross: np.ndarray  # (S, M + 1, C', k); C' = 1 (summed over channels) when shared
+    cross: np.ndarray  # (S, M + 1, C, k) per channel (summed over channels for a shared fit)
     cross0: np.ndarray  # (S, C, k) at zero shift, per channel
     shared: bool
     scale: np.ndarray  # (k,) the column scale the features were divided by
@@ -125,7 +125,7 @@ def tables(x: np.ndarray, r: np.ndarray, design: Design, shifts: np.ndarray, *,
     n_seg = design.n_segments
     r_fft = r_fft if r_fft is not None else residual_ffts(r, design)
     gram = np.empty((n_seg, n_ch, k, k))
-    cross = np.empty((n_seg, shifts.shape[0], 1 if shared else n_ch, k))
+    cross = np.empty((n_seg, shifts.shape[0], n_ch, k))
     cross0 = np.empty((n_seg, n_ch, k))
     for s in range(n_seg):
         sl = design.segment(s)
@@ -140,10 +140,7 @@ def tables(x: np.ndarray, r: np.ndarray, design: Design, shifts: np.ndarray, *,
         else:
             gram[s] = _gram(xs)
             cross0[s] = np.einsum("nck,nc->ck", xs, rs)
-            prod = fx * fr[:, :, None]
-            if shared:
-                prod = prod.sum(axis=1, keepdims=True)
-            corr = np.fft.irfft(prod, n, axis=0)
+            corr = np.fft.irfft(fx * fr[:, :, None], n, axis=0)
         cross[s] = corr[shifts[:, s] % n]
     return Tables(gram, cross, cross0, shared, scale)
 
@@ -159,6 +156,7 @@ class FoldFit:
 
     fit_gain: np.ndarray  # (M + 1, F) in-sample reduction on the fitting folds
     score_gain: np.ndarray  # (M + 1, F) held-out reduction on the fold, all channels
+    score_channel: np.ndarray  # (M + 1, F, C) the same per channel
     score0: np.ndarray  # (F, C) held-out reduction of the real fit, per channel
     coef: np.ndarray  # (F, C or 1, k) real fit per fold (in scaled feature units)
 
@@ -173,33 +171,31 @@ def _ridge_solve(g: np.ndarray, h: np.ndarray, ridge: float) -> np.ndarray:
 
 
 def fold_fits(tab: Tables, design: Design, *, ridge: float = 1e-3) -> FoldFit:
-    """Ridge fits on each fold's complement and their held-out gains, for every draw."""
+    """Ridge fits on each fold's complement and their held-out gains, for every draw, in all
+    and per channel."""
     n_folds = design.n_folds
     g_f = np.stack([tab.gram[design.fold == f].sum(axis=0) for f in range(n_folds)])  # (F,C,k,k)
     h_f = np.stack([tab.cross[design.fold == f].sum(axis=0) for f in range(n_folds)], axis=1)
-    h0_f = np.stack([tab.cross0[design.fold == f].sum(axis=0) for f in range(n_folds)])
-    if tab.shared:
-        gs_f = g_f.sum(axis=1, keepdims=True)  # (F, 1, k, k)
+    if tab.shared:  # one coefficient vector for all channels: fit on the channel sums
+        gs_f, hs_f = g_f.sum(axis=1, keepdims=True), h_f.sum(axis=2, keepdims=True)
     else:
-        gs_f = g_f
-    gs_tot, h_tot = gs_f.sum(axis=0), h_f.sum(axis=1)  # (C',k,k), (M+1,C',k)
-    m1 = h_tot.shape[0]
+        gs_f, hs_f = g_f, h_f
+    gs_tot, h_tot = gs_f.sum(axis=0), hs_f.sum(axis=1)  # (C',k,k), (M+1,C',k)
+    m1, n_ch = h_f.shape[0], h_f.shape[2]
     fit_gain = np.empty((m1, n_folds))
-    score = np.empty((m1, n_folds))
-    score0 = np.empty((n_folds, g_f.shape[1]))
+    score_ch = np.empty((m1, n_folds, n_ch))
     coefs = []
     for f in range(n_folds):
         g_fit = gs_tot - gs_f[f]
-        h_fit = h_tot - h_f[:, f]
+        h_fit = h_tot - hs_f[:, f]
         beta = _ridge_solve(g_fit, h_fit, ridge)  # (M+1, C', k)
         fit_gain[:, f] = np.sum(2 * beta * h_fit - beta * np.einsum("ckl,mcl->mck", g_fit, beta),
                                 axis=(1, 2))
-        score[:, f] = np.sum(2 * beta * h_f[:, f]
-                             - beta * np.einsum("ckl,mcl->mck", gs_f[f], beta), axis=(1, 2))
-        b0 = np.broadcast_to(beta[0], h0_f[f].shape)
-        score0[f] = 2 * np.sum(b0 * h0_f[f], axis=1) - np.einsum("ck,ckl,cl->c", b0, g_f[f], b0)
+        b = np.broadcast_to(beta, (m1, n_ch, beta.shape[2]))
+        score_ch[:, f] = np.sum(2 * b * h_f[:, f] - b * np.einsum("ckl,mcl->mck", g_f[f], b),
+                                axis=2)
         coefs.append(beta[0])
-    return FoldFit(fit_gain, score, score0, np.stack(coefs))
+    return FoldFit(fit_gain, score_ch.sum(axis=2), score_ch, score_ch[0], np.stack(coefs))
 
 
 @dataclass
@@ -215,6 +211,8 @@ class ShiftResult:
     coef: list  # per fold, (C', k) real coefficients (scaled units) of the chosen grid point
     grid_share: np.ndarray  # (G,) held-out share of each grid point on its own (real)
     grid_gain: np.ndarray  # (G,) in-sample gain of each grid point on all data (real)
+    channel_null: np.ndarray | None = None  # (M,) the largest per-channel share per draw
+    p_channel: float = 1.0  # p-value of the largest per-channel share (channel pick in the null)
 
 
 def p_value(stat: float, null: np.ndarray) -> float:
@@ -246,17 +244,20 @@ def shift_test(make_features: Callable[[int], np.ndarray], n_grid: int, r: np.nd
     fit_gain = np.stack([f.fit_gain for f in fits])  # (G, M+1, F)
     chosen = np.argmax(fit_gain, axis=0)  # (M+1, F)
     score = np.stack([f.score_gain for f in fits])  # (G, M+1, F)
+    score_ch = np.stack([f.score_channel for f in fits])  # (G, M+1, F, C)
     m_idx, f_idx = np.meshgrid(np.arange(chosen.shape[0]), np.arange(chosen.shape[1]),
                                indexing="ij")
     per_draw = score[chosen, m_idx, f_idx].sum(axis=1) / total_ss
-    per_channel = sum(fits[chosen[0, f]].score0[f] for f in range(chosen.shape[1]))
+    per_draw_ch = score_ch[chosen, m_idx, f_idx].sum(axis=1)  # (M+1, C)
     if total_ss_per_channel is not None:
-        per_channel = per_channel / np.asarray(total_ss_per_channel)
+        per_draw_ch = per_draw_ch / np.asarray(total_ss_per_channel)
+    per_channel = per_draw_ch[0]
+    top = per_draw_ch.max(axis=1)
     coef = [fits[chosen[0, f]].coef[f] for f in range(chosen.shape[1])]
     grid_share = score[:, 0].sum(axis=1) / total_ss
     return ShiftResult(float(per_draw[0]), per_channel, per_draw[1:],
                        p_value(per_draw[0], per_draw[1:]), chosen[0], int(np.argmax(full_gain)),
-                       coef, grid_share, full_gain)
+                       coef, grid_share, full_gain, top[1:], p_value(top[0], top[1:]))
 
 
 def _full_gain(tab: Tables, ridge: float) -> float:
