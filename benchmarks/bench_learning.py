@@ -7,7 +7,9 @@ Two ways to run:
 
 The campaign is the virtual tunnel's ``paper`` campaign when ``tusk.tunnel`` is there (or
 ``TUSK_BENCH_CAMPAIGN`` / ``--campaign`` names one), else the synthetic campaign of
-``tusk.learning.synthetic``. Training runs on one torch thread (the default).
+``tusk.learning.synthetic``. Training runs on one torch thread with the default options
+(dynamic-pressure scaling); ``affine_terms`` is timed for each model as trained and for the same
+weights read as a dimensional model (scaling "none"), which shows what the scaling costs.
 
 Batched numpy calls are BLAS matrix products: when other processes load the cores, OpenBLAS's
 own threads can wait a whole scheduler slice (measured here: 8 ms instead of 0.6 ms for 1000
@@ -25,7 +27,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tusk.learning import MODEL_NAMES, TrainConfig, campaign_arrays, fit_arrays
+from tusk.learning import (
+    MODEL_NAMES,
+    TrainConfig,
+    WrenchModel,
+    campaign_arrays,
+    fit_arrays,
+    scale_observation,
+)
 
 BATCH = 1000
 
@@ -148,12 +157,30 @@ def main(argv=None) -> int:
             f"stride {t['stride']})"
         )
     o_all = np.concatenate([r.o for r in train])
+    timed = {}
+    o_scaled = scale_observation(o_all)[0]
     for name, model in models.items():
-        o1 = np.ascontiguousarray(o_all[0])
-        ob = np.ascontiguousarray(o_all[:BATCH])
+        timed[name] = model, o_all
+        if model.scaling != "none":  # the same weights and values without the scaling: its cost
+            timed[f"{name} (none)"] = (
+                WrenchModel(
+                    model.spec,
+                    model.weights,
+                    model.norm,
+                    width=model.width,
+                    depth=model.depth,
+                    u0_deg=model.u0_deg,
+                    scaling="none",
+                ),
+                o_scaled,
+            )
+    for name, (model, o_in) in timed.items():
+        o1 = np.ascontiguousarray(o_in[0])
+        ob = np.ascontiguousarray(o_in[:BATCH])
         single = median_us(lambda m=model, x=o1: m.affine_terms(x), 20000)
         batch = median_us(lambda m=model, x=ob: m.affine_terms(x), 200)
         result["affine_terms"][name] = {
+            "scaling": model.scaling,
             "single_median_us": single[0],
             "single_p99_us": single[1],
             "batch": BATCH,
@@ -161,7 +188,7 @@ def main(argv=None) -> int:
             "batch_us_per_sample": batch[0] / BATCH,
         }
         print(
-            f"affine_terms {name:18s} single {single[0]:6.2f} us (p99 {single[1]:6.2f}); "
+            f"affine_terms {name:25s} single {single[0]:6.2f} us (p99 {single[1]:6.2f}); "
             f"batch of {BATCH}: {batch[0] / BATCH:6.3f} us per sample"
         )
     if args.json:

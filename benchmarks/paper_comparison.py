@@ -5,7 +5,9 @@
 
 Generates the campaign (``tusk.tunnel.simulate_campaign("paper", seed=0)``) unless a campaign
 folder is given, calibrates the probes on its calibration runs (tusk.calibration defaults, seed
-0), trains the five models for every seed with the default training options, and writes
+0), trains the five models for every seed with the default training options (dynamic-pressure
+scaling) and the dimensional ablation (Affine Sym, Affine, Unstructured in scaling "none",
+``--no-ablation`` leaves it out; the diagnostics have it too), and writes
 ``comparison.json``, ``comparison.md``, ``b_heatmaps.png`` and ``rmse_by_speed.png`` to the
 output folder (default ``paper-comparison``). Nothing here is tuned toward the paper's numbers.
 
@@ -30,9 +32,12 @@ import numpy as np
 
 from tusk.learning import MODEL_NAMES, RunArrays, default_calibration
 from tusk.learning.comparison import (
+    ABLATION_MODELS,
     compare_arrays,
     comparison_markdown,
+    labelled_models,
     paper_comparison,
+    scaling_note,
     write_comparison,
 )
 from tusk.learning.dataset import campaign_arrays, run_speed_mps
@@ -88,14 +93,16 @@ def multispeed_training(campaign: Campaign, seed: int) -> Campaign:
     )
 
 
-def diagnostics(campaign, calibration, *, seeds, jobs, quiet, campaign_seed) -> dict:
+def diagnostics(
+    campaign, calibration, *, seeds, jobs, quiet, campaign_seed, ablation=ABLATION_MODELS
+) -> dict:
     """The three one-change experiments of the module docstring."""
     train_runs, val_runs = campaign.by_role("training"), campaign.by_role("validation")
     train, val = (
         campaign_arrays(campaign, calibration, role=role, taps=True, purpose="diagnostics")
         for role in ("training", "validation")
     )
-    kw = dict(seeds=seeds, models=DIAGNOSTIC_MODELS, jobs=jobs, quiet=quiet)
+    kw = dict(seeds=seeds, models=DIAGNOSTIC_MODELS, jobs=jobs, quiet=quiet, ablation=ablation)
     out = {}
     stage("diagnostic: applied deflections instead of commands", quiet=quiet)
     out["applied"] = compare_arrays(
@@ -116,10 +123,11 @@ def diagnostics(campaign, calibration, *, seeds, jobs, quiet, campaign_seed) -> 
 
 
 def diagnostics_markdown(base: dict, diag: dict) -> str:
-    """One table: 10 m/s RMSE, 14 m/s RMSE, degradation and B_Fz ratio per experiment."""
+    """One table: 10 m/s RMSE, 14 m/s RMSE, degradation and B_Fz ratio per experiment, for the
+    default models and the dimensional ablation's."""
 
-    def cell(res, name, what):
-        s = res["models"][name]["summary"]
+    def cell(r, what):
+        s = r["summary"]
         if what == "deg":
             d = s["degradation_pct"]["rmse"]
             return f"{d['mean']:+.0f} ± {d['std']:.0f} %"
@@ -141,13 +149,11 @@ def diagnostics_markdown(base: dict, diag: dict) -> str:
         ("training at 8-12 m/s", diag["multispeed"]),
     ]
     for label, res in experiments:
-        for name in DIAGNOSTIC_MODELS:
-            if name in res["models"]:
-                rows.append(
-                    f"| {label} | {res['models'][name]['label']} | {cell(res, name, '10')} | "
-                    f"{cell(res, name, '14')} | {cell(res, name, 'deg')} | "
-                    f"{cell(res, name, 'ratio')} |"
-                )
+        for name, r in labelled_models(res):
+            rows.append(
+                f"| {label} | {name} | {cell(r, '10')} | {cell(r, '14')} | "
+                f"{cell(r, 'deg')} | {cell(r, 'ratio')} |"
+            )
     taps = []
     for label, res in experiments:
         red = res["tap_reduction_pct"].get("affine_vs_affine-nows")
@@ -155,7 +161,11 @@ def diagnostics_markdown(base: dict, diag: dict) -> str:
             taps.append(f"{label}: {red['rmse']['mean']:.1f} ± {red['rmse']['std']:.1f} %")
     rows.append("\nTaps cut the 10 m/s RMSE of Affine (vs Affine w/o WS): " + "; ".join(taps))
     return (
-        "**Diagnostics: one change each (mean ± std over the seeds)**\n\n" + "\n".join(rows) + "\n"
+        "**Diagnostics: one change each (mean ± std over the seeds)**\n\n"
+        + scaling_note(base)
+        + "\n\n"
+        + "\n".join(rows)
+        + "\n"
     )
 
 
@@ -165,12 +175,12 @@ def channel_table(result: dict) -> str:
         "| model | V [m/s] | " + " | ".join(WRENCH) + " |",
         "|---|---|" + "---|" * len(WRENCH),
     ]
-    for r in result["models"].values():
+    for label, r in labelled_models(result):
         for v in ("10", "14"):
             g = r["summary"]["per_speed"].get(v)
             if g is not None:
                 lines.append(
-                    f"| {r['label']} | {v} | "
+                    f"| {label} | {v} | "
                     + " | ".join(f"{x:.3f}" for x in g["nrmse_per_channel"]["mean"])
                     + " |"
                 )
@@ -191,6 +201,9 @@ def main(argv=None) -> int:
     parser.add_argument("--diagnostics", action="store_true", help="also run the diagnostics")
     parser.add_argument("--out", type=Path, default=Path("paper-comparison"))
     parser.add_argument("--save-models", action="store_true", help="also save every model")
+    parser.add_argument(
+        "--no-ablation", action="store_true", help="no dimensional (scaling none) ablation"
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
@@ -217,6 +230,7 @@ def main(argv=None) -> int:
         jobs=args.jobs,
         quiet=args.quiet,
         model_dir=args.out / "models" if args.save_models else None,
+        ablation=() if args.no_ablation else ABLATION_MODELS,
     )
     result["campaign_time_s"], result["calibration_time_s"] = t_campaign, t_cal
     markdown = comparison_markdown(result) + "\n" + channel_table(result)
@@ -229,6 +243,7 @@ def main(argv=None) -> int:
             jobs=args.jobs,
             quiet=args.quiet,
             campaign_seed=args.campaign_seed,
+            ablation=() if args.no_ablation else ABLATION_MODELS,
         )
         result["diagnostics"] = diag
         markdown += "\n" + diagnostics_markdown(result, diag)

@@ -8,8 +8,8 @@ import pytest
 from tusk.learning import TrainConfig, campaign_arrays, load_model
 from tusk.learning.comparison import (
     ABLATION_MODELS,
-    comparison_markdown,
     compare_arrays,
+    comparison_markdown,
     paper_comparison,
     write_comparison,
 )
