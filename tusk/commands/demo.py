@@ -16,8 +16,9 @@ DIR/report.md (every table, the paper's claims checked), DIR/*.png and DIR/resul
 the campaign, the models and round 0's tracking runs beside them. Progress stage by stage on
 standard error, the total time at the end.
 
-  tusk demo                      # full: 3 seeds, about 15 minutes on two cores
-  tusk demo --quick --out demo-q # small campaign, short training, one seed: about 2 minutes
+  tusk demo                      # full: 3 seeds, 2-4 minutes on two lightly loaded cores
+                                 # (4 minutes of CPU; up to about 8 minutes under heavy load)
+  tusk demo --quick --out demo-q # small campaign, short training, one seed: 1-2 minutes
 """
 
 
