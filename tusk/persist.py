@@ -36,8 +36,8 @@ def save_arrays(
     return path
 
 
-def read_header(path: str | Path) -> dict:
-    """The JSON header of a file written by :func:`save_arrays`, without reading its arrays."""
+def _read(path: str | Path, *, arrays: bool) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays (if asked) and the parsed tusk header of a safetensors file."""
     from safetensors import SafetensorError, safe_open
 
     path = Path(path)
@@ -46,14 +46,20 @@ def read_header(path: str | Path) -> dict:
     try:
         with safe_open(str(path), framework="numpy") as fh:
             meta = fh.metadata() or {}
+            data = {k: fh.get_tensor(k) for k in fh.keys()} if arrays else {}
     except (SafetensorError, OSError, ValueError) as exc:
         raise ModelFileError(f"{path}: not a tusk safetensors file ({exc})") from exc
     if _HEADER_KEY not in meta:
         raise ModelFileError(f"{path}: safetensors file without a tusk header")
     try:
-        return json.loads(meta[_HEADER_KEY])
+        return data, json.loads(meta[_HEADER_KEY])
     except json.JSONDecodeError as exc:
         raise ModelFileError(f"{path}: unreadable tusk header ({exc})") from exc
+
+
+def read_header(path: str | Path) -> dict:
+    """The JSON header of a file written by :func:`save_arrays`, without reading its arrays."""
+    return _read(path, arrays=False)[1]
 
 
 def file_kind(path: str | Path) -> str:
@@ -63,20 +69,7 @@ def file_kind(path: str | Path) -> str:
 
 def load_arrays(path: str | Path, *, kind: str) -> tuple[dict[str, np.ndarray], dict]:
     """Read a file written by :func:`save_arrays`; check its ``kind`` and conventions."""
-    from safetensors import SafetensorError, safe_open
-
-    path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"{path}: file not found")
-    try:
-        with safe_open(str(path), framework="numpy") as fh:
-            meta = fh.metadata() or {}
-            arrays = {k: fh.get_tensor(k) for k in fh.keys()}
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise ModelFileError(f"{path}: not a tusk safetensors file ({exc})") from exc
-    if _HEADER_KEY not in meta:
-        raise ModelFileError(f"{path}: safetensors file without a tusk header")
-    header = json.loads(meta[_HEADER_KEY])
+    arrays, header = _read(path, arrays=True)
     if header.get("kind") != kind:
         raise ModelFileError(f"{path}: holds a {header.get('kind')!r}, expected a {kind!r}")
     if header.get("conventions") != CONVENTIONS:

@@ -190,7 +190,7 @@ class WrenchModel:
 
 def _read_any(path: Path) -> tuple[dict, dict]:
     """Arrays and header of a tusk.persist file of any kind."""
-    from ..calibration.persistence import file_kind
+    from ..persist import file_kind
 
     return load_arrays(path, kind=file_kind(path))
 

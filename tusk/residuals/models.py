@@ -17,7 +17,7 @@ def load_base_model(path: str | Path) -> BaseModel:
     ModelFileError
         The file is missing, not a tusk file, or of a kind that is no wrench model.
     """
-    from ..calibration.persistence import file_kind  # the kind in a tusk.persist header
+    from ..persist import file_kind
 
     if file_kind(path) == LINEAR_KIND:
         return LinearAffineModel.load(path)
