@@ -113,12 +113,17 @@ def significant(f: Finding, m: int, s: Settings) -> bool:
     adds to the others), or a narrow line ``min_line_db`` above its neighbourhood (a line
     carries little broadband variance however clear it is).
     """
-    n_tests = 2 * m if f.p_channel is not None else m
     p = min(f.p_value, f.p_channel if f.p_channel is not None else 1.0)
-    if p > s.alpha / n_tests:
+    if p > p_threshold(f, m, s):
         return False
     material = max(f.share, f.top_channel_share) >= f.min_share_factor * s.min_share
     return material or (f.line_db is not None and f.line_db >= s.min_line_db and f.share > 0)
+
+
+def p_threshold(f: Finding, m: int, s: Settings) -> float:
+    """The p-value ``f`` must reach: alpha over the tests of the step (m families, two
+    statistics each where the per-channel share was tested)."""
+    return s.alpha / (2 * m if f.p_channel is not None else m)
 
 
 def passes(f: Finding, m: int, s: Settings) -> bool:

@@ -29,7 +29,7 @@ from scipy import stats
 
 from ..runs import WRENCH
 from .candidates import actuator, delay
-from .diagnose import passes
+from .diagnose import p_threshold, passes
 
 
 def _clean(value):
@@ -76,7 +76,7 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
             tested.append({"step": i, "family": f.family, "explained_share": f.share,
                            "p_value": f.p_value, "statistic": f.stat,
                            "null_q95": f.null_quantile_95,
-                           "passes": bool(passes(f, m, s)), "threshold_p": s.alpha / m,
+                           "passes": bool(passes(f, m, s)), "threshold_p": p_threshold(f, m, s),
                            "unresolved": f.unresolved or None, "line_db": f.line_db})
     first = diagnosis.steps[0] if diagnosis.steps else {}
     align = {}
