@@ -54,8 +54,13 @@ def _demote(markdown: str) -> str:
                      for line in markdown.splitlines())
 
 
-def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0) -> dict:
-    """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready)."""
+def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
+                      settings=None) -> dict:
+    """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
+
+    ``settings``: the allocator the slow-servo runs are flown with (default the tracking
+    experiment's, :meth:`tusk.tracking.TrackingSettings.experiment`), so that the section's
+    tracking is the main experiment's with only the servos changed."""
     provider = _provider()
     if provider is None:
         return {"markdown": PENDING, "figures": [],
@@ -70,7 +75,7 @@ def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0) -> 
     config = TunnelConfig.coerce(chosen[0].meta.get("effects")).updated(
         {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS})
     truth = servo_truth(config)
-    settings = TrackingSettings()
+    settings = settings or TrackingSettings.experiment()
     try:
         model = load_model(model_file)
         recorded = [track_run(model, s, config=config, seed=round_seed(s, DIAGNOSIS_ROUND),
