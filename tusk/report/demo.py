@@ -181,8 +181,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         stages.begin("residual diagnosis of tracking with slower servos")
         diagnosis = diagnosis_section(out=out, setups=setups,
                                       model_file=model_files["affine-sym"][0],
-                                      seed=plan.campaign_seed,
-                                      settings=plan.tracking_settings())
+                                      seed=plan.campaign_seed)
         stages.end()
 
         stages.begin("figures and report")

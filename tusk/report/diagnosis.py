@@ -54,13 +54,25 @@ def _demote(markdown: str) -> str:
                      for line in markdown.splitlines())
 
 
+def _allocator_text(settings) -> str:
+    if settings.weights_rule == "coefficients":
+        return "the tracking experiment's allocator (the coefficients rule)"
+    w = "I" if settings.weights is None else str(list(settings.weights))
+    return (f"the allocation defaults as `tusk onboard` flies them (W = {w}, l0 {settings.l0:g}, "
+            f"l1 {settings.l1:g})")
+
+
 def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
                       settings=None) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
-    ``settings``: the allocator the slow-servo runs are flown with (default the tracking
-    experiment's, :meth:`tusk.tracking.TrackingSettings.experiment`), so that the section's
-    tracking is the main experiment's with only the servos changed."""
+    ``settings``: the allocator the slow-servo runs are flown with. Default
+    :class:`tusk.tracking.TrackingSettings` (the allocation defaults W = I, l0 1e-4, l1 1e-3),
+    which is what ``tusk onboard`` flies unless told otherwise: the section stands for a user's
+    recorded onboard runs. (The tracking experiment's ``coefficients`` rule smooths the commands
+    to a time constant of about 1.4 ticks; with it, the surfaces move too little near the servo
+    bandwidth for the lag to carry a material share of the residual: 2.5 %, under the 10 %
+    rule, in the demo's setting.)"""
     provider = _provider()
     if provider is None:
         return {"markdown": PENDING, "figures": [],
@@ -75,7 +87,7 @@ def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
     config = TunnelConfig.coerce(chosen[0].meta.get("effects")).updated(
         {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS})
     truth = servo_truth(config)
-    settings = settings or TrackingSettings.experiment()
+    settings = settings or TrackingSettings()
     try:
         model = load_model(model_file)
         recorded = [track_run(model, s, config=config, seed=round_seed(s, DIAGNOSIS_ROUND),
@@ -94,7 +106,8 @@ def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
         f"tunnel with servos {SLOW_SERVOS:g} times slower than in its training data (the truth: "
         f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
         f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
-        f"{truth['deadband_deg']:.1f} deg); the recorded runs are in `diagnosis_runs/`."
+        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)}; the "
+        "recorded runs are in `diagnosis_runs/`."
     )
     links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)
     markdown = "\n".join([intro, "", _demote(section.get("markdown", "")), "",
