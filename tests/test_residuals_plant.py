@@ -82,6 +82,9 @@ def test_clock_offset_is_not_taken_for_servo_lag():
     assert p["delay_s"] == pytest.approx(e.wrench_delay_s, abs=0.003)
     # the trap was there: servo dynamics alone explain much of it too
     assert d.steps[0]["actuator-dynamics"].share > 0.3
+    # nor for tubing lag: a wrench that lags the pressures gives a negative lag, not reported
+    sensor = d.steps[0]["sensor-dynamics"]
+    assert sensor.parameters["lag_s"] < 0 and "negative" in sensor.unresolved
     check_rmse(d, ba)
 
 

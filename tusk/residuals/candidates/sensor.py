@@ -96,5 +96,11 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
               "derivative_cutoff_hz": term["cutoff_hz"],
               "fix": "undo the tubing lag in preprocessing (p + lag dp/dt per column) or model "
                      "it; shorter or wider tubing"}
-    return Finding.of_shift(FAMILY, MODEL_TERM, res, params,
-                            ctx.fitted(x, r, shared=True, perp=True), term)
+    finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params,
+                               ctx.fitted(x, r, shared=True, perp=True), term)
+    if params["lag_s"] <= 0:
+        # a tube delays the pressure, it cannot lead the flow: a negative lag says the wrench
+        # lags the pressures (unsteady lift, the balance's own dynamics, a shifted stream)
+        finding.unresolved = (f"the tubing lag comes out negative ({1000 * params['lag_s']:.1f}"
+                              " ms): the wrench lags the pressures, not the pressures the flow")
+    return finding
