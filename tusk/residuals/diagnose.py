@@ -4,10 +4,14 @@
    (what the model's own inputs explain, per-run means included) is removed.
 2. Every family is fitted on some runs and scored on the others, with its own null (grid search
    or peak picking included).
-3. A family passes when its p-value is at most alpha / m (Bonferroni over the m families tested
-   in that step) and it explains at least ``min_share`` of the residual variance on held-out
-   data. Of the passing families the one that explains most is selected, its out-of-fold fit is
-   removed, and the remaining families are tested again, up to ``max_effects``.
+3. A family passes when the smaller of its two p-values (the aggregate share, the largest
+   one-channel share) is at most alpha / 2m (Bonferroni over both statistics of the m families
+   tested in that step) and it explains at least ``min_share`` of the residual variance on
+   held-out data, in all or in one channel (not counting the channels where every airframe has
+   the effect: a finding's ``immaterial_channels``). A family whose addition would raise the
+   held-out RMSE in physical units is not claimed. Of the passing families the one that
+   explains most is selected, its out-of-fold fit is removed, and the remaining families are
+   tested again, up to ``max_effects``.
 4. Time alignment: measurement-delay (the wrench shifted against every other stream) and
    actuator-dynamics (the commands alone delayed and lagged) are both tested in every step and
    compete on held-out share, so a clock offset is not taken for servo lag. When the loser still

@@ -256,6 +256,9 @@ class Finding:
     min_share_factor: float = 1.0  # this finding must explain this many times ``min_share``
     line_db: float | None = None  # a narrow line's height over its neighbourhood [dB]
     p_channel: float | None = None  # p of the largest per-channel share (None: not tested)
+    # channels whose own share does not make the finding material (an effect every airframe
+    # has there, which the aggregate share still counts)
+    immaterial_channels: tuple[int, ...] = ()
     channel_null: np.ndarray | None = None  # (M,) the largest per-channel share per null draw
 
     @classmethod
@@ -269,8 +272,12 @@ class Finding:
 
     @property
     def top_channel_share(self) -> float:
-        """The largest held-out share of one channel's residual variance."""
-        return float(np.max(self.share_per_channel)) if len(self.share_per_channel) else 0.0
+        """The largest held-out share of one channel's residual variance, over the channels
+        that can make the finding material."""
+        shares = np.asarray(self.share_per_channel, dtype=float)
+        keep = np.ones(shares.shape, bool)
+        keep[list(self.immaterial_channels)] = False
+        return float(np.max(shares[keep])) if keep.any() else 0.0
 
     @property
     def stat(self) -> float:

@@ -2,13 +2,18 @@
 
 Terms (v = u / 20 deg) in two parts: *even*, v_j^2 and the products v_j v_i (control power
 that differs between up and down, or depends on another surface: a symmetric surface has none
-of it), and *odd*, |v_j| v_j and v_j^3 (control power that grows or fades alike both ways). Each
+of it in lift and moments), and *odd*, |v_j| v_j and v_j^3 (control power that grows or fades
+alike both ways). Each
 part comes in two forms: ``q-poly``, the terms scaled by a dynamic pressure proxy (loads scale
 with q), common to the channels with coefficients per channel; ``through-B``, the effective
 deflection bent by the terms and seen through the model's own control matrix,
 B[:, j] (terms of surface j). The best of the four sets is picked on each fold's fitting runs
 (the pick is in the null). Every real surface fades at large deflection (tanh-like, about 10 %
 at 20 deg): an odd finding must explain twice the materiality threshold (``ODD_FACTOR``).
+Every real surface also adds profile drag that grows with the square of its deflection, even in
+it, on drag and (through the flaperons' differential drag) on yaw: an even finding's share of
+the Fx or Tz residual alone does not make it material (``DRAG_CHANNELS``); its aggregate share
+and its share of the lift, side-force, roll and pitch residuals do.
 The q proxy is the mean of the probes' centre ports (at small flow angles a centre port reads
 about q), relative to its mean; without probe columns, the norm of the model's B. The affine
 part (u times functions of o) is in the nuisance basis, so only what an affine model cannot
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...runs import WRENCH
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView, smooth
 
@@ -113,6 +119,10 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
 # the residual, and the fitted size of the fading is too noisy to tell it from more (up to 18 %
 # at 20 deg on clean data)
 ODD_FACTOR = 2.0
+# An even finding's share of these channels alone does not make it material: the surfaces' own
+# deflection drag (Delta C_D ~ delta^2) is there on every airframe; on clean tunnel data it
+# explained up to 28.6 % of Fx's residual and 11 % of Tz's (5-7 % of the aggregate)
+DRAG_CHANNELS = (WRENCH.index("Fx_n"), WRENCH.index("Tz_nm"))
 
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
@@ -140,4 +150,6 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
     if term["part"] == "odd":
         finding.min_share_factor = ODD_FACTOR
+    else:
+        finding.immaterial_channels = DRAG_CHANNELS
     return finding
