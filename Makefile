@@ -44,7 +44,8 @@ study: $(STAMP)
 	$(BENCH) benchmarks/pcf_accuracy.py --jobs 2 --paper-inputs --json bench-out/pcf_accuracy.json
 	$(BENCH) benchmarks/paper_comparison.py --seeds 0 1 2 --jobs 2 --out bench-out/paper_comparison
 	$(BENCH) benchmarks/diagnose_study.py --plant independent --jobs 2 --out bench-out/diagnose_independent
-	$(BENCH) benchmarks/diagnose_study.py --plant tunnel --strengths 1,3 --seeds 0,1 --jobs 2 --out bench-out/diagnose_tunnel
+	$(BENCH) benchmarks/diagnose_study.py --plant tunnel --strengths 1,3 --seeds 0,1 --clean-seeds 0,1,2,3 --jobs 2 --out bench-out/diagnose_tunnel
+	$(BENCH) benchmarks/diagnose_study.py --plant tunnel --schedules full --strengths 1 --seeds 0 --clean-seeds 0,1 --jobs 2 --out bench-out/diagnose_tunnel_full
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache

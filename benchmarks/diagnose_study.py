@@ -84,13 +84,17 @@ def plant_truth(effect_name: str, truth: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------- tunnel
-def _tunnel_specs():
+def _tunnel_specs(schedules: str = "short"):
+    """Calibration specs and training + validation specs of the paper campaign: ``full`` as
+    specified (8 training runs of 60 s, 8 validation runs of 40 s), ``short`` shortened."""
     from tusk.tunnel import paper_specs
 
     specs = paper_specs()
+    cal = [s for s in specs if s.role == "calibration"]
+    if schedules == "full":
+        return cal, [s for s in specs if s.role in ("training", "validation")]
     train = [dataclasses.replace(s, duration_s=40.0) for s in specs if s.role == "training"][:3]
     val = [dataclasses.replace(s, duration_s=20.0) for s in specs if s.role == "validation"]
-    cal = [s for s in specs if s.role == "calibration"]
     return cal, train + val
 
 
@@ -112,7 +116,7 @@ def _calibration(cache: Path):
         return cal
 
 
-def tunnel_data(family: str, strength: float, seed: int, cache: str):
+def tunnel_data(family: str, strength: float, seed: int, cache: str, schedules: str = "short"):
     """The case's campaign and trained model, kept under the output folder for reruns."""
     from tusk.learning import fit, load_model
     from tusk.residuals.base import FiniteFlow
@@ -126,7 +130,7 @@ def tunnel_data(family: str, strength: float, seed: int, cache: str):
     if (root / "campaign.json").is_file():
         camp = read_campaign(root)
     else:
-        _, specs = _tunnel_specs()
+        _, specs = _tunnel_specs(schedules)
         camp = Campaign("study", [simulate_run(s, cfg, seed) for s in specs], {})
         write_campaign(camp, root)
     calibration = _calibration(Path(cache))
@@ -143,8 +147,9 @@ def tunnel_data(family: str, strength: float, seed: int, cache: str):
     return camp, model, cfg
 
 
-def tunnel_case(family: str, strength: float, seed: int, cache: str) -> dict:
-    camp, model, cfg = tunnel_data(family, strength, seed, cache)
+def tunnel_case(family: str, strength: float, seed: int, cache: str,
+                schedules: str = "short") -> dict:
+    camp, model, cfg = tunnel_data(family, strength, seed, cache, schedules)
     return _diagnose(model, camp.by_role("validation"), seed, cfg.to_dict())
 
 
@@ -264,13 +269,13 @@ def table(cases: list[dict]) -> str:
 
 
 def _run(job) -> dict:
-    plant, effect, strength, seed, cache = job
+    plant, effect, strength, seed, cache, schedules = job
     if plant == "independent":
         result = plant_case(effect, strength, seed)
         expected = PLANT_CASES.get(effect, "none")
         truth = plant_truth(effect, result["truth"])
     else:
-        result = tunnel_case(effect, strength, seed, cache)
+        result = tunnel_case(effect, strength, seed, cache, schedules)
         expected = effect
         truth = tunnel_truth(effect, result["truth"])
     case = {"plant": plant, "effect": effect, "strength": strength, "seed": seed,
@@ -289,6 +294,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--clean-seeds", default=None, help="seeds of the clean cases (default: "
                     "--seeds plus three more)")
+    ap.add_argument("--schedules", choices=("short", "full"), default="short",
+                    help="tunnel: the paper campaign's schedules shortened (3 training runs of "
+                    "40 s, validation runs of 20 s; default) or in full")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("study-out"))
     args = ap.parse_args(argv)
@@ -301,9 +309,9 @@ def main(argv=None) -> int:
     jobs = []
     for effect in effects:
         if effect == "none":
-            jobs += [(args.plant, "none", 0.0, s, cache) for s in clean]
+            jobs += [(args.plant, "none", 0.0, s, cache, args.schedules) for s in clean]
         else:
-            jobs += [(args.plant, effect, float(st), s, cache)
+            jobs += [(args.plant, effect, float(st), s, cache, args.schedules)
                      for st in args.strengths.split(",") for s in seeds]
     args.out.mkdir(parents=True, exist_ok=True)
     if args.plant == "tunnel":
