@@ -13,10 +13,14 @@ it against the exact `box` solver. Problems: the documented random family `tusk-
 (tusk.allocation.family: reference-airframe B, a third each with no bound, rate bounds and
 position bounds active), or the terms of a model along recorded runs (--model FILE --data RUNS:
 A(o), B(o) at each sample's observation, targets and previous commands by the family's recipe).
-Reported per backend: median and p99
-microseconds per stateful solve, batched solves per second (where there is a batched solver),
-max |u - u_box|, max bound violation of the raw output, failures, and the ratio to
-qpsolvers:daqp measured in the same run.
+Reported per backend: median and p99 microseconds per stateful solve, batched solves per second
+(where there is a batched solver), max |u - u_box|, max bound violation of the raw output,
+failures, and the ratio to qpsolvers:daqp measured in the same run.
+
+examples:
+  tusk allocate bench                                   # 2000 problems, every backend
+  tusk allocate bench --problems 5000 --backends box,osqp,qpsolvers:daqp --json bench.json
+  tusk allocate bench --model affine_sym.safetensors --data paper-campaign
 """
 
 
