@@ -41,15 +41,18 @@ def time_steps(backend: str, problems, repeats: int = 3) -> dict:
         for _ in range(repeats):
             for i in range(len(problems)):
                 start = time.perf_counter()
-                alloc.step_terms(problems.A[i], problems.B[i], problems.y_des[i],
-                                 problems.dt[i])
+                alloc.step_terms(problems.A[i], problems.B[i], problems.y_des[i], problems.dt[i])
                 times.append(time.perf_counter() - start)
     finally:
         gc.enable()
     cpu = time.process_time() - cpu
     us = np.array(times) * 1e6
-    return {"backend": backend, "median_us": float(np.median(us)),
-            "p99_us": float(np.percentile(us, 99)), "cpu_us": cpu / len(times) * 1e6}
+    return {
+        "backend": backend,
+        "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)),
+        "cpu_us": cpu / len(times) * 1e6,
+    }
 
 
 def time_batch(n: int, backend: str, repeats: int = 5) -> dict:
@@ -69,17 +72,27 @@ def main(argv: list[str] | None = None) -> dict:
     report = bench_backends(problems)
     steps = [time_steps(b, problems) for b in ("box", "osqp") if b in available_backends()]
     batches = [time_batch(args.batch, b) for b in ("box", "closed-form")]
-    report.update({"allocator_step": steps, "batch": batches,
-                   "load_average_before_after": [load_before, os.getloadavg()]})
+    report.update(
+        {
+            "allocator_step": steps,
+            "batch": batches,
+            "load_average_before_after": [load_before, os.getloadavg()],
+        }
+    )
     print(format_report(report))
     for s in steps:
-        print(f"Allocator.step_terms [{s['backend']}]: median {s['median_us']:.1f} us, "
-              f"p99 {s['p99_us']:.1f} us, CPU {s['cpu_us']:.1f} us")
+        print(
+            f"Allocator.step_terms [{s['backend']}]: median {s['median_us']:.1f} us, "
+            f"p99 {s['p99_us']:.1f} us, CPU {s['cpu_us']:.1f} us"
+        )
     for b in batches:
-        print(f"allocate_batch [{b['backend']}]: {b['per_s']:,.0f} problems/s wall, "
-              f"{b['per_cpu_s']:,.0f} per CPU-second ({b['problems']} problems, best of 5)")
-    print(f"load average {load_before[0]:.1f} -> {os.getloadavg()[0]:.1f} on "
-          f"{os.cpu_count()} CPUs")
+        print(
+            f"allocate_batch [{b['backend']}]: {b['per_s']:,.0f} problems/s wall, "
+            f"{b['per_cpu_s']:,.0f} per CPU-second ({b['problems']} problems, best of 5)"
+        )
+    print(
+        f"load average {load_before[0]:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report, fh, indent=2)

@@ -39,10 +39,24 @@ def bench_codec(number: int = 20000) -> dict:
     sensor frame (noisy pressures: few zero bytes) and of one with integer-valued floats (many
     zero bytes, so many COBS blocks), stream decoding, and encoding."""
     rng = np.random.default_rng(0)
-    typical = P.Sensor(123456, 987654321, tuple(rng.normal(50, 5, 10)),
-                       tuple(rng.normal(-20, 5, 7)), tuple(rng.normal(0, 3, 4)), 123455, 1)
-    zeros = P.Sensor(123456, 987654321, tuple(50.0 + k for k in range(10)),
-                     tuple(-20.0 + k for k in range(7)), (1.0, -1.0, 0.5, 0.0), 123455, 1)
+    typical = P.Sensor(
+        123456,
+        987654321,
+        tuple(rng.normal(50, 5, 10)),
+        tuple(rng.normal(-20, 5, 7)),
+        tuple(rng.normal(0, 3, 4)),
+        123455,
+        1,
+    )
+    zeros = P.Sensor(
+        123456,
+        987654321,
+        tuple(50.0 + k for k in range(10)),
+        tuple(-20.0 + k for k in range(7)),
+        (1.0, -1.0, 0.5, 0.0),
+        123455,
+        1,
+    )
     command = P.Command(7, (1.0, 2.0, 3.0, 4.0), 0)
     decoder = P.FrameDecoder()
     wire, wire_zeros = P.encode(typical), P.encode(zeros)
@@ -105,9 +119,17 @@ class DeviceProcess:
         else:
             self._peer = None
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "tusk.io", "--rate", str(rate_hz),
-                 *(["--realtime"] if realtime else [])],
-                stdout=subprocess.PIPE, text=True)
+                [
+                    sys.executable,
+                    "-m",
+                    "tusk.io",
+                    "--rate",
+                    str(rate_hz),
+                    *(["--realtime"] if realtime else []),
+                ],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             line = self._proc.stdout.readline()
             if not line.startswith("PTY "):
                 raise RuntimeError(f"device emulator did not start: {line!r}")
@@ -121,16 +143,24 @@ class DeviceProcess:
         return out.strip()
 
 
-def bench_loop(*, rate_hz: float, duration_s: float, compute: str, device: str,
-               log_dir: Path | None, realtime: bool) -> dict:
+def bench_loop(
+    *,
+    rate_hz: float,
+    duration_s: float,
+    compute: str,
+    device: str,
+    log_dir: Path | None,
+    realtime: bool,
+) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         dev = DeviceProcess(device, rate_hz, Path(tmp) / "fw", realtime)
         try:
             with SerialLink(dev.path) as link:
                 link.read_sensor(1.0)
                 log = None if log_dir is None else log_dir / f"bench_{device}_{rate_hz:g}hz.csv"
-                loop = OnboardLoop(link, make_compute(compute), rate_hz=rate_hz, log_path=log,
-                                   realtime=realtime)
+                loop = OnboardLoop(
+                    link, make_compute(compute), rate_hz=rate_hz, log_path=log, realtime=realtime
+                )
                 stats = loop.run(duration_s=duration_s)
         finally:
             device_report = dev.stop()
@@ -142,8 +172,11 @@ def bench_loop(*, rate_hz: float, duration_s: float, compute: str, device: str,
     s["compute"] = compute
     s["realtime"] = loop.realtime
     s["logged"] = log is not None
-    s["meets_aims"] = bool(abs(stats.rate_hz - rate_hz) <= 0.01 * rate_hz
-                           and stats.compute_ms["p99"] < 2.0 and stats.missed_fraction < 1e-3)
+    s["meets_aims"] = bool(
+        abs(stats.rate_hz - rate_hz) <= 0.01 * rate_hz
+        and stats.compute_ms["p99"] < 2.0
+        and stats.missed_fraction < 1e-3
+    )
     return s
 
 
@@ -153,33 +186,47 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=10.0, help="loop run length [s]")
     parser.add_argument("--compute", default="affine", help="noop | affine | sleep:MS | mod:fn")
     parser.add_argument("--device", choices=["python", "c"], default="python")
-    parser.add_argument("--sweep", help="comma-separated rates [Hz]: report the highest that "
-                        "meets the aims")
+    parser.add_argument(
+        "--sweep", help="comma-separated rates [Hz]: report the highest that meets the aims"
+    )
     parser.add_argument("--no-log", action="store_true", help="do not write the run log")
-    parser.add_argument("--realtime", action="store_true",
-                        help="try SCHED_FIFO for the loop and the device")
+    parser.add_argument(
+        "--realtime", action="store_true", help="try SCHED_FIFO for the loop and the device"
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     args = parser.parse_args(argv)
 
-    result = {"machine": {"python": platform.python_version(), "cpus": _cpu_count(),
-                          "load_avg_1min": _load()},
-              "codec": bench_codec()}
+    result = {
+        "machine": {
+            "python": platform.python_version(),
+            "cpus": _cpu_count(),
+            "load_avg_1min": _load(),
+        },
+        "codec": bench_codec(),
+    }
     print("codec [us/frame]: " + ", ".join(f"{k} {v:.2f}" for k, v in result["codec"].items()))
     rates = [float(r) for r in args.sweep.split(",")] if args.sweep else [args.rate]
     runs = []
     with tempfile.TemporaryDirectory() as logs:
         for rate in rates:
-            r = bench_loop(rate_hz=rate, duration_s=args.duration, compute=args.compute,
-                           device=args.device, log_dir=None if args.no_log else Path(logs),
-                           realtime=args.realtime)
+            r = bench_loop(
+                rate_hz=rate,
+                duration_s=args.duration,
+                compute=args.compute,
+                device=args.device,
+                log_dir=None if args.no_log else Path(logs),
+                realtime=args.realtime,
+            )
             runs.append(r)
-            print(f"{rate:7.0f} Hz target: {r['rate_hz']:8.2f} Hz (device sent "
-                  f"{r['device_rate_hz']:.2f}), compute p50/p99/max "
-                  f"{r['compute_ms']['p50']:.3f}/{r['compute_ms']['p99']:.3f}/"
-                  f"{r['compute_ms']['max']:.3f} ms, frame->command p99 "
-                  f"{r['latency_ms']['p99']:.3f} ms, missed {r['missed_deadlines']} late + "
-                  f"{r['skipped_frames']} skipped + {r['lost_frames']} lost "
-                  f"({100 * r['missed_fraction']:.3f} %), meets aims: {r['meets_aims']}")
+            print(
+                f"{rate:7.0f} Hz target: {r['rate_hz']:8.2f} Hz (device sent "
+                f"{r['device_rate_hz']:.2f}), compute p50/p99/max "
+                f"{r['compute_ms']['p50']:.3f}/{r['compute_ms']['p99']:.3f}/"
+                f"{r['compute_ms']['max']:.3f} ms, frame->command p99 "
+                f"{r['latency_ms']['p99']:.3f} ms, missed {r['missed_deadlines']} late + "
+                f"{r['skipped_frames']} skipped + {r['lost_frames']} lost "
+                f"({100 * r['missed_fraction']:.3f} %), meets aims: {r['meets_aims']}"
+            )
     result["loop"] = runs
     ok = [r["target_rate_hz"] for r in runs if r["meets_aims"]]
     result["highest_rate_meeting_aims_hz"] = max(ok) if ok else None

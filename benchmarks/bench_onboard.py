@@ -50,9 +50,24 @@ class TunnelDevice:
     def __init__(self, rate_hz: float, *, setup: Path | None, seed: int, realtime: bool) -> None:
         where = ["--setup", str(setup)] if setup else ["--alpha", "4", "--gust", "35"]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tusk.cli", "tunnel", "serve", "--pty", "--rate",
-             f"{rate_hz:g}", "--seed", str(seed), *where, *(["--realtime"] if realtime else [])],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            [
+                sys.executable,
+                "-m",
+                "tusk.cli",
+                "tunnel",
+                "serve",
+                "--pty",
+                "--rate",
+                f"{rate_hz:g}",
+                "--seed",
+                str(seed),
+                *where,
+                *(["--realtime"] if realtime else []),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         line = self.proc.stdout.readline()
         if not line.startswith("PTY "):
             self.proc.kill()
@@ -65,34 +80,66 @@ class TunnelDevice:
         return out.strip()
 
 
-def bench_rate(model_file: Path, *, rate_hz: float, duration_s: float, setup: Path | None,
-               seed: int, realtime: bool, backend: str, keep: Path | None = None) -> dict:
+def bench_rate(
+    model_file: Path,
+    *,
+    rate_hz: float,
+    duration_s: float,
+    setup: Path | None,
+    seed: int,
+    realtime: bool,
+    backend: str,
+    keep: Path | None = None,
+) -> dict:
     load_before = os.getloadavg()
     device = TunnelDevice(rate_hz, setup=setup, seed=seed, realtime=realtime)
     try:
         with SerialLink(device.path) as link, tempfile.TemporaryDirectory() as tmp:
             dev = link.device
             model = load_model(model_file)
-            allocator = device_allocator(model, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg,
-                                         trim_deg=dev.trim_deg, backend=backend)
+            allocator = device_allocator(
+                model,
+                lower_deg=dev.lower_deg,
+                upper_deg=dev.upper_deg,
+                trim_deg=dev.trim_deg,
+                backend=backend,
+            )
             target = WrenchTarget.from_run(read_run(setup)) if setup else None
-            compute = OnboardCompute(WrenchController(model, allocator, target),
-                                     rate_hz=rate_hz, rho_kgm3=RHO_KGM3, trim_deg=dev.trim_deg)
+            compute = OnboardCompute(
+                WrenchController(model, allocator, target),
+                rate_hz=rate_hz,
+                rho_kgm3=RHO_KGM3,
+                trim_deg=dev.trim_deg,
+            )
             compute.warm_up(link)
             log = (keep or Path(tmp)) / f"onboard_{rate_hz:g}hz.csv"
-            loop = OnboardLoop(link, compute, rate_hz=rate_hz, log_path=log,
-                               meta={"role": "tracking"}, realtime=realtime)
+            loop = OnboardLoop(
+                link,
+                compute,
+                rate_hz=rate_hz,
+                log_path=log,
+                meta={"role": "tracking"},
+                realtime=realtime,
+            )
             stats = loop.run(duration_s=duration_s)
             statuses = compute.controller.status_counts
     finally:
         served = device.stop()
     s = stats.as_dict()
     s["events"] = len(stats.events)
-    s.update(device_report=served, realtime=loop.realtime, backend=backend,
-             allocation_status=statuses, load_avg_before=list(load_before),
-             load_avg_after=list(os.getloadavg()))
-    s["meets_aims"] = bool(abs(stats.rate_hz - rate_hz) <= 0.01 * rate_hz
-                           and stats.compute_ms["p99"] < 2.0 and stats.missed_fraction < 1e-3)
+    s.update(
+        device_report=served,
+        realtime=loop.realtime,
+        backend=backend,
+        allocation_status=statuses,
+        load_avg_before=list(load_before),
+        load_avg_after=list(os.getloadavg()),
+    )
+    s["meets_aims"] = bool(
+        abs(stats.rate_hz - rate_hz) <= 0.01 * rate_hz
+        and stats.compute_ms["p99"] < 2.0
+        and stats.missed_fraction < 1e-3
+    )
     return s
 
 
@@ -101,36 +148,60 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", type=Path, required=True, help="trained model file")
     parser.add_argument("--rate", type=float, default=400.0, help="target sensor rate [Hz]")
     parser.add_argument("--duration", type=float, default=60.0, help="run length [s]")
-    parser.add_argument("--sweep", help="comma-separated rates [Hz]: report the highest that "
-                        "meets the aims")
-    parser.add_argument("--setup", type=Path, help="tracking set-up (default: alpha 4 deg, vane "
-                        "at 35 deg shedding, target held at trim)")
+    parser.add_argument(
+        "--sweep", help="comma-separated rates [Hz]: report the highest that meets the aims"
+    )
+    parser.add_argument(
+        "--setup",
+        type=Path,
+        help="tracking set-up (default: alpha 4 deg, vane "
+        "at 35 deg shedding, target held at trim)",
+    )
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--backend", default="box")
-    parser.add_argument("--realtime", action="store_true",
-                        help="SCHED_FIFO for the loop and the served tunnel")
-    parser.add_argument("--keep-logs", type=Path, metavar="DIR",
-                        help="keep the loop's run logs here (default: a temporary folder)")
+    parser.add_argument(
+        "--realtime", action="store_true", help="SCHED_FIFO for the loop and the served tunnel"
+    )
+    parser.add_argument(
+        "--keep-logs",
+        type=Path,
+        metavar="DIR",
+        help="keep the loop's run logs here (default: a temporary folder)",
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     args = parser.parse_args(argv)
 
     rates = [float(r) for r in args.sweep.split(",")] if args.sweep else [args.rate]
-    result = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
-              "model": str(args.model), "duration_s": args.duration, "loop": []}
+    result = {
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+        "model": str(args.model),
+        "duration_s": args.duration,
+        "loop": [],
+    }
     for rate in rates:
-        r = bench_rate(args.model, rate_hz=rate, duration_s=args.duration, setup=args.setup,
-                       seed=args.seed, realtime=args.realtime, backend=args.backend,
-                       keep=args.keep_logs)
+        r = bench_rate(
+            args.model,
+            rate_hz=rate,
+            duration_s=args.duration,
+            setup=args.setup,
+            seed=args.seed,
+            realtime=args.realtime,
+            backend=args.backend,
+            keep=args.keep_logs,
+        )
         result["loop"].append(r)
         c = r["compute_ms"]
-        print(f"{rate:6.0f} Hz: {r['rate_hz']:8.2f} Hz (device sent {r['device_rate_hz']:.2f}), "
-              f"compute p50/p99/max {c['p50']:.3f}/{c['p99']:.3f}/{c['max']:.3f} ms, "
-              f"frame->command p99 {r['latency_ms']['p99']:.3f} ms, missed "
-              f"{r['missed_deadlines']} late + {r['skipped_frames']} skipped + "
-              f"{r['lost_frames']} lost of {r['ticks'] + r['skipped_frames'] + r['lost_frames']}"
-              f" ({100 * r['missed_fraction']:.3f} %), realtime {r['realtime']}, load "
-              f"{r['load_avg_before'][0]:.2f} -> {r['load_avg_after'][0]:.2f}; meets aims: "
-              f"{r['meets_aims']}\n        device: {r['device_report']}", flush=True)
+        print(
+            f"{rate:6.0f} Hz: {r['rate_hz']:8.2f} Hz (device sent {r['device_rate_hz']:.2f}), "
+            f"compute p50/p99/max {c['p50']:.3f}/{c['p99']:.3f}/{c['max']:.3f} ms, "
+            f"frame->command p99 {r['latency_ms']['p99']:.3f} ms, missed "
+            f"{r['missed_deadlines']} late + {r['skipped_frames']} skipped + "
+            f"{r['lost_frames']} lost of {r['ticks'] + r['skipped_frames'] + r['lost_frames']}"
+            f" ({100 * r['missed_fraction']:.3f} %), realtime {r['realtime']}, load "
+            f"{r['load_avg_before'][0]:.2f} -> {r['load_avg_after'][0]:.2f}; meets aims: "
+            f"{r['meets_aims']}\n        device: {r['device_report']}",
+            flush=True,
+        )
         time.sleep(1.0)
     best = max((r["target_rate_hz"] for r in result["loop"] if r["meets_aims"]), default=None)
     result["highest_rate_meeting_aims_hz"] = best

@@ -38,13 +38,25 @@ sys.path.insert(0, str(ROOT))
 
 from tusk.residuals import Settings, before_after, diagnose  # noqa: E402
 
-TUNNEL_FAMILIES = ("actuator-dynamics", "sensor-dynamics", "measurement-delay",
-                   "control-nonlinearity", "unused-channel", "periodic", "drift")
+TUNNEL_FAMILIES = (
+    "actuator-dynamics",
+    "sensor-dynamics",
+    "measurement-delay",
+    "control-nonlinearity",
+    "unused-channel",
+    "periodic",
+    "drift",
+)
 PLANT_CASES = {  # plant effect -> family the verdict must name
-    "actuator-dynamics": "actuator-dynamics", "actuator-rate": "actuator-dynamics",
-    "actuator-backlash": "actuator-dynamics", "sensor-dynamics": "sensor-dynamics",
-    "measurement-delay": "measurement-delay", "control-nonlinearity": "control-nonlinearity",
-    "unused-channel": "unused-channel", "periodic": "periodic", "drift": "drift",
+    "actuator-dynamics": "actuator-dynamics",
+    "actuator-rate": "actuator-dynamics",
+    "actuator-backlash": "actuator-dynamics",
+    "sensor-dynamics": "sensor-dynamics",
+    "measurement-delay": "measurement-delay",
+    "control-nonlinearity": "control-nonlinearity",
+    "unused-channel": "unused-channel",
+    "periodic": "periodic",
+    "drift": "drift",
 }
 
 
@@ -65,9 +77,12 @@ def plant_truth(effect_name: str, truth: dict) -> dict:
     out = {}
     if effect_name.startswith("actuator"):
         rate = truth["servo_rate_dps"]
-        out = {"delay_s": truth["servo_delay_s"], "lag_s": truth["servo_lag_s"],
-               "rate_dps": rate if rate is not None and np.isfinite(rate) else None,
-               "backlash_deg": truth["servo_backlash_deg"]}
+        out = {
+            "delay_s": truth["servo_delay_s"],
+            "lag_s": truth["servo_lag_s"],
+            "rate_dps": rate if rate is not None and np.isfinite(rate) else None,
+            "backlash_deg": truth["servo_backlash_deg"],
+        }
     elif effect_name == "sensor-dynamics":
         out = {"lag_s": truth["tubing_lag_s"]}
     elif effect_name == "measurement-delay":
@@ -139,16 +154,16 @@ def tunnel_data(family: str, strength: float, seed: int, cache: str, schedules: 
     except Exception:  # noqa: BLE001 - absent or from an older tusk: train again
         # FiniteFlow: the calibration gives no flow where a shed vortex crosses probe 0 (a few
         # samples per run in the clean preset); bridged so that training does not stop there
-        model = fit(camp, "affine-sym", calibration=FiniteFlow(calibration), seed=seed,
-                    quiet=True)
+        model = fit(camp, "affine-sym", calibration=FiniteFlow(calibration), seed=seed, quiet=True)
         model.calibration = calibration
         model.save(root / "model.safetensors")
     model.calibration = FiniteFlow(calibration)
     return camp, model, cfg
 
 
-def tunnel_case(family: str, strength: float, seed: int, cache: str,
-                schedules: str = "short") -> dict:
+def tunnel_case(
+    family: str, strength: float, seed: int, cache: str, schedules: str = "short"
+) -> dict:
     camp, model, cfg = tunnel_data(family, strength, seed, cache, schedules)
     return _diagnose(model, camp.by_role("validation"), seed, cfg.to_dict())
 
@@ -157,9 +172,13 @@ def tunnel_truth(family: str, cfg: dict) -> dict:
     if family == "actuator-dynamics":
         a = cfg["actuator_dynamics"]
         s = a["strength"]
-        return {"delay_s": s * a["delay_s"], "lag_s": s * a["lag_s"],
-                "rate_dps": a["rate_dps"] / s, "backlash_deg": s * a["backlash_deg"],
-                "deadband_deg": s * a["deadband_deg"]}
+        return {
+            "delay_s": s * a["delay_s"],
+            "lag_s": s * a["lag_s"],
+            "rate_dps": a["rate_dps"] / s,
+            "backlash_deg": s * a["backlash_deg"],
+            "deadband_deg": s * a["deadband_deg"],
+        }
     if family == "sensor-dynamics":
         sd = cfg["sensor_dynamics"]
         return {"lag_s": sd["strength"] * float(np.median(sd["probe_tau_s"]))}
@@ -169,14 +188,18 @@ def tunnel_truth(family: str, cfg: dict) -> dict:
     if family == "control-nonlinearity":
         cn = cfg["control_nonlinearity"]
         s = cn["strength"]
-        return {"effectiveness_at_plus_20deg": 1 + s * (cn["square"] + cn["abs_square"]),
-                "effectiveness_at_minus_20deg": 1 - s * (cn["square"] - cn["abs_square"])}
+        return {
+            "effectiveness_at_plus_20deg": 1 + s * (cn["square"] + cn["abs_square"]),
+            "effectiveness_at_minus_20deg": 1 - s * (cn["square"] - cn["abs_square"]),
+        }
     if family == "unused-channel":
         return {"column": "motor_rpm"}
     if family == "periodic":
         p = cfg["periodic"]
-        return {"frequency_hz": p["frequency_hz"],
-                "amplitude_Fz_n": p["strength"] * p["amplitude"][2]}
+        return {
+            "frequency_hz": p["frequency_hz"],
+            "amplitude_Fz_n": p["strength"] * p["amplitude"][2],
+        }
     if family == "drift":
         d = cfg["drift"]
         # the rate is normal with rms rate_per_min per run: median |rate| = 0.674 rms
@@ -191,18 +214,39 @@ def _diagnose(model, runs, seed: int, truth: dict) -> dict:
     ba = before_after(d)
     return {
         "verdict": d.verdict,
-        "effects": [{"family": e.family, "share": e.finding.share, "p": e.finding.p_value,
-                     "channels": e.channels, "ambiguous_with": e.ambiguous_with,
-                     "parameters": _json(e.finding.parameters)} for e in d.effects],
+        "effects": [
+            {
+                "family": e.family,
+                "share": e.finding.share,
+                "p": e.finding.p_value,
+                "channels": e.channels,
+                "ambiguous_with": e.ambiguous_with,
+                "parameters": _json(e.finding.parameters),
+            }
+            for e in d.effects
+        ],
         "step0": {f.family: {"share": f.share, "p": f.p_value} for f in d.steps[0].values()},
-        "rmse_before": ba.rmse_before, "rmse_after": ba.rmse_after,
-        "cpu_s": time.process_time() - t0, "truth": _json(truth), "notes": d.notes,
+        "rmse_before": ba.rmse_before,
+        "rmse_after": ba.rmse_after,
+        "cpu_s": time.process_time() - t0,
+        "truth": _json(truth),
+        "notes": d.notes,
     }
 
 
 def _json(value):
-    return json.loads(json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist")
-                                 else float(v) if isinstance(v, np.generic) else str(v)))
+    return json.loads(
+        json.dumps(
+            value,
+            default=lambda v: (
+                v.tolist()
+                if hasattr(v, "tolist")
+                else float(v)
+                if isinstance(v, np.generic)
+                else str(v)
+            ),
+        )
+    )
 
 
 def estimate_vs_truth(family: str, case: dict, truth: dict) -> str:
@@ -217,17 +261,26 @@ def estimate_vs_truth(family: str, case: dict, truth: dict) -> str:
             parts.append(f"{key[:-2]} {1000 * p.get(key, 0):.0f}/{1000 * truth[key]:.0f} ms")
     if truth.get("rate_dps"):
         rate = p.get("rate_dps")
-        parts.append(f"rate {'none' if rate is None else f'{rate:.0f}'}/{truth['rate_dps']:.0f}"
-                     " deg/s")
+        parts.append(
+            f"rate {'none' if rate is None else f'{rate:.0f}'}/{truth['rate_dps']:.0f} deg/s"
+        )
     if truth.get("backlash_deg"):
         parts.append(f"backlash {p.get('backlash_deg', 0):.2f}/{truth['backlash_deg']:.2f} deg")
     if "effectiveness" in p:
         eff20 = [v["at_plus_20deg"] for v in p["effectiveness"].values()]
         effm20 = [v["at_minus_20deg"] for v in p["effectiveness"].values()]
-        want = [truth.get(k) for k in ("effectiveness_at_20deg", "effectiveness_at_plus_20deg",
-                                       "effectiveness_at_minus_20deg")]
-        parts.append(f"eff(+20) median {np.median(eff20):.2f}, eff(-20) {np.median(effm20):.2f}"
-                     f" / truth {', '.join(f'{w:.2f}' for w in want if w is not None)}")
+        want = [
+            truth.get(k)
+            for k in (
+                "effectiveness_at_20deg",
+                "effectiveness_at_plus_20deg",
+                "effectiveness_at_minus_20deg",
+            )
+        ]
+        parts.append(
+            f"eff(+20) median {np.median(eff20):.2f}, eff(-20) {np.median(effm20):.2f}"
+            f" / truth {', '.join(f'{w:.2f}' for w in want if w is not None)}"
+        )
     if "column" in truth:
         parts.append(f"column {p.get('column')}/{truth['column']}")
     if "frequency_hz" in truth:
@@ -243,28 +296,35 @@ def table(cases: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for c in cases:
         groups.setdefault((c["effect"], c["strength"]), []).append(c)
-    lines = ["| effect | strength | seeds | right verdict | held-out share (mean) | "
-             "RMSE before -> after (6-D, mean) | estimate / truth (first seed) | cpu s |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| effect | strength | seeds | right verdict | held-out share (mean) | "
+        "RMSE before -> after (6-D, mean) | estimate / truth (first seed) | cpu s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for (effect, strength), cs in sorted(groups.items()):
         want = cs[0]["expected"]
         hits = sum(c["result"]["verdict"] == want for c in cs)
-        shares = [next((e["share"] for e in c["result"]["effects"] if e["family"] == want),
-                       float("nan")) for c in cs]
+        shares = [
+            next((e["share"] for e in c["result"]["effects"] if e["family"] == want), float("nan"))
+            for c in cs
+        ]
         before = np.mean([c["result"]["rmse_before"]["aggregate"] for c in cs])
         after = np.mean([c["result"]["rmse_after"]["aggregate"] for c in cs])
         label = "false alarms" if want == "none" else "hits"
-        verdicts = ", ".join(sorted({c["result"]["verdict"] for c in cs if
-                                     c["result"]["verdict"] != want}))
+        verdicts = ", ".join(
+            sorted({c["result"]["verdict"] for c in cs if c["result"]["verdict"] != want})
+        )
         note = f"{hits}/{len(cs)} {label if want != 'none' else 'none'}"
         if want == "none":
             note = f"{len(cs) - hits}/{len(cs)} false alarms"
         if verdicts:
             note += f" (else: {verdicts})"
         share_txt = "-" if np.all(np.isnan(shares)) else f"{100 * np.nanmean(shares):.1f} %"
-        lines.append(f"| {effect} | {strength:g} | {len(cs)} | {note} | {share_txt} | "
-                     f"{before:.4g} -> {after:.4g} | {cs[0]['estimate']} | "
-                     f"{np.mean([c['result']['cpu_s'] for c in cs]):.0f} |")
+        lines.append(
+            f"| {effect} | {strength:g} | {len(cs)} | {note} | {share_txt} | "
+            f"{before:.4g} -> {after:.4g} | {cs[0]['estimate']} | "
+            f"{np.mean([c['result']['cpu_s'] for c in cs]):.0f} |"
+        )
     return "\n".join(lines)
 
 
@@ -278,11 +338,21 @@ def _run(job) -> dict:
         result = tunnel_case(effect, strength, seed, cache, schedules)
         expected = effect
         truth = tunnel_truth(effect, result["truth"])
-    case = {"plant": plant, "effect": effect, "strength": strength, "seed": seed,
-            "expected": expected, "result": result, "truth_parameters": truth}
+    case = {
+        "plant": plant,
+        "effect": effect,
+        "strength": strength,
+        "seed": seed,
+        "expected": expected,
+        "result": result,
+        "truth_parameters": truth,
+    }
     case["estimate"] = estimate_vs_truth(expected, result, truth)
-    print(f"{plant} {effect} {strength:g} seed {seed}: verdict {result['verdict']} "
-          f"({result['cpu_s']:.0f} s cpu) {case['estimate']}", flush=True)
+    print(
+        f"{plant} {effect} {strength:g} seed {seed}: verdict {result['verdict']} "
+        f"({result['cpu_s']:.0f} s cpu) {case['estimate']}",
+        flush=True,
+    )
     return case
 
 
@@ -292,27 +362,43 @@ def main(argv=None) -> int:
     ap.add_argument("--effects", default=None, help="comma list (default: all, and none)")
     ap.add_argument("--strengths", default="0.5,1")
     ap.add_argument("--seeds", default="0,1,2")
-    ap.add_argument("--clean-seeds", default=None, help="seeds of the clean cases (default: "
-                    "--seeds plus three more)")
-    ap.add_argument("--schedules", choices=("short", "full"), default="short",
-                    help="tunnel: the paper campaign's schedules shortened (3 training runs of "
-                    "40 s, validation runs of 20 s; default) or in full")
+    ap.add_argument(
+        "--clean-seeds",
+        default=None,
+        help="seeds of the clean cases (default: --seeds plus three more)",
+    )
+    ap.add_argument(
+        "--schedules",
+        choices=("short", "full"),
+        default="short",
+        help="tunnel: the paper campaign's schedules shortened (3 training runs of "
+        "40 s, validation runs of 20 s; default) or in full",
+    )
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("study-out"))
     args = ap.parse_args(argv)
-    effects = (args.effects.split(",") if args.effects else
-               list(PLANT_CASES if args.plant == "independent" else TUNNEL_FAMILIES) + ["none"])
+    effects = (
+        args.effects.split(",")
+        if args.effects
+        else list(PLANT_CASES if args.plant == "independent" else TUNNEL_FAMILIES) + ["none"]
+    )
     seeds = [int(s) for s in args.seeds.split(",")]
-    clean = ([int(s) for s in args.clean_seeds.split(",")] if args.clean_seeds else
-             seeds + [max(seeds) + 1 + i for i in range(3)])
+    clean = (
+        [int(s) for s in args.clean_seeds.split(",")]
+        if args.clean_seeds
+        else seeds + [max(seeds) + 1 + i for i in range(3)]
+    )
     cache = str(args.out / "calibration.safetensors")
     jobs = []
     for effect in effects:
         if effect == "none":
             jobs += [(args.plant, "none", 0.0, s, cache, args.schedules) for s in clean]
         else:
-            jobs += [(args.plant, effect, float(st), s, cache, args.schedules)
-                     for st in args.strengths.split(",") for s in seeds]
+            jobs += [
+                (args.plant, effect, float(st), s, cache, args.schedules)
+                for st in args.strengths.split(",")
+                for s in seeds
+            ]
     args.out.mkdir(parents=True, exist_ok=True)
     if args.plant == "tunnel":
         _calibration(Path(cache))

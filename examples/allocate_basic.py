@@ -4,7 +4,7 @@
 # ///
 """Allocate a wrench with tusk: one problem, a few loop ticks, a batch, and every backend.
 
-    python examples/allocate_basic.py
+python examples/allocate_basic.py
 """
 
 from __future__ import annotations
@@ -42,8 +42,10 @@ def main() -> None:
     # One problem, the default exact backend ("box"), limits +-25 deg, 150 deg/s, 10 ms step.
     problem = AllocationProblem(A=A[0], B=B[0], y_des=y_des, lb=-25, ub=25, rate=150, dt=0.01)
     sol = solve_allocation(problem)
-    print(f"box: u = {sol.u.round(3)} deg, status {sol.status}, "
-          f"wrench residual {np.linalg.norm(sol.wrench_residual):.3f}")
+    print(
+        f"box: u = {sol.u.round(3)} deg, status {sol.status}, "
+        f"wrench residual {np.linalg.norm(sol.wrench_residual):.3f}"
+    )
     print(f"closed form (the paper): {problem.closed_form().round(3)} deg")
 
     # The loop: a stateful allocator, warm-started every tick; it never raises.
@@ -63,8 +65,10 @@ def main() -> None:
     # Every installed backend on the same problem, against box.
     for name in available_backends():
         other = solve_allocation(problem, backend=name)
-        print(f"  {name:20s} max |u - u_box| = {np.max(np.abs(other.u - sol.u)):.1e}"
-              f"  ({other.status}, {other.solve_time_s * 1e6:.0f} us)")
+        print(
+            f"  {name:20s} max |u - u_box| = {np.max(np.abs(other.u - sol.u)):.1e}"
+            f"  ({other.status}, {other.solve_time_s * 1e6:.0f} us)"
+        )
 
 
 if __name__ == "__main__":

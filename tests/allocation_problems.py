@@ -30,17 +30,27 @@ def diagonal_problem(*, saturate: bool, seed: int = 0):
     u_prev = rng.uniform(-5, 5, N)
     l0, l1 = 1e-3, 1e-2
     free = (d * d * target + l1 * u_prev) / (d * d + l0 + l1)
-    problem = AllocationProblem(A=A, B=B, y_des=y_des, u_prev=u_prev, l0=l0, l1=l1, lb=-25.0,
-                                ub=25.0)
+    problem = AllocationProblem(
+        A=A, B=B, y_des=y_des, u_prev=u_prev, l0=l0, l1=l1, lb=-25.0, ub=25.0
+    )
     return problem, np.clip(free, -25.0, 25.0)
 
 
 def recovering_problem():
     """``u_prev`` outside the limits by more than a rate step: actuators 0 and 1 are pinned."""
     B = np.vstack([np.eye(N), np.zeros((K - N, N))])
-    problem = AllocationProblem(A=np.zeros(K), B=B, y_des=np.zeros(K),
-                                u_prev=[40.0, -40.0, 26.0, 0.0], l0=1e-3, l1=1e-3, lb=-25.0,
-                                ub=25.0, rate=150.0, dt=0.01)
+    problem = AllocationProblem(
+        A=np.zeros(K),
+        B=B,
+        y_des=np.zeros(K),
+        u_prev=[40.0, -40.0, 26.0, 0.0],
+        l0=1e-3,
+        l1=1e-3,
+        lb=-25.0,
+        ub=25.0,
+        rate=150.0,
+        dt=0.01,
+    )
     # 0: 40 - 1.5 = 38.5 (pinned); 1: -38.5 (pinned); 2: box [24.5, 25] so it lands at 24.5
     # (the optimum wants 26 * l1 / (1 + l0 + l1) ~ 0.026); 3: unconstrained ~ 0.
     return problem, np.array([38.5, -38.5, 24.5, 0.0])
@@ -56,8 +66,9 @@ def dead_actuator_problem(seed: int = 1):
     u_trim = np.array([3.0, -2.0, -1.0, 1.0])
     l0, l1 = 1e-3, 3e-3
     A = rng.normal(size=K)
-    problem = AllocationProblem(A=A, B=B, y_des=A + B @ u0, u_prev=u_prev, u_trim=u_trim,
-                                l0=l0, l1=l1, lb=-25.0, ub=25.0)
+    problem = AllocationProblem(
+        A=A, B=B, y_des=A + B @ u0, u_prev=u_prev, u_trim=u_trim, l0=l0, l1=l1, lb=-25.0, ub=25.0
+    )
     expected = u0.copy()
     expected[2] = (l1 * 4.0 + l0 * -1.0) / (l0 + l1)
     return problem, expected
@@ -84,8 +95,9 @@ def ill_conditioned_problem(cond: float = 1e8, *, seed: int = 3):
     lam = 1e-3 / cond  # regularization below the smallest eigenvalue keeps cond(H) ~ cond
     u0 = np.array([5.0, -3.0, 2.0, 7.0])
     A = rng.normal(size=K)
-    problem = AllocationProblem(A=A, B=B, y_des=A + B @ u0, u_prev=u0, u_trim=u0,
-                                l0=lam / 2, l1=lam / 2, lb=-25.0, ub=25.0)
+    problem = AllocationProblem(
+        A=A, B=B, y_des=A + B @ u0, u_prev=u0, u_trim=u0, l0=lam / 2, l1=lam / 2, lb=-25.0, ub=25.0
+    )
     return problem, u0
 
 
@@ -97,8 +109,9 @@ def halfspace_problem():
     c = y_des[:N] / (1.0 + l0)
     a = np.array([1.0, 1.0, 0.0, 0.0])
     expected = c - max(0.0, a @ c - 1.0) / (a @ a) * a
-    problem = AllocationProblem(A=np.zeros(K), B=B, y_des=y_des, l0=l0, l1=l1, lb=-25.0,
-                                ub=25.0, G=a[None, :], h=[1.0])
+    problem = AllocationProblem(
+        A=np.zeros(K), B=B, y_des=y_des, l0=l0, l1=l1, lb=-25.0, ub=25.0, G=a[None, :], h=[1.0]
+    )
     return problem, expected
 
 

@@ -35,8 +35,15 @@ from tusk import runs
 FS_HZ = 200.0
 S_M2, SPAN_M, CHORD_M = 0.28, 1.2, 0.24  # this plant's own geometry
 RHO_KGM3 = 1.19
-FAMILIES = ("actuator-dynamics", "sensor-dynamics", "measurement-delay", "control-nonlinearity",
-            "unused-channel", "periodic", "drift")
+FAMILIES = (
+    "actuator-dynamics",
+    "sensor-dynamics",
+    "measurement-delay",
+    "control-nonlinearity",
+    "unused-channel",
+    "periodic",
+    "drift",
+)
 
 
 @dataclass
@@ -123,8 +130,11 @@ def _servo(u_cmd, e: Effects):
         step = np.clip(x[k] - pos, -e.servo_rate_dps * dt, e.servo_rate_dps * dt)
         pos = pos + step
         lagged = lagged + alpha * (pos - lagged)
-        shaft = np.where(lagged - shaft > half, lagged - half,
-                         np.where(shaft - lagged > half, lagged + half, shaft))
+        shaft = np.where(
+            lagged - shaft > half,
+            lagged - half,
+            np.where(shaft - lagged > half, lagged + half, shaft),
+        )
         out[k] = shaft
     return out
 
@@ -154,8 +164,14 @@ def _lag_columns(cols, tau_s):
     return out
 
 
-def simulate_run(e: Effects, *, seed: int, duration_s: float = 16.0, role: str = "validation",
-                 speed_mps: float | None = None) -> runs.Run:
+def simulate_run(
+    e: Effects,
+    *,
+    seed: int,
+    duration_s: float = 16.0,
+    role: str = "validation",
+    speed_mps: float | None = None,
+) -> runs.Run:
     """One run of the plant with effects ``e``; deterministic for ``seed``."""
     rng = np.random.default_rng(seed)
     n = int(duration_s * FS_HZ)
@@ -167,8 +183,16 @@ def simulate_run(e: Effects, *, seed: int, duration_s: float = 16.0, role: str =
     gust = _smooth_noise(rng, n, 4.0, 1.5)  # right-wing upwash [deg]
     q = 0.5 * RHO_KGM3 * speed**2
     u_cmd = _commands(rng, n)
-    d = _servo(u_cmd, e) if (e.servo_delay_s or e.servo_lag_s or np.isfinite(e.servo_rate_dps)
-                             or e.servo_backlash_deg) else u_cmd.copy()
+    d = (
+        _servo(u_cmd, e)
+        if (
+            e.servo_delay_s
+            or e.servo_lag_s
+            or np.isfinite(e.servo_rate_dps)
+            or e.servo_backlash_deg
+        )
+        else u_cmd.copy()
+    )
     if e.softening:
         d = d * (1.0 - e.softening * (d / 20.0) ** 2)
     la, ra, el, ru = (np.deg2rad(d[:, j]) for j in range(4))
@@ -181,8 +205,9 @@ def simulate_run(e: Effects, *, seed: int, duration_s: float = 16.0, role: str =
     cm = -0.03 - 0.65 * a_r - 0.78 * el + 0.04 * (la + ra) - 0.1 * g_r
     cn = 0.07 * b_r - 0.16 * ru + 0.03 * (la - ra) + 0.02 * g_r
     qs = q * S_M2
-    y = np.column_stack([-qs * cd, qs * cy, -qs * cl, qs * SPAN_M * cl_roll,
-                         qs * CHORD_M * cm, qs * SPAN_M * cn])
+    y = np.column_stack(
+        [-qs * cd, qs * cy, -qs * cl, qs * SPAN_M * cl_roll, qs * CHORD_M * cm, qs * SPAN_M * cn]
+    )
     rpm = 5500 + _smooth_noise(rng, n, 0.4, 1800.0)
     if e.rpm_load_n:
         load = e.rpm_load_n * (rpm / 1000.0) ** 2
@@ -235,15 +260,23 @@ def simulate_run(e: Effects, *, seed: int, duration_s: float = 16.0, role: str =
     data[runs.RIG_ATTITUDE[1]] = beta
     data[runs.DENSITY] = np.full(n, RHO_KGM3)
     data["motor_rpm"] = np.round(rpm)
-    truth = {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-             for k, v in asdict(e).items()}
-    meta = {"role": role, "tunnel_speed_mps": round(float(v), 2), "seed": seed, "truth": truth,
-            "sample_rate_hz": FS_HZ}
+    truth = {
+        k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+        for k, v in asdict(e).items()
+    }
+    meta = {
+        "role": role,
+        "tunnel_speed_mps": round(float(v), 2),
+        "seed": seed,
+        "truth": truth,
+        "sample_rate_hz": FS_HZ,
+    }
     return runs.run_from_arrays(data, meta)
 
 
-def simulate_campaign(e: Effects, *, seed: int = 0, n_train: int = 6, n_diag: int = 6,
-                      duration_s: float = 16.0) -> runs.Campaign:
+def simulate_campaign(
+    e: Effects, *, seed: int = 0, n_train: int = 6, n_diag: int = 6, duration_s: float = 16.0
+) -> runs.Campaign:
     """``n_train`` training runs and ``n_diag`` validation runs, all with effects ``e``."""
     out = []
     for i in range(n_train + n_diag):

@@ -17,17 +17,37 @@ def model_and_data(tmp_path_factory):
     root = tmp_path_factory.mktemp("bench_model")
     campaign = synthetic_campaign(seed=3, n_training=2, duration_s=4.0, rate_hz=25.0)
     write_campaign(campaign, root / "data")
-    model = fit(campaign, "affine", calibration=LinearProbeCalibration(), seed=0, quiet=True,
-                config=TrainConfig(width=8, max_epochs=2, patience=2))
+    model = fit(
+        campaign,
+        "affine",
+        calibration=LinearProbeCalibration(),
+        seed=0,
+        quiet=True,
+        config=TrainConfig(width=8, max_epochs=2, patience=2),
+    )
     return model.save(root / "model.safetensors"), root / "data"
 
 
 def test_bench_uses_the_model_terms_and_checks_backends_against_box(model_and_data, tmp_path):
     model_path, data = model_and_data
     out = tmp_path / "bench.json"
-    status = main(["allocate", "bench", "--model", str(model_path), "--data", str(data),
-                   "--problems", "60", "--backends", "box,closed-form", "--quiet",
-                   "--json", str(out)])
+    status = main(
+        [
+            "allocate",
+            "bench",
+            "--model",
+            str(model_path),
+            "--data",
+            str(data),
+            "--problems",
+            "60",
+            "--backends",
+            "box,closed-form",
+            "--quiet",
+            "--json",
+            str(out),
+        ]
+    )
     assert status == 0
     report = json.loads(out.read_text())
     rows = {r["backend"]: r for r in report["results"]}

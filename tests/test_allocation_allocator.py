@@ -41,8 +41,15 @@ def test_step_rate_limits_and_tracks_u_prev():
 def test_step_matches_solve_allocation_on_each_tick():
     """Warm-started ticks give the same answers as cold one-shot solves of the same problems."""
     model = AffineModel()
-    alloc = Allocator(model, backend="box", limits={"lb": -20, "ub": 20, "rate": 100},
-                      weights=np.linspace(1, 2, 6), l0=1e-3, l1=1e-2, u_trim=[1, 0, 0, 0])
+    alloc = Allocator(
+        model,
+        backend="box",
+        limits={"lb": -20, "ub": 20, "rate": 100},
+        weights=np.linspace(1, 2, 6),
+        l0=1e-3,
+        l1=1e-2,
+        u_trim=[1, 0, 0, 0],
+    )
     rng = np.random.default_rng(1)
     for _ in range(30):
         o = rng.normal(size=13)
@@ -50,23 +57,37 @@ def test_step_matches_solve_allocation_on_each_tick():
         u_prev = alloc.u_prev
         sol = alloc.step(o, y, 0.02)
         A, Bm = model.affine_terms(o[None])
-        p = AllocationProblem(A=A[0], B=Bm[0], y_des=y, u_prev=u_prev, u_trim=[1, 0, 0, 0],
-                              W=np.linspace(1, 2, 6), l0=1e-3, l1=1e-2, lb=-20, ub=20,
-                              rate=100, dt=0.02)
+        p = AllocationProblem(
+            A=A[0],
+            B=Bm[0],
+            y_des=y,
+            u_prev=u_prev,
+            u_trim=[1, 0, 0, 0],
+            W=np.linspace(1, 2, 6),
+            l0=1e-3,
+            l1=1e-2,
+            lb=-20,
+            ub=20,
+            rate=100,
+            dt=0.02,
+        )
         ref = solve_allocation(p)
         assert np.allclose(sol.u, ref.u, rtol=0, atol=1e-12) and sol.status == ref.status
         assert np.allclose(sol.wrench, A[0] + Bm[0] @ sol.u)
 
 
-@pytest.mark.parametrize("bad, status", [
-    ({"y_des": [np.nan, 0, 0, 0, 0, 0]}, Status.FALLBACK_NAN),
-    ({"A": np.full(6, np.inf)}, Status.FALLBACK_NAN),
-    ({"B": np.full((6, 4), np.nan)}, Status.FALLBACK_NAN),
-    ({"dt": np.nan}, Status.FALLBACK_NAN),
-    ({"dt": -0.01}, Status.FALLBACK_INPUT),
-    ({"B": np.ones((5, 4))}, Status.FALLBACK_INPUT),
-    ({"y_des": "junk"}, Status.FALLBACK_INPUT),
-])
+@pytest.mark.parametrize(
+    "bad, status",
+    [
+        ({"y_des": [np.nan, 0, 0, 0, 0, 0]}, Status.FALLBACK_NAN),
+        ({"A": np.full(6, np.inf)}, Status.FALLBACK_NAN),
+        ({"B": np.full((6, 4), np.nan)}, Status.FALLBACK_NAN),
+        ({"dt": np.nan}, Status.FALLBACK_NAN),
+        ({"dt": -0.01}, Status.FALLBACK_INPUT),
+        ({"B": np.ones((5, 4))}, Status.FALLBACK_INPUT),
+        ({"y_des": "junk"}, Status.FALLBACK_INPUT),
+    ],
+)
 def test_bad_input_gives_the_safe_command_never_an_exception(bad, status):
     alloc = Allocator(None, limits={"lb": -25, "ub": 25, "rate": 150})
     alloc.u_prev = [30.0, 5.0, -3.0, 0.0]  # above ub: the safe command moves toward it
@@ -111,8 +132,9 @@ def test_solver_failure_falls_back_and_says_why():
 
 def test_saturation_is_reported_as_saturation_not_failure():
     problem, expected = diagonal_problem(saturate=True)
-    alloc = Allocator(None, limits={"lb": -25, "ub": 25, "rate": np.inf}, l0=problem.l0,
-                      l1=problem.l1)
+    alloc = Allocator(
+        None, limits={"lb": -25, "ub": 25, "rate": np.inf}, l0=problem.l0, l1=problem.l1
+    )
     alloc.u_prev = problem.u_prev
     sol = alloc.step_terms(problem.A, problem.B, problem.y_des, 0.01)
     assert sol.status == Status.SATURATED and sol.saturated and not sol.failed

@@ -29,18 +29,34 @@ from tusk.allocation.solution import kkt_residual
 
 AVAILABLE = available_backends()
 # Known backends, skipped where not installed (python-control style).
-KNOWN = ["closed-form", "closed-form-clip", "box", "osqp", "cvxpy", "qpsolvers:clarabel",
-         "qpsolvers:daqp", "qpsolvers:highs", "qpsolvers:osqp", "qpsolvers:proxqp",
-         "qpsolvers:quadprog", "qpsolvers:scs", "casadi", "casadi:qrqp", "casadi:daqp",
-         "casadi:osqp", "casadi:proxqp"]
+KNOWN = [
+    "closed-form",
+    "closed-form-clip",
+    "box",
+    "osqp",
+    "cvxpy",
+    "qpsolvers:clarabel",
+    "qpsolvers:daqp",
+    "qpsolvers:highs",
+    "qpsolvers:osqp",
+    "qpsolvers:proxqp",
+    "qpsolvers:quadprog",
+    "qpsolvers:scs",
+    "casadi",
+    "casadi:qrqp",
+    "casadi:daqp",
+    "casadi:osqp",
+    "casadi:proxqp",
+]
 CONSTRAINED = [b for b in KNOWN if not b.startswith("closed-form")]
 G_CAPABLE = [b for b in CONSTRAINED if b != "box"]
 
 
 def params(names):
-    return [pytest.param(n, marks=pytest.mark.skipif(n not in AVAILABLE,
-                                                     reason=f"{n} not installed"))
-            for n in names]
+    return [
+        pytest.param(n, marks=pytest.mark.skipif(n not in AVAILABLE, reason=f"{n} not installed"))
+        for n in names
+    ]
 
 
 LOOSE = {"qpsolvers:clarabel", "qpsolvers:highs"}
@@ -56,8 +72,13 @@ def rel_err(u, ref) -> float:
     return float(np.max(np.abs(u - ref)) / max(1.0, float(np.max(np.abs(ref)))))
 
 
-PROFILE = settings(max_examples=25, deadline=None, derandomize=True, database=None,
-                   suppress_health_check=[HealthCheck.too_slow])
+PROFILE = settings(
+    max_examples=25,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 
 @st.composite
@@ -84,8 +105,9 @@ def problems(draw, *, inside: bool):
         lb, ub = -25.0, 25.0
         dt = 0.01
         rate = rng.uniform(50.0, 500.0, 4)
-    return AllocationProblem(A=A, B=B, y_des=y_des, u_prev=u_prev, l0=l0, l1=l1, lb=lb, ub=ub,
-                             rate=rate, dt=dt)
+    return AllocationProblem(
+        A=A, B=B, y_des=y_des, u_prev=u_prev, l0=l0, l1=l1, lb=lb, ub=ub, rate=rate, dt=dt
+    )
 
 
 @pytest.mark.parametrize("name", params(KNOWN))
@@ -201,15 +223,26 @@ def test_box_exact_at_condition_1e8_with_bounds_active():
     from scipy.optimize import lsq_linear
 
     base, _ = ill_conditioned_problem(1e8)
-    problem = AllocationProblem(A=base.A, B=base.B, y_des=base.y_des, u_prev=base.u_prev,
-                                u_trim=base.u_trim, l0=base.l0, l1=base.l1, lb=-25.0,
-                                ub=[25.0, 25.0, 25.0, 6.0])
+    problem = AllocationProblem(
+        A=base.A,
+        B=base.B,
+        y_des=base.y_des,
+        u_prev=base.u_prev,
+        u_trim=base.u_trim,
+        l0=base.l0,
+        l1=base.l1,
+        lb=-25.0,
+        ub=[25.0, 25.0, 25.0, 6.0],
+    )
     sol = solve_allocation(problem, backend="box")
     lam = problem.l0 + problem.l1
     M = np.vstack([problem.B, np.sqrt(lam) * np.eye(4)])
-    c = np.concatenate([problem.y_des - problem.A,
-                        (problem.l1 * problem.u_prev + problem.l0 * problem.u_trim)
-                        / np.sqrt(lam)])
+    c = np.concatenate(
+        [
+            problem.y_des - problem.A,
+            (problem.l1 * problem.u_prev + problem.l0 * problem.u_trim) / np.sqrt(lam),
+        ]
+    )
     ref = lsq_linear(M, c, bounds=(problem.lb, problem.ub), method="bvls", tol=1e-15).x
     assert sol.status == Status.SATURATED and sol.active_upper.tolist() == [0, 0, 0, 1]
     assert rel_err(sol.u, ref) <= 1e-7
@@ -228,8 +261,9 @@ def test_closed_form_reports_violated_bounds_and_clip_reports_clipping():
 def test_clipping_is_not_optimal_when_actuators_couple():
     rng = np.random.default_rng(7)
     B = rng.normal(size=(6, 4))
-    problem = AllocationProblem(A=np.zeros(6), B=B, y_des=B @ np.array([40, -3, 2, 1.0]),
-                                lb=-25, ub=25)
+    problem = AllocationProblem(
+        A=np.zeros(6), B=B, y_des=B @ np.array([40, -3, 2, 1.0]), lb=-25, ub=25
+    )
     box = solve_allocation(problem, backend="box")
     clip = solve_allocation(problem, backend="closed-form-clip")
     assert problem.objective(box.u) < problem.objective(clip.u)

@@ -77,16 +77,27 @@ def test_nan_rows_get_the_safe_command_and_the_rest_is_untouched():
 
 def test_batch_policy_closed_forms_and_shared_B():
     problem, expected = recovering_problem()
-    out = allocate_batch(problem.A[None], problem.B, problem.y_des[None],
-                         u_prev=problem.u_prev[None], l0=problem.l0, l1=problem.l1,
-                         lb=-25, ub=25, rate=150, dt=0.01)
+    out = allocate_batch(
+        problem.A[None],
+        problem.B,
+        problem.y_des[None],
+        u_prev=problem.u_prev[None],
+        l0=problem.l0,
+        l1=problem.l1,
+        lb=-25,
+        ub=25,
+        rate=150,
+        dt=0.01,
+    )
     assert out.status.tolist() == ["recovering"] and np.allclose(out.u[0], expected)
     problem, expected = diagonal_problem(saturate=True)
     kw = dict(u_prev=problem.u_prev, l0=problem.l0, l1=problem.l1, lb=-25, ub=25)
-    cf = allocate_batch(problem.A[None], problem.B, problem.y_des[None], **kw,
-                        backend="closed-form")
-    clip = allocate_batch(problem.A[None], problem.B, problem.y_des[None], **kw,
-                          backend="closed-form-clip")
+    cf = allocate_batch(
+        problem.A[None], problem.B, problem.y_des[None], **kw, backend="closed-form"
+    )
+    clip = allocate_batch(
+        problem.A[None], problem.B, problem.y_des[None], **kw, backend="closed-form-clip"
+    )
     assert cf.status[0] == "unconstrained" and np.allclose(cf.u[0], problem.closed_form())
     assert clip.status[0] == "clipped" and np.allclose(clip.u[0], expected)
 

@@ -49,8 +49,19 @@ def test_problem_set_from_terms_rejects_bad_terms():
 
 def test_cli_bench_writes_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    rc = main(["allocate", "bench", "--problems", "20", "--backends", "box,closed-form",
-               "--json", str(out), "--quiet"])
+    rc = main(
+        [
+            "allocate",
+            "bench",
+            "--problems",
+            "20",
+            "--backends",
+            "box,closed-form",
+            "--json",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     report = json.loads(out.read_text())
     assert [r["backend"] for r in report["results"]] == ["box", "closed-form"]
@@ -60,8 +71,19 @@ def test_cli_bench_writes_json(tmp_path, capsys):
 
 def test_cli_bench_model_object_path(tmp_path):
     out = tmp_path / "bench.json"
-    rc = main(["allocate", "bench", "--model", "tests.allocation_problems:tracking_terms",
-               "--backends", "box", "--json", str(out), "--quiet"])
+    rc = main(
+        [
+            "allocate",
+            "bench",
+            "--model",
+            "tests.allocation_problems:tracking_terms",
+            "--backends",
+            "box",
+            "--json",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     report = json.loads(out.read_text())
     assert report["problems"]["n"] == 12

@@ -26,24 +26,27 @@ def make(**changes):
     return AllocationProblem(**fields)
 
 
-@pytest.mark.parametrize("changes, field", [
-    ({"A": np.zeros(5)}, "A"),
-    ({"B": np.zeros((6,))}, "B"),
-    ({"y_des": [1, 2, np.nan, 0, 0, 0]}, "y_des"),
-    ({"u_prev": np.zeros(3)}, "u_prev"),
-    ({"u_trim": [0, 0, np.inf, 0]}, "u_trim"),
-    ({"W": np.ones((6, 5))}, "W"),
-    ({"l0": -1.0}, "l0"),
-    ({"l1": np.nan}, "l1"),
-    ({"l0": 0.0, "l1": 0.0}, "l0, l1"),
-    ({"lb": [0, 0, 0, 30]}, "lb"),
-    ({"rate": -1.0, "dt": 0.01}, "rate"),
-    ({"rate": 150.0}, "dt"),
-    ({"rate": 150.0, "dt": -0.01}, "dt"),
-    ({"G": np.ones((1, 4))}, "G, h"),
-    ({"G": np.ones((1, 3)), "h": [1.0]}, "G"),
-    ({"B": np.full((6, 4), "x")}, "B"),
-])
+@pytest.mark.parametrize(
+    "changes, field",
+    [
+        ({"A": np.zeros(5)}, "A"),
+        ({"B": np.zeros((6,))}, "B"),
+        ({"y_des": [1, 2, np.nan, 0, 0, 0]}, "y_des"),
+        ({"u_prev": np.zeros(3)}, "u_prev"),
+        ({"u_trim": [0, 0, np.inf, 0]}, "u_trim"),
+        ({"W": np.ones((6, 5))}, "W"),
+        ({"l0": -1.0}, "l0"),
+        ({"l1": np.nan}, "l1"),
+        ({"l0": 0.0, "l1": 0.0}, "l0, l1"),
+        ({"lb": [0, 0, 0, 30]}, "lb"),
+        ({"rate": -1.0, "dt": 0.01}, "rate"),
+        ({"rate": 150.0}, "dt"),
+        ({"rate": 150.0, "dt": -0.01}, "dt"),
+        ({"G": np.ones((1, 4))}, "G, h"),
+        ({"G": np.ones((1, 3)), "h": [1.0]}, "G"),
+        ({"B": np.full((6, 4), "x")}, "B"),
+    ],
+)
 def test_validation_errors_name_the_field(changes, field):
     with pytest.raises(AllocationError) as info:
         make(**changes)
@@ -53,9 +56,16 @@ def test_validation_errors_name_the_field(changes, field):
 
 def test_standard_form_has_the_objective_s_minimizer_and_differences():
     rng = np.random.default_rng(0)
-    p = AllocationProblem(A=rng.normal(size=6), B=rng.normal(size=(6, 4)),
-                          y_des=rng.normal(size=6), u_prev=rng.normal(size=4),
-                          u_trim=rng.normal(size=4), W=rng.uniform(0.5, 2, 6), l0=0.1, l1=0.2)
+    p = AllocationProblem(
+        A=rng.normal(size=6),
+        B=rng.normal(size=(6, 4)),
+        y_des=rng.normal(size=6),
+        u_prev=rng.normal(size=4),
+        u_trim=rng.normal(size=4),
+        W=rng.uniform(0.5, 2, 6),
+        l0=0.1,
+        l1=0.2,
+    )
     qp = p.to_qp()
     q = lambda u: 0.5 * u @ qp.H @ u - qp.f @ u  # noqa: E731
     u1, u2 = rng.normal(size=4), rng.normal(size=4)
@@ -64,8 +74,11 @@ def test_standard_form_has_the_objective_s_minimizer_and_differences():
     u_star = p.closed_form()
     assert np.allclose(qp.H @ u_star, qp.f)
     W = np.diag(p.W)
-    grad = (-2 * p.B.T @ W.T @ W @ (p.y_des - p.A - p.B @ u_star)
-            + 2 * p.l1 * (u_star - p.u_prev) + 2 * p.l0 * (u_star - p.u_trim))
+    grad = (
+        -2 * p.B.T @ W.T @ W @ (p.y_des - p.A - p.B @ u_star)
+        + 2 * p.l1 * (u_star - p.u_prev)
+        + 2 * p.l0 * (u_star - p.u_trim)
+    )
     assert np.max(np.abs(grad)) < 1e-10
 
 
@@ -165,17 +178,21 @@ def test_import_stays_light():
     import subprocess
     import sys
 
-    code = ("import sys, tusk.allocation; "
-            "print(sorted(m for m in ('torch', 'cvxpy', 'casadi', 'qpsolvers', 'osqp', "
-            "'tusk.learning') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.strip()
+    code = (
+        "import sys, tusk.allocation; "
+        "print(sorted(m for m in ('torch', 'cvxpy', 'casadi', 'qpsolvers', 'osqp', "
+        "'tusk.learning') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
     assert out == "[]"
 
 
 def test_save_and_replay(tmp_path):
-    problem = make(u_prev=[1, 2, 3, 4], W=np.arange(1.0, 7.0), rate=150, dt=0.01,
-                   G=np.ones((1, 4)), h=[2.0])
+    problem = make(
+        u_prev=[1, 2, 3, 4], W=np.arange(1.0, 7.0), rate=150, dt=0.01, G=np.ones((1, 4)), h=[2.0]
+    )
     path = problem.save(tmp_path / "tick.safetensors")
     again = AllocationProblem.load(path)
     for name in ("A", "B", "y_des", "u_prev", "u_trim", "W", "lb", "ub", "rate", "G", "h"):

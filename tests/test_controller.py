@@ -37,8 +37,9 @@ def test_target_holds_each_row_until_the_next():
 
 
 def test_target_from_run_and_its_errors():
-    run = Run({TIME: np.array([0.0, 1.0]), **{c: np.array([i, i + 1.0])
-                                               for i, c in enumerate(TARGETS)}})
+    run = Run(
+        {TIME: np.array([0.0, 1.0]), **{c: np.array([i, i + 1.0]) for i, c in enumerate(TARGETS)}}
+    )
     t = WrenchTarget.from_run(run)
     assert t.at(1.0).tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
     with pytest.raises(RunFormatError, match="target_Fz_n"):

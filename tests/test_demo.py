@@ -28,10 +28,26 @@ SECTIONS = (
     "## 4. Residual diagnosis",
     "## 5. Run notes",
 )
-FIGURES = ("calibration_clean", "calibration_gust", "b_heatmaps", "rmse_by_speed",
-           "fz_estimation", "fz_tracking", "tracking_rmse", "rmssd")
-CLAIMS = ("taps-affine", "taps-unstructured", "speed-shift", "b-balance", "tracking-affine",
-          "tracking-unstructured", "rmssd-affine", "rmssd-unstructured")
+FIGURES = (
+    "calibration_clean",
+    "calibration_gust",
+    "b_heatmaps",
+    "rmse_by_speed",
+    "fz_estimation",
+    "fz_tracking",
+    "tracking_rmse",
+    "rmssd",
+)
+CLAIMS = (
+    "taps-affine",
+    "taps-unstructured",
+    "speed-shift",
+    "b-balance",
+    "tracking-affine",
+    "tracking-unstructured",
+    "rmssd-affine",
+    "rmssd-unstructured",
+)
 VERDICTS = {"holds", "holds in direction only", "reversed", "mixed"}
 
 

@@ -26,8 +26,10 @@ def test_verdicts(values, paper, expected):
 
 
 def _seed(rmse10, rmse14, ratio):
-    return {"evaluation": {"degradation_pct": {"rmse": 100 * (rmse14 / rmse10 - 1)}},
-            "b_10": {"ratio_fz": ratio}}
+    return {
+        "evaluation": {"degradation_pct": {"rmse": 100 * (rmse14 / rmse10 - 1)}},
+        "b_10": {"ratio_fz": ratio},
+    }
 
 
 def test_estimation_claims_from_a_comparison():
@@ -55,10 +57,12 @@ def _round(fz14, rmssd):
 
 
 def test_tracking_claims_pair_the_rounds():
-    tracking = {"models": {
-        "affine-sym": {"per_round": [_round(0.73, 1.0), _round(0.70, 1.0)]},
-        "affine": {"per_round": [_round(1.0, 0.9), _round(1.0, 0.95)]},
-    }}
+    tracking = {
+        "models": {
+            "affine-sym": {"per_round": [_round(0.73, 1.0), _round(0.70, 1.0)]},
+            "affine": {"per_round": [_round(1.0, 0.9), _round(1.0, 0.95)]},
+        }
+    }
     claims = {c["id"]: c for c in tracking_claims(tracking)}
     assert claims["tracking-affine"]["values"] == pytest.approx([27.0, 30.0])
     assert claims["tracking-affine"]["verdict"] == "holds"

@@ -25,8 +25,14 @@ def firmware(tmp_path_factory):
 
 
 def check(firmware, mode: str, lines: list[str]) -> list[str]:
-    proc = subprocess.run([str(firmware["check"]), mode], input="\n".join(lines) + "\n",
-                          capture_output=True, text=True, timeout=30, check=True)
+    proc = subprocess.run(
+        [str(firmware["check"]), mode],
+        input="\n".join(lines) + "\n",
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=True,
+    )
     out = proc.stdout.splitlines()
     assert len(out) == len(lines), proc.stderr
     return out
@@ -66,16 +72,22 @@ def test_c_decodes_the_frame_vectors(firmware):
 
 def _encode_line(fields: dict) -> str:
     f = frame_from_dict(fields)
+
     def floats(v):
         return " ".join(repr(float(x)) for x in v)
+
     if isinstance(f, P.Hello):
-        return (f"hello {f.protocol_version} {f.watchdog_ms} {f.sensor_period_us} "
-                f"{floats(f.lower_deg)} {floats(f.upper_deg)} {floats(f.trim_deg)} "
-                f"{f.firmware_id}")
+        return (
+            f"hello {f.protocol_version} {f.watchdog_ms} {f.sensor_period_us} "
+            f"{floats(f.lower_deg)} {floats(f.upper_deg)} {floats(f.trim_deg)} "
+            f"{f.firmware_id}"
+        )
     if isinstance(f, P.Sensor):
-        return (f"sensor {f.seq} {f.t_us} {floats(f.probe_pa)} {floats(f.tap_pa)} "
-                f"{floats(f.servo_deg)} {f.last_cmd_seq} {f.status} {f.tx_dropped} {f.rx_bad} "
-                f"{f.cmd_rejected}")
+        return (
+            f"sensor {f.seq} {f.t_us} {floats(f.probe_pa)} {floats(f.tap_pa)} "
+            f"{floats(f.servo_deg)} {f.last_cmd_seq} {f.status} {f.tx_dropped} {f.rx_bad} "
+            f"{f.cmd_rejected}"
+        )
     if isinstance(f, P.Command):
         return f"command {f.seq} {f.ref_seq} {floats(f.u_deg)} {f.flags}"
     if isinstance(f, P.TimeSync):
@@ -141,8 +153,7 @@ def _run_sketch(firmware, input_bytes: bytes, ms: int, tx_room: int = 4096, inpu
     if "sketch_check" not in firmware:
         pytest.skip("no C++ compiler (g++ or c++): the Teensy sketch check compiles it")
     args = [str(firmware["sketch_check"]), str(ms), str(tx_room), str(input_at_ms)]
-    proc = subprocess.run(args,
-                          input=input_bytes, capture_output=True, timeout=30, check=True)
+    proc = subprocess.run(args, input=input_bytes, capture_output=True, timeout=30, check=True)
     pulses = [int(v) for v in proc.stderr.split()]
     return P.FrameDecoder().feed(proc.stdout), pulses
 
@@ -151,8 +162,9 @@ def test_teensy_sketch_speaks_the_protocol_on_host_stand_ins(firmware):
     hello = P.Hello(1, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, "tusk-host")
     # arrives at 10 ms, answering frame 3 (sampled at 7.5 ms)
     command = P.Command(1, (5.0, -5.0, 30.0, 0.0), P.CommandFlag.ARM, ref_seq=3)
-    frames, pulses = _run_sketch(firmware, P.encode(hello) + P.encode(command), ms=100,
-                                 input_at_ms=10)
+    frames, pulses = _run_sketch(
+        firmware, P.encode(hello) + P.encode(command), ms=100, input_at_ms=10
+    )
     hellos = [f for f in frames if isinstance(f, P.Hello)]
     got = [f for f in frames if isinstance(f, P.Sensor)]
     assert [h.firmware_id for h in hellos] == ["tusk-teensy-1.0"] * 2  # boot, and the answer

@@ -54,8 +54,9 @@ def test_serve_pty_prints_the_path_and_serves(tmp_path):
     result = {}
 
     def serve():
-        result["stats"] = serve_pty(StandInPlant(), rate_hz=200.0, link_path=link_path,
-                                    duration_s=0.6, stream=out)
+        result["stats"] = serve_pty(
+            StandInPlant(), rate_hz=200.0, link_path=link_path, duration_s=0.6, stream=out
+        )
 
     thread = threading.Thread(target=serve)
     thread.start()
@@ -71,8 +72,11 @@ def test_serve_pty_prints_the_path_and_serves(tmp_path):
 
 
 def test_module_entry_point_serves_until_terminated():
-    proc = subprocess.Popen([sys.executable, "-m", "tusk.io", "--rate", "300", "--watchdog-ms",
-                             "40"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tusk.io", "--rate", "300", "--watchdog-ms", "40"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         path = proc.stdout.readline().split()[1]
         with SerialLink(path) as link:

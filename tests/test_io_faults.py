@@ -36,13 +36,14 @@ def corrupt(wire: bytes, kind: str, rng: np.random.Generator) -> bytes:
     elif kind == "drop":
         del wire[at]
     else:  # partial
-        del wire[int(rng.integers(1, len(wire) - 1)):]  # the delimiter goes too
+        del wire[int(rng.integers(1, len(wire) - 1)) :]  # the delimiter goes too
     return bytes(wire)
 
 
 @pytest.mark.parametrize("fault", FAULTS)
-def test_corrupted_device_frames_are_never_accepted_and_the_loop_goes_on(firmware, tmp_path,
-                                                                         fault):
+def test_corrupted_device_frames_are_never_accepted_and_the_loop_goes_on(
+    firmware, tmp_path, fault
+):
     bad = []
 
     def compute(frame):
@@ -84,14 +85,23 @@ def test_corrupted_commands_are_never_applied(firmware, fault):
     got = sensors(frames)
     sent = {i: (np.float32(0.1 * i), 0.0, 0.0, 0.0) for i in range(1, 41)}
     # every state the device reports comes from a good command (or trim before the first)
-    assert all(f.last_cmd_seq in sent and f.servo_deg == sent[f.last_cmd_seq]
-               or f.last_cmd_seq in (0, 100) for f in got)
+    assert all(
+        f.last_cmd_seq in sent
+        and f.servo_deg == sent[f.last_cmd_seq]
+        or f.last_cmd_seq in (0, 100)
+        for f in got
+    )
     assert all(f.servo_deg != poison for f in got)
     assert got[-1].last_cmd_seq == 100 and got[-1].servo_deg == (3.0, 2.0, 1.0, 0.0)
     assert got[-1].rx_bad >= 10
     rejected = {f.code for f in frames if isinstance(f, P.Error)}
-    assert rejected and rejected <= {P.ErrorCode.CRC, P.ErrorCode.COBS, P.ErrorCode.LENGTH,
-                                     P.ErrorCode.TYPE, P.ErrorCode.VERSION}
+    assert rejected and rejected <= {
+        P.ErrorCode.CRC,
+        P.ErrorCode.COBS,
+        P.ErrorCode.LENGTH,
+        P.ErrorCode.TYPE,
+        P.ErrorCode.VERSION,
+    }
 
 
 def test_host_stall_recovers_to_the_newest_frame_and_is_logged(firmware, tmp_path):
@@ -143,8 +153,9 @@ def test_device_unplugged_and_replugged_reconnects(firmware, tmp_path):
         with SerialLink(path, reconnect_period_s=0.05) as link:
             thread = threading.Thread(target=unplug_and_replug)
             thread.start()
-            stats = OnboardLoop(link, lambda f: ((1.0, 0.0, 0.0, 0.0), {}), log_path=log,
-                                rearm=True).run(duration_s=1.3)
+            stats = OnboardLoop(
+                link, lambda f: ((1.0, 0.0, 0.0, 0.0), {}), log_path=log, rearm=True
+            ).run(duration_s=1.3)
             thread.join()
     finally:
         first.stop()

@@ -39,8 +39,9 @@ def sent_commands(link: MockLink) -> list[P.Command]:
 def test_loop_arms_applies_and_logs_every_tick(tmp_path):
     link = MockLink()
     log = tmp_path / "run.csv"
-    loop = OnboardLoop(link, constant(extras={"target_Fz_n": -3.0}), log_path=log,
-                       meta={"seed": 4})
+    loop = OnboardLoop(
+        link, constant(extras={"target_Fz_n": -3.0}), log_path=log, meta={"seed": 4}
+    )
     stats = loop.run(max_ticks=200)
     run = read_run(log, required=[*PROBE_PORTS, *TAPS, *CONTROLS])
     assert len(run) == stats.ticks == 200
@@ -79,7 +80,8 @@ def test_after_a_failsafe_the_loop_does_not_rearm_by_default(tmp_path):
 def test_rearm_policy_arms_again_after_a_failsafe():
     link = MockLink()
     stats = OnboardLoop(link, at_tick(50, lambda: link.advance(0.08)), rearm=True).run(
-        max_ticks=150)
+        max_ticks=150
+    )
     assert stats.failsafes == 1
     kinds = [e["kind"] for e in stats.events]
     assert kinds.count("arm") == 2 and kinds.index("failsafe") < len(kinds) - 1
@@ -115,10 +117,13 @@ def test_corrupted_frames_are_counted_and_logged(tmp_path):
     assert run["lost"].sum() == stats.lost_frames
 
 
-@pytest.mark.parametrize("u, match", [
-    ((1.0, 2.0, 3.0), "shape"),
-    ((1.0, np.nan, 3.0, 4.0), "non-finite command"),
-])
+@pytest.mark.parametrize(
+    "u, match",
+    [
+        ((1.0, 2.0, 3.0), "shape"),
+        ((1.0, np.nan, 3.0, 4.0), "non-finite command"),
+    ],
+)
 def test_bad_commands_stop_the_run_and_disarm(u, match):
     link = MockLink()
     with pytest.raises(DimensionError, match=match):

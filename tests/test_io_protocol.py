@@ -69,9 +69,13 @@ def test_invalid_vectors_are_rejected_with_their_reason(vector):
 
 def test_frame_sizes_match_the_spec():
     # docs/protocol.md: body = 2 header + payload + 2 CRC
-    assert P.BODY_SIZE == {P.FrameType.HELLO: 76, P.FrameType.SENSOR: 108,
-                           P.FrameType.COMMAND: 29, P.FrameType.TIME_SYNC: 24,
-                           P.FrameType.ERROR: 10}
+    assert P.BODY_SIZE == {
+        P.FrameType.HELLO: 76,
+        P.FrameType.SENSOR: 108,
+        P.FrameType.COMMAND: 29,
+        P.FrameType.TIME_SYNC: 24,
+        P.FrameType.ERROR: 10,
+    }
     assert max(P.BODY_SIZE.values()) <= P.MAX_BODY
 
 
@@ -97,8 +101,15 @@ def test_encode_rejects_unrepresentable_fields():
 
 
 def _sensor(seq: int) -> P.Sensor:
-    return P.Sensor(seq, 1000 * seq, tuple(float(k + seq) for k in range(10)), (0.5,) * 7,
-                    (1.0, 2.0, 3.0, 4.0), seq - 1, 1)
+    return P.Sensor(
+        seq,
+        1000 * seq,
+        tuple(float(k + seq) for k in range(10)),
+        (0.5,) * 7,
+        (1.0, 2.0, 3.0, 4.0),
+        seq - 1,
+        1,
+    )
 
 
 def test_stream_decoder_handles_any_split_and_ignores_empty_packets():
@@ -122,10 +133,14 @@ def test_stream_decoder_skips_garbage_and_oversize_runs():
 
 
 # --- fuzz --------------------------------------------------------------------------------------
-FUZZ = settings(derandomize=True, max_examples=300, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow])
-GOOD = [P.encode(_sensor(7)), P.encode(P.Command(9, (1.0, -1.0, 0.25, 3.5), 1)),
-        P.encode(P.TimeSync(3, 123456789, 42, 43))]
+FUZZ = settings(
+    derandomize=True, max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+GOOD = [
+    P.encode(_sensor(7)),
+    P.encode(P.Command(9, (1.0, -1.0, 0.25, 3.5), 1)),
+    P.encode(P.TimeSync(3, 123456789, 42, 43)),
+]
 
 
 @FUZZ
@@ -169,17 +184,23 @@ def test_fuzz_no_corrupted_frame_is_accepted(wire, tail):
 
 
 @FUZZ
-@given(seq=st.integers(0, 2**32 - 1), t=st.integers(0, 2**32 - 1),
-       values=st.lists(st.floats(width=32, allow_nan=False), min_size=21, max_size=21),
-       status=st.integers(0, 0xFFFF))
+@given(
+    seq=st.integers(0, 2**32 - 1),
+    t=st.integers(0, 2**32 - 1),
+    values=st.lists(st.floats(width=32, allow_nan=False), min_size=21, max_size=21),
+    status=st.integers(0, 0xFFFF),
+)
 def test_fuzz_sensor_round_trip(seq, t, values, status):
-    frame = P.Sensor(seq, t, tuple(values[:10]), tuple(values[10:17]), tuple(values[17:]),
-                     seq, status, 1, 2, 3)
+    frame = P.Sensor(
+        seq, t, tuple(values[:10]), tuple(values[10:17]), tuple(values[17:]), seq, status, 1, 2, 3
+    )
     back = P.FrameDecoder().feed(P.encode(frame))
     assert len(back) == 1
     got = back[0]
     assert (got.seq, got.t_us, got.status) == (seq, t, status)
     assert np.array_equal(np.float32(got.probe_pa), np.float32(values[:10]))
-    signs = [(math.copysign(1, a), math.copysign(1, b))
-             for a, b in zip(got.servo_deg, values[17:], strict=True)]
+    signs = [
+        (math.copysign(1, a), math.copysign(1, b))
+        for a, b in zip(got.servo_deg, values[17:], strict=True)
+    ]
     assert all(a == b for a, b in signs)

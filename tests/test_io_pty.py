@@ -44,8 +44,9 @@ class FormulaPlant:
 
     def step(self, u_cmd_deg):
         k = np.arange(10)
-        row = dict(zip(PROBE_PORTS, (10.0 * (k + 1) + 0.25 * (self.seq % 1000)).tolist(),
-                       strict=True))
+        row = dict(
+            zip(PROBE_PORTS, (10.0 * (k + 1) + 0.25 * (self.seq % 1000)).tolist(), strict=True)
+        )
         servo = np.float32(u_cmd_deg)
         taps = np.float32(-5.0 * (np.arange(7) + 1)) + servo[np.arange(7) % 4]
         row.update(zip(TAPS, taps.astype(float).tolist(), strict=True))
@@ -60,8 +61,9 @@ def genuine(frame: P.Sensor) -> bool:
     probe = np.float32(10.0 * (k + 1) + 0.25 * (frame.seq % 1000))
     servo = np.float32(frame.servo_deg)
     taps = np.float32(-5.0 * (np.arange(7) + 1)) + servo[np.arange(7) % 4]
-    return (np.array_equal(np.float32(frame.probe_pa), probe)
-            and np.array_equal(np.float32(frame.tap_pa), taps))
+    return np.array_equal(np.float32(frame.probe_pa), probe) and np.array_equal(
+        np.float32(frame.tap_pa), taps
+    )
 
 
 class Device:
@@ -73,13 +75,20 @@ class Device:
 
     def start(self, *, limit: float = 25.0, clock_start_us: int = 0, link=None) -> str:
         if self.kind == "c":
-            peer = cpeer.CPeer(self.firmware["peer"], link=link, rate=RATE_HZ,
-                               watchdog_ms=WATCHDOG_MS, limit=limit, clock_start_us=clock_start_us)
+            peer = cpeer.CPeer(
+                self.firmware["peer"],
+                link=link,
+                rate=RATE_HZ,
+                watchdog_ms=WATCHDOG_MS,
+                limit=limit,
+                clock_start_us=clock_start_us,
+            )
             path = peer.start()
         else:
             safety = SafetyConfig((-limit,) * 4, (limit,) * 4, (0.0,) * 4, WATCHDOG_MS * 1000)
-            peer = DeviceEmulator(FormulaPlant(), rate_hz=RATE_HZ, safety=safety,
-                                  clock_start_us=clock_start_us)
+            peer = DeviceEmulator(
+                FormulaPlant(), rate_hz=RATE_HZ, safety=safety, clock_start_us=clock_start_us
+            )
             if link is not None:
                 peer.link(link)
             path = peer.start()
@@ -131,8 +140,10 @@ def test_commands_are_applied_clamped_and_stale_ones_rejected(device):
         ref = link.read_sensor(0.5).seq
         link.send(P.Command(5, (1.5, -2.25, 40.0, -30.0), P.CommandFlag.ARM, ref))
         time.sleep(0.03)
-        link.send(P.Command(5, (9.0, 9.0, 9.0, 9.0), 0, ref + 1),
-                  P.Command(4, (8.0, 8.0, 8.0, 8.0), 0, ref + 1))
+        link.send(
+            P.Command(5, (9.0, 9.0, 9.0, 9.0), 0, ref + 1),
+            P.Command(4, (8.0, 8.0, 8.0, 8.0), 0, ref + 1),
+        )
         frames = collect(link, 0.15)
     live = [f for f in sensors(frames) if f.live]  # until the watchdog trips, 50 ms later
     assert live and all(f.status & P.Status.CLAMPED for f in live)
@@ -152,8 +163,9 @@ def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
         for seq in range(1, 41):
             ref = link.read_sensor(0.1).seq
             link.send(P.Command(seq, (5.0, 5.0, 5.0, 5.0), P.CommandFlag.ARM, ref))
-        link.send(P.Command(41, (6.0, -6.0, 6.0, -6.0), P.CommandFlag.ARM, ref),
-                  P.TimeSync(777, 123))
+        link.send(
+            P.Command(41, (6.0, -6.0, 6.0, -6.0), P.CommandFlag.ARM, ref), P.TimeSync(777, 123)
+        )
         frames = collect(link, 0.25)
     (reply,) = [f for f in frames if isinstance(f, P.TimeSync) and f.sync_id == 777]
     watchdog_us = WATCHDOG_MS * 1000
@@ -165,8 +177,12 @@ def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
         (before if since < watchdog_us else after).append(f)
     assert len(before) >= 10 and len(after) >= 10
     assert all(f.live and f.servo_deg == (6.0, -6.0, 6.0, -6.0) for f in before)
-    assert all(f.status & (P.Status.FAILSAFE | P.Status.WATCHDOG | P.Status.ARMED) == 7
-               and f.servo_deg == (0.0,) * 4 and f.last_cmd_seq == 41 for f in after)
+    assert all(
+        f.status & (P.Status.FAILSAFE | P.Status.WATCHDOG | P.Status.ARMED) == 7
+        and f.servo_deg == (0.0,) * 4
+        and f.last_cmd_seq == 41
+        for f in after
+    )
 
 
 def test_device_never_blocks_when_the_host_stops_reading(device):
@@ -244,8 +260,10 @@ def test_commands_answering_old_samples_are_rejected(device):
         old = link.read_sensor(0.5).seq
         time.sleep(0.08)  # > the 50 ms watchdog
         newest = link.read_sensor(0.1).seq
-        link.send(P.Command(1, (9.0,) * 4, P.CommandFlag.ARM, old),
-                  P.Command(2, (9.0,) * 4, P.CommandFlag.ARM, newest + 1000))
+        link.send(
+            P.Command(1, (9.0,) * 4, P.CommandFlag.ARM, old),
+            P.Command(2, (9.0,) * 4, P.CommandFlag.ARM, newest + 1000),
+        )
         link.send(P.Command(3, (4.0,) * 4, P.CommandFlag.ARM, newest))
         frames = collect(link, 0.03)
     errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]

@@ -18,8 +18,9 @@ SCENARIOS = json.loads((VECTOR_DIR / "safety.json").read_text())
 
 def scenario_config() -> SafetyConfig:
     c = SCENARIOS["config"]
-    return SafetyConfig(tuple(c["lower_deg"]), tuple(c["upper_deg"]), tuple(c["trim_deg"]),
-                        c["watchdog_us"])
+    return SafetyConfig(
+        tuple(c["lower_deg"]), tuple(c["upper_deg"]), tuple(c["trim_deg"]), c["watchdog_us"]
+    )
 
 
 def state(s: Safety, rc: int) -> list:
@@ -32,8 +33,9 @@ def run_python(steps) -> list[list]:
     for event, _ in steps:
         rc = 0
         if event[0] == "cmd":
-            code = s.command(event[2], [float(v) for v in event[5:9]], event[3], event[1],
-                             event[4])
+            code = s.command(
+                event[2], [float(v) for v in event[5:9]], event[3], event[1], event[4]
+            )
             rc = 0 if code is None else int(code)
         elif event[0] == "poll":
             s.poll(event[1])
@@ -59,12 +61,15 @@ def test_python_safety_follows_the_scenarios(scenario):
     assert_states_equal(run_python(scenario["steps"]), [e for _, e in scenario["steps"]])
 
 
-@pytest.mark.parametrize("kwargs, key", [
-    ({"watchdog_us": 0}, "watchdog_us"),
-    ({"trim_deg": (0.0, 0.0, 30.0, 0.0)}, "trim_deg[2]"),
-    ({"lower_deg": (1.0, -25.0, -25.0, -25.0)}, "trim_deg[0]"),
-    ({"upper_deg": (25.0, 25.0)}, "upper_deg"),
-])
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"watchdog_us": 0}, "watchdog_us"),
+        ({"trim_deg": (0.0, 0.0, 30.0, 0.0)}, "trim_deg[2]"),
+        ({"lower_deg": (1.0, -25.0, -25.0, -25.0)}, "trim_deg[0]"),
+        ({"upper_deg": (25.0, 25.0)}, "upper_deg"),
+    ],
+)
 def test_bad_config_is_rejected(kwargs, key):
     with pytest.raises(ConfigError) as info:
         Safety(SafetyConfig(**kwargs))

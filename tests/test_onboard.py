@@ -35,17 +35,27 @@ LIVE = ARMED
 # -- the rig schedule ---------------------------------------------------------------------
 def test_schedule_interpolates_and_holds_its_ends():
     s = RigSchedule([0.01, 0.02], [[0.0, 1.0, 10.0, 0.1], [2.0, 3.0, 30.0, 0.3]])
-    assert s.at(0.015) == pytest.approx({"rig_alpha_deg": 1.0, "rig_beta_deg": 2.0,
-                                         "gust_yaw_deg": 20.0, "gust_x_m": 0.2})
+    assert s.at(0.015) == pytest.approx(
+        {"rig_alpha_deg": 1.0, "rig_beta_deg": 2.0, "gust_yaw_deg": 20.0, "gust_x_m": 0.2}
+    )
     assert s.at(0.0)["rig_alpha_deg"] == 0.0 and s.at(5.0)["gust_yaw_deg"] == 30.0
     c = RigSchedule.constant(rig_alpha_deg=4.0, gust_yaw_deg=20.0)
-    assert c.at(123.0) == {"rig_alpha_deg": 4.0, "rig_beta_deg": 0.0, "gust_yaw_deg": 20.0,
-                           "gust_x_m": 0.0}
+    assert c.at(123.0) == {
+        "rig_alpha_deg": 4.0,
+        "rig_beta_deg": 0.0,
+        "gust_yaw_deg": 20.0,
+        "gust_x_m": 0.0,
+    }
 
 
 def test_schedule_from_a_run_and_its_errors():
-    run = Run({"t_s": np.array([0.01, 0.02]), "rig_alpha_deg": np.array([1.0, 2.0]),
-               "rig_beta_deg": np.zeros(2)})
+    run = Run(
+        {
+            "t_s": np.array([0.01, 0.02]),
+            "rig_alpha_deg": np.array([1.0, 2.0]),
+            "rig_beta_deg": np.zeros(2),
+        }
+    )
     s = RigSchedule.from_run(run)
     assert s.at(0.02)["rig_alpha_deg"] == 2.0 and s.at(0.02)["gust_yaw_deg"] == 0.0  # parked
     with pytest.raises(RunFormatError, match="rig_beta_deg"):
@@ -83,8 +93,9 @@ def test_plant_idles_until_armed_then_runs_as_a_freshly_reset_tunnel():
     # the same run in process: reset at the schedule's start, the same inputs
     ref = ideal_tunnel()
     ref.reset(u_deg=np.zeros(4), **SCHEDULE.at(0.0))
-    expected = [ref.step(x, **SCHEDULE.at((j + 1) / 100.0))
-                for j, x in enumerate([np.zeros(4), *u])]
+    expected = [
+        ref.step(x, **SCHEDULE.at((j + 1) / 100.0)) for j, x in enumerate([np.zeros(4), *u])
+    ]
     for j, (a, b) in enumerate(zip(served, expected, strict=True)):
         assert a["run_t_s"] == pytest.approx((j + 1) / 100.0)
         for c in (*PROBE_PORTS, *TAPS, *WRENCH, "rig_alpha_deg", "applied_la_deg"):
@@ -116,8 +127,10 @@ def test_plant_without_a_device_starts_at_once():
 
 
 def test_tunnel_options_take_the_setup_speed_unless_given():
-    setup = Run({"t_s": np.array([0.01]), "rig_alpha_deg": np.zeros(1),
-                 "rig_beta_deg": np.zeros(1)}, {"tunnel_speed_mps": 14.0})
+    setup = Run(
+        {"t_s": np.array([0.01]), "rig_alpha_deg": np.zeros(1), "rig_beta_deg": np.zeros(1)},
+        {"tunnel_speed_mps": 14.0},
+    )
     _, schedule, speed = tunnel_from_options(config="ideal", rate_hz=100.0, setup=setup)
     assert speed == 14.0 and schedule is not None
     tunnel, schedule, speed = tunnel_from_options(config="ideal", speed_mps=7.0, setup=setup)
@@ -151,8 +164,9 @@ def frame(seq: int, status: int, p: float = 1.0) -> P.Sensor:
 
 def make_compute(target=None, *, rate=150.0, trim=(0.0,) * 4):
     model = LinearModel()
-    alloc = Allocator(model, limits={"lb": -25, "ub": 25, "rate": rate}, l0=1e-6, l1=1e-6,
-                      u_trim=trim)
+    alloc = Allocator(
+        model, limits={"lb": -25, "ub": 25, "rate": rate}, l0=1e-6, l1=1e-6, u_trim=trim
+    )
     ctrl = WrenchController(model, alloc, target)
     return OnboardCompute(ctrl, rate_hz=100.0, rho_kgm3=1.2, trim_deg=trim), model
 
@@ -171,8 +185,9 @@ def test_compute_sends_trim_until_live_and_starts_the_run_at_the_first_live_fram
     # rate limit 150 deg/s over one 10 ms period, from trim: 1.5 deg toward 10 (la from 1)
     np.testing.assert_allclose(u, [2.5, 1.5, 1.5, 1.5], atol=1e-9)
     assert extras["target_Fx_n"] == 10 and extras["alloc_saturated"] == 1.0
-    np.testing.assert_allclose([extras[f"pred_{c}"] for c in WRENCH],
-                               0.1 * np.full(6, 0.1) + LinearModel.B @ u)
+    np.testing.assert_allclose(
+        [extras[f"pred_{c}"] for c in WRENCH], 0.1 * np.full(6, 0.1) + LinearModel.B @ u
+    )
 
 
 def test_compute_dt_follows_the_device_counter_and_run_time_its_samples():
@@ -216,8 +231,13 @@ def test_compute_holds_the_trim_wrench_without_a_target_and_logs_bad_frames_fini
 
 
 def test_device_allocator_takes_the_device_limits_and_trim():
-    alloc = device_allocator(LinearModel(), lower_deg=[-20, -20, -15, -10],
-                             upper_deg=[20, 20, 15, 10], trim_deg=[0, 0, 1, 0], rate_dps=90)
+    alloc = device_allocator(
+        LinearModel(),
+        lower_deg=[-20, -20, -15, -10],
+        upper_deg=[20, 20, 15, 10],
+        trim_deg=[0, 0, 1, 0],
+        rate_dps=90,
+    )
     assert alloc.lb.tolist() == [-20, -20, -15, -10] and alloc.rate.tolist() == [90] * 4
     assert alloc.u_prev.tolist() == [0, 0, 1, 0] and alloc.backend_name == "box"
 
@@ -226,18 +246,30 @@ def test_device_allocator_takes_the_device_limits_and_trim():
 def onboard_log(n: int = 6) -> Run:
     seq = np.arange(100, 100 + n, dtype=float)
     run_t = np.where(seq >= 102, (seq - 101) * 0.01, 0.0)
-    data = {"t_s": 0.003 + 0.01 * np.arange(n), "seq": seq, "run_t_s": run_t,
-            "run_index": np.zeros(n), "status": np.full(n, float(ARMED)),
-            **{c: np.full(n, 1.0 + i) for i, c in enumerate(CONTROLS)},
-            **{c: np.full(n, 5.0) for c in TARGETS}, "air_density_kgm3": np.full(n, 1.2)}
+    data = {
+        "t_s": 0.003 + 0.01 * np.arange(n),
+        "seq": seq,
+        "run_t_s": run_t,
+        "run_index": np.zeros(n),
+        "status": np.full(n, float(ARMED)),
+        **{c: np.full(n, 1.0 + i) for i, c in enumerate(CONTROLS)},
+        **{c: np.full(n, 5.0) for c in TARGETS},
+        "air_density_kgm3": np.full(n, 1.2),
+    }
     return Run(data, {"role": "tracking", "sample_rate_hz": 100.0, "air_density_kgm3": 1.2})
 
 
 def tunnel_log(seqs) -> Run:
     seq = np.asarray(seqs, dtype=float)
-    data = {"t_s": seq * 0.01, "seq": seq, "status": np.full(len(seq), 1.0),
-            **{c: seq * 0.1 for c in CONTROLS}, **{c: 5.0 + (seq - 100) for c in WRENCH},
-            "air_density_kgm3": np.full(len(seq), 1.19), "tunnel_speed_mps": np.full(len(seq), 9)}
+    data = {
+        "t_s": seq * 0.01,
+        "seq": seq,
+        "status": np.full(len(seq), 1.0),
+        **{c: seq * 0.1 for c in CONTROLS},
+        **{c: 5.0 + (seq - 100) for c in WRENCH},
+        "air_density_kgm3": np.full(len(seq), 1.19),
+        "tunnel_speed_mps": np.full(len(seq), 9),
+    }
     return Run(data, {"sample_rate_hz": 100.0})
 
 
@@ -366,15 +398,38 @@ def test_cli_option_errors(tmp_path, capsys):
     assert rc == 2 and "needs --log" in capsys.readouterr().err
     rc = cli.main(["tunnel", "serve", "--pty", "--setup", "s.csv", "--alpha", "3"])
     assert rc == 2 and "not both" in capsys.readouterr().err
-    rc = cli.main(["onboard", "--port", str(tmp_path / "none"), "--model",
-                   str(tmp_path / "none.safetensors")])
+    rc = cli.main(
+        [
+            "onboard",
+            "--port",
+            str(tmp_path / "none"),
+            "--model",
+            str(tmp_path / "none.safetensors"),
+        ]
+    )
     assert rc == 2 and "none.safetensors" in capsys.readouterr().err
 
 
 def test_serve_prints_the_pty_and_its_counters(tmp_path, capsys):
-    rc = cli.main(["tunnel", "serve", "--pty", "--config", "ideal", "--rate", "100",
-                   "--alpha", "3", "--duration", "0.3", "--log", str(tmp_path),
-                   "--json", str(tmp_path / "s.json")])
+    rc = cli.main(
+        [
+            "tunnel",
+            "serve",
+            "--pty",
+            "--config",
+            "ideal",
+            "--rate",
+            "100",
+            "--alpha",
+            "3",
+            "--duration",
+            "0.3",
+            "--log",
+            str(tmp_path),
+            "--json",
+            str(tmp_path / "s.json"),
+        ]
+    )
     out = capsys.readouterr()
     assert rc == 0 and out.out.startswith("PTY /dev/")
     assert "rig_alpha_deg 3" in out.err and "tunnel_000.csv" in out.err

@@ -50,14 +50,22 @@ def trained(tmp_path_factory):
     from tusk.tunnel.campaign import paper_specs, simulate_run
 
     cfg = TunnelConfig.coerce(None)
-    keep = [s for s in paper_specs(quick=True)
-            if s.role in ("calibration", "training") or s.name == SETUP]
+    keep = [
+        s
+        for s in paper_specs(quick=True)
+        if s.role in ("calibration", "training") or s.name == SETUP
+    ]
     campaign = Campaign("paper-small", [simulate_run(s, cfg, 3) for s in keep], {})
     root = tmp_path_factory.mktemp("onboard")
     with warnings.catch_warnings():  # a few samples without a flow estimate are left out
         warnings.simplefilter("ignore", TuskWarning)
-        model = fit(campaign, "affine-sym", seed=0, quiet=True,
-                    config=TrainConfig(width=16, max_epochs=15, patience=5))
+        model = fit(
+            campaign,
+            "affine-sym",
+            seed=0,
+            quiet=True,
+            config=TrainConfig(width=16, max_epochs=15, patience=5),
+        )
     model_file = model.save(root / "model.safetensors")
     # the set-up at the test's rate: every other row of the 100 Hz set-up (t = 0.02, 0.04, ...)
     full = next(r for r in campaign.runs if r.name == SETUP)
@@ -67,8 +75,12 @@ def trained(tmp_path_factory):
 
 
 def serve(*args: str) -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen([sys.executable, "-m", "tusk.cli", "tunnel", "serve", "--pty",
-                             *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tusk.cli", "tunnel", "serve", "--pty", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     line = proc.stdout.readline()
     if not line.startswith("PTY "):
         proc.kill()
@@ -87,13 +99,38 @@ def serial_run(trained):
     """3 s of closed-loop tracking through the pty; the logs and the onboard JSON."""
     root, model_file, setup = trained
     logs = root / "logs"
-    proc, port = serve("--rate", f"{RATE_HZ:g}", "--setup", str(setup), "--seed", str(SEED),
-                       "--log", str(logs / "tunnel"))
+    proc, port = serve(
+        "--rate",
+        f"{RATE_HZ:g}",
+        "--setup",
+        str(setup),
+        "--seed",
+        str(SEED),
+        "--log",
+        str(logs / "tunnel"),
+    )
     try:
-        rc = cli.main(["onboard", "--port", port, "--model", str(model_file), "--target",
-                       str(setup), "--duration", "3", "--rho", str(RHO), "--log",
-                       str(logs / "onboard"), "--balance-log", str(logs / "tunnel"), "--json",
-                       str(root / "onboard.json")])
+        rc = cli.main(
+            [
+                "onboard",
+                "--port",
+                port,
+                "--model",
+                str(model_file),
+                "--target",
+                str(setup),
+                "--duration",
+                "3",
+                "--rho",
+                str(RHO),
+                "--log",
+                str(logs / "onboard"),
+                "--balance-log",
+                str(logs / "tunnel"),
+                "--json",
+                str(root / "onboard.json"),
+            ]
+        )
     finally:
         served = stop(proc)
     assert rc == 0 and "served" in served and "1 run(s)" in served
@@ -102,8 +139,9 @@ def serial_run(trained):
 
 
 @pytest.mark.slow
-def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(trained, serial_run,
-                                                                          tmp_path):
+def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(
+    trained, serial_run, tmp_path
+):
     from tusk.learning import load_model
 
     _, model_file, _ = trained
@@ -122,8 +160,17 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(trained
     host_u = joined.matrix([f"host_{c}" for c in CONTROLS])
     pred = joined.matrix([f"pred_{c}" for c in WRENCH])
     np.testing.assert_allclose(model.predict(o, host_u), pred, rtol=1e-6, atol=1e-6)
-    rc = cli.main(["evaluate", str(model_file), str(logs / "onboard"), "--role", "tracking",
-                   "--json", str(tmp_path / "eval.json")])
+    rc = cli.main(
+        [
+            "evaluate",
+            str(model_file),
+            str(logs / "onboard"),
+            "--role",
+            "tracking",
+            "--json",
+            str(tmp_path / "eval.json"),
+        ]
+    )
     assert rc == 0
     result = json.loads((tmp_path / "eval.json").read_text())
     overall = result["overall"]
@@ -143,12 +190,19 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
     model = load_model(model_file)
     tunnel, schedule, _ = tunnel_from_options(seed=SEED, rate_hz=RATE_HZ, setup=setup)
     limits = ([-25.0] * 4, [25.0] * 4)
-    allocator = device_allocator(model, lower_deg=limits[0], upper_deg=limits[1],
-                                 trim_deg=[0.0] * 4)
+    allocator = device_allocator(
+        model, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
+    )
     controller = WrenchController(model, allocator, WrenchTarget.from_run(setup))
-    return track_in_process(TunnelPlant(tunnel, schedule), controller, n_samples=n,
-                            rho_kgm3=rho_kgm3, timing=timing, wire_float32=wire_float32,
-                            limits_deg=limits)
+    return track_in_process(
+        TunnelPlant(tunnel, schedule),
+        controller,
+        n_samples=n,
+        rho_kgm3=rho_kgm3,
+        timing=timing,
+        wire_float32=wire_float32,
+        limits_deg=limits,
+    )
 
 
 @pytest.mark.slow
@@ -210,9 +264,11 @@ def test_serial_tracking_matches_nominal_in_process_tracking(trained, serial_run
     timing = serial_timing(joined, read_run(logs / "tunnel" / "tunnel_000.csv"))
     off = timing.off_nominal() / len(timing.processed)
     if off > NOMINAL_MAX_OFF:
-        pytest.skip(f"the machine was too loaded: {100 * off:.1f} % of the samples had "
-                    f"off-nominal timing (the 2 % tolerance holds up to "
-                    f"{100 * NOMINAL_MAX_OFF:.0f} %); the exact replay test still ran")
+        pytest.skip(
+            f"the machine was too loaded: {100 * off:.1f} % of the samples had "
+            f"off-nominal timing (the 2 % tolerance holds up to "
+            f"{100 * NOMINAL_MAX_OFF:.0f} %); the exact replay test still ran"
+        )
     c = compare(joined, tracking_reference(trained))
     assert c["n_samples"] >= len(joined) - 2
     assert c["rmse_rel_diff"] <= NOMINAL_RMSE_TOL, c
@@ -224,9 +280,22 @@ def test_ctrl_c_ends_onboard_cleanly_with_statistics(trained, tmp_path):
     proc, port = serve("--rate", "100", "--config", "ideal", "--alpha", "2")
     try:
         onboard = subprocess.Popen(
-            [sys.executable, "-m", "tusk.cli", "onboard", "--port", port, "--model",
-             str(model_file), "--log", str(tmp_path)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            [
+                sys.executable,
+                "-m",
+                "tusk.cli",
+                "onboard",
+                "--port",
+                port,
+                "--model",
+                str(model_file),
+                "--log",
+                str(tmp_path),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         deadline = time.monotonic() + 30
         log = tmp_path / "onboard_000.csv"
         while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20000):

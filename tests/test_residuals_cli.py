@@ -24,8 +24,22 @@ def delayed_campaign(tmp_path_factory):
 
 def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_path, capsys):
     out_json, report, aug = tmp_path / "d.json", tmp_path / "report", tmp_path / "aug.safetensors"
-    code = main(["diagnose", "linear", str(delayed_campaign), "--json", str(out_json),
-                 "--report", str(report), "--augment", str(aug), "--null", "300", "--quiet"])
+    code = main(
+        [
+            "diagnose",
+            "linear",
+            str(delayed_campaign),
+            "--json",
+            str(out_json),
+            "--report",
+            str(report),
+            "--augment",
+            str(aug),
+            "--null",
+            "300",
+            "--quiet",
+        ]
+    )
     assert code == 0
     text = capsys.readouterr().out
     assert "verdict: measurement-delay" in text and "held-out RMSE" in text
@@ -42,8 +56,14 @@ def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_p
         assert np.isfinite(payload[key]["aggregate"])
     assert payload["rmse_after"]["aggregate"] < payload["rmse_before"]["aggregate"]
     assert payload["data"]["runs"] == [r for r in payload["data"]["runs"] if r.startswith("valid")]
-    for name in ("report.md", "residuals.png", "spectra.png", "correlation.png", "scans.png",
-                 "before_after.png"):
+    for name in (
+        "report.md",
+        "residuals.png",
+        "spectra.png",
+        "correlation.png",
+        "scans.png",
+        "before_after.png",
+    ):
         assert (report / name).stat().st_size > 0
     assert "measurement-delay" in (report / "report.md").read_text()
     model = load_augmented(aug)
@@ -56,8 +76,10 @@ def test_diagnose_says_what_is_missing(tmp_path, capsys):
     camp = simulate_campaign(effect("none"), seed=0, n_train=2, n_diag=0, duration_s=4)
     runs.write_campaign(camp, tmp_path)
     assert main(["diagnose", "linear", str(tmp_path), "--quiet"]) == 2
-    assert "no run with a measured wrench outside the model's training data" in \
-        capsys.readouterr().err
+    assert (
+        "no run with a measured wrench outside the model's training data"
+        in capsys.readouterr().err
+    )
 
 
 def test_too_few_null_draws_are_refused(delayed_campaign, capsys):

@@ -25,13 +25,22 @@ def test_diagnosis_section_and_tracking_before_after(tmp_path):
     val = [dataclasses.replace(s, duration_s=15.0) for s in specs if s.role == "validation"][:6]
     model = LinearAffineModel().fit([tunnel.simulate_run(s, cfg, 0) for s in train])
     recorded = [tunnel.simulate_run(s, cfg, 0) for s in val]
-    setup = tracking.truncated(tunnel.simulate_run(
-        next(s for s in specs if s.role == "tracking"), cfg, 0), 6.0)
-    out = diagnosis_section(model, recorded, tmp_path / "diagnosis", setups=[setup], config=cfg,
-                            tracking_model="oracle")
+    setup = tracking.truncated(
+        tunnel.simulate_run(next(s for s in specs if s.role == "tracking"), cfg, 0), 6.0
+    )
+    out = diagnosis_section(
+        model,
+        recorded,
+        tmp_path / "diagnosis",
+        setups=[setup],
+        config=cfg,
+        tracking_model="oracle",
+    )
     assert out["payload"]["verdict"] == "actuator-dynamics"
-    assert "## Diagnosis" in out["markdown"] and "Tracking with the lag-aware command" in \
-        out["markdown"]
+    assert (
+        "## Diagnosis" in out["markdown"]
+        and "Tracking with the lag-aware command" in out["markdown"]
+    )
     assert (tmp_path / "diagnosis" / "report.md").is_file()
     before, after = out["tracking"]["before"]["overall"], out["tracking"]["after"]["overall"]
     assert np.isfinite([before["rmse"], after["rmse"]]).all()
@@ -42,9 +51,14 @@ def test_lag_aware_commands_stay_within_the_allocator_limits():
     from tusk.residuals import ActuatorModel
     from tusk.residuals.closing import lag_aware_filter
 
-    setup = tracking.truncated(tunnel.simulate_run(
-        next(s for s in tunnel.paper_specs() if s.role == "tracking"),
-        tunnel.TunnelConfig.preset("clean"), 0), 2.0)
+    setup = tracking.truncated(
+        tunnel.simulate_run(
+            next(s for s in tunnel.paper_specs() if s.role == "tracking"),
+            tunnel.TunnelConfig.preset("clean"),
+            0,
+        ),
+        2.0,
+    )
     f = lag_aware_filter(ActuatorModel(0.02, 0.05), setup)
     f.reset(np.zeros(4))
     wanted = np.vstack([np.zeros((5, 4)), np.full((50, 4), 24.0)])

@@ -14,9 +14,19 @@ from tusk.runs import WRENCH
 
 
 def finding(share, per_channel, *, p=0.001, p_channel=0.001, immaterial=()):
-    return Finding("control-nonlinearity", MODEL_TERM, share, np.asarray(per_channel, float),
-                   p, np.zeros(300), {}, np.zeros((1, 6)), {}, p_channel=p_channel,
-                   immaterial_channels=immaterial)
+    return Finding(
+        "control-nonlinearity",
+        MODEL_TERM,
+        share,
+        np.asarray(per_channel, float),
+        p,
+        np.zeros(300),
+        {},
+        np.zeros((1, 6)),
+        {},
+        p_channel=p_channel,
+        immaterial_channels=immaterial,
+    )
 
 
 S = Settings()  # min_share 0.10, alpha 0.05

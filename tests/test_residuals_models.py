@@ -57,7 +57,8 @@ def test_lag_aware_commands_undo_a_lag_and_delay():
     naive = act.response(T, want)
     inner = slice(20, 280)
     assert np.sqrt(np.mean((applied - want)[inner] ** 2)) < 0.1 * np.sqrt(
-        np.mean((naive - want)[inner] ** 2))
+        np.mean((naive - want)[inner] ** 2)
+    )
 
 
 def test_lag_aware_commander_tracks_better_than_the_plain_command():
@@ -100,8 +101,9 @@ def test_linear_model_recovers_an_affine_plant_and_its_affine_terms(tmp_path):
     o, u = model.observe(test), test.matrix(runs.CONTROLS)
     np.testing.assert_allclose(model.predict(o, u), test.matrix(runs.WRENCH), atol=1e-6)
     a, b = model.affine_terms(o)
-    np.testing.assert_allclose(a + np.einsum("ncj,nj->nc", b, u), model.predict(o, u),
-                               rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(
+        a + np.einsum("ncj,nj->nc", b, u), model.predict(o, u), rtol=1e-10, atol=1e-10
+    )
     back = load_base_model(model.save(tmp_path / "lin.safetensors"))
     np.testing.assert_array_equal(back.predict(o, u), model.predict(o, u))
     assert back.trained_on == model.trained_on
@@ -138,14 +140,26 @@ def test_augmented_model_file_round_trip(tmp_path):
     base = LinearAffineModel().fit(train)
     base_path = base.save(tmp_path / "base.safetensors")
     act = ActuatorModel(0.01, 0.02).to_dict()
-    aug = AugmentedModel(base, [{"family": "actuator-dynamics", "term": {"actuator": act},
-                                 "coef": np.full((6, 1), 0.9), "shared": False}],
-                         np.ones(6), 0.02, [{"family": "drift", "term": {"order": 3}}],
-                         base_path.name)
+    aug = AugmentedModel(
+        base,
+        [
+            {
+                "family": "actuator-dynamics",
+                "term": {"actuator": act},
+                "coef": np.full((6, 1), 0.9),
+                "shared": False,
+            }
+        ],
+        np.ones(6),
+        0.02,
+        [{"family": "drift", "term": {"order": 3}}],
+        base_path.name,
+    )
     back = load_augmented(aug.save(tmp_path / "aug.safetensors"))
     run = train[0]
     np.testing.assert_allclose(back.predict_run(run), aug.predict_run(run))
     assert back.actuator == ActuatorModel(0.01, 0.02)
     assert back.wrench_shift_s == 0.02 and back.per_run == aug.per_run
-    assert not np.allclose(back.predict_run(run), base.predict(base.observe(run),
-                                                               run.matrix(runs.CONTROLS)))
+    assert not np.allclose(
+        back.predict_run(run), base.predict(base.observe(run), run.matrix(runs.CONTROLS))
+    )

@@ -17,8 +17,11 @@ SEED = 1
 def run(effects: Effects, *, seed: int = SEED, max_effects: int = 1):
     camp = simulate_campaign(effects, seed=seed)
     model = LinearAffineModel().fit(camp.by_role("training"))
-    d = diagnose(model, camp.by_role("validation"),
-                 settings=Settings(seed=seed, max_effects=max_effects, n_null=300))
+    d = diagnose(
+        model,
+        camp.by_role("validation"),
+        settings=Settings(seed=seed, max_effects=max_effects, n_null=300),
+    )
     return d, before_after(d)
 
 
@@ -32,8 +35,9 @@ def first(d):
 def test_clean_plant_gives_none(seed):
     d, ba = run(effect("none"), seed=seed)
     assert d.verdict == "none" and d.effects == []
-    np.testing.assert_allclose(ba.rmse_after["per_channel"], ba.rmse_before["per_channel"],
-                               rtol=1e-12)  # nothing added
+    np.testing.assert_allclose(
+        ba.rmse_after["per_channel"], ba.rmse_before["per_channel"], rtol=1e-12
+    )  # nothing added
 
 
 def found(name: str, family: str, klass: str = "model-term"):
@@ -60,9 +64,13 @@ def test_servo_delay_and_lag():
     check_rmse(d, ba)
 
 
-@pytest.mark.parametrize("name, key, truth", [("actuator-rate", "rate_dps", "servo_rate_dps"),
-                                              ("actuator-backlash", "backlash_deg",
-                                               "servo_backlash_deg")])
+@pytest.mark.parametrize(
+    "name, key, truth",
+    [
+        ("actuator-rate", "rate_dps", "servo_rate_dps"),
+        ("actuator-backlash", "backlash_deg", "servo_backlash_deg"),
+    ],
+)
 def test_servo_rate_limit_and_backlash(name, key, truth):
     e, p, d, ba = found(name, "actuator-dynamics")
     assert p[key] == pytest.approx(getattr(e, truth), rel=0.1)
@@ -127,5 +135,6 @@ def test_two_effects_are_found_in_order_of_what_they_explain():
     shares = [x.finding.share for x in d.effects]
     assert shares == sorted(shares, reverse=True)
     assert [s["rmse"]["aggregate"] for s in ba.steps] == sorted(
-        (s["rmse"]["aggregate"] for s in ba.steps), reverse=True)
+        (s["rmse"]["aggregate"] for s in ba.steps), reverse=True
+    )
     assert np.isfinite(ba.rmse_after["aggregate"])

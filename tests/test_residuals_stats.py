@@ -41,8 +41,9 @@ def test_fft_cross_products_equal_shifted_dot_products():
         sl = d.segment(s)
         for m in range(6):
             xs = np.roll(x[sl], -shifts[m, s], axis=0) / scale
-            np.testing.assert_allclose(tab.cross[s, m], np.einsum("nck,nc->ck", xs, r[sl]),
-                                       rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(
+                tab.cross[s, m], np.einsum("nck,nc->ck", xs, r[sl]), rtol=1e-10, atol=1e-10
+            )
 
 
 def test_fold_scores_equal_explicit_ridge_fits():
@@ -68,8 +69,9 @@ def test_null_is_calibrated_for_coloured_features_and_noise():
     for _ in range(60):
         x = ar(rng, (3000, 2), 0.98)
         r = ar(rng, (3000, 6), 0.9)
-        res = shift_test(lambda g, x=x: x * (1 + 0.5 * g), 3, r, d, draw_shifts(d, 99, rng),
-                         float(np.sum(r**2)))
+        res = shift_test(
+            lambda g, x=x: x * (1 + 0.5 * g), 3, r, d, draw_shifts(d, 99, rng), float(np.sum(r**2))
+        )
         p.append(res.p_value)
     p = np.array(p)
     assert 0.0 <= np.mean(p <= 0.05) <= 0.15  # nominal 0.05; 60 trials
@@ -114,8 +116,10 @@ def test_block_null_keeps_slow_colour_and_finds_a_trend():
 
     # slow colour (a misfit that wanders over seconds, no trend): the null must keep it
     slow = signal.filtfilt(*signal.butter(2, 0.3 / 50), rng.normal(size=(6400, 6)), axis=0)
-    ps = [p_of(signal.filtfilt(*signal.butter(2, 0.3 / 50), rng.normal(size=(6400, 6)),
-                               axis=0))[1] for _ in range(20)]
+    ps = [
+        p_of(signal.filtfilt(*signal.butter(2, 0.3 / 50), rng.normal(size=(6400, 6)), axis=0))[1]
+        for _ in range(20)
+    ]
     assert np.mean(np.array(ps) <= 0.05) <= 0.15  # about 5 % under the null
     noise = ar(rng, (6400, 6), 0.9) + 0.5 * slow / slow.std()
     trend = noise + 0.15 * np.tile(t - t.mean(), 4)[:, None]  # variance 0.15^2 16^2 / 12

@@ -24,8 +24,12 @@ ALPHA_DEG = 3.0
 # The perfect-model recipe of docs/tunnel.md, plus what a model one tick behind cannot cancel:
 # freestream turbulence changes the wrench within a tick, and the vane is parked (removed).
 STEADY = TunnelConfig.preset("clean").updated(
-    {"airframe.unsteady": False, "balance.bandwidth": False, "freestream.turbulence": False,
-     "gust.enabled": False}
+    {
+        "airframe.unsteady": False,
+        "balance.bandwidth": False,
+        "freestream.turbulence": False,
+        "gust.enabled": False,
+    }
 )
 
 
@@ -40,11 +44,22 @@ def wrench_at(u_deg, config=STEADY, speed_mps: float = 10.0) -> np.ndarray:
 def fixed_setup(targets: np.ndarray, *, speed_mps: float = 10.0, config=STEADY) -> Run:
     """A set-up at a fixed attitude (vane parked) with the given target rows (n, 6)."""
     n = len(targets)
-    data = {TIME: (np.arange(n) + 1) / RATE_HZ, "rig_alpha_deg": np.full(n, ALPHA_DEG),
-            "rig_beta_deg": np.zeros(n), "gust_yaw_deg": np.zeros(n), "gust_x_m": np.zeros(n),
-            **dict(zip(TARGETS, targets.T, strict=True))}
-    meta = {"role": "tracking", "tunnel_speed_mps": speed_mps, "sample_rate_hz": RATE_HZ,
-            "stage": "II", "name": "fixed", "effects": TunnelConfig.coerce(config).to_dict()}
+    data = {
+        TIME: (np.arange(n) + 1) / RATE_HZ,
+        "rig_alpha_deg": np.full(n, ALPHA_DEG),
+        "rig_beta_deg": np.zeros(n),
+        "gust_yaw_deg": np.zeros(n),
+        "gust_x_m": np.zeros(n),
+        **dict(zip(TARGETS, targets.T, strict=True)),
+    }
+    meta = {
+        "role": "tracking",
+        "tunnel_speed_mps": speed_mps,
+        "sample_rate_hz": RATE_HZ,
+        "stage": "II",
+        "name": "fixed",
+        "effects": TunnelConfig.coerce(config).to_dict(),
+    }
     return Run(data, meta)
 
 
@@ -52,12 +67,18 @@ def test_perfect_model_tracks_at_the_balance_noise_floor():
     # attainable targets: the tunnel's own wrench at two deflection sets, 3 s each
     u1, u2 = np.array([4.0, -3.0, 1.5, 1.0]), np.array([8.0, -7.0, -2.0, 2.5])
     targets = np.repeat([wrench_at(u1), wrench_at(u2)], 300, axis=0)
-    run = track_run(ORACLE, fixed_setup(targets), config=STEADY, seed=1,
-                    settings=TrackingSettings.unbounded(l0=1e-9, l1=1e-9))
+    run = track_run(
+        ORACLE,
+        fixed_setup(targets),
+        config=STEADY,
+        seed=1,
+        settings=TrackingSettings.unbounded(l0=1e-9, l1=1e-9),
+    )
     m = group_metrics([run])
     sigma, floor = balance_noise_floor(STEADY)
-    assert floor == pytest.approx(np.sqrt(np.mean(np.square([0.03, 0.03, 0.04, 0.003, 0.004,
-                                                             0.003]))))
+    assert floor == pytest.approx(
+        np.sqrt(np.mean(np.square([0.03, 0.03, 0.04, 0.003, 0.004, 0.003])))
+    )
     # at the floor: the error is the balance's own noise, channel by channel
     assert 0.8 * floor <= m["rmse"] <= 1.2 * floor
     np.testing.assert_array_less(m["rmse_per_channel"], 1.3 * sigma)
@@ -104,9 +125,20 @@ def test_unattainable_target_is_saturated_at_the_best_the_bounds_allow():
     tunnel.reset(u_deg=u_end, rig_alpha_deg=ALPHA_DEG)
     A, B = TunnelOracle(tunnel).affine_terms()
     s = TrackingSettings()
-    best = solve_allocation(AllocationProblem(A=A, B=B, y_des=target, u_prev=u_end, lb=s.lb_deg,
-                                              ub=s.ub_deg, rate=s.rate_dps, dt=0.01, l0=s.l0,
-                                              l1=s.l1))
+    best = solve_allocation(
+        AllocationProblem(
+            A=A,
+            B=B,
+            y_des=target,
+            u_prev=u_end,
+            lb=s.lb_deg,
+            ub=s.ub_deg,
+            rate=s.rate_dps,
+            dt=0.01,
+            l0=s.l0,
+            l1=s.l1,
+        )
+    )
     assert best.saturated
     np.testing.assert_allclose(best.u, u_end, atol=1e-3)
     fz = run["Fz_n"][100:]  # equal to within the density wander (air temperature), 0.5 %

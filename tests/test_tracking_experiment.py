@@ -22,8 +22,9 @@ def setups():
 
 
 def test_models_of_one_round_meet_the_same_tunnel_and_rounds_differ(setups):
-    res = tracking_experiment({"a": ORACLE, "b": ORACLE}, setups, rounds=2, config=STEADY,
-                              quiet=True)
+    res = tracking_experiment(
+        {"a": ORACLE, "b": ORACLE}, setups, rounds=2, config=STEADY, quiet=True
+    )
     a, b = res["models"]["a"]["per_round"], res["models"]["b"]["per_round"]
     for ra, rb in zip(a, b, strict=True):  # paired: same seeds, same runs
         assert ra["overall"]["rmse"] == rb["overall"]["rmse"]
@@ -36,9 +37,14 @@ def test_models_of_one_round_meet_the_same_tunnel_and_rounds_differ(setups):
 
 
 def test_a_list_of_sources_gives_the_model_its_own_rounds(setups):
-    res = tracking_experiment({"many": ORACLE, "one": [ORACLE]}, setups[:1], rounds=3,
-                              config=STEADY, quiet=True,
-                              keep_runs=lambda label, r, run: r == 0)
+    res = tracking_experiment(
+        {"many": ORACLE, "one": [ORACLE]},
+        setups[:1],
+        rounds=3,
+        config=STEADY,
+        quiet=True,
+        keep_runs=lambda label, r, run: r == 0,
+    )
     assert len(res["models"]["many"]["per_round"]) == 3
     assert len(res["models"]["one"]["per_round"]) == 1
     assert [r.name for r in res["runs"]["many"]] == ["fixed_many_r0"]
@@ -47,14 +53,16 @@ def test_a_list_of_sources_gives_the_model_its_own_rounds(setups):
 
 def test_results_do_not_depend_on_the_number_of_workers(setups):
     one = tracking_experiment({"a": ORACLE}, setups, rounds=2, config=STEADY, quiet=True)
-    two = tracking_experiment({"a": ORACLE}, setups, rounds=2, config=STEADY, quiet=True,
-                              workers=2)
+    two = tracking_experiment(
+        {"a": ORACLE}, setups, rounds=2, config=STEADY, quiet=True, workers=2
+    )
     assert one["models"] == two["models"]
 
 
 def test_recorded_runs_are_a_campaign(tmp_path, setups):
-    res = tracking_experiment({"a": ORACLE}, setups, rounds=1, config=STEADY, quiet=True,
-                              keep_runs=True)
+    res = tracking_experiment(
+        {"a": ORACLE}, setups, rounds=1, config=STEADY, quiet=True, keep_runs=True
+    )
     write_tracking_runs(res["runs"], tmp_path / "runs")
     campaign = read_campaign(tmp_path / "runs")
     assert [r.name for r in campaign.runs] == ["fixed_a_r0", "fixed12_a_r0"]
@@ -65,9 +73,28 @@ def test_recorded_runs_are_a_campaign(tmp_path, setups):
 
 def test_track_command(tmp_path, capsys):
     out = tmp_path / "track.json"
-    rc = main(["track", "oracle", "--speed", "10", "--stage", "II", "--quick", "--seeds", "1",
-               "--workers", "1", "--rate", "100", "--json", str(out), "--record",
-               str(tmp_path / "runs"), "--quiet"])
+    rc = main(
+        [
+            "track",
+            "oracle",
+            "--speed",
+            "10",
+            "--stage",
+            "II",
+            "--quick",
+            "--seeds",
+            "1",
+            "--workers",
+            "1",
+            "--rate",
+            "100",
+            "--json",
+            str(out),
+            "--record",
+            str(tmp_path / "runs"),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "force tracking, 1 round(s)" in text and "oracle" in text

@@ -20,21 +20,24 @@ from tusk.tracking import (
 from tusk.tracking.metrics import TRUE
 
 
-def recorded(u, err, *, speed=10.0, stage="I", saturated=None, failed=None, name="r",
-             true_offset=None) -> Run:
+def recorded(
+    u, err, *, speed=10.0, stage="I", saturated=None, failed=None, name="r", true_offset=None
+) -> Run:
     """A recorded tracking run: commands ``u`` (n, 4), wrench error ``err`` (n, 6)."""
     u, err = np.asarray(u, float), np.asarray(err, float)
     n = len(u)
     target = np.tile(np.arange(1.0, 7.0), (n, 1))
-    data = {TIME: np.arange(1, n + 1) * 0.01, **dict(zip(CONTROLS, u.T, strict=True)),
-            **dict(zip(WRENCH, (target + err).T, strict=True)),
-            **dict(zip(TARGETS, target.T, strict=True)),
-            "alloc_saturated": np.zeros(n) if saturated is None else np.asarray(saturated, float),
-            "alloc_failed": np.zeros(n) if failed is None else np.asarray(failed, float)}
+    data = {
+        TIME: np.arange(1, n + 1) * 0.01,
+        **dict(zip(CONTROLS, u.T, strict=True)),
+        **dict(zip(WRENCH, (target + err).T, strict=True)),
+        **dict(zip(TARGETS, target.T, strict=True)),
+        "alloc_saturated": np.zeros(n) if saturated is None else np.asarray(saturated, float),
+        "alloc_failed": np.zeros(n) if failed is None else np.asarray(failed, float),
+    }
     if true_offset is not None:
         data.update(zip(TRUE, (target + err - true_offset).T, strict=True))
-    return Run(data, {"role": "tracking", "tunnel_speed_mps": speed, "stage": stage,
-                      "name": name})
+    return Run(data, {"role": "tracking", "tunnel_speed_mps": speed, "stage": stage, "name": name})
 
 
 def test_group_metrics_by_hand():
@@ -44,8 +47,7 @@ def test_group_metrics_by_hand():
     e2[:, 2] = [0.0, 3.0]
     u1 = np.column_stack([[0.0, 1.0, 2.0], np.zeros(3), np.zeros(3), [0.0, 0.0, 4.0]])
     u2 = np.full((2, 4), 10.0)  # a jump between runs is no successive difference
-    m = group_metrics([recorded(u1, e1, saturated=[1, 0, 0]),
-                       recorded(u2, e2, failed=[0, 1])])
+    m = group_metrics([recorded(u1, e1, saturated=[1, 0, 0]), recorded(u2, e2, failed=[0, 1])])
     fz = np.array([1.0, -1.0, 2.0, 0.0, 3.0])
     assert m["rmse_per_channel"][2] == pytest.approx(np.sqrt(np.mean(fz**2)))
     assert m["rmse_per_channel"][0] == 0.0
@@ -66,8 +68,10 @@ def test_floor_is_measured_minus_true_where_the_run_has_truth():
 
 
 def test_tracking_metrics_groups_by_speed_and_stage():
-    runs = [recorded(np.zeros((3, 4)), np.full((3, 6), e), speed=v, stage=s, name=f"{v}{s}")
-            for v, s, e in ((10.0, "I", 1.0), (10.0, "II", 3.0), (14.0, "I", 2.0))]
+    runs = [
+        recorded(np.zeros((3, 4)), np.full((3, 6), e), speed=v, stage=s, name=f"{v}{s}")
+        for v, s, e in ((10.0, "I", 1.0), (10.0, "II", 3.0), (14.0, "I", 2.0))
+    ]
     m = tracking_metrics(runs)
     assert list(m["per_speed"]) == ["10", "14"]
     assert m["per_speed"]["10"]["per_stage"]["II"]["rmse"] == pytest.approx(3.0)

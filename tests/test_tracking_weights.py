@@ -119,9 +119,20 @@ def test_the_attitude_target_is_reachable_by_design():
     # Stage I, the rig sweeping, in a tunnel a perfect model can follow (tests/test_tracking):
     # the oracle tracks the attitude target at the balance floor, not the mean-attitude one
     setup = tunnel_setups([10.0], stages=("I",), quick=True)[0]
-    m = {mode: group_metrics([track_run(ORACLE, with_target([setup], mode)[0], config=STEADY,
-                                        seed=1, settings=TrackingSettings.experiment())])
-         for mode in ("attitude", "setup")}
+    m = {
+        mode: group_metrics(
+            [
+                track_run(
+                    ORACLE,
+                    with_target([setup], mode)[0],
+                    config=STEADY,
+                    seed=1,
+                    settings=TrackingSettings.experiment(),
+                )
+            ]
+        )
+        for mode in ("attitude", "setup")
+    }
     _, floor = balance_noise_floor(STEADY)
     assert m["attitude"]["rmse"] < 1.5 * floor and m["attitude"]["saturated_share"] < 0.01
     assert m["setup"]["rmse"] > 10 * m["attitude"]["rmse"]
@@ -130,8 +141,22 @@ def test_the_attitude_target_is_reachable_by_design():
 
 def test_track_command_weights_and_targets(tmp_path, capsys):
     out = tmp_path / "t.json"
-    base = ["track", "oracle", "--speed", "14", "--stage", "II", "--quick", "--seeds", "1",
-            "--workers", "1", "--duration", "1", "--quiet"]
+    base = [
+        "track",
+        "oracle",
+        "--speed",
+        "14",
+        "--stage",
+        "II",
+        "--quick",
+        "--seeds",
+        "1",
+        "--workers",
+        "1",
+        "--duration",
+        "1",
+        "--quiet",
+    ]
     assert main([*base, "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     assert res["settings"]["weights_rule"] == "coefficients"
@@ -139,8 +164,12 @@ def test_track_command_weights_and_targets(tmp_path, capsys):
     assert w[:2] == [0.0, 0.0] and w[2] == pytest.approx(coefficient_weights(14.0)[0][2])
     assert res["weights_reference"]["lambda0"] > 0
     assert "coefficients rule (kappa 1)" in capsys.readouterr().out
-    assert main([*base, "--weights", "fixed", "--l1", "0.01", "--target", "setup", "--json",
-                 str(out)]) == 0
+    assert (
+        main(
+            [*base, "--weights", "fixed", "--l1", "0.01", "--target", "setup", "--json", str(out)]
+        )
+        == 0
+    )
     res = json.loads(out.read_text())
     assert res["allocator"]["14"]["l1"] == 0.01 and res["allocator"]["14"]["weights"] is None
     assert "l1 0.01" in capsys.readouterr().out

@@ -104,11 +104,20 @@ def test_reset_restarts_the_same_run():
 def test_column_slots_match_the_column_names():
     from tusk.tunnel.columns import APPLIED, SLOTS, TRUE_PROBE_FLOW, TRUE_WRENCH
 
-    names = {"t": (runs.TIME,), "pressures": (*runs.PROBE_PORTS, *runs.TAPS),
-             "controls": runs.CONTROLS, "wrench": runs.WRENCH, "speed": (runs.TUNNEL_SPEED,),
-             "slow": (*runs.RIG_ATTITUDE, *runs.GUST), "density": (runs.DENSITY,),
-             "temp": (runs.AIR_TEMP,), "rpm": ("motor_rpm",), "applied": APPLIED,
-             "true_wrench": TRUE_WRENCH, "probe_flow": TRUE_PROBE_FLOW}
+    names = {
+        "t": (runs.TIME,),
+        "pressures": (*runs.PROBE_PORTS, *runs.TAPS),
+        "controls": runs.CONTROLS,
+        "wrench": runs.WRENCH,
+        "speed": (runs.TUNNEL_SPEED,),
+        "slow": (*runs.RIG_ATTITUDE, *runs.GUST),
+        "density": (runs.DENSITY,),
+        "temp": (runs.AIR_TEMP,),
+        "rpm": ("motor_rpm",),
+        "applied": APPLIED,
+        "true_wrench": TRUE_WRENCH,
+        "probe_flow": TRUE_PROBE_FLOW,
+    }
     covered = []
     for key, where in SLOTS.items():
         got = COLUMNS[where] if isinstance(where, slice) else (COLUMNS[where],)

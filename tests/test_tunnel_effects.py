@@ -295,18 +295,21 @@ TRUE_WRENCH = tuple(f"true_{c}" for c in WRENCH)
 AERO = (*PRESSURES, *WRENCH, *TRUE_WRENCH, *TRUTH_FLOW)
 
 
-@pytest.mark.parametrize(("key", "changes"), [
-    ("probes.asymmetry", PROBES),
-    ("probes.upwash", (*PROBES, *TRUTH_FLOW)),
-    ("sensors.quantization", PRESSURES),
-    ("sensors.noise", PRESSURES),
-    ("balance.noise", WRENCH),
-    ("airframe.surface_drag", (*WRENCH, *TRUE_WRENCH)),
-    ("airframe.fading", AERO),
-    ("freestream.turbulence", AERO),
-    ("gust.wake", AERO),
-    ("gust.enabled", AERO),
-])
+@pytest.mark.parametrize(
+    ("key", "changes"),
+    [
+        ("probes.asymmetry", PROBES),
+        ("probes.upwash", (*PROBES, *TRUTH_FLOW)),
+        ("sensors.quantization", PRESSURES),
+        ("sensors.noise", PRESSURES),
+        ("balance.noise", WRENCH),
+        ("airframe.surface_drag", (*WRENCH, *TRUE_WRENCH)),
+        ("airframe.fading", AERO),
+        ("freestream.turbulence", AERO),
+        ("gust.wake", AERO),
+        ("gust.enabled", AERO),
+    ],
+)
 def test_physical_switch_changes_only_its_channels(key, changes):
     sched = inputs(1500, 100.0)
     on = simulate(CLEAN, schedule=sched)

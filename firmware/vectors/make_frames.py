@@ -32,29 +32,62 @@ from tusk.io.protocol import (
 OUT = Path(__file__).with_name("frames.json")
 
 FRAMES = {
-    "hello_device": Hello(1, 50, 2500, (-25.0, -25.0, -20.0, -30.0), (25.0, 25.0, 20.0, 30.0),
-                          (0.0, 0.0, 2.0, 0.0), "tusk-teensy-1.0"),
+    "hello_device": Hello(
+        1,
+        50,
+        2500,
+        (-25.0, -25.0, -20.0, -30.0),
+        (25.0, 25.0, 20.0, 30.0),
+        (0.0, 0.0, 2.0, 0.0),
+        "tusk-teensy-1.0",
+    ),
     "hello_host": Hello(1, 0, 0, (0.0,) * 4, (0.0,) * 4, (0.0,) * 4, "tusk-host"),
-    "hello_id_16_chars": Hello(1, 65535, 4294967295, (-1.5,) * 4, (1.5,) * 4, (0.25,) * 4,
-                               "ABCDEFGHIJKLMNOP"),
-    "sensor_typical": Sensor(1234, 567890,
-                             (61.25, 12.5, -3.75, 8.0, -8.0, 60.5, 11.0, -4.25, 7.5, -7.5),
-                             (-20.5, -15.25, -2.0, 10.75, -18.0, -12.5, 9.0),
-                             (3.5, -3.5, 1.25, -0.5), 1233, 0x0001, 0, 0, 0),
+    "hello_id_16_chars": Hello(
+        1, 65535, 4294967295, (-1.5,) * 4, (1.5,) * 4, (0.25,) * 4, "ABCDEFGHIJKLMNOP"
+    ),
+    "sensor_typical": Sensor(
+        1234,
+        567890,
+        (61.25, 12.5, -3.75, 8.0, -8.0, 60.5, 11.0, -4.25, 7.5, -7.5),
+        (-20.5, -15.25, -2.0, 10.75, -18.0, -12.5, 9.0),
+        (3.5, -3.5, 1.25, -0.5),
+        1233,
+        0x0001,
+        0,
+        0,
+        0,
+    ),
     "sensor_boot": Sensor(0, 0, (0.0,) * 10, (0.0,) * 7, (0.0, 0.0, 2.0, 0.0), 0, 0x0002),
-    "sensor_wrap_all_flags": Sensor(4294967295, 4294967295,
-                                    tuple(float(-k) * 1024.0 for k in range(10)),
-                                    tuple(1e-3 * 2.0**-10 * k for k in range(7)),
-                                    (25.0, -25.0, 20.0, -30.0), 4294967295, 0x003F,
-                                    65535, 65535, 65535),
-    "sensor_tiny_and_huge": Sensor(7, 2**31, (2.0**-126, -(2.0**-149), 3.0e38, -3.0e38,
-                                              1.0, -1.0, 0.5, -0.5, -0.0, 100000.0),
-                                   (0.125,) * 7, (0.0,) * 4, 6, 0x0009, 1, 2, 3),
+    "sensor_wrap_all_flags": Sensor(
+        4294967295,
+        4294967295,
+        tuple(float(-k) * 1024.0 for k in range(10)),
+        tuple(1e-3 * 2.0**-10 * k for k in range(7)),
+        (25.0, -25.0, 20.0, -30.0),
+        4294967295,
+        0x003F,
+        65535,
+        65535,
+        65535,
+    ),
+    "sensor_tiny_and_huge": Sensor(
+        7,
+        2**31,
+        (2.0**-126, -(2.0**-149), 3.0e38, -3.0e38, 1.0, -1.0, 0.5, -0.5, -0.0, 100000.0),
+        (0.125,) * 7,
+        (0.0,) * 4,
+        6,
+        0x0009,
+        1,
+        2,
+        3,
+    ),
     "command_arm": Command(1, (10.0, -10.0, 3.0, 30.0), 0x01, 0),
     "command_plain": Command(2, (1.5, -2.25, -20.0, 0.0), 0x00, 1233),
     "command_disarm": Command(4294967295, (0.0,) * 4, 0x02, 4294967295),
-    "command_odd_values": Command(0x01010101, (1.0000001, -1.0000001, 2.5, -2.5), 0x01,
-                                  0x02020202),
+    "command_odd_values": Command(
+        0x01010101, (1.0000001, -1.0000001, 2.5, -2.5), 0x01, 0x02020202
+    ),
     "time_sync_request": TimeSync(1, 1_700_000_000_123_456),
     "time_sync_reply": TimeSync(4294967295, 2**64 - 1, 4294967000, 296),
     "error_stale": Error(6, 41),
@@ -83,10 +116,14 @@ def invalid_packets() -> dict[str, tuple[str, str]]:
         "version_0": (cobs.encode(_body(0, 3, payload)).hex(), "version"),
         "unknown_type": (cobs.encode(_body(PROTOCOL_VERSION, 0x7F, payload)).hex(), "type"),
         "type_zero": (cobs.encode(_body(PROTOCOL_VERSION, 0, payload)).hex(), "type"),
-        "command_too_short": (cobs.encode(_body(PROTOCOL_VERSION, 3, payload[:-1])).hex(),
-                              "length"),
-        "command_too_long": (cobs.encode(_body(PROTOCOL_VERSION, 3, payload + b"\x01")).hex(),
-                             "length"),
+        "command_too_short": (
+            cobs.encode(_body(PROTOCOL_VERSION, 3, payload[:-1])).hex(),
+            "length",
+        ),
+        "command_too_long": (
+            cobs.encode(_body(PROTOCOL_VERSION, 3, payload + b"\x01")).hex(),
+            "length",
+        ),
         "body_3_bytes": (cobs.encode(b"\x01\x03\x05").hex(), "length"),
         "cobs_block_past_end": ("05010203", "cobs"),
         "sensor_truncated": (sensor[: len(sensor) // 2].hex(), "cobs"),
@@ -109,8 +146,11 @@ def cobs_vectors() -> list[dict]:
         {"raw": "11223344", "encoded": "0511223344"},
         {"raw": "11000000", "encoded": "0211010101"},
         {"raw": run254, "encoded": "ff" + run254, "alternatives": ["ff" + run254 + "01"]},
-        {"raw": "00" + run254, "encoded": "01ff" + run254,
-         "alternatives": ["01ff" + run254 + "01"]},
+        {
+            "raw": "00" + run254,
+            "encoded": "01ff" + run254,
+            "alternatives": ["01ff" + run254 + "01"],
+        },
         {"raw": run255, "encoded": "ff" + run254 + "02ff"},
         {"raw": from2 + "00", "encoded": "ff" + from2 + "0101"},
         {"raw": from3 + "0001", "encoded": "fe" + from3 + "0201"},
@@ -134,13 +174,20 @@ def main() -> None:
     doc = {
         "protocol_version": PROTOCOL_VERSION,
         "note": "generated by make_frames.py; compare decoded fields, not encoded bytes",
-        "crc": [{"hex": b"123456789".hex(), "crc": "29b1"}, {"hex": "", "crc": "ffff"},
-                {"hex": "00", "crc": "e1f0"}],
+        "crc": [
+            {"hex": b"123456789".hex(), "crc": "29b1"},
+            {"hex": "", "crc": "ffff"},
+            {"hex": "00", "crc": "e1f0"},
+        ],
         "cobs": cobs_vectors(),
-        "frames": [{"name": name, "fields": _jsonable(f), "wire": encode(f).hex()}
-                   for name, f in FRAMES.items()],
-        "invalid": [{"name": name, "packet": packet, "error": error}
-                    for name, (packet, error) in invalid_packets().items()],
+        "frames": [
+            {"name": name, "fields": _jsonable(f), "wire": encode(f).hex()}
+            for name, f in FRAMES.items()
+        ],
+        "invalid": [
+            {"name": name, "packet": packet, "error": error}
+            for name, (packet, error) in invalid_packets().items()
+        ],
     }
     # one vector per line: readable diffs
     lines = []

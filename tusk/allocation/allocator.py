@@ -62,9 +62,21 @@ class Allocator:
         at construction, for bad settings or an unavailable backend.
     """
 
-    def __init__(self, model=None, *, backend: str = DEFAULT_BACKEND, limits=None, weights=None,
-                 l0: float = DEFAULT_L0, l1: float = DEFAULT_L1, u_trim=None, G=None, h=None,
-                 n_controls: int | None = None, backend_options: dict | None = None) -> None:
+    def __init__(
+        self,
+        model=None,
+        *,
+        backend: str = DEFAULT_BACKEND,
+        limits=None,
+        weights=None,
+        l0: float = DEFAULT_L0,
+        l1: float = DEFAULT_L1,
+        u_trim=None,
+        G=None,
+        h=None,
+        n_controls: int | None = None,
+        backend_options: dict | None = None,
+    ) -> None:
         from .backends import make_backend
 
         lim = ActuatorLimits.coerce(limits)
@@ -83,16 +95,24 @@ class Allocator:
         if not (self.l0 >= 0 and self.l1 >= 0 and self.l0 + self.l1 > 0):
             raise AllocationError(f"l0, l1: need l0, l1 >= 0 and l0 + l1 > 0 (got {l0}, {l1})")
         self._w2, self._Q = _weights(weights)
-        self.k = None if self._Q is None and self._w2 is None else (
-            self._w2.shape[0] if self._w2 is not None else self._Q.shape[0])
+        self.k = (
+            None
+            if self._Q is None and self._w2 is None
+            else (self._w2.shape[0] if self._w2 is not None else self._Q.shape[0])
+        )
         if (G is None) != (h is None):
             raise AllocationError("G, h: give both or neither")
         self.G = None if G is None else np.array(G, dtype=float)
         self.h = None if h is None else np.array(h, dtype=float)
-        if self.G is not None and (self.G.shape[1:] != (n,) or self.h.shape != self.G.shape[:1]
-                                   or not np.isfinite(self.G).all()):
-            raise AllocationError(f"G, h: shapes {self.G.shape}, {self.h.shape}, expected "
-                                  f"(m, {n}) and (m,), finite G")
+        if self.G is not None and (
+            self.G.shape[1:] != (n,)
+            or self.h.shape != self.G.shape[:1]
+            or not np.isfinite(self.G).all()
+        ):
+            raise AllocationError(
+                f"G, h: shapes {self.G.shape}, {self.h.shape}, expected "
+                f"(m, {n}) and (m,), finite G"
+            )
         m = 0 if self.G is None else self.G.shape[0]
         self.backend = make_backend(backend, n, m, **(backend_options or {}))
         self.n = n
@@ -153,10 +173,13 @@ class Allocator:
         except (TypeError, ValueError) as exc:
             return self._fail(Status.FALLBACK_INPUT, f"inputs: {exc}", dt)
         k = A.shape[0] if A.ndim == 1 else -1
-        if (B.shape != (k, self.n) or y.shape != (k,)
-                or (self.k is not None and k != self.k)):
-            return self._fail(Status.FALLBACK_INPUT, f"shapes: A {A.shape}, B {B.shape}, "
-                              f"y_des {y.shape}; expected (k,), (k, {self.n}), (k,)", dt)
+        if B.shape != (k, self.n) or y.shape != (k,) or (self.k is not None and k != self.k):
+            return self._fail(
+                Status.FALLBACK_INPUT,
+                f"shapes: A {A.shape}, B {B.shape}, "
+                f"y_des {y.shape}; expected (k,), (k, {self.n}), (k,)",
+                dt,
+            )
         if not math.isfinite(dt):
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
@@ -179,16 +202,39 @@ class Allocator:
         f += self.l1 * self._u_prev + self._l0_trim
         step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
         lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
-        return frozen_instance(AllocationQP, H=H, f=f, lo=lo, hi=hi, G=self.G, h=self.h, A=A,
-                               B=B, y_des=y, u_prev=self._u_prev, recovering=recovering)
+        return frozen_instance(
+            AllocationQP,
+            H=H,
+            f=f,
+            lo=lo,
+            hi=hi,
+            G=self.G,
+            h=self.h,
+            A=A,
+            B=B,
+            y_des=y,
+            u_prev=self._u_prev,
+            recovering=recovering,
+        )
 
     def _fail(self, status: Status, info: str, dt, A=None, B=None, y=None) -> AllocationSolution:
-        step = rate_step(self.rate, dt if isinstance(dt, float) and dt >= 0 and
-                         math.isfinite(dt) else 0.0)
+        step = rate_step(
+            self.rate, dt if isinstance(dt, float) and dt >= 0 and math.isfinite(dt) else 0.0
+        )
         lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
-        qp = AllocationQP(H=np.eye(self.n), f=np.zeros(self.n), lo=lo, hi=hi, G=self.G,
-                          h=self.h, A=A, B=B, y_des=y, u_prev=self._u_prev,
-                          recovering=recovering)
+        qp = AllocationQP(
+            H=np.eye(self.n),
+            f=np.zeros(self.n),
+            lo=lo,
+            hi=hi,
+            G=self.G,
+            h=self.h,
+            A=A,
+            B=B,
+            y_des=y,
+            u_prev=self._u_prev,
+            recovering=recovering,
+        )
         return self._emit(fallback(qp, status, info, self.backend.name))
 
     def _emit(self, sol: AllocationSolution) -> AllocationSolution:

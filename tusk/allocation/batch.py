@@ -93,8 +93,9 @@ def _violation(u, state, step, lo, hi, tau):
     return np.max(e - tau, axis=0)
 
 
-def solve_box_batch(H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                    *, max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def solve_box_batch(
+    H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, max_iter: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact minimizers of ``1/2 u'Hu - f'u`` on ``lo <= u <= hi`` for many problems.
 
     Parameters
@@ -112,8 +113,13 @@ def solve_box_batch(H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
     state = np.empty((N, n), dtype=np.int8)
     for s in range(0, N, CHUNK):
         sl = slice(s, min(s + CHUNK, N))
-        uc, sc = _solve_lanes(np.ascontiguousarray(H[sl].transpose(1, 2, 0)), f[sl].T.copy(),
-                              lo[sl].T.copy(), hi[sl].T.copy(), max_iter)
+        uc, sc = _solve_lanes(
+            np.ascontiguousarray(H[sl].transpose(1, 2, 0)),
+            f[sl].T.copy(),
+            lo[sl].T.copy(),
+            hi[sl].T.copy(),
+            max_iter,
+        )
         u[sl], state[sl] = uc.T, sc.T
     return u, state
 
@@ -138,8 +144,9 @@ def _solve_lanes(H, f, lo, hi, max_iter):
         done = np.flatnonzero(same)
         if len(done):
             idx = work[done]
-            out_u[:, idx] = np.minimum(np.maximum(u.take(done, 1), lo.take(done, 1)),
-                                       hi.take(done, 1))
+            out_u[:, idx] = np.minimum(
+                np.maximum(u.take(done, 1), lo.take(done, 1)), hi.take(done, 1)
+            )
             out_s[:, idx] = state.take(done, 1)
             if len(done) == len(work):
                 return out_u, out_s
@@ -151,8 +158,9 @@ def _solve_lanes(H, f, lo, hi, max_iter):
             state = new
     if len(work) <= SCALAR_FALLBACK:  # a few cycling problems: the plain-float solver
         for col, i in enumerate(work):
-            ui, si, _ = solve_box_qp(H[:, :, col].tolist(), f[:, col].tolist(),
-                                     lo[:, col].tolist(), hi[:, col].tolist())
+            ui, si, _ = solve_box_qp(
+                H[:, :, col].tolist(), f[:, col].tolist(), lo[:, col].tolist(), hi[:, col].tolist()
+            )
             out_u[:, i], out_s[:, i] = ui, si
         return out_u, out_s
     ue, se = _enumerate(H, f, lo, hi, tau)
@@ -167,11 +175,13 @@ def _enumerate(H, f, lo, hi, tau):
     best_u = np.zeros((n, N))
     best_s = np.zeros((n, N), dtype=np.int8)
     fixed = lo == hi
-    for pattern in sorted(product((FREE, LOWER, UPPER), repeat=n),
-                          key=lambda p: sum(x != FREE for x in p)):
+    for pattern in sorted(
+        product((FREE, LOWER, UPPER), repeat=n), key=lambda p: sum(x != FREE for x in p)
+    ):
         state = np.where(fixed, FIXED, np.array(pattern, dtype=np.int8)[:, None])
-        ok = ~np.any(((state == LOWER) & ~np.isfinite(lo)) | ((state == UPPER) & ~np.isfinite(hi)),
-                     axis=0)
+        ok = ~np.any(
+            ((state == LOWER) & ~np.isfinite(lo)) | ((state == UPPER) & ~np.isfinite(hi)), axis=0
+        )
         u = _point(H, f, lo, hi, state)
         _, step = _next_state(H, f, lo, hi, tau, u, state, np.einsum("iin->in", H))
         v = np.where(ok, _violation(u, state, step, lo, hi, tau), np.inf)
@@ -219,19 +229,41 @@ def _rows(name: str, value, N: int, shape: tuple[int, ...]) -> np.ndarray:
     try:
         return np.broadcast_to(arr, (N, *shape))
     except ValueError as exc:
-        raise AllocationError(f"{name}: shape {arr.shape} does not broadcast to "
-                              f"{(N, *shape)}") from exc
+        raise AllocationError(
+            f"{name}: shape {arr.shape} does not broadcast to {(N, *shape)}"
+        ) from exc
 
 
-_STATUS_NAMES = np.array([Status.OPTIMAL.value, Status.SATURATED.value, Status.RECOVERING.value,
-                          Status.UNCONSTRAINED.value, Status.CLIPPED.value,
-                          Status.FALLBACK_NAN.value])
+_STATUS_NAMES = np.array(
+    [
+        Status.OPTIMAL.value,
+        Status.SATURATED.value,
+        Status.RECOVERING.value,
+        Status.UNCONSTRAINED.value,
+        Status.CLIPPED.value,
+        Status.FALLBACK_NAN.value,
+    ]
+)
 _OPT, _SAT, _REC, _UNC, _CLIP, _NAN = range(6)
 
 
-def allocate_batch(A, B, y_des, *, u_prev=None, u_trim=None, W=None, l0: float = DEFAULT_L0,
-                   l1: float = DEFAULT_L1, lb=-np.inf, ub=np.inf, rate=np.inf, dt=None,
-                   backend: str = "box", max_iter: int | None = None) -> BatchAllocation:
+def allocate_batch(
+    A,
+    B,
+    y_des,
+    *,
+    u_prev=None,
+    u_trim=None,
+    W=None,
+    l0: float = DEFAULT_L0,
+    l1: float = DEFAULT_L1,
+    lb=-np.inf,
+    ub=np.inf,
+    rate=np.inf,
+    dt=None,
+    backend: str = "box",
+    max_iter: int | None = None,
+) -> BatchAllocation:
     """Solve N independent allocation problems (the fields of ``AllocationProblem``, batched).
 
     Parameters
@@ -254,19 +286,25 @@ def allocate_batch(A, B, y_des, *, u_prev=None, u_trim=None, W=None, l0: float =
         for shapes that do not fit, bad weights, ``lb > ub`` or an unknown backend.
     """
     if backend not in BATCH_BACKENDS:
-        raise AllocationError(f"allocate_batch: backend '{backend}' has no batched solver "
-                              f"(batched: {list(BATCH_BACKENDS)})")
+        raise AllocationError(
+            f"allocate_batch: backend '{backend}' has no batched solver "
+            f"(batched: {list(BATCH_BACKENDS)})"
+        )
     A = np.asarray(A, dtype=float)
     if A.ndim != 2:
         raise AllocationError(f"A: shape {A.shape}, expected (N, k)")
     N, k = A.shape
     B = np.asarray(B, dtype=float)
     n = B.shape[-1]
-    args = {"B": _rows("B", B, N, (k, n)), "y": _rows("y_des", y_des, N, (k,)),
-            "u_prev": _rows("u_prev", 0.0 if u_prev is None else u_prev, N, (n,)),
-            "u_trim": _rows("u_trim", 0.0 if u_trim is None else u_trim, N, (n,)),
-            "lb": _rows("lb", lb, N, (n,)), "ub": _rows("ub", ub, N, (n,)),
-            "rate": _rows("rate", rate, N, (n,))}
+    args = {
+        "B": _rows("B", B, N, (k, n)),
+        "y": _rows("y_des", y_des, N, (k,)),
+        "u_prev": _rows("u_prev", 0.0 if u_prev is None else u_prev, N, (n,)),
+        "u_trim": _rows("u_trim", 0.0 if u_trim is None else u_trim, N, (n,)),
+        "lb": _rows("lb", lb, N, (n,)),
+        "ub": _rows("ub", ub, N, (n,)),
+        "rate": _rows("rate", rate, N, (n,)),
+    }
     if np.any(args["lb"] > args["ub"]):
         raise AllocationError("lb, ub: lb > ub for some problem")
     if (args["rate"] < 0).any():
@@ -291,8 +329,14 @@ def allocate_batch(A, B, y_des, *, u_prev=None, u_trim=None, W=None, l0: float =
         uc, cc, lc, hc, wc = _chunk(A[sl], Q, l0, l1, backend, max_iter, **chunk)
         u[sl], code[sl], lower[sl], upper[sl], wrench[sl] = uc.T, cc, lc.T, hc.T, wc.T
     y = args["y"]
-    return BatchAllocation(u=u, status=_STATUS_NAMES[code], active_lower=lower,
-                           active_upper=upper, wrench=wrench, wrench_residual=y - wrench)
+    return BatchAllocation(
+        u=u,
+        status=_STATUS_NAMES[code],
+        active_lower=lower,
+        active_upper=upper,
+        wrench=wrench,
+        wrench_residual=y - wrench,
+    )
 
 
 def _chunk(A, Q, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
@@ -301,14 +345,19 @@ def _chunk(A, Q, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rat
     At, yt, up, ut = A.T, y.T, u_prev.T, u_trim.T
     k, n, N = Bt.shape
     good_dt = np.ones(N, bool) if dt is None else np.isfinite(dt) & (dt >= 0)
-    finite = (np.isfinite(Bt).all(axis=(0, 1)) & np.isfinite(At).all(0) & np.isfinite(yt).all(0)
-              & np.isfinite(up).all(0) & np.isfinite(ut).all(0) & good_dt)
+    finite = (
+        np.isfinite(Bt).all(axis=(0, 1))
+        & np.isfinite(At).all(0)
+        & np.isfinite(yt).all(0)
+        & np.isfinite(up).all(0)
+        & np.isfinite(ut).all(0)
+        & good_dt
+    )
     if not finite.all():  # neutral data where it is bad; those rows get the safe command
         Bt = np.where(finite, Bt, 0.0)
         At, yt = np.where(finite, At, 0.0), np.where(finite, yt, 0.0)
         up, ut = np.where(np.isfinite(up), up, 0.0), np.where(finite, ut, 0.0)
-    step = (np.full((n, N), np.inf) if dt is None
-            else rate_step(rate.T, np.where(good_dt, dt, 0.0)))
+    step = np.full((n, N), np.inf) if dt is None else rate_step(rate.T, np.where(good_dt, dt, 0.0))
     lo, hi, recovering = rate_box(up, lb.T, ub.T, step)
     r = yt - At
     QB = Bt * Q[:, None, None] if Q.ndim == 1 else np.einsum("kl,lin->kin", Q, Bt)

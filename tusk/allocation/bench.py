@@ -55,8 +55,18 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         first_ms = (time.perf_counter() - start) * 1e3
     except Exception as exc:  # noqa: BLE001 - report a backend that cannot run, keep going
         nan = float("nan")
-        return BackendBench(name, nan, nan, nan, nan, None, nan, nan, len(qps),
-                            error=f"{type(exc).__name__}: {exc}")
+        return BackendBench(
+            name,
+            nan,
+            nan,
+            nan,
+            nan,
+            None,
+            nan,
+            nan,
+            len(qps),
+            error=f"{type(exc).__name__}: {exc}",
+        )
     times = np.empty(len(qps))
     results = []
     clock = time.perf_counter
@@ -89,12 +99,22 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         violation = max(violation, float(np.max(qp.lo - raw)), float(np.max(raw - qp.hi)))
         diff = max(diff, float(np.max(np.abs(sol.u - ref))))
     us = times * 1e6
-    return BackendBench(name, float(np.median(us)), float(np.percentile(us, 99)),
-                        cpu / len(qps) * 1e6, first_ms, None, diff, max(violation, 0.0), failures)
+    return BackendBench(
+        name,
+        float(np.median(us)),
+        float(np.percentile(us, 99)),
+        cpu / len(qps) * 1e6,
+        first_ms,
+        None,
+        diff,
+        max(violation, 0.0),
+        failures,
+    )
 
 
-def batched_rates(name: str, problems: ProblemSet, repeats: int = 3
-                  ) -> tuple[float | None, float | None]:
+def batched_rates(
+    name: str, problems: ProblemSet, repeats: int = 3
+) -> tuple[float | None, float | None]:
     """Problems per second of :func:`allocate_batch`, best of ``repeats``: (wall, CPU time)."""
     if name not in BATCH_BACKENDS:
         return None, None
@@ -108,8 +128,13 @@ def batched_rates(name: str, problems: ProblemSet, repeats: int = 3
     return len(problems) / wall, len(problems) / max(cpu, 1e-9)
 
 
-def bench_backends(problems: ProblemSet, backends: list[str] | None = None, *,
-                   options: dict[str, dict] | None = None, progress=None) -> dict:
+def bench_backends(
+    problems: ProblemSet,
+    backends: list[str] | None = None,
+    *,
+    options: dict[str, dict] | None = None,
+    progress=None,
+) -> dict:
     """Run every backend (default: all available) on ``problems``; a JSON-ready report.
 
     ``options`` maps backend names to backend options; ``progress`` (a
@@ -131,18 +156,32 @@ def bench_backends(problems: ProblemSet, backends: list[str] | None = None, *,
     for row in rows:
         if daqp is not None and row.error is None:
             row.vs_daqp = row.median_us / daqp.median_us
-    kinds = {} if problems.kind is None else {
-        str(k): int(c)
-        for k, c in zip(*np.unique(problems.kind, return_counts=True), strict=True)}
+    kinds = (
+        {}
+        if problems.kind is None
+        else {
+            str(k): int(c)
+            for k, c in zip(*np.unique(problems.kind, return_counts=True), strict=True)
+        }
+    )
     return {
-        "problems": {**problems.meta, "n": len(problems), "classes": kinds,
-                     "limits_deg": [problems.lb, problems.ub], "rate_dps": problems.rate,
-                     "l0": problems.l0, "l1": problems.l1},
-        "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                    "processor": platform.processor() or platform.machine()},
+        "problems": {
+            **problems.meta,
+            "n": len(problems),
+            "classes": kinds,
+            "limits_deg": [problems.lb, problems.ub],
+            "rate_dps": problems.rate,
+            "l0": problems.l0,
+            "l1": problems.l1,
+        },
+        "machine": {
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+        },
         "timing": "backend.solve(qp) per stateful solve, first call apart (median, p99: wall "
-                  "clock; cpu_us: mean process CPU time); batched: allocate_batch on the whole "
-                  "set, best of 3, wall and CPU time",
+        "clock; cpu_us: mean process CPU time); batched: allocate_batch on the whole "
+        "set, best of 3, wall and CPU time",
         "load_average": list(os.getloadavg()),
         "cpus": os.cpu_count(),
         "results": [asdict(r) for r in rows],
@@ -153,8 +192,19 @@ def format_report(report: dict) -> str:
     """The benchmark as a plain-text table."""
     from ..commands import format_table
 
-    header = ["backend", "median us", "p99 us", "cpu us", "x daqp", "first ms", "batched/s",
-              "batched/cpu-s", "max|u-u_box|", "max viol", "fail"]
+    header = [
+        "backend",
+        "median us",
+        "p99 us",
+        "cpu us",
+        "x daqp",
+        "first ms",
+        "batched/s",
+        "batched/cpu-s",
+        "max|u-u_box|",
+        "max viol",
+        "fail",
+    ]
     rows = []
 
     def rate(v):
@@ -164,15 +214,26 @@ def format_report(report: dict) -> str:
         if r["error"]:
             rows.append([r["backend"]] + ["-"] * 9 + [f"error: {r['error']}"])
             continue
-        rows.append([r["backend"], f"{r['median_us']:.1f}", f"{r['p99_us']:.1f}",
-                     f"{r['cpu_us']:.1f}",
-                     "-" if r["vs_daqp"] is None else f"{r['vs_daqp']:.2f}",
-                     f"{r['first_call_ms']:.2f}", rate(r["batched_per_s"]),
-                     rate(r["batched_per_cpu_s"]), f"{r['max_abs_diff_box']:.1e}",
-                     f"{r['max_bound_violation']:.1e}", str(r["failures"])])
+        rows.append(
+            [
+                r["backend"],
+                f"{r['median_us']:.1f}",
+                f"{r['p99_us']:.1f}",
+                f"{r['cpu_us']:.1f}",
+                "-" if r["vs_daqp"] is None else f"{r['vs_daqp']:.2f}",
+                f"{r['first_call_ms']:.2f}",
+                rate(r["batched_per_s"]),
+                rate(r["batched_per_cpu_s"]),
+                f"{r['max_abs_diff_box']:.1e}",
+                f"{r['max_bound_violation']:.1e}",
+                str(r["failures"]),
+            ]
+        )
     p = report["problems"]
     load = report.get("load_average") or [float("nan")]
-    title = (f"{p['n']} problems ({p.get('family', 'terms')}, seed {p.get('seed')}, classes "
-             f"{p.get('classes')}); times per stateful solve; load average {load[0]:.1f} on "
-             f"{report.get('cpus')} CPUs")
+    title = (
+        f"{p['n']} problems ({p.get('family', 'terms')}, seed {p.get('seed')}, classes "
+        f"{p.get('classes')}); times per stateful solve; load average {load[0]:.1f} on "
+        f"{report.get('cpus')} CPUs"
+    )
     return title + "\n" + format_table(header, rows)

@@ -120,8 +120,10 @@ def _split(state) -> tuple[tuple[int, ...], tuple[int, ...]]:
     key = tuple(state)
     split = _SPLITS.get(key)
     if split is None:
-        split = (tuple(i for i, s in enumerate(state) if s == FREE),
-                 tuple(i for i, s in enumerate(state) if s != FREE))
+        split = (
+            tuple(i for i, s in enumerate(state) if s == FREE),
+            tuple(i for i, s in enumerate(state) if s != FREE),
+        )
         if len(_SPLITS) < 4096:
             _SPLITS[key] = split
     return split
@@ -213,9 +215,15 @@ def _violation(H, f, lo, hi, tau, u, state) -> float:
     return worst
 
 
-def solve_box_qp(H: list[list[float]], f: list[float], lo: list[float], hi: list[float],
-                 state: list[int] | None = None, *, max_iter: int | None = None
-                 ) -> tuple[list[float], list[int], int]:
+def solve_box_qp(
+    H: list[list[float]],
+    f: list[float],
+    lo: list[float],
+    hi: list[float],
+    state: list[int] | None = None,
+    *,
+    max_iter: int | None = None,
+) -> tuple[list[float], list[int], int]:
     """Exact minimizer of ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``.
 
     Parameters

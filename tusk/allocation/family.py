@@ -77,9 +77,18 @@ class ProblemSet:
 
     def problem(self, i: int) -> AllocationProblem:
         """Problem ``i`` as an :class:`AllocationProblem`."""
-        return AllocationProblem(A=self.A[i], B=self.B[i], y_des=self.y_des[i],
-                                 u_prev=self.u_prev[i], l0=self.l0, l1=self.l1, lb=self.lb,
-                                 ub=self.ub, rate=self.rate, dt=float(self.dt[i]))
+        return AllocationProblem(
+            A=self.A[i],
+            B=self.B[i],
+            y_des=self.y_des[i],
+            u_prev=self.u_prev[i],
+            l0=self.l0,
+            l1=self.l1,
+            lb=self.lb,
+            ub=self.ub,
+            rate=self.rate,
+            dt=float(self.dt[i]),
+        )
 
     def qps(self) -> list[AllocationQP]:
         """Every problem in standard form (built once, shared by all backends of a benchmark)."""
@@ -87,14 +96,32 @@ class ProblemSet:
 
     def batch_kwargs(self) -> dict:
         """Keyword arguments for :func:`~tusk.allocation.allocate_batch`."""
-        return {"A": self.A, "B": self.B, "y_des": self.y_des, "u_prev": self.u_prev,
-                "l0": self.l0, "l1": self.l1, "lb": self.lb, "ub": self.ub, "rate": self.rate,
-                "dt": self.dt}
+        return {
+            "A": self.A,
+            "B": self.B,
+            "y_des": self.y_des,
+            "u_prev": self.u_prev,
+            "l0": self.l0,
+            "l1": self.l1,
+            "lb": self.lb,
+            "ub": self.ub,
+            "rate": self.rate,
+            "dt": self.dt,
+        }
 
 
-def problem_set_from_terms(A, B, *, seed: int = 0, lb: float = -25.0, ub: float = 25.0,
-                           rate: float = 150.0, l0: float = DEFAULT_L0, l1: float = DEFAULT_L1,
-                           source: str = "terms") -> ProblemSet:
+def problem_set_from_terms(
+    A,
+    B,
+    *,
+    seed: int = 0,
+    lb: float = -25.0,
+    ub: float = 25.0,
+    rate: float = 150.0,
+    l0: float = DEFAULT_L0,
+    l1: float = DEFAULT_L1,
+    source: str = "terms",
+) -> ProblemSet:
     """Targets and previous commands, by this module's recipe, for given terms.
 
     ``A`` (N, k) and ``B`` (N, k, n) are sequences of terms (e.g. a model's ``affine_terms``
@@ -126,9 +153,20 @@ def problem_set_from_terms(A, B, *, seed: int = 0, lb: float = -25.0, ub: float 
     y_reach = np.einsum("nkj,nj->nk", B, u_t)
     scale = np.linalg.norm(y_reach, axis=1, keepdims=True) / np.sqrt(A.shape[1])
     error = 0.05 * scale * rng.normal(size=A.shape) * (kind != "inside")[:, None]
-    return ProblemSet(A=A, B=B, y_des=A + y_reach + error, u_prev=u_prev, dt=dt, lb=lb, ub=ub,
-                      rate=rate, l0=l0, l1=l1, kind=kind,
-                      meta={"family": FAMILY if source == FAMILY else source, "seed": seed})
+    return ProblemSet(
+        A=A,
+        B=B,
+        y_des=A + y_reach + error,
+        u_prev=u_prev,
+        dt=dt,
+        lb=lb,
+        ub=ub,
+        rate=rate,
+        l0=l0,
+        l1=l1,
+        kind=kind,
+        meta={"family": FAMILY if source == FAMILY else source, "seed": seed},
+    )
 
 
 def random_family(n_problems: int, *, seed: int = 0) -> ProblemSet:
@@ -141,7 +179,8 @@ def random_family(n_problems: int, *, seed: int = 0) -> ProblemSet:
     base = np.stack([airframe_B(qi) for qi in q])
     scale = np.abs(base).max(axis=(1, 2), keepdims=True)
     B = base * (1.0 + 0.2 * rng.normal(size=base.shape)) + 0.02 * scale * rng.normal(
-        size=base.shape)
+        size=base.shape
+    )
     alpha = np.radians(rng.uniform(-5.0, 10.0, n_problems))
     lift = q * _S * (0.1086 + 4.58 * alpha)  # CL0 + CL_alpha alpha [N]
     drag = q * _S * (0.0434 + 0.0815 * (0.1086 + 4.58 * alpha - 0.23) ** 2)

@@ -71,11 +71,14 @@ class ActuatorLimits:
         if isinstance(value, dict):
             unknown = set(value) - {"lb", "ub", "rate"}
             if unknown:
-                raise AllocationError(f"limits: unknown keys {sorted(unknown)} "
-                                      "(expected 'lb', 'ub', 'rate')")
+                raise AllocationError(
+                    f"limits: unknown keys {sorted(unknown)} (expected 'lb', 'ub', 'rate')"
+                )
             return cls(**value)
-        raise AllocationError(f"limits: expected ActuatorLimits or a dict with 'lb', 'ub', "
-                              f"'rate', got {type(value).__name__}")
+        raise AllocationError(
+            f"limits: expected ActuatorLimits or a dict with 'lb', 'ub', "
+            f"'rate', got {type(value).__name__}"
+        )
 
 
 def _vector(name: str, value, n: int, *, allow_inf: bool = False) -> np.ndarray:
@@ -100,8 +103,9 @@ def _matrix(name: str, value, shape: tuple[int | None, int | None]) -> np.ndarra
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise AllocationError(f"{name}: not numeric ({exc})") from exc
-    if arr.ndim != 2 or any(s is not None and a != s
-                            for a, s in zip(arr.shape, shape, strict=True)):
+    if arr.ndim != 2 or any(
+        s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)
+    ):
         want = "x".join("?" if s is None else str(s) for s in shape)
         raise AllocationError(f"{name}: shape {arr.shape}, expected ({want})")
     if not np.isfinite(arr).all():
@@ -119,8 +123,9 @@ def _scalar(name: str, value, *, minimum: float = 0.0) -> float:
     return x
 
 
-def rate_box(u_prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, step: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def rate_box(
+    u_prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """The feasible box of one step, with the empty-box policy of this module.
 
     Parameters
@@ -259,8 +264,9 @@ class AllocationProblem:
         put(self, "l0", _scalar("l0", self.l0))
         put(self, "l1", _scalar("l1", self.l1))
         if self.l0 + self.l1 <= 0.0:
-            raise AllocationError("l0, l1: l0 + l1 must be > 0 for a strictly convex problem "
-                                  "(try l1=1e-3)")
+            raise AllocationError(
+                "l0, l1: l0 + l1 must be > 0 for a strictly convex problem (try l1=1e-3)"
+            )
         lb = _vector("lb", self.lb, n, allow_inf=True)
         ub = _vector("ub", self.ub, n, allow_inf=True)
         if (lb > ub).any():
@@ -303,8 +309,19 @@ class AllocationProblem:
         H = BtQ @ self.B + (self.l0 + self.l1) * np.eye(self.n)
         f = BtQ @ (self.y_des - self.A) + self.l1 * self.u_prev + self.l0 * self.u_trim
         lo, hi, recovering = self.box()
-        return AllocationQP(H=H, f=f, lo=lo, hi=hi, G=self.G, h=self.h, A=self.A, B=self.B,
-                            y_des=self.y_des, u_prev=self.u_prev, recovering=recovering)
+        return AllocationQP(
+            H=H,
+            f=f,
+            lo=lo,
+            hi=hi,
+            G=self.G,
+            h=self.h,
+            A=self.A,
+            B=self.B,
+            y_des=self.y_des,
+            u_prev=self.u_prev,
+            recovering=recovering,
+        )
 
     def closed_form(self) -> np.ndarray:
         """The unconstrained optimum (the paper's allocation) in [deg]."""
@@ -315,8 +332,11 @@ class AllocationProblem:
         """Write the problem to ``path`` (safetensors + JSON header, no pickle) for replay."""
         from ..persist import save_arrays
 
-        arrays = {name: np.asarray(getattr(self, name), dtype=float)
-                  for name in _ARRAY_FIELDS if getattr(self, name) is not None}
+        arrays = {
+            name: np.asarray(getattr(self, name), dtype=float)
+            for name in _ARRAY_FIELDS
+            if getattr(self, name) is not None
+        }
         header = {"l0": self.l0, "l1": self.l1, "dt": self.dt}
         return save_arrays(path, arrays, header, kind=_FILE_KIND)
 
@@ -333,13 +353,28 @@ class AllocationProblem:
         u = np.asarray(u, dtype=float)
         W = self.W if self.W.ndim == 2 else np.diag(self.W)
         e = W @ (self.y_des - self.A - self.B @ u)
-        return float(e @ e + self.l1 * np.sum((u - self.u_prev) ** 2)
-                     + self.l0 * np.sum((u - self.u_trim) ** 2))
+        return float(
+            e @ e
+            + self.l1 * np.sum((u - self.u_prev) ** 2)
+            + self.l0 * np.sum((u - self.u_trim) ** 2)
+        )
 
 
-def build_allocation_problem(model, o, y_des, *, limits=None, u_prev=None, u_trim=None,
-                             weights=None, l0: float = DEFAULT_L0, l1: float = DEFAULT_L1,
-                             dt: float | None = None, G=None, h=None) -> AllocationProblem:
+def build_allocation_problem(
+    model,
+    o,
+    y_des,
+    *,
+    limits=None,
+    u_prev=None,
+    u_trim=None,
+    weights=None,
+    l0: float = DEFAULT_L0,
+    l1: float = DEFAULT_L1,
+    dt: float | None = None,
+    G=None,
+    h=None,
+) -> AllocationProblem:
     """An :class:`AllocationProblem` from a model's ``affine_terms(o)`` at one observation.
 
     ``model`` is anything with ``affine_terms(o) -> (A, B)``; see :func:`affine_terms_at` for
@@ -348,8 +383,22 @@ def build_allocation_problem(model, o, y_des, *, limits=None, u_prev=None, u_tri
     """
     A, B = affine_terms_at(model, o)
     lim = ActuatorLimits.coerce(limits)
-    return AllocationProblem(A=A, B=B, y_des=y_des, u_prev=u_prev, u_trim=u_trim, W=weights,
-                             l0=l0, l1=l1, lb=lim.lb, ub=lim.ub, rate=lim.rate, dt=dt, G=G, h=h)
+    return AllocationProblem(
+        A=A,
+        B=B,
+        y_des=y_des,
+        u_prev=u_prev,
+        u_trim=u_trim,
+        W=weights,
+        l0=l0,
+        l1=l1,
+        lb=lim.lb,
+        ub=lim.ub,
+        rate=lim.rate,
+        dt=dt,
+        G=G,
+        h=h,
+    )
 
 
 def _as_numpy(x) -> np.ndarray:
@@ -382,6 +431,8 @@ def affine_terms_at(model, o) -> tuple[np.ndarray, np.ndarray]:
     if B.ndim == 3 and B.shape[0] == 1:
         B = B[0]
     if A.ndim != 1 or B.ndim != 2 or B.shape[0] != A.shape[0]:
-        raise AllocationError(f"model.affine_terms: returned A {A.shape}, B {B.shape}; "
-                              "expected (k,), (k, n) or batched (1, k), (1, k, n)")
+        raise AllocationError(
+            f"model.affine_terms: returned A {A.shape}, B {B.shape}; "
+            "expected (k,), (k, n) or batched (1, k), (1, k, n)"
+        )
     return A, B

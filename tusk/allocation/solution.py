@@ -222,5 +222,7 @@ class AllocationFailed(AllocationError):
     def __init__(self, problem, solution: AllocationSolution) -> None:
         self.problem = problem
         self.solution = solution
-        super().__init__(f"backend '{solution.backend}' failed ({solution.status}): "
-                         f"{solution.info or 'no detail'}")
+        super().__init__(
+            f"backend '{solution.backend}' failed ({solution.status}): "
+            f"{solution.info or 'no detail'}"
+        )

@@ -21,19 +21,37 @@ def safe_command(qp: AllocationQP) -> np.ndarray:
     return np.minimum(np.maximum(u_prev, qp.lo), qp.hi)
 
 
-def _solution(u, status, backend, active, rows=None, iterations=0, solve_time_s=0.0, info="",
-              qp=None) -> AllocationSolution:
-    return frozen_instance(AllocationSolution, u=u, status=status, backend=backend,
-                           active=active, active_rows=rows, iterations=iterations,
-                           solve_time_s=solve_time_s, info=info, qp=qp)
+def _solution(
+    u, status, backend, active, rows=None, iterations=0, solve_time_s=0.0, info="", qp=None
+) -> AllocationSolution:
+    return frozen_instance(
+        AllocationSolution,
+        u=u,
+        status=status,
+        backend=backend,
+        active=active,
+        active_rows=rows,
+        iterations=iterations,
+        solve_time_s=solve_time_s,
+        info=info,
+        qp=qp,
+    )
 
 
-def fallback(qp: AllocationQP, status: Status, info: str, backend: str,
-             solve_time_s: float = 0.0) -> AllocationSolution:
+def fallback(
+    qp: AllocationQP, status: Status, info: str, backend: str, solve_time_s: float = 0.0
+) -> AllocationSolution:
     """A ``fallback-*`` solution holding :func:`safe_command`."""
     u = safe_command(qp)
-    return _solution(u, status, backend, active_state(u <= qp.lo, u >= qp.hi),
-                     solve_time_s=solve_time_s, info=info, qp=qp)
+    return _solution(
+        u,
+        status,
+        backend,
+        active_state(u <= qp.lo, u >= qp.hi),
+        solve_time_s=solve_time_s,
+        info=info,
+        qp=qp,
+    )
 
 
 def active_state(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -53,8 +71,9 @@ def _masks_from_u(qp: AllocationQP, u: np.ndarray):
     return lower, upper, rows
 
 
-def classify(qp: AllocationQP, result: BackendResult, backend: str, solve_time_s: float
-             ) -> AllocationSolution:
+def classify(
+    qp: AllocationQP, result: BackendResult, backend: str, solve_time_s: float
+) -> AllocationSolution:
     """The solution for a backend's answer: projected into the box, statused, or a fallback."""
     u = result.u
     if not result.ok or u.shape != (qp.n,) or not math.isfinite(u.sum()):
@@ -63,8 +82,17 @@ def classify(qp: AllocationQP, result: BackendResult, backend: str, solve_time_s
     rows = None
     if result.status is not None:  # closed-form backends: not constrained optima
         lower, upper, rows = _masks_from_u(qp, u)
-        return _solution(u, result.status, backend, active_state(lower, upper), rows,
-                         result.iterations, solve_time_s, result.info, qp)
+        return _solution(
+            u,
+            result.status,
+            backend,
+            active_state(lower, upper),
+            rows,
+            result.iterations,
+            solve_time_s,
+            result.info,
+            qp,
+        )
     if result.state is not None:  # exact active set known: u is in the box already
         active = np.array(result.state, dtype=np.int8)
         any_active = any(result.state)
@@ -79,8 +107,9 @@ def classify(qp: AllocationQP, result: BackendResult, backend: str, solve_time_s
         status = Status.RECOVERING
     else:
         status = Status.SATURATED if any_active else Status.OPTIMAL
-    return _solution(u, status, backend, active, rows, result.iterations, solve_time_s,
-                     result.info, qp)
+    return _solution(
+        u, status, backend, active, rows, result.iterations, solve_time_s, result.info, qp
+    )
 
 
 def run_backend(backend: Backend, qp: AllocationQP) -> AllocationSolution:
@@ -90,8 +119,9 @@ def run_backend(backend: Backend, qp: AllocationQP) -> AllocationSolution:
         result = backend.solve(qp)
     except Exception as exc:  # noqa: BLE001 - any solver error becomes a status, by contract
         elapsed = time.perf_counter() - start
-        return fallback(qp, Status.FALLBACK_SOLVER, f"{type(exc).__name__}: {exc}",
-                        backend.name, elapsed)
+        return fallback(
+            qp, Status.FALLBACK_SOLVER, f"{type(exc).__name__}: {exc}", backend.name, elapsed
+        )
     return classify(qp, result, backend.name, time.perf_counter() - start)
 
 
@@ -106,8 +136,9 @@ def _backend_for(name: str, n: int, m: int, options: dict) -> Backend:
     return _BACKENDS[key]
 
 
-def solve_allocation(problem: AllocationProblem, backend: str = DEFAULT_BACKEND,
-                     **options) -> AllocationSolution:
+def solve_allocation(
+    problem: AllocationProblem, backend: str = DEFAULT_BACKEND, **options
+) -> AllocationSolution:
     """Solve one :class:`AllocationProblem` with ``backend`` (default ``box``, exact).
 
     Parameters
@@ -132,8 +163,9 @@ def solve_allocation(problem: AllocationProblem, backend: str = DEFAULT_BACKEND,
         options it rejects.
     """
     if not isinstance(problem, AllocationProblem):
-        raise AllocationError(f"problem: expected an AllocationProblem, got "
-                              f"{type(problem).__name__}")
+        raise AllocationError(
+            f"problem: expected an AllocationProblem, got {type(problem).__name__}"
+        )
     qp = problem.to_qp()
     solver = _backend_for(backend, problem.n, qp.m, options)
     solver.reset()

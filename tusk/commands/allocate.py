@@ -28,20 +28,33 @@ def register(commands) -> None:
     from . import add_common
 
     commands.group("allocate", "control allocation: benchmarks of the QP backends")
-    p = commands.add("bench", "time and check every allocation backend on the same problems",
-                     group="allocate", description=BENCH_HELP)
-    p.add_argument("--model", metavar="FILE|SPEC",
-                   help="problem source: a model file from `tusk train` (with --data), or an "
-                        "object path 'package.module:function' returning (A (N, 6), B (N, 6, 4))")
-    p.add_argument("--data", metavar="RUNS", nargs="+",
-                   help="with a model file: a campaign folder or run files whose observations "
-                        "give the terms (default role: tracking runs with sensor columns, else "
-                        "validation runs)")
-    p.add_argument("--problems", metavar="N", type=int, default=2000,
-                   help="number of problems (default 2000)")
+    p = commands.add(
+        "bench",
+        "time and check every allocation backend on the same problems",
+        group="allocate",
+        description=BENCH_HELP,
+    )
+    p.add_argument(
+        "--model",
+        metavar="FILE|SPEC",
+        help="problem source: a model file from `tusk train` (with --data), or an "
+        "object path 'package.module:function' returning (A (N, 6), B (N, 6, 4))",
+    )
+    p.add_argument(
+        "--data",
+        metavar="RUNS",
+        nargs="+",
+        help="with a model file: a campaign folder or run files whose observations "
+        "give the terms (default role: tracking runs with sensor columns, else "
+        "validation runs)",
+    )
+    p.add_argument(
+        "--problems", metavar="N", type=int, default=2000, help="number of problems (default 2000)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the random family (default 0)")
-    p.add_argument("--backends", metavar="LIST",
-                   help="comma-separated backend names (default: all available)")
+    p.add_argument(
+        "--backends", metavar="LIST", help="comma-separated backend names (default: all available)"
+    )
     add_common(p)
     p.set_defaults(func=run_bench)
 
@@ -55,7 +68,8 @@ def _terms_from(spec: str, data, n_max: int):
     module, _, attr = spec.partition(":")
     if not module or not attr:
         raise AllocationError(
-            f"--model '{spec}': no such file, and not an object path 'package.module:function'")
+            f"--model '{spec}': no such file, and not an object path 'package.module:function'"
+        )
     try:
         source = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError) as exc:
@@ -64,8 +78,9 @@ def _terms_from(spec: str, data, n_max: int):
     try:
         A, B = terms
     except (TypeError, ValueError) as exc:
-        raise AllocationError(f"--model '{spec}': returned {type(terms).__name__}, expected "
-                              "a pair (A, B)") from exc
+        raise AllocationError(
+            f"--model '{spec}': returned {type(terms).__name__}, expected a pair (A, B)"
+        ) from exc
     return A, B
 
 
@@ -77,12 +92,17 @@ def _terms_along_runs(path: str, data, n_max: int):
     from ..runs import PROBE_PORTS, TAPS, read_runs
 
     if not data:
-        raise AllocationError(f"--model {path}: a model file needs --data (a campaign or runs "
-                              "whose observations give A(o), B(o))")
+        raise AllocationError(
+            f"--model {path}: a model file needs --data (a campaign or runs "
+            "whose observations give A(o), B(o))"
+        )
     campaign = read_runs(data[0] if len(data) == 1 else data)
     sensed = [r for r in campaign.runs if all(c in r for c in (*PROBE_PORTS, *TAPS))]
-    runs = [r for r in sensed if r.role == "tracking"] or \
-        [r for r in sensed if r.role == "validation"] or sensed
+    runs = (
+        [r for r in sensed if r.role == "tracking"]
+        or [r for r in sensed if r.role == "validation"]
+        or sensed
+    )
     if not runs:
         raise AllocationError(f"--data: no run has the probe and tap columns ({data})")
     model = load_model(path)
@@ -103,8 +123,9 @@ def run_bench(args: argparse.Namespace) -> int:
         raise AllocationError(f"--problems {args.problems}: need at least 2")
     if args.model:
         A, B = _terms_from(args.model, args.data, args.problems)
-        problems = problem_set_from_terms(A[:args.problems], B[:args.problems],
-                                          seed=args.seed, source=args.model)
+        problems = problem_set_from_terms(
+            A[: args.problems], B[: args.problems], seed=args.seed, source=args.model
+        )
     else:
         problems = random_family(args.problems, seed=args.seed)
     names = available_backends()
@@ -112,8 +133,9 @@ def run_bench(args: argparse.Namespace) -> int:
         wanted = [b.strip() for b in args.backends.split(",") if b.strip()]
         unknown = [b for b in wanted if b not in names]
         if unknown:
-            raise AllocationError(f"--backends: not available here: {unknown} "
-                                  f"(available: {names})")
+            raise AllocationError(
+                f"--backends: not available here: {unknown} (available: {names})"
+            )
         names = wanted
     with Progress(len(names), "allocate bench", quiet=args.quiet) as progress:
         report = bench_backends(problems, names, progress=progress)

@@ -23,24 +23,44 @@ standard error, the total time at the end.
 
 
 def register(commands) -> None:
-    p = commands.add("demo", "run the whole pipeline in the virtual tunnel and write a report",
-                     description=EPILOG)
-    p.add_argument("--out", type=Path, default=Path("tusk-demo"),
-                   help="output folder (default tusk-demo)")
-    p.add_argument("--quick", action="store_true",
-                   help="the small version: quick campaign, short training, one seed")
-    p.add_argument("--seeds", type=int, help="training seeds = tracking rounds (default 3; 1 "
-                   "with --quick)")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="processes for the campaign, training and tracking (default up to 2)")
+    p = commands.add(
+        "demo",
+        "run the whole pipeline in the virtual tunnel and write a report",
+        description=EPILOG,
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("tusk-demo"), help="output folder (default tusk-demo)"
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="the small version: quick campaign, short training, one seed",
+    )
+    p.add_argument(
+        "--seeds", type=int, help="training seeds = tracking rounds (default 3; 1 with --quick)"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="processes for the campaign, training and tracking (default up to 2)",
+    )
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
-    p.add_argument("--target", choices=("attitude", "setup"), default="attitude",
-                   help="tracking target: attitude (default: the set-ups' program on the trim "
-                   "at each instant's rig attitude) or setup (their own target_* columns: the "
-                   "trim at the run's mean attitude)")
-    p.add_argument("--weights", choices=("coefficients", "fixed"), default="coefficients",
-                   help="allocator weights rule: coefficients (default, docs/tracking.md) or "
-                   "fixed (W = I, l0 1e-4, l1 1e-3: the allocation defaults)")
+    p.add_argument(
+        "--target",
+        choices=("attitude", "setup"),
+        default="attitude",
+        help="tracking target: attitude (default: the set-ups' program on the trim "
+        "at each instant's rig attitude) or setup (their own target_* columns: the "
+        "trim at the run's mean attitude)",
+    )
+    p.add_argument(
+        "--weights",
+        choices=("coefficients", "fixed"),
+        default="coefficients",
+        help="allocator weights rule: coefficients (default, docs/tracking.md) or "
+        "fixed (W = I, l0 1e-4, l1 1e-3: the allocation defaults)",
+    )
     add_common(p, json_help="also write results.json to this path")
     p.set_defaults(func=_demo)
 
@@ -48,12 +68,20 @@ def register(commands) -> None:
 def _demo(args: argparse.Namespace) -> int:
     from ..report import DemoPlan, run_demo
 
-    plan = DemoPlan.make(quick=args.quick, seeds=args.seeds, workers=args.workers,
-                         campaign_seed=args.seed, target=args.target, weights=args.weights)
+    plan = DemoPlan.make(
+        quick=args.quick,
+        seeds=args.seeds,
+        workers=args.workers,
+        campaign_seed=args.seed,
+        target=args.target,
+        weights=args.weights,
+    )
     results = run_demo(args.out, plan=plan, quiet=args.quiet)
     for c in results["claims"]:
         print(f"{c['verdict']:>24}  {c['claim']}: {c['tunnel']}")
-    print(f"done in {results['timing_s']['total']:.0f} s; wrote {args.out / 'report.md'}, "
-          f"{args.out / 'results.json'} and {len(results['figures'])} figures")
+    print(
+        f"done in {results['timing_s']['total']:.0f} s; wrote {args.out / 'report.md'}, "
+        f"{args.out / 'results.json'} and {len(results['figures'])} figures"
+    )
     emit_json(args, results)
     return 0

@@ -30,29 +30,53 @@ examples:
 
 
 def register(commands) -> None:
-    p = commands.add("diagnose", "find the effect a model lacks in recorded runs, add it, "
-                     "report errors before and after", description=EPILOG)
+    p = commands.add(
+        "diagnose",
+        "find the effect a model lacks in recorded runs, add it, report errors before and after",
+        description=EPILOG,
+    )
     p.add_argument("model", help="model file, or `linear`")
     p.add_argument("data", nargs="+", type=Path, help="campaign folder or run files")
-    p.add_argument("--report", type=Path, metavar="DIR",
-                   help="write report.md and figures (residuals, spectra, correlations, "
-                        "before/after) to DIR")
-    p.add_argument("--augment", type=Path, metavar="OUT",
-                   help="write the augmented model (base + effect terms) to OUT")
+    p.add_argument(
+        "--report",
+        type=Path,
+        metavar="DIR",
+        help="write report.md and figures (residuals, spectra, correlations, before/after) to DIR",
+    )
+    p.add_argument(
+        "--augment",
+        type=Path,
+        metavar="OUT",
+        help="write the augmented model (base + effect terms) to OUT",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the folds and null draws")
-    p.add_argument("--roles", default="validation,tracking",
-                   help="run roles to diagnose (default validation,tracking)")
-    p.add_argument("--null", type=int, default=300, dest="n_null",
-                   help="null draws per family (default 300)")
+    p.add_argument(
+        "--roles",
+        default="validation,tracking",
+        help="run roles to diagnose (default validation,tracking)",
+    )
+    p.add_argument(
+        "--null", type=int, default=300, dest="n_null", help="null draws per family (default 300)"
+    )
     p.add_argument("--alpha", type=float, default=0.05, help="family-wise level (default 0.05)")
-    p.add_argument("--min-share", type=float, default=0.10,
-                   help="smallest held-out share of residual variance reported (default 0.10)")
+    p.add_argument(
+        "--min-share",
+        type=float,
+        default=0.10,
+        help="smallest held-out share of residual variance reported (default 0.10)",
+    )
     p.add_argument("--max-effects", type=int, default=3, help="effects to select at most")
-    p.add_argument("--exclude-columns", default="",
-                   help="comma list of logged columns the unused-channel family must skip")
-    p.add_argument("--include-columns", default="",
-                   help="comma list of reference columns (rig_alpha_deg, rig_beta_deg, "
-                        "tunnel_speed_mps) to test as unused channels too")
+    p.add_argument(
+        "--exclude-columns",
+        default="",
+        help="comma list of logged columns the unused-channel family must skip",
+    )
+    p.add_argument(
+        "--include-columns",
+        default="",
+        help="comma list of reference columns (rig_alpha_deg, rig_beta_deg, "
+        "tunnel_speed_mps) to test as unused channels too",
+    )
     add_common(p)
     p.set_defaults(func=_diagnose)
 
@@ -65,9 +89,12 @@ def _select(campaign, roles: list[str], trained_on: tuple[str, ...]):
     if not chosen:
         chosen = [r for r in have if r.role not in ("calibration", "training")]
     if not chosen:
-        raise RunFormatError(campaign.root, f"no run with a measured wrench outside the model's "
-                             f"training data and of role {', '.join(roles)}",
-                             fix="pass runs the model was not trained on (or --roles)")
+        raise RunFormatError(
+            campaign.root,
+            f"no run with a measured wrench outside the model's "
+            f"training data and of role {', '.join(roles)}",
+            fix="pass runs the model was not trained on (or --roles)",
+        )
     return chosen
 
 
@@ -77,8 +104,11 @@ def _model(args, campaign):
     if args.model == "linear":
         train = campaign.by_role("training")
         if not train:
-            raise RunFormatError(campaign.root, "`linear` needs training runs to fit on",
-                                 fix="give a campaign with runs of role 'training'")
+            raise RunFormatError(
+                campaign.root,
+                "`linear` needs training runs to fit on",
+                fix="give a campaign with runs of role 'training'",
+            )
         return LinearAffineModel().fit(train), tuple(r.name for r in train), "linear"
     model = load_base_model(args.model)
     return model, tuple(getattr(model, "trained_on", ())), str(args.model)
@@ -93,21 +123,37 @@ def _diagnose(args: argparse.Namespace) -> int:
     campaign = read_runs(source)
     model, trained_on, model_name = _model(args, campaign)
     runs = _select(campaign, [r for r in args.roles.split(",") if r], trained_on)
-    settings = Settings(alpha=args.alpha, min_share=args.min_share, n_null=args.n_null,
-                        max_effects=args.max_effects, seed=args.seed)
+    settings = Settings(
+        alpha=args.alpha,
+        min_share=args.min_share,
+        n_null=args.n_null,
+        max_effects=args.max_effects,
+        seed=args.seed,
+    )
+
     def split(text: str) -> tuple[str, ...]:
         return tuple(c for c in text.split(",") if c)
 
-    d = diagnose(model, runs, settings=settings, exclude_columns=split(args.exclude_columns),
-                 include_columns=split(args.include_columns), quiet=args.quiet)
+    d = diagnose(
+        model,
+        runs,
+        settings=settings,
+        exclude_columns=split(args.exclude_columns),
+        include_columns=split(args.include_columns),
+        quiet=args.quiet,
+    )
     ba = before_after(d)
     payload = to_json(d, ba, model_name=model_name, data_name=campaign.name)
     bridged = getattr(model, "bridged", {})
     if bridged:
-        payload["notes"].append(f"samples where the probe calibration gave no flow were bridged "
-                                f"by interpolation: {bridged}")
-    print(f"diagnosed {len(runs)} runs ({payload['data']['samples']} samples) of "
-          f"{campaign.name} with {model_name}")
+        payload["notes"].append(
+            f"samples where the probe calibration gave no flow were bridged "
+            f"by interpolation: {bridged}"
+        )
+    print(
+        f"diagnosed {len(runs)} runs ({payload['data']['samples']} samples) of "
+        f"{campaign.name} with {model_name}"
+    )
     print(summary(payload))
     for note in payload["notes"]:
         print(f"note: {note}")

@@ -39,35 +39,69 @@ example (two terminals):
 
 
 def register(commands) -> None:
-    p = commands.add("onboard", "the onboard loop over serial: frames in, commands out",
-                     description=DESCRIPTION)
-    p.add_argument("--port", required=True, metavar="DEV",
-                   help="serial device (/dev/ttyACM0, /dev/serial/by-id/..., a pty)")
-    p.add_argument("--model", required=True, type=Path, metavar="FILE",
-                   help="wrench model file (tusk train); carries its probe calibration")
-    p.add_argument("--calibration", type=Path, metavar="FILE",
-                   help="probe calibration overriding the model's own")
-    p.add_argument("--target", type=Path, metavar="FILE",
-                   help="run with target_* columns (a tracking set-up); default: hold the "
-                        "wrench the model predicts at trim on the first live frame")
+    p = commands.add(
+        "onboard", "the onboard loop over serial: frames in, commands out", description=DESCRIPTION
+    )
+    p.add_argument(
+        "--port",
+        required=True,
+        metavar="DEV",
+        help="serial device (/dev/ttyACM0, /dev/serial/by-id/..., a pty)",
+    )
+    p.add_argument(
+        "--model",
+        required=True,
+        type=Path,
+        metavar="FILE",
+        help="wrench model file (tusk train); carries its probe calibration",
+    )
+    p.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="FILE",
+        help="probe calibration overriding the model's own",
+    )
+    p.add_argument(
+        "--target",
+        type=Path,
+        metavar="FILE",
+        help="run with target_* columns (a tracking set-up); default: hold the "
+        "wrench the model predicts at trim on the first live frame",
+    )
     p.add_argument("--backend", default="box", help="allocation backend (default box)")
-    p.add_argument("--rate", type=float, metavar="HZ",
-                   help="sensor rate (default: the device's, from its HELLO)")
-    p.add_argument("--rate-limit", type=float, metavar="DEG_S",
-                   help="servo rate limit for the allocator (default 150 deg/s)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="sensor rate (default: the device's, from its HELLO)",
+    )
+    p.add_argument(
+        "--rate-limit",
+        type=float,
+        metavar="DEG_S",
+        help="servo rate limit for the allocator (default 150 deg/s)",
+    )
     p.add_argument("--l0", type=float, help="allocation weight toward trim (default 1e-4)")
-    p.add_argument("--l1", type=float, help="allocation weight toward the previous command "
-                                            "(default 1e-3)")
+    p.add_argument(
+        "--l1", type=float, help="allocation weight toward the previous command (default 1e-3)"
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--rho", type=float, metavar="KG_M3", help="air density")
     p.add_argument("--air-temp", type=float, metavar="C", help="air temperature [degC]")
     p.add_argument("--static-pa", type=float, metavar="PA", help="absolute static pressure")
     p.add_argument("--log", type=Path, metavar="DIR", help="folder for the run log")
-    p.add_argument("--balance-log", type=Path, metavar="FILE",
-                   help="the served tunnel's log (file, or its folder: newest tunnel_*.csv), "
-                        "joined in after the run (needs --log)")
-    p.add_argument("--rearm", action="store_true",
-                   help="re-arm after a failsafe (default: stay at trim and log it)")
+    p.add_argument(
+        "--balance-log",
+        type=Path,
+        metavar="FILE",
+        help="the served tunnel's log (file, or its folder: newest tunnel_*.csv), "
+        "joined in after the run (needs --log)",
+    )
+    p.add_argument(
+        "--rearm",
+        action="store_true",
+        help="re-arm after a failsafe (default: stay at trim and log it)",
+    )
     p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
     add_common(p, json_help="also write the loop statistics (and tracking metrics) as JSON")
     p.set_defaults(func=onboard)
@@ -85,8 +119,9 @@ def air_density(args: argparse.Namespace) -> tuple[float, str]:
     temp_c = DEFAULT_AIR[0] if args.air_temp is None else args.air_temp
     static_pa = DEFAULT_AIR[1] if args.static_pa is None else args.static_pa
     given = args.air_temp is not None or args.static_pa is not None
-    how = (f"gas law at {temp_c:g} degC, {static_pa:g} Pa"
-           + ("" if given else " (default; set --rho or --air-temp/--static-pa)"))
+    how = f"gas law at {temp_c:g} degC, {static_pa:g} Pa" + (
+        "" if given else " (default; set --rho or --air-temp/--static-pa)"
+    )
     return float(air_density_kgm3(static_pa, temp_c)), how
 
 
@@ -100,8 +135,10 @@ def _load_model(args: argparse.Namespace):
     if model.calibration is None:
         from ..errors import CalibrationError
 
-        raise CalibrationError(f"{args.model}: the model carries no probe calibration; "
-                               "give one with --calibration FILE")
+        raise CalibrationError(
+            f"{args.model}: the model carries no probe calibration; "
+            "give one with --calibration FILE"
+        )
     return model
 
 
@@ -135,30 +172,53 @@ def onboard(args: argparse.Namespace) -> int:
         with SerialLink(args.port) as link:
             dev = link.device
             rate = args.rate or 1e6 / dev.sensor_period_us
-            allocator = device_allocator(model, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg,
-                                         trim_deg=dev.trim_deg, backend=args.backend,
-                                         rate_dps=args.rate_limit, l0=args.l0, l1=args.l1)
+            allocator = device_allocator(
+                model,
+                lower_deg=dev.lower_deg,
+                upper_deg=dev.upper_deg,
+                trim_deg=dev.trim_deg,
+                backend=args.backend,
+                rate_dps=args.rate_limit,
+                l0=args.l0,
+                l1=args.l1,
+            )
             controller = WrenchController(model, allocator, target)
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
             log_path = None if args.log is None else next_log_path(args.log, "onboard")
             meta = {**_meta(args, model, allocator, dev, rate, rho, how), **target_meta}
-            print(f"device '{dev.firmware_id}' on {args.port}: {rate:g} Hz, limits "
-                  f"{list(dev.lower_deg)}..{list(dev.upper_deg)} deg, trim {list(dev.trim_deg)}, "
-                  f"watchdog {dev.watchdog_ms} ms")
-            print(f"model '{model.name}' ({args.model}), backend '{allocator.backend_name}', "
-                  f"target {args.target or 'hold trim wrench'}"
-                  + (f", log {log_path}" if log_path else ""), flush=True)
+            print(
+                f"device '{dev.firmware_id}' on {args.port}: {rate:g} Hz, limits "
+                f"{list(dev.lower_deg)}..{list(dev.upper_deg)} deg, trim {list(dev.trim_deg)}, "
+                f"watchdog {dev.watchdog_ms} ms"
+            )
+            print(
+                f"model '{model.name}' ({args.model}), backend '{allocator.backend_name}', "
+                f"target {args.target or 'hold trim wrench'}"
+                + (f", log {log_path}" if log_path else ""),
+                flush=True,
+            )
             compute.warm_up(link)
-            loop = OnboardLoop(link, compute, rate_hz=rate, log_path=log_path, meta=meta,
-                               rearm=args.rearm, realtime=args.realtime)
+            loop = OnboardLoop(
+                link,
+                compute,
+                rate_hz=rate,
+                log_path=log_path,
+                meta=meta,
+                rearm=args.rearm,
+                realtime=args.realtime,
+            )
             stats = loop.run(duration_s=args.duration, should_stop=_target_done(compute, target))
     finally:
         signal.signal(signal.SIGTERM, previous)
     print(stats.summary())
     counts = controller.status_counts
     print("allocation: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
-    payload = {"loop_stats": stats.as_dict(), "allocation_status": counts,
-               "air_density_kgm3": rho, "log": None if log_path is None else str(log_path)}
+    payload = {
+        "loop_stats": stats.as_dict(),
+        "allocation_status": counts,
+        "air_density_kgm3": rho,
+        "log": None if log_path is None else str(log_path),
+    }
     if args.balance_log is not None:
         payload["tracking"] = _join(log_path, args.balance_log)
     emit_json(args, payload)
@@ -180,12 +240,23 @@ def _interrupt(signum, frame):  # SIGTERM ends the run like Ctrl-C
 def _meta(args, model, allocator, dev, rate, rho, how) -> dict:
     from ..runs import DENSITY
 
-    return {"role": "tracking", "description": "tusk onboard loop log", "sample_rate_hz": rate,
-            DENSITY: rho, "air_density_source": how, "model": model.name,
-            "model_file": str(args.model), "calibration_file": str(args.calibration or ""),
-            "target_file": str(args.target or ""), "backend": allocator.backend_name,
-            "l0": allocator.l0, "l1": allocator.l1, "rate_limit_dps": allocator.rate.tolist(),
-            "port": str(args.port), "firmware_id": dev.firmware_id}
+    return {
+        "role": "tracking",
+        "description": "tusk onboard loop log",
+        "sample_rate_hz": rate,
+        DENSITY: rho,
+        "air_density_source": how,
+        "model": model.name,
+        "model_file": str(args.model),
+        "calibration_file": str(args.calibration or ""),
+        "target_file": str(args.target or ""),
+        "backend": allocator.backend_name,
+        "l0": allocator.l0,
+        "l1": allocator.l1,
+        "rate_limit_dps": allocator.rate.tolist(),
+        "port": str(args.port),
+        "firmware_id": dev.firmware_id,
+    }
 
 
 def _join(log_path: Path, balance_log: Path) -> dict:
@@ -199,10 +270,19 @@ def _join(log_path: Path, balance_log: Path) -> dict:
     out = write_tracked(joined, log_path)
     metrics = tracking_metrics(joined)
     info = joined.meta["join"]
-    print(f"joined with {tunnel_log}: {info['rows']} samples ({info['unmatched']} unmatched) "
-          f"-> {out}")
-    print(format_table(["", "6-D", *WRENCH],
-                       [["tracking RMSE", metrics["rmse"], *metrics["rmse_per_channel"]]]))
-    print(f"command RMSSD {metrics['rmssd']:.4g} deg (per input "
-          + ", ".join(f"{v:.3g}" for v in metrics["rmssd_per_input"]) + ")")
+    print(
+        f"joined with {tunnel_log}: {info['rows']} samples ({info['unmatched']} unmatched) "
+        f"-> {out}"
+    )
+    print(
+        format_table(
+            ["", "6-D", *WRENCH],
+            [["tracking RMSE", metrics["rmse"], *metrics["rmse_per_channel"]]],
+        )
+    )
+    print(
+        f"command RMSSD {metrics['rmssd']:.4g} deg (per input "
+        + ", ".join(f"{v:.3g}" for v in metrics["rmssd_per_input"])
+        + ")"
+    )
     return {**metrics, "joined": str(out), "tunnel_log": str(tunnel_log), **info}

@@ -31,47 +31,95 @@ examples:
 
 
 def register(commands) -> None:
-    p = commands.add("track", "force tracking in the virtual tunnel (closed loop)",
-                     description=EPILOG)
-    p.add_argument("models", nargs="+", metavar="MODEL",
-                   help="model file(s) written by `tusk train` (or `oracle`)")
+    p = commands.add(
+        "track", "force tracking in the virtual tunnel (closed loop)", description=EPILOG
+    )
+    p.add_argument(
+        "models",
+        nargs="+",
+        metavar="MODEL",
+        help="model file(s) written by `tusk train` (or `oracle`)",
+    )
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--campaign", type=Path, help="campaign folder with tracking set-ups")
-    where.add_argument("--speed", type=float, nargs="+", metavar="V",
-                       help="generate the paper's set-ups at these speeds [m/s] (7 9 10 14)")
-    p.add_argument("--stage", choices=("I", "II"), action="append",
-                   help="only this stage (repeat for both; default both)")
+    where.add_argument(
+        "--speed",
+        type=float,
+        nargs="+",
+        metavar="V",
+        help="generate the paper's set-ups at these speeds [m/s] (7 9 10 14)",
+    )
+    p.add_argument(
+        "--stage",
+        choices=("I", "II"),
+        action="append",
+        help="only this stage (repeat for both; default both)",
+    )
     p.add_argument("--backend", default="box", help="allocation backend (default box, exact)")
-    p.add_argument("--seeds", type=int, default=3, help="rounds with different tunnel seeds "
-                   "(default 3)")
-    p.add_argument("--target", default="attitude", metavar="attitude|setup|FILE",
-                   help="the target: attitude (default: trim at each instant's rig attitude "
-                   "plus the set-up's program), setup (the set-ups' own target_* columns), or "
-                   "a run file whose target_* columns replace them")
-    p.add_argument("--oracle", action="store_true",
-                   help="also track with the tunnel's own quasi-steady A, B (the reference)")
-    p.add_argument("--config", type=Path, help="tunnel config JSON (default: the set-ups' own, "
-                   "else the paper preset)")
-    p.add_argument("--weights", choices=("coefficients", "fixed"), default="coefficients",
-                   help="allocator weights rule: coefficients (default) or fixed (W = I and "
-                   "--l0/--l1, the allocation defaults)")
-    p.add_argument("--kappa", type=float, help="coefficients rule: l1 over the mean control "
-                   "power (default 1)")
-    p.add_argument("--l0", type=float, help="fixed rule: weight of ||u - u_trim||^2 "
-                   "(default 1e-4)")
-    p.add_argument("--l1", type=float, help="fixed rule: weight of ||u - u_prev||^2 "
-                   "(default 1e-3)")
+    p.add_argument(
+        "--seeds", type=int, default=3, help="rounds with different tunnel seeds (default 3)"
+    )
+    p.add_argument(
+        "--target",
+        default="attitude",
+        metavar="attitude|setup|FILE",
+        help="the target: attitude (default: trim at each instant's rig attitude "
+        "plus the set-up's program), setup (the set-ups' own target_* columns), or "
+        "a run file whose target_* columns replace them",
+    )
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="also track with the tunnel's own quasi-steady A, B (the reference)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="tunnel config JSON (default: the set-ups' own, else the paper preset)",
+    )
+    p.add_argument(
+        "--weights",
+        choices=("coefficients", "fixed"),
+        default="coefficients",
+        help="allocator weights rule: coefficients (default) or fixed (W = I and "
+        "--l0/--l1, the allocation defaults)",
+    )
+    p.add_argument(
+        "--kappa", type=float, help="coefficients rule: l1 over the mean control power (default 1)"
+    )
+    p.add_argument(
+        "--l0", type=float, help="fixed rule: weight of ||u - u_trim||^2 (default 1e-4)"
+    )
+    p.add_argument(
+        "--l1", type=float, help="fixed rule: weight of ||u - u_prev||^2 (default 1e-3)"
+    )
     p.add_argument("--limit", type=float, default=25.0, help="position limit +-[deg] (25)")
     p.add_argument("--rate", type=float, default=150.0, help="rate limit [deg/s] (150; inf: none)")
-    p.add_argument("--linearize", choices=("previous", "trim"), default="previous",
-                   help="where unstructured models are linearized (default previous command)")
+    p.add_argument(
+        "--linearize",
+        choices=("previous", "trim"),
+        default="previous",
+        help="where unstructured models are linearized (default previous command)",
+    )
     p.add_argument("--quick", action="store_true", help="with --speed: the short set-ups")
-    p.add_argument("--duration", type=float, metavar="S",
-                   help="track only the first S seconds of each set-up (default all of it)")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="processes (default up to 2)")
-    p.add_argument("--record", type=Path, metavar="DIR",
-                   help="write every closed-loop run there as a campaign (role tracking)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="track only the first S seconds of each set-up (default all of it)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="processes (default up to 2)",
+    )
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="write every closed-loop run there as a campaign (role tracking)",
+    )
     add_common(p)
     p.set_defaults(func=_track)
 
@@ -82,13 +130,22 @@ def _settings(args):
     given = {k: getattr(args, k) for k in ("l0", "l1", "kappa") if getattr(args, k) is not None}
     wrong = [k for k in given if (k == "kappa") != (args.weights == "coefficients")]
     if wrong:
-        raise ConfigError(f"--{wrong[0]}", f"does not apply to --weights {args.weights} "
-                          "(--kappa: coefficients; --l0, --l1: fixed)")
+        raise ConfigError(
+            f"--{wrong[0]}",
+            f"does not apply to --weights {args.weights} "
+            "(--kappa: coefficients; --l0, --l1: fixed)",
+        )
     if not (args.limit > 0 and args.rate > 0):
         raise ConfigError("--limit/--rate", f"must be positive, got {args.limit}, {args.rate}")
-    return TrackingSettings(backend=args.backend, lb_deg=-args.limit, ub_deg=args.limit,
-                            rate_dps=args.rate, linearize=args.linearize,
-                            weights_rule=args.weights, **given)
+    return TrackingSettings(
+        backend=args.backend,
+        lb_deg=-args.limit,
+        ub_deg=args.limit,
+        rate_dps=args.rate,
+        linearize=args.linearize,
+        weights_rule=args.weights,
+        **given,
+    )
 
 
 def _setups(args):
@@ -99,8 +156,9 @@ def _setups(args):
     if args.campaign is not None:
         setups = campaign_setups(read_campaign(args.campaign), stages=stages)
     else:
-        setups = tunnel_setups(args.speed, stages=stages or ("I", "II"), quick=args.quick,
-                               config=args.config)
+        setups = tunnel_setups(
+            args.speed, stages=stages or ("I", "II"), quick=args.quick, config=args.config
+        )
     if args.target in TARGET_MODES:  # before truncating: the program is relative to the mean
         setups = with_target(setups, args.target)
     return [truncated(s, args.duration) for s in setups]
@@ -122,13 +180,22 @@ def _track(args: argparse.Namespace) -> int:
     settings, target = _settings(args), None
     if args.target not in TARGET_MODES:
         if not Path(args.target).is_file():
-            raise ConfigError("--target", f"{args.target}: neither {' nor '.join(TARGET_MODES)} "
-                              "nor a run file")
+            raise ConfigError(
+                "--target", f"{args.target}: neither {' nor '.join(TARGET_MODES)} nor a run file"
+            )
         target = WrenchTarget.from_run(read_run(args.target))
     setups = _setups(args)
-    result = tracking_experiment(sources, setups, rounds=args.seeds, settings=settings,
-                                 config=args.config, target=target, workers=args.workers,
-                                 keep_runs=args.record is not None, quiet=args.quiet)
+    result = tracking_experiment(
+        sources,
+        setups,
+        rounds=args.seeds,
+        settings=settings,
+        config=args.config,
+        target=target,
+        workers=args.workers,
+        keep_runs=args.record is not None,
+        quiet=args.quiet,
+    )
     if args.record is not None:
         write_tracking_runs(result.pop("runs"), args.record)
         print(f"wrote {args.record}")
@@ -147,16 +214,35 @@ def _summary(result: dict) -> str:
     for label, m in result["models"].items():
         for v, g in m["summary"]["per_speed"].items():
             for stage, gs in [("all", g), *g["per_stage"].items()]:
-                rows.append([label, v, stage, _ms(gs["rmse"]), _ms(gs["rmse_per_channel"], 2),
-                             _ms(gs["rmssd_mean_deg"]), _ms(gs["saturated_share"], scale=100),
-                             _ms(gs["failed_share"], scale=100)])
-    header = ["model", "V [m/s]", "stage", "RMSE 6-D", "Fz RMSE [N]", "RMSSD [deg]",
-              "saturated [%]", "failed [%]"]
+                rows.append(
+                    [
+                        label,
+                        v,
+                        stage,
+                        _ms(gs["rmse"]),
+                        _ms(gs["rmse_per_channel"], 2),
+                        _ms(gs["rmssd_mean_deg"]),
+                        _ms(gs["saturated_share"], scale=100),
+                        _ms(gs["failed_share"], scale=100),
+                    ]
+                )
+    header = [
+        "model",
+        "V [m/s]",
+        "stage",
+        "RMSE 6-D",
+        "Fz RMSE [N]",
+        "RMSSD [deg]",
+        "saturated [%]",
+        "failed [%]",
+    ]
     s = result["settings"]
     rate = "none" if s["rate_dps"] is None or not math.isfinite(s["rate_dps"]) else s["rate_dps"]
     if s["weights_rule"] == "coefficients":
         weights = f"weights by the coefficients rule (kappa {s['kappa']:g})"
     else:
         weights = f"W {s['weights'] or 'I'}, l0 {s['l0']:g}, l1 {s['l1']:g}"
-    return (f"force tracking, {result['rounds']} round(s), backend {s['backend']}, {weights}, "
-            f"rate {rate} deg/s (mean ± std over rounds)\n" + format_table(header, rows))
+    return (
+        f"force tracking, {result['rounds']} round(s), backend {s['backend']}, {weights}, "
+        f"rate {rate} deg/s (mean ± std over rounds)\n" + format_table(header, rows)
+    )

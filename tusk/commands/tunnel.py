@@ -157,28 +157,57 @@ examples:
 
 
 def _register_serve(commands) -> None:
-    p = commands.add("serve", "serve the virtual tunnel as a serial device (pty)",
-                     group="tunnel", description=SERVE_DESCRIPTION)
-    p.add_argument("--pty", action="store_true", required=True,
-                   help="behind a pseudo-terminal (the only transport)")
-    p.add_argument("--rate", type=float, default=400.0, metavar="HZ",
-                   help="sensor rate (default 400, the Teensy's)")
-    p.add_argument("--speed", type=float, metavar="V",
-                   help="tunnel speed [m/s] (default: the set-up's, else 10)")
-    p.add_argument("--setup", type=Path, metavar="RUN",
-                   help="tracking set-up run: rig and vane schedule (rig_*, gust_* columns)")
+    p = commands.add(
+        "serve",
+        "serve the virtual tunnel as a serial device (pty)",
+        group="tunnel",
+        description=SERVE_DESCRIPTION,
+    )
+    p.add_argument(
+        "--pty",
+        action="store_true",
+        required=True,
+        help="behind a pseudo-terminal (the only transport)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=400.0,
+        metavar="HZ",
+        help="sensor rate (default 400, the Teensy's)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        metavar="V",
+        help="tunnel speed [m/s] (default: the set-up's, else 10)",
+    )
+    p.add_argument(
+        "--setup",
+        type=Path,
+        metavar="RUN",
+        help="tracking set-up run: rig and vane schedule (rig_*, gust_* columns)",
+    )
     p.add_argument("--alpha", type=float, help="rig angle of attack [deg] (default 0)")
     p.add_argument("--beta", type=float, help="rig sideslip [deg] (default 0)")
     p.add_argument("--gust", type=float, metavar="DEG", help="gust vane yaw [deg] (default 0)")
-    p.add_argument("--gust-x", type=float, metavar="M",
-                   help="gust vane stage position [m] (default 0)")
+    p.add_argument(
+        "--gust-x", type=float, metavar="M", help="gust vane stage position [m] (default 0)"
+    )
     p.add_argument("--seed", type=int, default=0, help="tunnel seed (default 0)")
-    p.add_argument("--config", metavar="FILE",
-                   help="effect config: JSON file or preset name (paper, clean, ideal)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="effect config: JSON file or preset name (paper, clean, ideal)",
+    )
     p.add_argument("--watchdog-ms", type=float, default=50.0, help="command watchdog [ms]")
     p.add_argument("--log", type=Path, metavar="DIR", help="folder for the tunnel's log")
-    p.add_argument("--link", type=Path, metavar="PATH",
-                   help="also create this symlink to the pty (a stable device name)")
+    p.add_argument(
+        "--link",
+        type=Path,
+        metavar="PATH",
+        help="also create this symlink to the pty (a stable device name)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
     add_common(p, json_help="also write the device counters as JSON")
@@ -196,35 +225,64 @@ def serve(args: argparse.Namespace) -> int:
     from ..io.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
     from ..runs import read_run
 
-    constants = {"rig_alpha_deg": args.alpha, "rig_beta_deg": args.beta,
-                 "gust_yaw_deg": args.gust, "gust_x_m": args.gust_x}
+    constants = {
+        "rig_alpha_deg": args.alpha,
+        "rig_beta_deg": args.beta,
+        "gust_yaw_deg": args.gust,
+        "gust_x_m": args.gust_x,
+    }
     given = {k: v for k, v in constants.items() if v is not None}
     if args.setup is not None and given:
-        raise ConfigError("--setup", "give a set-up run or --alpha/--beta/--gust/--gust-x, "
-                          "not both")
+        raise ConfigError(
+            "--setup", "give a set-up run or --alpha/--beta/--gust/--gust-x, not both"
+        )
     setup = read_run(args.setup) if args.setup is not None else None
-    tunnel, schedule, speed = tunnel_from_options(config=args.config, seed=args.seed,
-                                                  speed_mps=args.speed, rate_hz=args.rate,
-                                                  setup=setup)
+    tunnel, schedule, speed = tunnel_from_options(
+        config=args.config, seed=args.seed, speed_mps=args.speed, rate_hz=args.rate, setup=setup
+    )
     schedule = schedule or RigSchedule.constant(**given)
     limit = tunnel.config.servo.limit_deg
     safety = SafetyConfig((-limit,) * 4, (limit,) * 4, (0.0,) * 4, round(args.watchdog_ms * 1e3))
     plant = TunnelPlant(tunnel, schedule, trim_deg=safety.trim_deg)
     log_path = None if args.log is None else next_log_path(args.log, "tunnel")
     realtime = set_realtime() if args.realtime else False
-    what = (f"set-up {args.setup} ({schedule.end_s:g} s)" if setup is not None else
-            "rig and vane held at " + ", ".join(f"{k} {v:g}" for k, v in
-                                               schedule.at(0.0).items()))
-    print(f"virtual tunnel '{tunnel.config.name}', {speed:g} m/s, seed {args.seed}, "
-          f"{args.rate:g} Hz, servo limits +-{limit:g} deg, watchdog {args.watchdog_ms:g} ms"
-          f"{', SCHED_FIFO' if realtime else ''}; {what}"
-          + (f"; log {log_path}" if log_path else ""), file=sys.stderr, flush=True)
-    stats = serve_pty(plant, rate_hz=args.rate, safety=safety, link_path=args.link,
-                      duration_s=args.duration, firmware_id="tusk-tunnel", log_path=log_path)
-    print(f"served {stats.frames} frames, {plant.run_index + 1} run(s); dropped "
-          f"{stats.tx_dropped}, bad packets {stats.rx_bad}, rejected commands "
-          f"{stats.cmd_rejected}, schedule overruns {stats.overruns}", flush=True)
-    emit_json(args, {**stats.__dict__, "runs": plant.run_index + 1, "speed_mps": speed,
-                     "seed": args.seed, "rate_hz": args.rate,
-                     "log": None if log_path is None else str(log_path)})
+    what = (
+        f"set-up {args.setup} ({schedule.end_s:g} s)"
+        if setup is not None
+        else "rig and vane held at " + ", ".join(f"{k} {v:g}" for k, v in schedule.at(0.0).items())
+    )
+    print(
+        f"virtual tunnel '{tunnel.config.name}', {speed:g} m/s, seed {args.seed}, "
+        f"{args.rate:g} Hz, servo limits +-{limit:g} deg, watchdog {args.watchdog_ms:g} ms"
+        f"{', SCHED_FIFO' if realtime else ''}; {what}"
+        + (f"; log {log_path}" if log_path else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+    stats = serve_pty(
+        plant,
+        rate_hz=args.rate,
+        safety=safety,
+        link_path=args.link,
+        duration_s=args.duration,
+        firmware_id="tusk-tunnel",
+        log_path=log_path,
+    )
+    print(
+        f"served {stats.frames} frames, {plant.run_index + 1} run(s); dropped "
+        f"{stats.tx_dropped}, bad packets {stats.rx_bad}, rejected commands "
+        f"{stats.cmd_rejected}, schedule overruns {stats.overruns}",
+        flush=True,
+    )
+    emit_json(
+        args,
+        {
+            **stats.__dict__,
+            "runs": plant.run_index + 1,
+            "speed_mps": speed,
+            "seed": args.seed,
+            "rate_hz": args.rate,
+            "log": None if log_path is None else str(log_path),
+        },
+    )
     return 0

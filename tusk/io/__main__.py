@@ -33,12 +33,20 @@ def main(argv: list[str] | None = None) -> int:
         from .loop import set_realtime
 
         set_realtime()
-    safety = SafetyConfig(lower_deg=(-args.limit,) * N_SERVO,
-                          upper_deg=(args.limit,) * N_SERVO,
-                          watchdog_us=round(args.watchdog_ms * 1000))
-    stats = serve_pty(StandInPlant(sample_rate_hz=args.rate, seed=args.seed), rate_hz=args.rate,
-                      safety=safety, link_path=args.link, duration_s=args.duration,
-                      clock_start_us=args.clock_start_us, log_path=args.log)
+    safety = SafetyConfig(
+        lower_deg=(-args.limit,) * N_SERVO,
+        upper_deg=(args.limit,) * N_SERVO,
+        watchdog_us=round(args.watchdog_ms * 1000),
+    )
+    stats = serve_pty(
+        StandInPlant(sample_rate_hz=args.rate, seed=args.seed),
+        rate_hz=args.rate,
+        safety=safety,
+        link_path=args.link,
+        duration_s=args.duration,
+        clock_start_us=args.clock_start_us,
+        log_path=args.log,
+    )
     print(json.dumps(stats.__dict__), flush=True)
     return 0
 

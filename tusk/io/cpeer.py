@@ -23,8 +23,17 @@ PROGRAMS = {"peer": "host/peer.c", "check": "host/check.c"}
 SKETCH = "teensy/tusk_teensy/tusk_teensy.ino"
 SKETCH_CHECK = "host/sketch_check.cpp"  # runs SKETCH against host/arduino/ stand-ins
 # the same warnings as firmware/Makefile: the code must stay clean for the Teensy build too
-CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion",
-          "-Wno-sign-conversion", "-Werror")
+CFLAGS = (
+    "-std=c99",
+    "-O2",
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Wshadow",
+    "-Wconversion",
+    "-Wno-sign-conversion",
+    "-Werror",
+)
 
 
 def find_compiler(cxx: bool = False) -> str | None:
@@ -46,8 +55,13 @@ def _stale(target: Path, sources: list[Path]) -> bool:
     return not target.is_file() or target.stat().st_mtime < max(p.stat().st_mtime for p in sources)
 
 
-def build(out_dir: str | Path, *, firmware_dir: str | Path = FIRMWARE_DIR,
-          cc: str | None = None, cxx: str | None = None) -> dict[str, Path]:
+def build(
+    out_dir: str | Path,
+    *,
+    firmware_dir: str | Path = FIRMWARE_DIR,
+    cc: str | None = None,
+    cxx: str | None = None,
+) -> dict[str, Path]:
     """Compile ``peer`` and ``check`` into ``out_dir`` (each skipped when up to date), and
     ``sketch_check`` (the Teensy sketch on host stand-ins) where a C++ compiler exists.
 
@@ -61,8 +75,11 @@ def build(out_dir: str | Path, *, firmware_dir: str | Path = FIRMWARE_DIR,
     if cc is None:
         raise ConfigError("cc", "no C compiler found (install gcc or set $CC)")
     if not (firmware_dir / SOURCES[0]).is_file():
-        raise ConfigError("firmware_dir", f"{firmware_dir} has no {SOURCES[0]}; the firmware "
-                          "sources come with a source checkout of tusk")
+        raise ConfigError(
+            "firmware_dir",
+            f"{firmware_dir} has no {SOURCES[0]}; the firmware "
+            "sources come with a source checkout of tusk",
+        )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     headers = sorted((firmware_dir / "src").glob("*.h"))
@@ -76,19 +93,38 @@ def build(out_dir: str | Path, *, firmware_dir: str | Path = FIRMWARE_DIR,
     for name, main in PROGRAMS.items():
         exe = out_dir / name
         if _stale(exe, [firmware_dir / main, *objects, *headers]):
-            _run([cc, *CFLAGS, "-o", str(exe), str(firmware_dir / main),
-                  *map(str, objects), "-lm"], main)
+            _run(
+                [cc, *CFLAGS, "-o", str(exe), str(firmware_dir / main), *map(str, objects), "-lm"],
+                main,
+            )
         built[name] = exe
     cxx = cxx or find_compiler(cxx=True)
     if cxx is not None:
         exe = out_dir / "sketch_check"
-        inputs = [firmware_dir / SKETCH_CHECK, firmware_dir / SKETCH,
-                  *sorted((firmware_dir / "host" / "arduino").glob("*.h"))]
+        inputs = [
+            firmware_dir / SKETCH_CHECK,
+            firmware_dir / SKETCH,
+            *sorted((firmware_dir / "host" / "arduino").glob("*.h")),
+        ]
         if _stale(exe, [*inputs, *objects]):
-            _run([cxx, "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror",
-                  f"-I{firmware_dir / 'host' / 'arduino'}", f"-I{firmware_dir / 'src'}",
-                  "-o", str(exe), str(firmware_dir / SKETCH_CHECK), *map(str, objects), "-lm"],
-                 SKETCH)
+            _run(
+                [
+                    cxx,
+                    "-std=c++17",
+                    "-O2",
+                    "-Wall",
+                    "-Wextra",
+                    "-Werror",
+                    f"-I{firmware_dir / 'host' / 'arduino'}",
+                    f"-I{firmware_dir / 'src'}",
+                    "-o",
+                    str(exe),
+                    str(firmware_dir / SKETCH_CHECK),
+                    *map(str, objects),
+                    "-lm",
+                ],
+                SKETCH,
+            )
         built["sketch_check"] = exe
     return built
 
@@ -116,8 +152,9 @@ class CPeer:
 
     def start(self, *, timeout_s: float = 5.0) -> str:
         """Start the peer and return the device path once its pty is ready."""
-        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+        self.proc = subprocess.Popen(
+            self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         deadline = time.monotonic() + timeout_s
         line = self.proc.stdout.readline()  # the peer prints "PTY <path>" first, flushed
         if not line.startswith("PTY ") or time.monotonic() > deadline:

@@ -58,8 +58,10 @@ class PlantPort:
         row = self.plant.step(self.command_deg.copy())
         missing = [c for c in (*PROBE_PORTS, *TAPS) if c not in row]
         if missing:
-            raise ConfigError("plant.step", f"returned no {', '.join(missing[:4])} "
-                              f"({len(missing)} sensor columns missing)")
+            raise ConfigError(
+                "plant.step",
+                f"returned no {', '.join(missing[:4])} ({len(missing)} sensor columns missing)",
+            )
         self.row = row
         applied = tuple(row[c] for c in APPLIED) if APPLIED[0] in row else tuple(self.command_deg)
         pressures = [row[c] for c in (*PROBE_PORTS, *TAPS)]
@@ -77,8 +79,15 @@ class StandInPlant:
     on the right wing); plus Gaussian noise of ``noise_pa``.
     """
 
-    def __init__(self, *, sample_rate_hz: float = 400.0, speed_mps: float = 10.0,
-                 servo_tau_s: float = 0.03, noise_pa: float = 0.5, seed: int = 0) -> None:
+    def __init__(
+        self,
+        *,
+        sample_rate_hz: float = 400.0,
+        speed_mps: float = 10.0,
+        servo_tau_s: float = 0.03,
+        noise_pa: float = 0.5,
+        seed: int = 0,
+    ) -> None:
         from ..atmosphere import SEA_LEVEL_DENSITY_KGM3
 
         self.q_pa = 0.5 * SEA_LEVEL_DENSITY_KGM3 * speed_mps**2
@@ -135,9 +144,16 @@ class DeviceEmulator:
     Use :meth:`start` / :meth:`stop` (a background thread, for tests) or :meth:`serve`.
     """
 
-    def __init__(self, plant: Plant, *, rate_hz: float = 400.0, safety: SafetyConfig | None = None,
-                 firmware_id: str = "tusk-emulator", clock_start_us: int = 0,
-                 log_path: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        plant: Plant,
+        *,
+        rate_hz: float = 400.0,
+        safety: SafetyConfig | None = None,
+        firmware_id: str = "tusk-emulator",
+        clock_start_us: int = 0,
+        log_path: str | Path | None = None,
+    ) -> None:
         if not rate_hz > 0:
             raise ConfigError("rate_hz", f"must be positive, got {rate_hz}")
         self.rate_hz = float(rate_hz)
@@ -152,9 +168,15 @@ class DeviceEmulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
-        self.core = DeviceCore(self._sample, self._write, safety=safety,
-                               period_us=round(1e6 / rate_hz), firmware_id=firmware_id,
-                               now_us=self.micros(), micros=self.micros)
+        self.core = DeviceCore(
+            self._sample,
+            self._write,
+            safety=safety,
+            period_us=round(1e6 / rate_hz),
+            firmware_id=firmware_id,
+            now_us=self.micros(),
+            micros=self.micros,
+        )
         bind = getattr(plant, "bind", None)
         if callable(bind):
             bind(self)
@@ -190,16 +212,24 @@ class DeviceEmulator:
         sample = self._port(output_deg)
         if self._log_path is not None:
             safety = self.core.safety
-            row = {"t_s": (time.monotonic_ns() - self._t0_ns) * 1e-9, "seq": float(self.core.seq),
-                   "status": float(safety.status),
-                   "last_cmd_seq": float(safety.last_seq if safety.have_seq else 0),
-                   **dict(zip(COMMANDED, self._port.command_deg.tolist(), strict=True)),
-                   **self._port.row}
+            row = {
+                "t_s": (time.monotonic_ns() - self._t0_ns) * 1e-9,
+                "seq": float(self.core.seq),
+                "status": float(safety.status),
+                "last_cmd_seq": float(safety.last_seq if safety.have_seq else 0),
+                **dict(zip(COMMANDED, self._port.command_deg.tolist(), strict=True)),
+                **self._port.row,
+            }
             if self._log is None:
-                self._log = RunWriter(self._log_path, list(row), {
-                    "sample_rate_hz": self.rate_hz,
-                    "description": "device emulator: plant input and output"},
-                    flush_rows=max(1, round(0.1 * self.rate_hz)))
+                self._log = RunWriter(
+                    self._log_path,
+                    list(row),
+                    {
+                        "sample_rate_hz": self.rate_hz,
+                        "description": "device emulator: plant input and output",
+                    },
+                    flush_rows=max(1, round(0.1 * self.rate_hz)),
+                )
             self._log.append([row.get(c, 0.0) for c in self._log.columns])
         return sample
 
@@ -233,6 +263,7 @@ class DeviceEmulator:
 
     def start(self) -> str:
         """Serve in a background thread; returns the device path."""
+
         def run() -> None:
             try:
                 self.serve()
@@ -273,10 +304,18 @@ class DeviceEmulator:
         self.stop()
 
 
-def serve_pty(plant: Plant, *, rate_hz: float = 400.0, safety: SafetyConfig | None = None,
-              link_path: str | Path | None = None, duration_s: float | None = None,
-              firmware_id: str = "tusk-emulator", clock_start_us: int = 0,
-              log_path: str | Path | None = None, stream=None) -> EmulatorStats:
+def serve_pty(
+    plant: Plant,
+    *,
+    rate_hz: float = 400.0,
+    safety: SafetyConfig | None = None,
+    link_path: str | Path | None = None,
+    duration_s: float | None = None,
+    firmware_id: str = "tusk-emulator",
+    clock_start_us: int = 0,
+    log_path: str | Path | None = None,
+    stream=None,
+) -> EmulatorStats:
     """Serve ``plant`` behind a pty in the foreground (what ``tusk tunnel serve --pty`` runs).
 
     Prints ``PTY <path>`` (flushed) on ``stream`` (default stdout) once the device is ready,
@@ -286,8 +325,14 @@ def serve_pty(plant: Plant, *, rate_hz: float = 400.0, safety: SafetyConfig | No
     import sys
 
     stream = stream if stream is not None else sys.stdout
-    emulator = DeviceEmulator(plant, rate_hz=rate_hz, safety=safety, firmware_id=firmware_id,
-                              clock_start_us=clock_start_us, log_path=log_path)
+    emulator = DeviceEmulator(
+        plant,
+        rate_hz=rate_hz,
+        safety=safety,
+        firmware_id=firmware_id,
+        clock_start_us=clock_start_us,
+        log_path=log_path,
+    )
 
     def on_term(signum, frame):  # SIGTERM ends the run like Ctrl-C
         raise KeyboardInterrupt

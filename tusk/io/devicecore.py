@@ -46,10 +46,17 @@ class DeviceCore:
     micros : the clock, read just before a TIME_SYNC reply leaves (t3); default: t2.
     """
 
-    def __init__(self, sample: Callable[[np.ndarray], Sample], write: Callable[[bytes], bool], *,
-                 safety: SafetyConfig | None = None, period_us: int = 2500,
-                 firmware_id: str = "tusk-emulator", now_us: int = 0,
-                 micros: Callable[[], int] | None = None) -> None:
+    def __init__(
+        self,
+        sample: Callable[[np.ndarray], Sample],
+        write: Callable[[bytes], bool],
+        *,
+        safety: SafetyConfig | None = None,
+        period_us: int = 2500,
+        firmware_id: str = "tusk-emulator",
+        now_us: int = 0,
+        micros: Callable[[], int] | None = None,
+    ) -> None:
         if int(period_us) <= 0:
             raise ConfigError("period_us", f"must be positive, got {period_us}")
         self._sample = sample
@@ -76,14 +83,27 @@ class DeviceCore:
 
     def _send_hello(self) -> None:
         cfg = self.safety.config
-        self._send(P.Hello(P.PROTOCOL_VERSION, min(cfg.watchdog_us // 1000, 0xFFFF),
-                           self.period_us, tuple(cfg.lower_deg), tuple(cfg.upper_deg),
-                           tuple(cfg.trim_deg), self.firmware_id))
+        self._send(
+            P.Hello(
+                P.PROTOCOL_VERSION,
+                min(cfg.watchdog_us // 1000, 0xFFFF),
+                self.period_us,
+                tuple(cfg.lower_deg),
+                tuple(cfg.upper_deg),
+                tuple(cfg.trim_deg),
+                self.firmware_id,
+            )
+        )
 
     def _handle(self, frame: P.Frame, now_us: int) -> None:
         if isinstance(frame, P.Command):
-            code = self.safety.command(frame.seq, frame.u_deg, frame.flags, now_us,
-                                       self._ref_age_us(frame.ref_seq, now_us))
+            code = self.safety.command(
+                frame.seq,
+                frame.u_deg,
+                frame.flags,
+                now_us,
+                self._ref_age_us(frame.ref_seq, now_us),
+            )
             if code is not None:
                 value = frame.ref_seq if code is P.ErrorCode.STALE_DATA else frame.seq
                 self._send(P.Error(code, value))
@@ -153,9 +173,18 @@ class DeviceCore:
             status |= P.Status.SENSOR_FAULT
         if self._dropped_since_sensor:
             status |= P.Status.TX_DROPPED
-        frame = P.Sensor(self.seq, now_us, sample.probe_pa, sample.tap_pa, sample.servo_deg,
-                         s.last_seq if s.have_seq else 0, int(status), self.tx_dropped % 2**16,
-                         self.rx_bad % 2**16, s.cmd_rejected % 2**16)
+        frame = P.Sensor(
+            self.seq,
+            now_us,
+            sample.probe_pa,
+            sample.tap_pa,
+            sample.servo_deg,
+            s.last_seq if s.have_seq else 0,
+            int(status),
+            self.tx_dropped % 2**16,
+            self.rx_bad % 2**16,
+            s.cmd_rejected % 2**16,
+        )
         self._sent_t_us[self.seq % REF_RING] = now_us
         self.seq = (self.seq + 1) % 2**32
         self._dropped_since_sensor = False

@@ -48,8 +48,11 @@ class Timing:
     def off_nominal(self) -> int:
         """Samples whose timing differs from :meth:`nominal` (skipped frames, late commands)."""
         nominal = Timing.nominal(len(self.processed))
-        return int(((self.processed != nominal.processed)
-                    | (self.applied_from != nominal.applied_from)).sum())
+        return int(
+            (
+                (self.processed != nominal.processed) | (self.applied_from != nominal.applied_from)
+            ).sum()
+        )
 
 
 def serial_timing(joined: Run, tunnel: Run) -> Timing:
@@ -72,8 +75,9 @@ def serial_timing(joined: Run, tunnel: Run) -> Timing:
     source = dict(zip(joined["cmd_seq"][host_live].astype(int), j_host[host_live], strict=True))
     applied = np.full(n, -1)
     dev_live = (tunnel["status"][in_run].astype(int) & live_bits) == int(P.Status.ARMED)
-    for k, last, live in zip(t_seq, tunnel["last_cmd_seq"][in_run].astype(int), dev_live,
-                             strict=True):
+    for k, last, live in zip(
+        t_seq, tunnel["last_cmd_seq"][in_run].astype(int), dev_live, strict=True
+    ):
         if 0 <= k - seq0 < n and live:
             applied[k - seq0] = source.get(last, -1)
     return Timing(processed, applied)
@@ -83,9 +87,16 @@ def _f32(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float32).astype(float)
 
 
-def track_in_process(plant, controller, *, n_samples: int, rho_kgm3: float | None = None,
-                     timing: Timing | None = None, wire_float32: bool = False,
-                     limits_deg=None) -> Run:
+def track_in_process(
+    plant,
+    controller,
+    *,
+    n_samples: int,
+    rho_kgm3: float | None = None,
+    timing: Timing | None = None,
+    wire_float32: bool = False,
+    limits_deg=None,
+) -> Run:
     """Closed-loop tracking with ``plant`` (a fresh :class:`TunnelPlant`) and ``controller``.
 
     Parameters
@@ -124,8 +135,9 @@ def track_in_process(plant, controller, *, n_samples: int, rho_kgm3: float | Non
             if wire_float32:
                 p, taps = _f32(p), _f32(taps)
             dt = 1.0 / rate if last_j is None else (j - last_j) / rate
-            step = controller.step(t_s, p, taps, row[DENSITY] if rho_kgm3 is None else rho_kgm3,
-                                   dt)
+            step = controller.step(
+                t_s, p, taps, row[DENSITY] if rho_kgm3 is None else rho_kgm3, dt
+            )
             commands[j] = u_host = np.asarray(step.u_deg, dtype=float)
             last_j = j
         row.update({TIME: t_s, "processed": float(timing.processed[j])})
@@ -133,8 +145,14 @@ def track_in_process(plant, controller, *, n_samples: int, rho_kgm3: float | Non
         row.update((f"host_{c}", v) for c, v in zip(CONTROLS, u_host.tolist(), strict=True))
         rows.append(row)
     data = {k: np.array([r[k] for r in rows]) for k in rows[0]}
-    return Run(data, {"role": "tracking", "sample_rate_hz": rate,
-                      "description": "in-process reference of the serial path"})
+    return Run(
+        data,
+        {
+            "role": "tracking",
+            "sample_rate_hz": rate,
+            "description": "in-process reference of the serial path",
+        },
+    )
 
 
 def compare(serial: Run, reference: Run) -> dict:
@@ -142,8 +160,9 @@ def compare(serial: Run, reference: Run) -> dict:
     differences and both tracking metrics."""
     from .join import tracking_metrics
 
-    common, i_s, i_r = np.intersect1d(np.round(serial[TIME], 9), np.round(reference[TIME], 9),
-                                      return_indices=True)
+    common, i_s, i_r = np.intersect1d(
+        np.round(serial[TIME], 9), np.round(reference[TIME], 9), return_indices=True
+    )
     s, r = serial.slice(i_s), reference.slice(i_r)
     du = s.matrix(CONTROLS) - r.matrix(CONTROLS)
     dhost = s.matrix([f"host_{c}" for c in CONTROLS]) - r.matrix([f"host_{c}" for c in CONTROLS])
@@ -155,6 +174,7 @@ def compare(serial: Run, reference: Run) -> dict:
         "applied_rms_diff_deg": float(np.sqrt(np.mean(du**2))),
         "host_max_abs_diff_deg": float(np.abs(dhost).max()),
         "balance_rms_diff": float(np.sqrt(np.mean(dy**2))),
-        "serial": ms, "in_process": mr,
+        "serial": ms,
+        "in_process": mr,
         "rmse_rel_diff": abs(ms["rmse"] - mr["rmse"]) / mr["rmse"],
     }

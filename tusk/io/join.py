@@ -52,14 +52,20 @@ def run_rows(onboard: Run, run_index: int | None = None) -> np.ndarray:
     onboard.require(["seq", "run_t_s", "run_index"], "joining with the tunnel log")
     started = onboard["run_t_s"] > 0
     if not started.any():
-        raise RunFormatError(onboard.path, "no run started in this onboard log (the device "
-                             "never went live)", fix="arm the device: run tusk onboard longer")
+        raise RunFormatError(
+            onboard.path,
+            "no run started in this onboard log (the device never went live)",
+            fix="arm the device: run tusk onboard longer",
+        )
     index = onboard["run_index"]
     r = index[started].max() if run_index is None else float(run_index)
     rows = np.flatnonzero(started & (index == r))
     if not len(rows):
-        raise RunFormatError(onboard.path, f"no rows of run {run_index}",
-                             fix=f"runs present: {sorted(set(index[started].astype(int)))}")
+        raise RunFormatError(
+            onboard.path,
+            f"no rows of run {run_index}",
+            fix=f"runs present: {sorted(set(index[started].astype(int)))}",
+        )
     return rows
 
 
@@ -83,9 +89,11 @@ def join_balance(onboard: Run, tunnel: Run, *, run_index: int | None = None) -> 
     pos = np.minimum(pos, len(order) - 1)
     hit = tunnel["seq"][order[pos]] == seq
     if not hit.any():
-        raise RunFormatError(tunnel.path, "no sample matches the onboard log's seq "
-                             f"{int(seq[0])}..{int(seq[-1])}",
-                             fix="join the logs of the same `tusk tunnel serve` session")
+        raise RunFormatError(
+            tunnel.path,
+            f"no sample matches the onboard log's seq {int(seq[0])}..{int(seq[-1])}",
+            fix="join the logs of the same `tusk tunnel serve` session",
+        )
     rows, t_rows = rows[hit], order[pos[hit]]
     data = {TIME: onboard["run_t_s"][rows], "host_t_s": onboard[TIME][rows]}
     for name, values in onboard.data.items():
@@ -100,11 +108,18 @@ def join_balance(onboard: Run, tunnel: Run, *, run_index: int | None = None) -> 
     speed = tunnel.meta.get(TUNNEL_SPEED)
     if speed is None and TUNNEL_SPEED in tunnel:
         speed = float(np.median(tunnel[TUNNEL_SPEED][t_rows]))
-    meta = {**{k: v for k, v in onboard.meta.items() if k != "loop_stats"},
-            "role": "tracking", "description": "onboard log joined with the tunnel's balance",
-            "join": {"onboard": str(onboard.path), "tunnel": str(tunnel.path),
-                     "rows": int(len(rows)), "unmatched": int((~hit).sum()),
-                     "run_index": int(onboard["run_index"][rows[0]])}}
+    meta = {
+        **{k: v for k, v in onboard.meta.items() if k != "loop_stats"},
+        "role": "tracking",
+        "description": "onboard log joined with the tunnel's balance",
+        "join": {
+            "onboard": str(onboard.path),
+            "tunnel": str(tunnel.path),
+            "rows": int(len(rows)),
+            "unmatched": int((~hit).sum()),
+            "run_index": int(onboard["run_index"][rows[0]]),
+        },
+    }
     if speed is not None:
         meta[TUNNEL_SPEED] = float(speed)
     if DENSITY in onboard.meta:
@@ -123,10 +138,13 @@ def tracking_metrics(run: Run) -> dict:
     e = run.matrix(WRENCH) - run.matrix(TARGETS)
     du = np.diff(run.matrix(CONTROLS), axis=0)
     rmssd = np.sqrt(np.mean(du**2, axis=0)) if len(du) else np.zeros(len(CONTROLS))
-    return {"rmse": float(np.sqrt(np.mean(e**2))),
-            "rmse_per_channel": np.sqrt(np.mean(e**2, axis=0)).tolist(),
-            "rmssd_per_input": rmssd.tolist(), "rmssd": float(np.mean(rmssd)),
-            "n_samples": int(len(e))}
+    return {
+        "rmse": float(np.sqrt(np.mean(e**2))),
+        "rmse_per_channel": np.sqrt(np.mean(e**2, axis=0)).tolist(),
+        "rmssd_per_input": rmssd.tolist(),
+        "rmssd": float(np.mean(rmssd)),
+        "n_samples": int(len(e)),
+    }
 
 
 def newest_log(path: str | Path, pattern: str = "tunnel_*.csv") -> Path:
@@ -135,8 +153,11 @@ def newest_log(path: str | Path, pattern: str = "tunnel_*.csv") -> Path:
     if path.is_dir():
         found = sorted(path.glob(pattern), key=lambda p: p.stat().st_mtime)
         if not found:
-            raise RunFormatError(path, f"no {pattern} in this folder",
-                                 fix="give the tunnel log file (tusk tunnel serve --log DIR)")
+            raise RunFormatError(
+                path,
+                f"no {pattern} in this folder",
+                fix="give the tunnel log file (tusk tunnel serve --log DIR)",
+            )
         return found[-1]
     if not path.is_file():
         raise RunFormatError(path, "tunnel log not found")
@@ -147,7 +168,7 @@ def next_log_path(folder: str | Path, prefix: str) -> Path:
     """``folder/<prefix>_NNN.csv`` with the next free NNN (000, 001, ...)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    used = [p.stem[len(prefix) + 1:] for p in folder.glob(f"{prefix}_*.csv")]
+    used = [p.stem[len(prefix) + 1 :] for p in folder.glob(f"{prefix}_*.csv")]
     numbers = [int(u) for u in used if u.isdigit()]
     return folder / f"{prefix}_{max(numbers, default=-1) + 1:03d}.csv"
 
@@ -170,6 +191,8 @@ def write_tracked(joined: Run, log_path: str | Path) -> Path:
         if TUNNEL_SPEED in meta:
             entry[TUNNEL_SPEED] = meta[TUNNEL_SPEED]
         entries.append(entry)
-    write_json(log_path.parent / CAMPAIGN_FILE, {"name": log_path.parent.name,
-                                                 "conventions": CONVENTIONS, "runs": entries})
+    write_json(
+        log_path.parent / CAMPAIGN_FILE,
+        {"name": log_path.parent.name, "conventions": CONVENTIONS, "runs": entries},
+    )
     return out

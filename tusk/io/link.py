@@ -189,8 +189,12 @@ class Link(ABC):
         if isinstance(frame, P.TimeSync):
             t1 = self._sync_pending.pop(frame.sync_id, None)
             if t1 is not None and t1 == frame.t1_host_us:
-                self.clock.add(t1, self._unwrap.unwrap(frame.t2_mcu_us),
-                               self._unwrap.unwrap(frame.t3_mcu_us), rx_us)
+                self.clock.add(
+                    t1,
+                    self._unwrap.unwrap(frame.t2_mcu_us),
+                    self._unwrap.unwrap(frame.t3_mcu_us),
+                    rx_us,
+                )
         elif isinstance(frame, P.Hello):
             # the device booted or answered our HELLO: its seq and clock may restart (requests
             # still pending are answered by the device as it is now, so they stay)
@@ -198,8 +202,11 @@ class Link(ABC):
             self._last_seq = None
             self._unwrap.reset()
             self.clock.reset()
-            self._event("device_hello", f"{frame.firmware_id} protocol {frame.protocol_version}, "
-                        f"period {frame.sensor_period_us} us, watchdog {frame.watchdog_ms} ms")
+            self._event(
+                "device_hello",
+                f"{frame.firmware_id} protocol {frame.protocol_version}, "
+                f"period {frame.sensor_period_us} us, watchdog {frame.watchdog_ms} ms",
+            )
         elif isinstance(frame, P.Error):
             self.stats.device_errors += 1
             try:
@@ -277,8 +284,9 @@ class Link(ABC):
                     self.clock.observe_one_way(self._unwrap.unwrap(newest.t_us), self.rx_us)
                 return newest
             if self.now_us() >= deadline:
-                raise LinkTimeout(f"no sensor frame within {timeout_s * 1e3:.0f} ms "
-                                  f"({self.describe()})")
+                raise LinkTimeout(
+                    f"no sensor frame within {timeout_s * 1e3:.0f} ms ({self.describe()})"
+                )
 
     @property
     def connected(self) -> bool:

@@ -33,15 +33,46 @@ from .link import Link
 log = logging.getLogger("tusk.io.loop")
 
 Compute = Callable[[P.Sensor], "tuple[np.ndarray, Mapping[str, float]]"]
-_LINK_COUNTERS = ("skipped", "lost", "stale", "corrupted", "reconnects", "disconnects",
-                  "tx_dropped", "device_errors")
+_LINK_COUNTERS = (
+    "skipped",
+    "lost",
+    "stale",
+    "corrupted",
+    "reconnects",
+    "disconnects",
+    "tx_dropped",
+    "device_errors",
+)
 
 # Log layout before the extras. Times in [s] on the host clock since the loop started.
 BASE_COLUMNS = (
-    "t_s", "seq", "sample_t_s", "device_t_s", *PROBE_PORTS, *TAPS, *CONTROLS, *APPLIED,
-    "status", "armed", "failsafe", "last_cmd_seq", "cmd_seq", "cmd_flags",
-    "compute_s", "latency_s", "age_s", "send_t_s", "missed", "skipped", "lost", "corrupted",
-    "reconnects", "dev_tx_dropped", "dev_rx_bad", "dev_cmd_rejected", "clock_offset_s",
+    "t_s",
+    "seq",
+    "sample_t_s",
+    "device_t_s",
+    *PROBE_PORTS,
+    *TAPS,
+    *CONTROLS,
+    *APPLIED,
+    "status",
+    "armed",
+    "failsafe",
+    "last_cmd_seq",
+    "cmd_seq",
+    "cmd_flags",
+    "compute_s",
+    "latency_s",
+    "age_s",
+    "send_t_s",
+    "missed",
+    "skipped",
+    "lost",
+    "corrupted",
+    "reconnects",
+    "dev_tx_dropped",
+    "dev_rx_bad",
+    "dev_cmd_rejected",
+    "clock_offset_s",
 )
 
 
@@ -60,8 +91,11 @@ def _percentiles_ms(values: list[float]) -> dict[str, float]:
     if not values:
         return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
     arr = 1e3 * np.asarray(values)
-    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
-            "max": float(arr.max())}
+    return {
+        "p50": float(np.percentile(arr, 50)),
+        "p99": float(np.percentile(arr, 99)),
+        "max": float(arr.max()),
+    }
 
 
 @dataclass
@@ -135,11 +169,21 @@ class OnboardLoop:
         values; the run stops and the device is disarmed.
     """
 
-    def __init__(self, link: Link, compute: Compute, *, rate_hz: float | None = None,
-                 log_path: str | Path | None = None, meta: dict | None = None, arm: bool = True,
-                 rearm: bool = False, deadline_s: float | None = None,
-                 stall_s: float | None = None, frame_timeout_s: float = 0.1,
-                 realtime: bool = False) -> None:
+    def __init__(
+        self,
+        link: Link,
+        compute: Compute,
+        *,
+        rate_hz: float | None = None,
+        log_path: str | Path | None = None,
+        meta: dict | None = None,
+        arm: bool = True,
+        rearm: bool = False,
+        deadline_s: float | None = None,
+        stall_s: float | None = None,
+        frame_timeout_s: float = 0.1,
+        realtime: bool = False,
+    ) -> None:
         self.link = link
         self.compute = compute
         if rate_hz is None:
@@ -150,8 +194,11 @@ class OnboardLoop:
         self.stall_s = stall_s if stall_s is not None else 5.0 / self.rate_hz
         self.frame_timeout_s = frame_timeout_s
         self.log_path = None if log_path is None else Path(log_path)
-        self.meta = {"sample_rate_hz": self.rate_hz, "description": "tusk onboard loop log",
-                     **(meta or {})}
+        self.meta = {
+            "sample_rate_hz": self.rate_hz,
+            "description": "tusk onboard loop log",
+            **(meta or {}),
+        }
         self.realtime = set_realtime() if realtime else False
         self._want_arm = arm
         self._rearm = rearm
@@ -200,8 +247,11 @@ class OnboardLoop:
             self._was_live = False
             self.stats.failsafes += 1
             why = "watchdog" if frame.status & P.Status.WATCHDOG else "device not live"
-            self._event("failsafe", f"{why} at seq {frame.seq} (status {frame.status:#06x}); "
-                        + ("re-arming" if self._rearm else "servos stay at trim, not re-arming"))
+            self._event(
+                "failsafe",
+                f"{why} at seq {frame.seq} (status {frame.status:#06x}); "
+                + ("re-arming" if self._rearm else "servos stay at trim, not re-arming"),
+            )
             if not self._rearm:
                 self._want_arm = False
         return int(P.CommandFlag.ARM) if self._want_arm else 0
@@ -209,8 +259,10 @@ class OnboardLoop:
     def _check_command(self, u) -> tuple[float, ...]:
         u = np.asarray(u, dtype=float)
         if u.shape != (P.N_SERVO,):
-            raise DimensionError(f"compute returned a command of shape {u.shape}; it must be (4,) "
-                                 "deflections la, ra, el, ru in deg")
+            raise DimensionError(
+                f"compute returned a command of shape {u.shape}; it must be (4,) "
+                "deflections la, ra, el, ru in deg"
+            )
         if not np.isfinite(u).all():
             raise DimensionError(f"compute returned a non-finite command {u.tolist()}")
         return tuple(u.tolist())
@@ -219,9 +271,11 @@ class OnboardLoop:
         if self._extra_keys is None:
             self._extra_keys = list(extras)
         elif list(extras) != self._extra_keys:
-            raise RunFormatError(self.log_path, f"compute returned extras {list(extras)}, the "
-                                 f"first tick had {self._extra_keys}",
-                                 fix="return the same keys, in the same order, every tick")
+            raise RunFormatError(
+                self.log_path,
+                f"compute returned extras {list(extras)}, the first tick had {self._extra_keys}",
+                fix="return the same keys, in the same order, every tick",
+            )
         values = [float(v) for v in extras.values()]
         if not all(math.isfinite(v) for v in values):
             raise DimensionError(f"compute returned non-finite extras {dict(extras)}")
@@ -256,8 +310,17 @@ class OnboardLoop:
         self._record(frame, rx_us, device_us, send_us, compute_s, u, flags, extra_values)
         return True
 
-    def _record(self, frame: P.Sensor, rx_us: int, device_us: int, send_us: int, compute_s: float,
-                u: tuple[float, ...], flags: int, extra_values: list[float]) -> None:
+    def _record(
+        self,
+        frame: P.Sensor,
+        rx_us: int,
+        device_us: int,
+        send_us: int,
+        compute_s: float,
+        u: tuple[float, ...],
+        flags: int,
+        extra_values: list[float],
+    ) -> None:
         s, ls = self.stats, self.link.stats
         counts = (ls.skipped, ls.lost, ls.corrupted)
         skipped, lost, corrupted = (a - b for a, b in zip(counts, self._prev_counts, strict=True))
@@ -267,9 +330,13 @@ class OnboardLoop:
         age_s = (send_us - sample_us) * 1e-6
         missed = latency_s > self.deadline_s
         if self._last_rx_us is not None and (rx_us - self._last_rx_us) * 1e-6 > self.stall_s:
-            self._event("stall", f"{(rx_us - self._last_rx_us) * 1e-3:.1f} ms without a frame; "
-                        f"resumed at the newest frame, seq {frame.seq}, skipping "
-                        f"{skipped}", rx_us)
+            self._event(
+                "stall",
+                f"{(rx_us - self._last_rx_us) * 1e-3:.1f} ms without a frame; "
+                f"resumed at the newest frame, seq {frame.seq}, skipping "
+                f"{skipped}",
+                rx_us,
+            )
         self._last_rx_us = rx_us
         self._first_rx_us = self._first_rx_us if self._first_rx_us is not None else rx_us
         if self._prev_device is not None and self._prev_device[0] == self.link.generation:
@@ -285,28 +352,61 @@ class OnboardLoop:
             return
         t_s = max((rx_us - self._start_us) * 1e-6, self._last_t_s + 1e-6)
         self._last_t_s = t_s
-        row = [t_s, frame.seq, (sample_us - self._start_us) * 1e-6, device_us * 1e-6,
-               *frame.probe_pa, *frame.tap_pa, *u, *frame.servo_deg,
-               frame.status, int(frame.armed), int(frame.failsafe), frame.last_cmd_seq,
-               self._seq, flags, compute_s, latency_s, age_s, (send_us - self._start_us) * 1e-6,
-               int(missed), skipped, lost, corrupted,
-               self.link.stats.reconnects, frame.tx_dropped, frame.rx_bad, frame.cmd_rejected,
-               self.link.clock.offset_us * 1e-6, *extra_values]
+        row = [
+            t_s,
+            frame.seq,
+            (sample_us - self._start_us) * 1e-6,
+            device_us * 1e-6,
+            *frame.probe_pa,
+            *frame.tap_pa,
+            *u,
+            *frame.servo_deg,
+            frame.status,
+            int(frame.armed),
+            int(frame.failsafe),
+            frame.last_cmd_seq,
+            self._seq,
+            flags,
+            compute_s,
+            latency_s,
+            age_s,
+            (send_us - self._start_us) * 1e-6,
+            int(missed),
+            skipped,
+            lost,
+            corrupted,
+            self.link.stats.reconnects,
+            frame.tx_dropped,
+            frame.rx_bad,
+            frame.cmd_rejected,
+            self.link.clock.offset_us * 1e-6,
+            *extra_values,
+        ]
         if self._writer is None:
-            self._writer = RunWriter(self.log_path, [*BASE_COLUMNS, *self._extra_keys], self.meta,
-                                     flush_rows=max(1, round(0.1 * self.rate_hz)))
+            self._writer = RunWriter(
+                self.log_path,
+                [*BASE_COLUMNS, *self._extra_keys],
+                self.meta,
+                flush_rows=max(1, round(0.1 * self.rate_hz)),
+            )
         self._writer.append(row)
 
     # the run ----------------------------------------------------------------------------------
-    def run(self, *, duration_s: float | None = None, max_ticks: int | None = None,
-            should_stop: Callable[[], bool] | None = None) -> LoopStats:
+    def run(
+        self,
+        *,
+        duration_s: float | None = None,
+        max_ticks: int | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> LoopStats:
         """Tick until ``duration_s``, ``max_ticks``, ``should_stop()`` or Ctrl-C; then
         :meth:`close` and return the statistics. Exceptions other than KeyboardInterrupt
         propagate after the device was disarmed and the log closed."""
         end_us = None if duration_s is None else self.link.now_us() + int(duration_s * 1e6)
         try:
-            while (end_us is None or self.link.now_us() < end_us) and (max_ticks is None or
-                                                                self.stats.ticks < max_ticks):
+            while (end_us is None or self.link.now_us() < end_us) and (
+                max_ticks is None or self.stats.ticks < max_ticks
+            ):
                 if should_stop is not None and should_stop():
                     break
                 self.step()
@@ -322,14 +422,18 @@ class OnboardLoop:
             return self.stats
         self._closed = True
         self._seq = self._seq % (2**32 - 1) + 1
-        self.link.send(P.Command(self._seq, (0.0,) * P.N_SERVO, int(P.CommandFlag.DISARM),
-                                 self._last_frame_seq))
+        self.link.send(
+            P.Command(
+                self._seq, (0.0,) * P.N_SERVO, int(P.CommandFlag.DISARM), self._last_frame_seq
+            )
+        )
         self._collect_link_events()
         self._finish_stats()
         if self._writer is not None:
             self._writer.close()
-            write_json(sidecar_path(self.log_path),
-                       {**self.meta, "loop_stats": self.stats.as_dict()})
+            write_json(
+                sidecar_path(self.log_path), {**self.meta, "loop_stats": self.stats.as_dict()}
+            )
         return self.stats
 
     def _finish_stats(self) -> None:

@@ -29,19 +29,30 @@ class MockLink(Link):
     tamper : optional ``tamper(wire_bytes) -> bytes`` applied to what the device sends.
     """
 
-    def __init__(self, plant=None, *, rate_hz: float = 400.0, safety: SafetyConfig | None = None,
-                 latency_us: int = 50, tamper: Callable[[bytes], bytes] | None = None,
-                 timesync_period_s: float = 0.25) -> None:
+    def __init__(
+        self,
+        plant=None,
+        *,
+        rate_hz: float = 400.0,
+        safety: SafetyConfig | None = None,
+        latency_us: int = 50,
+        tamper: Callable[[bytes], bytes] | None = None,
+        timesync_period_s: float = 0.25,
+    ) -> None:
         super().__init__(timesync_period_s=timesync_period_s)
         self.virtual_us = 1_000_000
         self._latency_us = int(latency_us)
         self._outbox = bytearray()
         self._tamper = tamper
         self.written: list[bytes] = []
-        self.core = DeviceCore(PlantPort(plant or StandInPlant(sample_rate_hz=rate_hz)),
-                               self._device_write, safety=safety,
-                               period_us=round(1e6 / rate_hz), now_us=self.virtual_us,
-                               micros=lambda: self.virtual_us)
+        self.core = DeviceCore(
+            PlantPort(plant or StandInPlant(sample_rate_hz=rate_hz)),
+            self._device_write,
+            safety=safety,
+            period_us=round(1e6 / rate_hz),
+            now_us=self.virtual_us,
+            micros=lambda: self.virtual_us,
+        )
         self._start_session()
 
     def now_us(self) -> int:

@@ -33,11 +33,26 @@ import numpy as np
 from ..runs import DENSITY, TARGETS, WRENCH
 from . import protocol as P
 
-FLOW_EXTRAS = ("o_V0_mps", "o_alpha0_deg", "o_beta0_deg", "o_V1_mps", "o_alpha1_deg",
-               "o_beta1_deg")
+FLOW_EXTRAS = (
+    "o_V0_mps",
+    "o_alpha0_deg",
+    "o_beta0_deg",
+    "o_V1_mps",
+    "o_alpha1_deg",
+    "o_beta1_deg",
+)
 PRED_EXTRAS = tuple(f"pred_{c}" for c in WRENCH)
-EXTRAS = ("run_t_s", "run_index", DENSITY, *TARGETS, *PRED_EXTRAS, *FLOW_EXTRAS, "obs_valid",
-          "alloc_status", "alloc_saturated")
+EXTRAS = (
+    "run_t_s",
+    "run_index",
+    DENSITY,
+    *TARGETS,
+    *PRED_EXTRAS,
+    *FLOW_EXTRAS,
+    "obs_valid",
+    "alloc_status",
+    "alloc_saturated",
+)
 _LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
 
 
@@ -69,8 +84,9 @@ class OnboardCompute:
     trim_deg : the device's trim [deg], sent while it is not live.
     """
 
-    def __init__(self, controller, *, rate_hz: float, rho_kgm3: float,
-                 trim_deg=(0.0,) * P.N_SERVO) -> None:
+    def __init__(
+        self, controller, *, rate_hz: float, rho_kgm3: float, trim_deg=(0.0,) * P.N_SERVO
+    ) -> None:
         self.controller = controller
         self.rate_hz = float(rate_hz)
         self.rho_kgm3 = float(rho_kgm3)
@@ -136,8 +152,9 @@ class OnboardCompute:
         flow, valid_o = _finite(np.asarray(o, dtype=float).ravel()[:6], 6)
         pred, valid_y = _finite(y_pred, 6)
         target, _ = _finite(y_des, 6)
-        extras = dict(zip(EXTRAS[:3], (t_s, float(max(self.run_index, 0)), self.rho_kgm3),
-                          strict=True))
+        extras = dict(
+            zip(EXTRAS[:3], (t_s, float(max(self.run_index, 0)), self.rho_kgm3), strict=True)
+        )
         extras.update(zip(TARGETS, target, strict=True))
         extras.update(zip(PRED_EXTRAS, pred, strict=True))
         extras.update(zip(FLOW_EXTRAS, flow, strict=True))
@@ -169,17 +186,33 @@ class OnboardCompute:
         return o, y_des, np.asarray(y_pred, dtype=float).ravel()
 
 
-def device_allocator(model, *, lower_deg, upper_deg, trim_deg, backend: str = "box",
-                     rate_dps: float | None = None, l0: float | None = None,
-                     l1: float | None = None):
+def device_allocator(
+    model,
+    *,
+    lower_deg,
+    upper_deg,
+    trim_deg,
+    backend: str = "box",
+    rate_dps: float | None = None,
+    l0: float | None = None,
+    l1: float | None = None,
+):
     """The :class:`tusk.allocation.Allocator` for a device: its position limits and trim (from
     its HELLO), a rate limit (default the reference servos' 150 deg/s, shared/REFERENCES.md
     "Servos") and the allocation weights (default the package's ``l0``, ``l1``)."""
     from ..allocation import DEFAULT_L0, DEFAULT_L1, ActuatorLimits, Allocator
 
     rate = ActuatorLimits().rate if rate_dps is None else float(rate_dps)
-    limits = {"lb": np.asarray(lower_deg, dtype=float), "ub": np.asarray(upper_deg, dtype=float),
-              "rate": rate}
-    return Allocator(model, backend=backend, limits=limits,
-                     l0=DEFAULT_L0 if l0 is None else l0, l1=DEFAULT_L1 if l1 is None else l1,
-                     u_trim=np.asarray(trim_deg, dtype=float))
+    limits = {
+        "lb": np.asarray(lower_deg, dtype=float),
+        "ub": np.asarray(upper_deg, dtype=float),
+        "rate": rate,
+    }
+    return Allocator(
+        model,
+        backend=backend,
+        limits=limits,
+        l0=DEFAULT_L0 if l0 is None else l0,
+        l1=DEFAULT_L1 if l1 is None else l1,
+        u_trim=np.asarray(trim_deg, dtype=float),
+    )

@@ -189,9 +189,13 @@ _LAYOUT = {
     FrameType.ERROR: struct.Struct("<HI"),
 }
 BODY_SIZE = {t: s.size + 4 for t, s in _LAYOUT.items()}
-_LAYOUT_OF = {Hello: _LAYOUT[FrameType.HELLO], Sensor: _LAYOUT[FrameType.SENSOR],
-              Command: _LAYOUT[FrameType.COMMAND], TimeSync: _LAYOUT[FrameType.TIME_SYNC],
-              Error: _LAYOUT[FrameType.ERROR]}
+_LAYOUT_OF = {
+    Hello: _LAYOUT[FrameType.HELLO],
+    Sensor: _LAYOUT[FrameType.SENSOR],
+    Command: _LAYOUT[FrameType.COMMAND],
+    TimeSync: _LAYOUT[FrameType.TIME_SYNC],
+    Error: _LAYOUT[FrameType.ERROR],
+}
 
 
 def crc16(data: bytes) -> int:
@@ -201,9 +205,18 @@ def crc16(data: bytes) -> int:
 
 def _fields(frame: Frame) -> tuple:
     if isinstance(frame, Sensor):
-        return (frame.seq, frame.t_us, *frame.probe_pa, *frame.tap_pa, *frame.servo_deg,
-                frame.last_cmd_seq, frame.status, frame.tx_dropped, frame.rx_bad,
-                frame.cmd_rejected)
+        return (
+            frame.seq,
+            frame.t_us,
+            *frame.probe_pa,
+            *frame.tap_pa,
+            *frame.servo_deg,
+            frame.last_cmd_seq,
+            frame.status,
+            frame.tx_dropped,
+            frame.rx_bad,
+            frame.cmd_rejected,
+        )
     if isinstance(frame, Command):
         return (frame.seq, frame.ref_seq, *frame.u_deg, frame.flags)
     if isinstance(frame, TimeSync):
@@ -212,8 +225,15 @@ def _fields(frame: Frame) -> tuple:
         ident = frame.firmware_id.encode("ascii")
         if len(ident) > FIRMWARE_ID_LEN:
             raise ProtocolError(f"firmware_id {frame.firmware_id!r} is longer than 16 bytes")
-        return (frame.protocol_version, frame.watchdog_ms, frame.sensor_period_us,
-                *frame.lower_deg, *frame.upper_deg, *frame.trim_deg, ident)
+        return (
+            frame.protocol_version,
+            frame.watchdog_ms,
+            frame.sensor_period_us,
+            *frame.lower_deg,
+            *frame.upper_deg,
+            *frame.trim_deg,
+            ident,
+        )
     return (frame.code, frame.value)
 
 
@@ -271,14 +291,20 @@ def decode_packet(packet: bytes) -> Frame:
     if crc16(body[:-2]) != crc:
         raise FrameError(ErrorCode.CRC, crc, f"CRC {crc:#06x} does not match the {n}-byte body")
     if body[0] != PROTOCOL_VERSION:
-        raise FrameError(ErrorCode.VERSION, body[0],
-                         f"protocol version {body[0]}, this host speaks {PROTOCOL_VERSION}")
+        raise FrameError(
+            ErrorCode.VERSION,
+            body[0],
+            f"protocol version {body[0]}, this host speaks {PROTOCOL_VERSION}",
+        )
     ftype = _TYPES.get(body[1])
     if ftype is None:
         raise FrameError(ErrorCode.TYPE, body[1], f"unknown frame type {body[1]}")
     if n != BODY_SIZE[ftype]:
-        raise FrameError(ErrorCode.LENGTH, n,
-                         f"{ftype.name.lower()} body of {n} bytes, expected {BODY_SIZE[ftype]}")
+        raise FrameError(
+            ErrorCode.LENGTH,
+            n,
+            f"{ftype.name.lower()} body of {n} bytes, expected {BODY_SIZE[ftype]}",
+        )
     return _unpack(ftype, body)
 
 
@@ -341,7 +367,11 @@ class FrameDecoder:
 
 
 FRAME_CLASSES: dict[str, type] = {
-    "hello": Hello, "sensor": Sensor, "command": Command, "time_sync": TimeSync, "error": Error,
+    "hello": Hello,
+    "sensor": Sensor,
+    "command": Command,
+    "time_sync": TimeSync,
+    "error": Error,
 }
 _NAMES = {cls: name for name, cls in FRAME_CLASSES.items()}
 
@@ -359,8 +389,9 @@ def frame_from_dict(fields: dict) -> Frame:
     """Inverse of :func:`frame_to_dict`."""
     try:
         cls = FRAME_CLASSES[fields["type"]]
-        values = {k: tuple(v) if isinstance(v, list) else v
-                  for k, v in fields.items() if k != "type"}
+        values = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in fields.items() if k != "type"
+        }
         return cls(**values)
     except (KeyError, TypeError) as exc:
         raise ProtocolError(f"not a frame description: {fields!r} ({exc})") from exc

@@ -63,8 +63,9 @@ class SafetyConfig:
         limits = zip(self.lower_deg, self.trim_deg, self.upper_deg, strict=True)
         for i, (lo, tr, hi) in enumerate(limits):
             if not lo <= tr <= hi:
-                raise ConfigError(f"trim_deg[{i}]",
-                                  f"needs lower <= trim <= upper, got {lo}, {tr}, {hi}")
+                raise ConfigError(
+                    f"trim_deg[{i}]", f"needs lower <= trim <= upper, got {lo}, {tr}, {hi}"
+                )
 
 
 class Safety:
@@ -103,8 +104,9 @@ class Safety:
         self.status &= ~(_ARMED | _WATCHDOG)
         self._go_to_trim()
 
-    def command(self, seq: int, u_deg: Sequence[float], flags: int, now_us: int,
-                ref_age_us: int) -> ErrorCode | None:
+    def command(
+        self, seq: int, u_deg: Sequence[float], flags: int, now_us: int, ref_age_us: int
+    ) -> ErrorCode | None:
         """Offer a command received at ``now_us``, computed from a sample taken
         ``ref_age_us`` ago; return None when accepted, else the :class:`ErrorCode` it was
         rejected with: BAD_VALUE, STALE_SEQ or STALE_DATA, checked in that order."""

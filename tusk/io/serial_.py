@@ -40,10 +40,17 @@ class SerialLink(Link):
         program: the port is opened exclusively), or the device sends no HELLO.
     """
 
-    def __init__(self, port: str | os.PathLike, *, reconnect: bool = True,
-                 reconnect_period_s: float = 0.1, open_timeout_s: float = 2.0,
-                 baudrate: int = 115200, timesync_period_s: float = 0.25,
-                 handshake_timeout_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        port: str | os.PathLike,
+        *,
+        reconnect: bool = True,
+        reconnect_period_s: float = 0.1,
+        open_timeout_s: float = 2.0,
+        baudrate: int = 115200,
+        timesync_period_s: float = 0.25,
+        handshake_timeout_s: float = 1.0,
+    ) -> None:
         super().__init__(timesync_period_s=timesync_period_s)
         self._serial = require("serial", "serial", "the serial link (SerialLink)")
         self.port = os.fspath(port)
@@ -58,16 +65,20 @@ class SerialLink(Link):
         deadline = time.monotonic() + open_timeout_s
         while not self._try_open():
             if time.monotonic() >= deadline:
-                raise LinkError(f"cannot open serial port {self.port}: {self._open_error} "
-                                "(check the path, that the device is plugged in, and that no "
-                                "other program holds the port)") from self._open_error
+                raise LinkError(
+                    f"cannot open serial port {self.port}: {self._open_error} "
+                    "(check the path, that the device is plugged in, and that no "
+                    "other program holds the port)"
+                ) from self._open_error
             time.sleep(reconnect_period_s)
         if self.device is None:
             self.close()
-            raise LinkError(f"{self.port} opened but sent no tusk HELLO within "
-                            f"{handshake_timeout_s} s ({self.stats.corrupted} packets did not "
-                            f"decode): is the firmware running and speaking protocol version "
-                            f"{P.PROTOCOL_VERSION}?")
+            raise LinkError(
+                f"{self.port} opened but sent no tusk HELLO within "
+                f"{handshake_timeout_s} s ({self.stats.corrupted} packets did not "
+                f"decode): is the firmware running and speaking protocol version "
+                f"{P.PROTOCOL_VERSION}?"
+            )
         self._event("connect", self.port)
 
     def describe(self) -> str:
@@ -80,8 +91,9 @@ class SerialLink(Link):
     def _try_open(self) -> bool:
         self._last_attempt = time.monotonic()
         try:
-            ser = self._serial.Serial(self.port, self.baudrate, timeout=0, write_timeout=0,
-                                      exclusive=True)
+            ser = self._serial.Serial(
+                self.port, self.baudrate, timeout=0, write_timeout=0, exclusive=True
+            )
         except (self._serial.SerialException, OSError, ValueError) as exc:
             self._open_error = exc
             return False

@@ -109,8 +109,9 @@ class ClockSync:
         if not self._samples:
             self.offset_us, self.drift, self.ref_us = self._one_way, 0.0, host_rx_us
 
-    def add(self, t1_host_us: float, t2_dev_us: float, t3_dev_us: float,
-            t4_host_us: float) -> SyncSample:
+    def add(
+        self, t1_host_us: float, t2_dev_us: float, t3_dev_us: float, t4_host_us: float
+    ) -> SyncSample:
         """Add one round trip (device times unwrapped) and refit; return the sample."""
         sample = SyncSample(
             host_us=0.5 * (t1_host_us + t4_host_us),

@@ -53,8 +53,14 @@ class RigSchedule:
             raise ConfigError("schedule", "rig and vane values must be finite")
 
     @classmethod
-    def constant(cls, *, rig_alpha_deg: float = 0.0, rig_beta_deg: float = 0.0,
-                 gust_yaw_deg: float = 0.0, gust_x_m: float = 0.0) -> RigSchedule:
+    def constant(
+        cls,
+        *,
+        rig_alpha_deg: float = 0.0,
+        rig_beta_deg: float = 0.0,
+        gust_yaw_deg: float = 0.0,
+        gust_x_m: float = 0.0,
+    ) -> RigSchedule:
         return cls(np.zeros(1), [[rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m]])
 
     @classmethod
@@ -92,8 +98,9 @@ class TunnelPlant:
     step starts the run.
     """
 
-    def __init__(self, tunnel, schedule: RigSchedule | None = None, *,
-                 trim_deg=(0.0,) * P.N_SERVO) -> None:
+    def __init__(
+        self, tunnel, schedule: RigSchedule | None = None, *, trim_deg=(0.0,) * P.N_SERVO
+    ) -> None:
         self.tunnel = tunnel
         self.schedule = schedule or RigSchedule.constant()
         self.trim_deg = np.asarray(trim_deg, dtype=float).reshape(P.N_SERVO)
@@ -147,8 +154,14 @@ class TunnelPlant:
         return row
 
 
-def tunnel_from_options(*, config=None, seed: int = 0, speed_mps: float | None = None,
-                        rate_hz: float = 400.0, setup: Run | None = None):
+def tunnel_from_options(
+    *,
+    config=None,
+    seed: int = 0,
+    speed_mps: float | None = None,
+    rate_hz: float = 400.0,
+    setup: Run | None = None,
+):
     """The tunnel and schedule ``tusk tunnel serve`` runs: speed from ``speed_mps``, else the
     set-up's ``tunnel_speed_mps`` (metadata or column), else 10 m/s.
 

@@ -80,39 +80,63 @@ def estimation_claims(comparison: dict) -> list[dict]:
     claims = []
     key = speed_key(IN_DISTRIBUTION_MPS)
     taps = comparison.get("tap_reduction_pct", {})
-    for pair, name in (("affine_vs_affine-nows", "Affine"),
-                       ("unstructured_vs_unstructured-nows", "Unstructured")):
+    for pair, name in (
+        ("affine_vs_affine-nows", "Affine"),
+        ("unstructured_vs_unstructured-nows", "Unstructured"),
+    ):
         if pair in taps:
-            claims.append(_claim(
-                f"taps-{name.lower()}", f"wing taps cut the estimation error ({name})",
-                "25-30 % lower 6-D RMSE", taps[pair]["rmse"]["values"], "%",
-                "{mean:.1f} ± {std:.1f} {unit} lower 6-D RMSE at " + key + " m/s (n = {n})",
-                (25.0, 30.0)))
+            claims.append(
+                _claim(
+                    f"taps-{name.lower()}",
+                    f"wing taps cut the estimation error ({name})",
+                    "25-30 % lower 6-D RMSE",
+                    taps[pair]["rmse"]["values"],
+                    "%",
+                    "{mean:.1f} ± {std:.1f} {unit} lower 6-D RMSE at " + key + " m/s (n = {n})",
+                    (25.0, 30.0),
+                )
+            )
     models = comparison["models"]
     if {"affine-sym", "unstructured"} <= set(models):
         path = ("evaluation", "degradation_pct", "rmse")
         try:
-            sym, uns = _per_seed(comparison, "affine-sym", *path), _per_seed(
-                comparison, "unstructured", *path)
+            sym, uns = (
+                _per_seed(comparison, "affine-sym", *path),
+                _per_seed(comparison, "unstructured", *path),
+            )
         except (KeyError, TypeError):  # a speed missing: no degradation
             sym = uns = None
         if sym is not None:
             gap = np.subtract(uns, sym)
             c = _claim(
-                "speed-shift", "Affine Sym degrades less than Unstructured from 10 to 14 m/s",
-                "+12 % vs +44 % 6-D RMSE", gap, "points",
+                "speed-shift",
+                "Affine Sym degrades less than Unstructured from 10 to 14 m/s",
+                "+12 % vs +44 % 6-D RMSE",
+                gap,
+                "points",
                 "Affine Sym {sym:+.1f} %, Unstructured {uns:+.1f} % (gap {mean:.1f} ± {std:.1f} "
-                "{unit}, n = {n})", (32.0, 32.0), sym=np.mean(sym), uns=np.mean(uns))
+                "{unit}, n = {n})",
+                (32.0, 32.0),
+                sym=np.mean(sym),
+                uns=np.mean(uns),
+            )
             claims.append(c)
     if {"affine-sym", "affine"} <= set(models):
         sym = np.abs(np.log(_per_seed(comparison, "affine-sym", "b_10", "ratio_fz")))
         aff = np.abs(np.log(_per_seed(comparison, "affine", "b_10", "ratio_fz")))
-        claims.append(_claim(
-            "b-balance", "the symmetry prior restores a balanced B (abs(B_Fz,la) / abs(B_Fz,ra))",
-            "3.8 without the prior, about 1 with it", aff - sym, "",
-            "ratio {r_sym:.2f} with the prior, {r_aff:.2f} without (n = {n}; verdict on "
-            "abs(log ratio) without minus with)",
-            r_sym=np.mean(np.exp(sym)), r_aff=np.mean(np.exp(aff))))
+        claims.append(
+            _claim(
+                "b-balance",
+                "the symmetry prior restores a balanced B (abs(B_Fz,la) / abs(B_Fz,ra))",
+                "3.8 without the prior, about 1 with it",
+                aff - sym,
+                "",
+                "ratio {r_sym:.2f} with the prior, {r_aff:.2f} without (n = {n}; verdict on "
+                "abs(log ratio) without minus with)",
+                r_sym=np.mean(np.exp(sym)),
+                r_aff=np.mean(np.exp(aff)),
+            )
+        )
     return claims
 
 
@@ -129,17 +153,31 @@ def tracking_claims(tracking: dict) -> list[dict]:
         if other not in models:
             continue
         if at14:
-            red = paired_reduction(sym, models[other]["per_round"], "rmse_per_channel",
-                                   index=FZ, speed=key)
-            claims.append(_claim(
-                f"tracking-{other}", f"Fz tracking error at 14 m/s lower than {label}",
-                f"{paper:.0f} % lower Fz RMSE", red["values"], "%",
-                "{mean:.1f} ± {std:.1f} {unit} lower Fz RMSE (n = {n} rounds)", (paper, paper)))
+            red = paired_reduction(
+                sym, models[other]["per_round"], "rmse_per_channel", index=FZ, speed=key
+            )
+            claims.append(
+                _claim(
+                    f"tracking-{other}",
+                    f"Fz tracking error at 14 m/s lower than {label}",
+                    f"{paper:.0f} % lower Fz RMSE",
+                    red["values"],
+                    "%",
+                    "{mean:.1f} ± {std:.1f} {unit} lower Fz RMSE (n = {n} rounds)",
+                    (paper, paper),
+                )
+            )
         smooth = paired_reduction(sym, models[other]["per_round"], "rmssd_mean_deg")
-        claims.append(_claim(
-            f"rmssd-{other}", f"smoother inputs than {label} (lower mean RMSSD)",
-            "lower RMSSD", smooth["values"], "%",
-            "{mean:.1f} ± {std:.1f} {unit} lower mean RMSSD, all speeds (n = {n} rounds)"))
+        claims.append(
+            _claim(
+                f"rmssd-{other}",
+                f"smoother inputs than {label} (lower mean RMSSD)",
+                "lower RMSSD",
+                smooth["values"],
+                "%",
+                "{mean:.1f} ± {std:.1f} {unit} lower mean RMSSD, all speeds (n = {n} rounds)",
+            )
+        )
     return claims
 
 
@@ -152,16 +190,24 @@ def context_notes(comparison: dict, tracking: dict) -> list[str]:
     """Computed notes that put the claims in context (what else the same numbers show)."""
     notes = []
     base, shifted = speed_key(IN_DISTRIBUTION_MPS), speed_key(SHIFTED_MPS)
-    deg = [m["summary"]["degradation_pct"]["rmse"]["mean"] for m in comparison["models"].values()
-           if m["summary"]["degradation_pct"] is not None]
+    deg = [
+        m["summary"]["degradation_pct"]["rmse"]["mean"]
+        for m in comparison["models"].values()
+        if m["summary"]["degradation_pct"] is not None
+    ]
     if deg:
         q_ratio = (SHIFTED_MPS / IN_DISTRIBUTION_MPS) ** 2
         notes.append(
             f"Every model's 6-D estimation error changes by {min(deg):+.0f} to {max(deg):+.0f} % "
             f"from {base} to {shifted} m/s, where the dynamic pressure is {q_ratio:.2f} times "
             "the training speed's"
-            + ("; every model extrapolates poorly there, so the tracking claims at 14 m/s "
-               "compare degrees of extrapolation error." if min(deg) > 100 else "."))
+            + (
+                "; every model extrapolates poorly there, so the tracking claims at 14 m/s "
+                "compare degrees of extrapolation error."
+                if min(deg) > 100
+                else "."
+            )
+        )
     models = tracking["models"]
     learned = {n: m for n, m in models.items() if n != "oracle"}
 
@@ -176,18 +222,24 @@ def context_notes(comparison: dict, tracking: dict) -> list[str]:
             f"At {shifted} m/s the oracle (the tunnel's own quasi-steady A, B with the same "
             f"allocator) tracks Fz to {oracle14:.2f} N RMSE, the learned models to "
             f"{_fmt_range(at14)} N"
-            + (": most of their tracking error there is model error, not the loop's."
-               if oracle14 < 0.5 * min(at14) else "."))
+            + (
+                ": most of their tracking error there is model error, not the loop's."
+                if oracle14 < 0.5 * min(at14)
+                else "."
+            )
+        )
     if "affine-sym" in models:
         sym = models["affine-sym"]["per_round"]
         for other in ("affine", "unstructured"):
             if other in models and all(base in r["per_speed"] for r in sym):
-                red = paired_reduction(sym, models[other]["per_round"], "rmse_per_channel",
-                                       index=FZ, speed=base)
+                red = paired_reduction(
+                    sym, models[other]["per_round"], "rmse_per_channel", index=FZ, speed=base
+                )
                 notes.append(
                     f"In distribution ({base} m/s) Affine Sym's Fz tracking RMSE is "
                     f"{red['mean']:.1f} ± {red['std']:.1f} % lower than {other.capitalize()}'s "
-                    "(negative: higher).")
+                    "(negative: higher)."
+                )
     if "oracle" in models and learned:
         r_or = models["oracle"]["summary"]["overall"]["rmssd_mean_deg"]["mean"]
         r_l = [m["summary"]["overall"]["rmssd_mean_deg"]["mean"] for m in learned.values()]
@@ -195,5 +247,6 @@ def context_notes(comparison: dict, tracking: dict) -> list[str]:
         notes.append(
             f"Mean RMSSD: {_fmt_range(r_l)} deg per tick for the learned models, "
             f"{r_or:.2f} for the oracle with the same allocator; the learned models have a "
-            f"bound active in {100 * min(sat):.0f}-{100 * max(sat):.0f} % of the ticks.")
+            f"bound active in {100 * min(sat):.0f}-{100 * max(sat):.0f} % of the ticks."
+        )
     return notes

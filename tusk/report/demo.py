@@ -59,20 +59,37 @@ class DemoPlan:
     weights: str = "coefficients"
 
     @classmethod
-    def make(cls, *, quick: bool = False, seeds: int | None = None, workers: int = 2,
-             campaign_seed: int = 0, target: str = "attitude",
-             weights: str = "coefficients") -> DemoPlan:
+    def make(
+        cls,
+        *,
+        quick: bool = False,
+        seeds: int | None = None,
+        workers: int = 2,
+        campaign_seed: int = 0,
+        target: str = "attitude",
+        weights: str = "coefficients",
+    ) -> DemoPlan:
         from ..tracking import TARGET_MODES, WEIGHT_RULES
 
         if seeds is not None and seeds < 1:
             raise ConfigError("seeds", f"must be at least 1, got {seeds}")
         if target not in TARGET_MODES or weights not in WEIGHT_RULES:
-            raise ConfigError("target, weights", f"{target!r}, {weights!r}: targets are "
-                              f"{TARGET_MODES}, weights rules {WEIGHT_RULES}")
-        return cls(quick=quick, seeds=seeds or (1 if quick else 3), workers=max(1, workers),
-                   campaign_seed=campaign_seed, max_epochs=60 if quick else 200,
-                   patience=10 if quick else 20, track_s=None if quick else 20.0,
-                   target=target, weights=weights)
+            raise ConfigError(
+                "target, weights",
+                f"{target!r}, {weights!r}: targets are "
+                f"{TARGET_MODES}, weights rules {WEIGHT_RULES}",
+            )
+        return cls(
+            quick=quick,
+            seeds=seeds or (1 if quick else 3),
+            workers=max(1, workers),
+            campaign_seed=campaign_seed,
+            max_epochs=60 if quick else 200,
+            patience=10 if quick else 20,
+            track_s=None if quick else 20.0,
+            target=target,
+            weights=weights,
+        )
 
     def tracking_settings(self):
         from ..tracking import TrackingSettings
@@ -139,8 +156,9 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         stages.begin("generate the paper campaign in the virtual tunnel")
-        campaign = simulate_campaign("paper", seed=plan.campaign_seed, quick=plan.quick,
-                                     quiet=quiet, workers=plan.workers)
+        campaign = simulate_campaign(
+            "paper", seed=plan.campaign_seed, quick=plan.quick, quiet=quiet, workers=plan.workers
+        )
         write_campaign(campaign, out / "campaign")
         stages.end()
 
@@ -151,37 +169,59 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         stages.end()
 
         stages.begin("observations of the training and validation runs (once for all models)")
-        train, val = (campaign_arrays(campaign, calibration, role=role, taps=True,
-                                      purpose="tusk demo") for role in ("training", "validation"))
+        train, val = (
+            campaign_arrays(campaign, calibration, role=role, taps=True, purpose="tusk demo")
+            for role in ("training", "validation")
+        )
         stages.end()
 
         stages.begin(f"train and evaluate {len(MODEL_NAMES)} models x {plan.seeds} seed(s)")
-        comparison = compare_arrays(train, val, seeds=tuple(range(plan.seeds)),
-                                    models=MODEL_NAMES, config=plan.train_config(),
-                                    jobs=plan.workers, model_dir=out / "models",
-                                    calibration=calibration, quiet=quiet)
+        comparison = compare_arrays(
+            train,
+            val,
+            seeds=tuple(range(plan.seeds)),
+            models=MODEL_NAMES,
+            config=plan.train_config(),
+            jobs=plan.workers,
+            model_dir=out / "models",
+            calibration=calibration,
+            quiet=quiet,
+        )
         comparison["campaign"] = campaign.name
         stages.end()
 
         stages.begin("force tracking in the virtual tunnel")
-        model_files = {n: [str(out / "models" / f"{n}_seed{s}.safetensors")
-                           for s in range(plan.seeds)] for n in TRACKED}
+        model_files = {
+            n: [str(out / "models" / f"{n}_seed{s}.safetensors") for s in range(plan.seeds)]
+            for n in TRACKED
+        }
         sources = dict(model_files)
         if plan.oracle:  # a reference: one round is enough (a sixth less tracking than three)
             sources[ORACLE_LABEL] = [ORACLE_LABEL]
-        setups = [truncated(s, plan.track_s)  # the target first: it needs the whole schedule
-                  for s in with_target(campaign_setups(campaign), plan.target)]
-        tracking = tracking_experiment(sources, setups, rounds=plan.seeds, workers=plan.workers,
-                                       settings=plan.tracking_settings(),
-                                       keep_runs=lambda label, r, run: r == 0, quiet=quiet)
+        setups = [
+            truncated(s, plan.track_s)  # the target first: it needs the whole schedule
+            for s in with_target(campaign_setups(campaign), plan.target)
+        ]
+        tracking = tracking_experiment(
+            sources,
+            setups,
+            rounds=plan.seeds,
+            workers=plan.workers,
+            settings=plan.tracking_settings(),
+            keep_runs=lambda label, r, run: r == 0,
+            quiet=quiet,
+        )
         kept = tracking.pop("runs")
         write_tracking_runs(kept, out / "tracking_runs", name="tracking-round0")
         stages.end()
 
         stages.begin("residual diagnosis of tracking with slower servos")
-        diagnosis = diagnosis_section(out=out, setups=setups,
-                                      model_file=model_files["affine-sym"][0],
-                                      seed=plan.campaign_seed)
+        diagnosis = diagnosis_section(
+            out=out,
+            setups=setups,
+            model_file=model_files["affine-sym"][0],
+            seed=plan.campaign_seed,
+        )
         stages.end()
 
         stages.begin("figures and report")
@@ -195,20 +235,31 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             "diagnosis": diagnosis["results"],
         }
         results["claims"], results["claim_notes"] = paper_claims(results)
-        figures = make_figures(out, results, val_runs=campaign.by_role("validation"),
-                               tracking_runs=kept, model_files=model_files)
+        figures = make_figures(
+            out,
+            results,
+            val_runs=campaign.by_role("validation"),
+            tracking_runs=kept,
+            model_files=model_files,
+        )
         figures.update({p.stem: p for p in cal_figures})
         stages.end()
     results.update(
         figures={k: p.name for k, p in figures.items()},
-        notes=sorted({f"{w.category.__name__}: {w.message}" for w in caught
-                      if issubclass(w.category, UserWarning)}),
+        notes=sorted(
+            {
+                f"{w.category.__name__}: {w.message}"
+                for w in caught
+                if issubclass(w.category, UserWarning)
+            }
+        ),
         timing_s={**stages.times_s, "total": stages.elapsed_s},
         load_average={"start": load_start, "end": _load()},
         cpu_count=os.cpu_count(),
     )
-    (out / "report.md").write_text(report_markdown(results, diagnosis["markdown"]),
-                                   encoding="utf-8")
+    (out / "report.md").write_text(
+        report_markdown(results, diagnosis["markdown"]), encoding="utf-8"
+    )
     write_json(out / "results.json", results)
     if not quiet:
         for name, t in stages.times_s.items():
@@ -223,6 +274,11 @@ def _campaign_summary(campaign) -> dict:
     for r in campaign.runs:
         roles[r.role] = roles.get(r.role, 0) + 1
         samples[r.role] = samples.get(r.role, 0) + len(r)
-    return {"name": campaign.name, "runs": len(campaign.runs), "runs_by_role": roles,
-            "rows_by_role": samples, "seed": campaign.meta.get("seed"),
-            "quick": campaign.meta.get("quick")}
+    return {
+        "name": campaign.name,
+        "runs": len(campaign.runs),
+        "runs_by_role": roles,
+        "rows_by_role": samples,
+        "seed": campaign.meta.get("seed"),
+        "quick": campaign.meta.get("quick"),
+    }

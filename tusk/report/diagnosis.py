@@ -43,27 +43,36 @@ def servo_truth(config) -> dict:
     """The servo parameters the tunnel config applies (the truth the diagnosis estimates)."""
     ad = config.actuator_dynamics
     s = ad.strength if ad.enabled else 0.0
-    return {"strength": s, "delay_s": ad.delay_s * s, "lag_s": ad.lag_s * s,
-            "rate_dps": ad.rate_dps / s if s else None, "deadband_deg": ad.deadband_deg * s,
-            "backlash_deg": ad.backlash_deg * s}
+    return {
+        "strength": s,
+        "delay_s": ad.delay_s * s,
+        "lag_s": ad.lag_s * s,
+        "rate_dps": ad.rate_dps / s if s else None,
+        "deadband_deg": ad.deadband_deg * s,
+        "backlash_deg": ad.backlash_deg * s,
+    }
 
 
 def _demote(markdown: str) -> str:
     """The provider's headings one level down, under the report's own section heading."""
-    return "\n".join("#" + line if line.startswith("## ") else line
-                     for line in markdown.splitlines())
+    return "\n".join(
+        "#" + line if line.startswith("## ") else line for line in markdown.splitlines()
+    )
 
 
 def _allocator_text(settings) -> str:
     if settings.weights_rule == "coefficients":
         return "the tracking experiment's allocator (the coefficients rule)"
     w = "I" if settings.weights is None else str(list(settings.weights))
-    return (f"the allocation defaults as `tusk onboard` flies them (W = {w}, l0 {settings.l0:g}, "
-            f"l1 {settings.l1:g})")
+    return (
+        f"the allocation defaults as `tusk onboard` flies them (W = {w}, l0 {settings.l0:g}, "
+        f"l1 {settings.l1:g})"
+    )
 
 
-def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
-                      settings=None) -> dict:
+def diagnosis_section(
+    *, out: Path, setups: list, model_file, seed: int = 0, settings=None
+) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
     ``settings``: the allocator the slow-servo runs are flown with. Default
@@ -75,8 +84,11 @@ def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
     rule, in the demo's setting.)"""
     provider = _provider()
     if provider is None:
-        return {"markdown": PENDING, "figures": [],
-                "results": {"status": "pending", "provider": ".".join(PROVIDER)}}
+        return {
+            "markdown": PENDING,
+            "figures": [],
+            "results": {"status": "pending", "provider": ".".join(PROVIDER)},
+        }
     from ..learning import load_model
     from ..runs import Campaign, write_campaign
     from ..tracking import TrackingSettings, round_seed, track_run
@@ -85,21 +97,41 @@ def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
 
     chosen = select_setups(setups, speeds_mps=[DIAGNOSIS_SPEED_MPS]) or setups[:1]
     config = TunnelConfig.coerce(chosen[0].meta.get("effects")).updated(
-        {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS})
+        {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS}
+    )
     truth = servo_truth(config)
     settings = settings or TrackingSettings()
     try:
         model = load_model(model_file)
-        recorded = [track_run(model, s, config=config, seed=round_seed(s, DIAGNOSIS_ROUND),
-                              settings=settings, label="affine-sym",
-                              name=f"{s.name}_slow_servos") for s in chosen]
+        recorded = [
+            track_run(
+                model,
+                s,
+                config=config,
+                seed=round_seed(s, DIAGNOSIS_ROUND),
+                settings=settings,
+                label="affine-sym",
+                name=f"{s.name}_slow_servos",
+            )
+            for s in chosen
+        ]
         write_campaign(Campaign("slow-servos", recorded), out / "diagnosis_runs")
-        section = provider(model, recorded, out / "diagnosis", setups=chosen, config=config,
-                           seed=seed, settings=settings)
+        section = provider(
+            model,
+            recorded,
+            out / "diagnosis",
+            setups=chosen,
+            config=config,
+            seed=seed,
+            settings=settings,
+        )
     except Exception as exc:  # noqa: BLE001 - one section must not cost the whole report
         message = f"{type(exc).__name__}: {exc}"
-        return {"markdown": f"*The diagnosis section failed:* `{message}`\n", "figures": [],
-                "results": {"status": "failed", "error": message, "truth": truth}}
+        return {
+            "markdown": f"*The diagnosis section failed:* `{message}`\n",
+            "figures": [],
+            "results": {"status": "failed", "error": message, "truth": truth},
+        }
     figures = sorted((out / "diagnosis").glob("*.png"))
     intro = (
         f"Affine Sym (seed 0) tracks the {DIAGNOSIS_SPEED_MPS:g} m/s set-ups in the campaign's "
@@ -110,8 +142,20 @@ def diagnosis_section(*, out: Path, setups: list, model_file, seed: int = 0,
         "recorded runs are in `diagnosis_runs/`."
     )
     links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)
-    markdown = "\n".join([intro, "", _demote(section.get("markdown", "")), "",
-                          f"Figures: {links}." if links else ""])
-    results = {"status": "ok", "truth": truth, "runs": [r.name for r in recorded],
-               "diagnosis": section.get("payload"), "tracking": section.get("tracking")}
+    markdown = "\n".join(
+        [
+            intro,
+            "",
+            _demote(section.get("markdown", "")),
+            "",
+            f"Figures: {links}." if links else "",
+        ]
+    )
+    results = {
+        "status": "ok",
+        "truth": truth,
+        "runs": [r.name for r in recorded],
+        "diagnosis": section.get("payload"),
+        "tracking": section.get("tracking"),
+    }
     return {"markdown": markdown, "figures": [], "results": results}

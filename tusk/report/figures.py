@@ -47,8 +47,9 @@ def color(i: int) -> str:
     return MODEL_COLORS[i % len(MODEL_COLORS)]
 
 
-def plot_fz_estimation(t_s, fz_measured, estimates: Mapping[str, np.ndarray], path, *,
-                       title: str) -> Path:
+def plot_fz_estimation(
+    t_s, fz_measured, estimates: Mapping[str, np.ndarray], path, *, title: str
+) -> Path:
     """Measured Fz [N] of one run against time [s] and each model's estimate (label -> (n,))."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(10, 3.8))
@@ -70,8 +71,9 @@ def plot_fz_tracking(traces: Mapping[str, Mapping[str, np.ndarray]], path, *, ti
     ``traces``: label -> ``t_s``, ``target_fz``, ``fz`` [N], ``u_la``, ``u_ra`` [deg].
     """
     plt = pyplot()
-    fig, (ax, ax_u) = plt.subplots(2, 1, figsize=(10, 6.4), sharex=True,
-                                   gridspec_kw={"height_ratios": [3, 2]})
+    fig, (ax, ax_u) = plt.subplots(
+        2, 1, figsize=(10, 6.4), sharex=True, gridspec_kw={"height_ratios": [3, 2]}
+    )
     first = next(iter(traces.values()))
     ax.plot(first["t_s"], first["target_fz"], color="k", lw=1.6, ls="--", label="target")
     for i, (label, tr) in enumerate(traces.items()):
@@ -104,8 +106,15 @@ def plot_rmssd(summaries: Mapping[str, dict], path, *, title: str) -> Path:
     for i, (label, s) in enumerate(summaries.items()):
         mean = [*s["rmssd_deg"]["mean"], s["rmssd_mean_deg"]["mean"]]
         std = [*s["rmssd_deg"]["std"], s["rmssd_mean_deg"]["std"]]
-        ax.bar(x + (i - (len(summaries) - 1) / 2) * width, mean, width, yerr=std, capsize=3,
-               color=color(i), label=label)
+        ax.bar(
+            x + (i - (len(summaries) - 1) / 2) * width,
+            mean,
+            width,
+            yerr=std,
+            capsize=3,
+            color=color(i),
+            label=label,
+        )
     ax.set_xticks(x, names)
     ax.set_xlabel("control input")
     ax.set_ylabel("RMSSD of the command [deg per tick]")
@@ -115,8 +124,9 @@ def plot_rmssd(summaries: Mapping[str, dict], path, *, title: str) -> Path:
     return save(fig, path)
 
 
-def plot_tracking_rmse(summaries: Mapping[str, dict], path, *, channel: int = 2,
-                       unit: str = "N", name: str = "Fz") -> Path:
+def plot_tracking_rmse(
+    summaries: Mapping[str, dict], path, *, channel: int = 2, unit: str = "N", name: str = "Fz"
+) -> Path:
     """Tracking RMSE of one channel (mean and std over rounds) against speed, per model.
 
     ``summaries``: label -> a model's ``summary`` from :func:`tusk.tracking.tracking_experiment`.

@@ -63,15 +63,25 @@ def paper_claims(results: dict) -> tuple[list[dict], list[str]]:
     """Every claim of :mod:`tusk.report.claims` checked on the demo's results, and the notes
     that put them in context."""
     comparison, tracking = results["comparison"], results["tracking"]
-    return (estimation_claims(comparison) + tracking_claims(tracking),
-            context_notes(comparison, tracking))
+    return (
+        estimation_claims(comparison) + tracking_claims(tracking),
+        context_notes(comparison, tracking),
+    )
 
 
 def _claims(results: dict) -> list[str]:
     notes = results.get("claim_notes", [])
-    return ["## The paper's claims in the virtual tunnel", "", claims_table(results["claims"]),
-            VERDICTS, "", "What the same numbers also show:", "",
-            *(f"- {n}" for n in notes), ""]
+    return [
+        "## The paper's claims in the virtual tunnel",
+        "",
+        claims_table(results["claims"]),
+        VERDICTS,
+        "",
+        "What the same numbers also show:",
+        "",
+        *(f"- {n}" for n in notes),
+        "",
+    ]
 
 
 def _calibration(results: dict) -> list[str]:
@@ -83,8 +93,11 @@ def _calibration(results: dict) -> list[str]:
         "gust vane active (`gust`). Probe 0 is on the right wing tip, next to the vane.",
         "",
         calibration_table(results["calibration"]),
-        _figure(results, "calibration_clean", "Estimated vs true V, alpha, beta on held-out "
-                "grid points without gust."),
+        _figure(
+            results,
+            "calibration_clean",
+            "Estimated vs true V, alpha, beta on held-out grid points without gust.",
+        ),
         _figure(results, "calibration_gust", "The same with the gust vane active."),
     ]
 
@@ -105,8 +118,10 @@ def _estimation(results: dict) -> list[str]:
         estimation_table(comparison, key),
     ]
     for pair, c in comparison["tap_reduction_pct"].items():
-        lines.append(f"- Wing taps cut the {key} m/s 6-D RMSE by {ms(c['rmse'], fmt='.1f')} % "
-                     f"({pair.replace('_vs_', ' vs ')}).")
+        lines.append(
+            f"- Wing taps cut the {key} m/s 6-D RMSE by {ms(c['rmse'], fmt='.1f')} % "
+            f"({pair.replace('_vs_', ' vs ')})."
+        )
     lines += [
         "",
         "**Table II. 6-D RMSE per validation speed (training at 10 m/s) and its change from 10 "
@@ -120,8 +135,11 @@ def _estimation(results: dict) -> list[str]:
         "",
         b_table(comparison),
         _figure(results, "b_heatmaps", "Mean B transposed per model (the paper's Fig. 5)."),
-        _figure(results, "fz_estimation", "Fz estimation on a validation run at 14 m/s (the "
-                "paper's Fig. 6, estimation)."),
+        _figure(
+            results,
+            "fz_estimation",
+            "Fz estimation on a validation run at 14 m/s (the paper's Fig. 6, estimation).",
+        ),
     ]
     return lines
 
@@ -134,10 +152,15 @@ def _weights_text(tracking: dict) -> str:
     ref = tracking.get("weights_reference") or {}
     tau = ref.get("time_constant_ticks", [])
     at = tracking.get("allocator", {})
-    ws = "; ".join(f"{v} m/s: 1/W = " + ", ".join(
-        "-" if w == 0 else f"{1 / w:.3g}" for w in a["weights"]) for v, a in at.items())
-    spread = (f"; the four directions of the surfaces take {min(tau):.1f}-{max(tau):.1f} ticks"
-              if tau else "")
+    ws = "; ".join(
+        f"{v} m/s: 1/W = " + ", ".join("-" if w == 0 else f"{1 / w:.3g}" for w in a["weights"])
+        for v, a in at.items()
+    )
+    spread = (
+        f"; the four directions of the surfaces take {min(tau):.1f}-{max(tau):.1f} ticks"
+        if tau
+        else ""
+    )
     return (
         "weights by the `coefficients` rule, fixed before any tracking: W weights Fz, Tx, Ty, "
         "Tz as coefficients (1/(q S), 1/(q S b), 1/(q S c), 1/(q S b) at the set-up's speed) "
@@ -151,20 +174,27 @@ def _weights_text(tracking: dict) -> str:
 
 def _target_text(mode: str) -> str:
     if mode == "attitude":
-        return ("Target (`attitude`): Fz steps of 6 % of q S and a 0.1 Hz sinusoid of 3 % on the "
-                "trim at each instant's rig attitude (the tunnel's noise-free quasi-steady wrench "
-                "at zero deflection, vane parked), the other channels held at that trim: "
-                "reachable by design, so the error is the model's and the gust's, not the "
-                "limits'")
-    return ("Target (`setup`, the set-ups' own columns): the trim at the run's mean attitude "
-            "with the vane parked, Fz steps of 6 % of q S and a 0.1 Hz sinusoid; the other "
-            "channels held at that trim (in Stage I often out of reach)")
+        return (
+            "Target (`attitude`): Fz steps of 6 % of q S and a 0.1 Hz sinusoid of 3 % on the "
+            "trim at each instant's rig attitude (the tunnel's noise-free quasi-steady wrench "
+            "at zero deflection, vane parked), the other channels held at that trim: "
+            "reachable by design, so the error is the model's and the gust's, not the "
+            "limits'"
+        )
+    return (
+        "Target (`setup`, the set-ups' own columns): the trim at the run's mean attitude "
+        "with the vane parked, Fz steps of 6 % of q S and a 0.1 Hz sinusoid; the other "
+        "channels held at that trim (in Stage I often out of reach)"
+    )
 
 
 def _settings_text(tracking: dict, plan: dict) -> str:
     s, track_s = tracking["settings"], plan.get("track_s")
-    span = "the whole set-up" if track_s is None else (
-        f"its first {track_s:g} s (one whole cycle of the target)")
+    span = (
+        "the whole set-up"
+        if track_s is None
+        else (f"its first {track_s:g} s (one whole cycle of the target)")
+    )
     bound = lambda x: "none" if x is None else f"{x:g}"  # noqa: E731
     return (
         f"One allocator for every model: backend `{s['backend']}`, {_weights_text(tracking)}; "
@@ -205,8 +235,12 @@ def _tracking(results: dict) -> list[str]:
         "**Table III-b. Stage II only** (rig held at set-points, vane active)",
         "",
         stage_table(tracking, "II"),
-        _figure(results, "fz_tracking", "Fz tracking at 14 m/s, Stage I (the paper's Fig. 6, "
-                "tracking), with the flaperon commands."),
+        _figure(
+            results,
+            "fz_tracking",
+            "Fz tracking at 14 m/s, Stage I (the paper's Fig. 6, "
+            "tracking), with the flaperon commands.",
+        ),
         _figure(results, "tracking_rmse", "Fz tracking RMSE against tunnel speed."),
         "**Table IV. RMSSD of each command [deg per 10 ms tick], all set-ups**",
         "",
@@ -220,31 +254,55 @@ def _tracking(results: dict) -> list[str]:
 
 
 def _failures(tracking: dict) -> str:
-    rows = [[label(n), f"{100 * m['summary']['overall']['failed_share']['mean']:.2f}"]
-            for n, m in tracking["models"].items()]
-    return ("Allocation fallbacks (a safe hold instead of an allocation) per model, share of "
-            "ticks in %:\n\n" + md_table(["model", "fallback [%]"], rows))
+    rows = [
+        [label(n), f"{100 * m['summary']['overall']['failed_share']['mean']:.2f}"]
+        for n, m in tracking["models"].items()
+    ]
+    return (
+        "Allocation fallbacks (a safe hold instead of an allocation) per model, share of "
+        "ticks in %:\n\n" + md_table(["model", "fallback [%]"], rows)
+    )
 
 
 def _footer(results: dict, diagnosis_md: str) -> list[str]:
-    lines = ["## 4. Residual diagnosis of tracking runs with servo lag", "", diagnosis_md, "",
-             "## 5. Run notes", ""]
+    lines = [
+        "## 4. Residual diagnosis of tracking runs with servo lag",
+        "",
+        diagnosis_md,
+        "",
+        "## 5. Run notes",
+        "",
+    ]
     timing = results["timing_s"]
-    lines.append(md_table(["stage", "wall time [s]"],
-                          [[k, f"{v:.1f}"] for k, v in timing.items() if math.isfinite(v)]))
+    lines.append(
+        md_table(
+            ["stage", "wall time [s]"],
+            [[k, f"{v:.1f}"] for k, v in timing.items() if math.isfinite(v)],
+        )
+    )
     if results["notes"]:
         lines += ["Warnings raised on the way:", ""]
         lines += [f"- {n}" for n in results["notes"]]
-    lines += ["", "Files: `campaign/` (the generated campaign), `models/` (every trained model, "
-              "with its calibration), `tracking_runs/` (round 0's closed-loop runs, a campaign "
-              "in the run format: `tusk evaluate`, `tusk diagnose` read it), `results.json` "
-              "(every number), `*.png` (the figures), `diagnosis/` and `diagnosis_runs/` (the "
-              "diagnosis section's report and runs).", ""]
+    lines += [
+        "",
+        "Files: `campaign/` (the generated campaign), `models/` (every trained model, "
+        "with its calibration), `tracking_runs/` (round 0's closed-loop runs, a campaign "
+        "in the run format: `tusk evaluate`, `tusk diagnose` read it), `results.json` "
+        "(every number), `*.png` (the figures), `diagnosis/` and `diagnosis_runs/` (the "
+        "diagnosis section's report and runs).",
+        "",
+    ]
     return lines
 
 
 def report_markdown(results: dict, diagnosis_md: str) -> str:
     """The whole report from the demo's results (with claims, figures and timing)."""
-    lines = (_header(results) + _claims(results) + _calibration(results)
-             + _estimation(results) + _tracking(results) + _footer(results, diagnosis_md))
+    lines = (
+        _header(results)
+        + _claims(results)
+        + _calibration(results)
+        + _estimation(results)
+        + _tracking(results)
+        + _footer(results, diagnosis_md)
+    )
     return "\n".join(lines)

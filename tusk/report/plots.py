@@ -18,8 +18,11 @@ ESTIMATION_WINDOW_S = 20.0
 
 def showcase(runs: list[Run], speed_mps: float = SHOWCASE_MPS, stage: str = "I") -> Run:
     """The run at ``speed_mps`` and ``stage`` (else the fastest run of any stage)."""
-    match = [r for r in runs
-             if abs(setup_speed_mps(r) - speed_mps) < 0.05 and str(r.meta.get("stage")) == stage]
+    match = [
+        r
+        for r in runs
+        if abs(setup_speed_mps(r) - speed_mps) < 0.05 and str(r.meta.get("stage")) == stage
+    ]
     return match[0] if match else max(runs, key=setup_speed_mps)
 
 
@@ -41,9 +44,13 @@ def estimation_figure(val_runs: list[Run], model_files: dict, path: Path) -> Pat
     estimates = {lab: m.predict(o[keep], u)[:, FZ] for lab, m in models.items()}
     stage = run.meta.get("stage", "?")
     return plot_fz_estimation(
-        t[keep], run["Fz_n"][keep], estimates, path,
+        t[keep],
+        run["Fz_n"][keep],
+        estimates,
+        path,
         title=f"Fz estimation, validation run {run.name} ({setup_speed_mps(run):g} m/s, "
-        f"Stage {stage}; models of seed 0)")
+        f"Stage {stage}; models of seed 0)",
+    )
 
 
 def tracking_figure(tracking_runs: dict[str, list[Run]], path: Path) -> Path:
@@ -53,34 +60,56 @@ def tracking_figure(tracking_runs: dict[str, list[Run]], path: Path) -> Path:
     for model, runs in tracking_runs.items():
         run = showcase(runs)
         name = run.meta.get("setup", run.name)
-        traces[_label(model)] = {"t_s": run[TIME], "target_fz": run[TARGETS[FZ]],
-                                 "fz": run["Fz_n"], "u_la": run[CONTROLS[0]],
-                                 "u_ra": run[CONTROLS[1]]}
+        traces[_label(model)] = {
+            "t_s": run[TIME],
+            "target_fz": run[TARGETS[FZ]],
+            "fz": run["Fz_n"],
+            "u_la": run[CONTROLS[0]],
+            "u_ra": run[CONTROLS[1]],
+        }
     run = showcase(next(iter(tracking_runs.values())))
     return plot_fz_tracking(
-        traces, path, title=f"Fz tracking, set-up {name} ({setup_speed_mps(run):g} m/s, "
-        f"Stage {run.meta.get('stage', '?')}; round 0)")
+        traces,
+        path,
+        title=f"Fz tracking, set-up {name} ({setup_speed_mps(run):g} m/s, "
+        f"Stage {run.meta.get('stage', '?')}; round 0)",
+    )
 
 
-def make_figures(out: Path, results: dict, *, val_runs: list[Run],
-                 tracking_runs: dict[str, list[Run]], model_files: dict) -> dict[str, Path]:
+def make_figures(
+    out: Path,
+    results: dict,
+    *,
+    val_runs: list[Run],
+    tracking_runs: dict[str, list[Run]],
+    model_files: dict,
+) -> dict[str, Path]:
     """Every figure of the report but the calibration ones; returns name -> path."""
     from ..learning.figures import plot_b_heatmaps, plot_rmse_by_speed
 
     comparison, tracking = results["comparison"]["models"], results["tracking"]["models"]
     figs = {}
-    b = {label(n): {"B_mean": r["summary"]["b_10"]["B_mean"]["mean"],
-                    "ratio_fz": r["summary"]["b_10"]["ratio_fz"]["mean"]}
-         for n, r in comparison.items() if r["summary"]["b_10"] is not None}
+    b = {
+        label(n): {
+            "B_mean": r["summary"]["b_10"]["B_mean"]["mean"],
+            "ratio_fz": r["summary"]["b_10"]["ratio_fz"]["mean"],
+        }
+        for n, r in comparison.items()
+        if r["summary"]["b_10"] is not None
+    }
     if b:
         figs["b_heatmaps"] = plot_b_heatmaps(b, out / "b_heatmaps.png")
     figs["rmse_by_speed"] = plot_rmse_by_speed(
-        {label(n): r["summary"] for n, r in comparison.items()}, out / "rmse_by_speed.png")
+        {label(n): r["summary"] for n, r in comparison.items()}, out / "rmse_by_speed.png"
+    )
     figs["fz_estimation"] = estimation_figure(val_runs, model_files, out / "fz_estimation.png")
     figs["fz_tracking"] = tracking_figure(tracking_runs, out / "fz_tracking.png")
     figs["tracking_rmse"] = plot_tracking_rmse(
-        {_label(n): m["summary"] for n, m in tracking.items()}, out / "tracking_rmse.png")
+        {_label(n): m["summary"] for n, m in tracking.items()}, out / "tracking_rmse.png"
+    )
     figs["rmssd"] = plot_rmssd(
-        {_label(n): m["summary"]["overall"] for n, m in tracking.items()}, out / "rmssd.png",
-        title="Smoothness of the commands in tracking (all set-ups; mean ± std over rounds)")
+        {_label(n): m["summary"]["overall"] for n, m in tracking.items()},
+        out / "rmssd.png",
+        title="Smoothness of the commands in tracking (all set-ups; mean ± std over rounds)",
+    )
     return figs

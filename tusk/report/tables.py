@@ -52,11 +52,30 @@ def calibration_table(stats: dict) -> str:
     for subset, probes in stats.items():
         for probe, s in probes.items():
             p, a = s["points"], s["samples"]
-            rows.append([subset, probe, f"{p['speed_rms_pct']:.2f}", f"{p['alpha_rms_deg']:.3f}",
-                         f"{p['beta_rms_deg']:.3f}", f"{a['speed_rms_pct']:.2f}",
-                         f"{a['alpha_rms_deg']:.3f}", f"{a['beta_rms_deg']:.3f}", str(a["n"])])
-    header = ["subset", "probe", "V rms [%] (holds)", "α rms [deg] (holds)", "β rms [deg] (holds)",
-              "V rms [%] (samples)", "α rms [deg] (samples)", "β rms [deg] (samples)", "samples"]
+            rows.append(
+                [
+                    subset,
+                    probe,
+                    f"{p['speed_rms_pct']:.2f}",
+                    f"{p['alpha_rms_deg']:.3f}",
+                    f"{p['beta_rms_deg']:.3f}",
+                    f"{a['speed_rms_pct']:.2f}",
+                    f"{a['alpha_rms_deg']:.3f}",
+                    f"{a['beta_rms_deg']:.3f}",
+                    str(a["n"]),
+                ]
+            )
+    header = [
+        "subset",
+        "probe",
+        "V rms [%] (holds)",
+        "α rms [deg] (holds)",
+        "β rms [deg] (holds)",
+        "V rms [%] (samples)",
+        "α rms [deg] (samples)",
+        "β rms [deg] (samples)",
+        "samples",
+    ]
     return md_table(header, rows)
 
 
@@ -66,8 +85,9 @@ def estimation_table(comparison: dict, key: str = "10") -> str:
     for name, r in comparison["models"].items():
         g = r["summary"]["per_speed"].get(key)
         if g is not None:
-            rows.append([label(name), ms(g["rmse"]),
-                         *(ms(g["rmse_per_channel"], i) for i in FZ_FIRST)])
+            rows.append(
+                [label(name), ms(g["rmse"]), *(ms(g["rmse_per_channel"], i) for i in FZ_FIRST)]
+            )
     header = ["model", "RMSE 6-D", *(f"{CHANNELS[i]} [{UNITS[i]}]" for i in FZ_FIRST)]
     return md_table(header, rows)
 
@@ -81,8 +101,13 @@ def speed_table(comparison: dict) -> str:
     for name, r in labelled_models(comparison):
         s = r["summary"]
         d = s["degradation_pct"]
-        rows.append([name, *(ms(s["per_speed"][v]["rmse"]) for v in speeds),
-                     ms(d["rmse"], fmt="+.1f") + " %" if d else "n/a"])
+        rows.append(
+            [
+                name,
+                *(ms(s["per_speed"][v]["rmse"]) for v in speeds),
+                ms(d["rmse"], fmt="+.1f") + " %" if d else "n/a",
+            ]
+        )
     table = md_table(["model", *(f"{v} m/s" for v in speeds), "10 -> 14 m/s"], rows)
     return table + "\n" + scaling_note(comparison) + "\n"
 
@@ -94,10 +119,18 @@ def b_table(comparison: dict) -> str:
     for name, r in labelled_models(comparison):
         b = r["summary"]["b_10"]
         if b is not None:
-            rows.append([name, ms(b["ratio_fz"], fmt=".2f"),
-                         *(ms(b["symmetry_residual_rel"], i, ".2f") for i in FZ_FIRST)])
-    header = ["model", "abs(B_Fz,la) / abs(B_Fz,ra)",
-              *(f"sym. residual {CHANNELS[i]}" for i in FZ_FIRST)]
+            rows.append(
+                [
+                    name,
+                    ms(b["ratio_fz"], fmt=".2f"),
+                    *(ms(b["symmetry_residual_rel"], i, ".2f") for i in FZ_FIRST),
+                ]
+            )
+    header = [
+        "model",
+        "abs(B_Fz,la) / abs(B_Fz,ra)",
+        *(f"sym. residual {CHANNELS[i]}" for i in FZ_FIRST),
+    ]
     return md_table(header, rows)
 
 
@@ -114,17 +147,29 @@ def _tracking_rows(tracking: dict, stage: str | None, cells) -> list[list[str]]:
 def tracking_table(tracking: dict) -> str:
     """Table III: tracking RMSE per model and speed, both stages, per channel (Fz first), with
     the saturation share and the balance floor."""
-    def cells(g):
-        return [ms(g["rmse"]), *(ms(g["rmse_per_channel"], i) for i in FZ_FIRST),
-                pct(g["saturated_share"]), ms(g["floor_rmse"]) if "floor_rmse" in g else "n/a"]
 
-    header = ["model", "V [m/s]", "RMSE 6-D", *(f"{CHANNELS[i]} [{UNITS[i]}]" for i in FZ_FIRST),
-              "saturated [%]", "balance floor 6-D"]
+    def cells(g):
+        return [
+            ms(g["rmse"]),
+            *(ms(g["rmse_per_channel"], i) for i in FZ_FIRST),
+            pct(g["saturated_share"]),
+            ms(g["floor_rmse"]) if "floor_rmse" in g else "n/a",
+        ]
+
+    header = [
+        "model",
+        "V [m/s]",
+        "RMSE 6-D",
+        *(f"{CHANNELS[i]} [{UNITS[i]}]" for i in FZ_FIRST),
+        "saturated [%]",
+        "balance floor 6-D",
+    ]
     return md_table(header, _tracking_rows(tracking, None, cells))
 
 
 def stage_table(tracking: dict, stage: str) -> str:
     """Table III for one stage, compact: 6-D and Fz RMSE, saturation share."""
+
     def cells(g):
         return [ms(g["rmse"]), ms(g["rmse_per_channel"], 2), pct(g["saturated_share"])]
 
@@ -140,8 +185,9 @@ def rmssd_table(tracking: dict, *, speed: str | None = None) -> str:
         g = s["overall"] if speed is None else s["per_speed"].get(speed)
         if g is None:
             continue
-        rows.append([label(name), *(ms(g["rmssd_deg"], i) for i in range(4)),
-                     ms(g["rmssd_mean_deg"])])
+        rows.append(
+            [label(name), *(ms(g["rmssd_deg"], i) for i in range(4)), ms(g["rmssd_mean_deg"])]
+        )
     return md_table(["model", *(f"{c} [deg]" for c in CONTROL_NAMES), "mean [deg]"], rows)
 
 
@@ -149,4 +195,3 @@ def claims_table(claims: list[dict]) -> str:
     """Claim | paper | virtual tunnel | verdict."""
     rows = [[c["claim"], c["paper"], c["tunnel"], f"**{c['verdict']}**"] for c in claims]
     return md_table(["claim of the paper", "paper", "virtual tunnel", "verdict"], rows)
-

@@ -39,9 +39,15 @@ def first_order_lag(t: np.ndarray, x: np.ndarray, lag_s: float) -> np.ndarray:
     return signal.lfilter([1 - a], [1, -a], x, axis=0, zi=zi)[0]
 
 
-def rate_and_backlash(t: np.ndarray, x: np.ndarray, rates_dps: np.ndarray,
-                      backlashes_deg: np.ndarray, lags_s: np.ndarray | None = None, *,
-                      stride: int = 1) -> np.ndarray:
+def rate_and_backlash(
+    t: np.ndarray,
+    x: np.ndarray,
+    rates_dps: np.ndarray,
+    backlashes_deg: np.ndarray,
+    lags_s: np.ndarray | None = None,
+    *,
+    stride: int = 1,
+) -> np.ndarray:
     """The servo's sequential stages for G parameter sets at once: the motor follows the
     (delayed) command as a first-order lag whose speed is clipped to the rate limit, and the
     surface follows the motor through the backlash play.
@@ -60,8 +66,15 @@ def rate_and_backlash(t: np.ndarray, x: np.ndarray, rates_dps: np.ndarray,
     return rate_and_backlash_runs([t], [x], rates_dps, backlashes_deg, lags_s, stride=stride)[0]
 
 
-def rate_and_backlash_runs(ts: list[np.ndarray], xs: list[np.ndarray], rates_dps,
-                           backlashes_deg, lags_s=None, *, stride: int = 1) -> list[np.ndarray]:
+def rate_and_backlash_runs(
+    ts: list[np.ndarray],
+    xs: list[np.ndarray],
+    rates_dps,
+    backlashes_deg,
+    lags_s=None,
+    *,
+    stride: int = 1,
+) -> list[np.ndarray]:
     """:func:`rate_and_backlash` for several runs in one pass (the runs side by side, the
     shorter ones padded with their last sample), which is what makes it fast: the loop over
     time is the only sequential part. Returns one (G, ceil(n_i / stride), m) array per run."""
@@ -71,16 +84,17 @@ def rate_and_backlash_runs(ts: list[np.ndarray], xs: list[np.ndarray], rates_dps
     dt_all = np.empty((n_max, n_runs))
     for i, (t, x) in enumerate(zip(ts, xs, strict=True)):
         dt = np.diff(t, prepend=t[0] - np.median(np.diff(t)))
-        x_all[: len(x), i], x_all[len(x):, i] = x, x[-1]
-        dt_all[: len(x), i], dt_all[len(x):, i] = dt, dt[-1]
+        x_all[: len(x), i], x_all[len(x) :, i] = x, x[-1]
+        dt_all[: len(x), i], dt_all[len(x) :, i] = dt, dt[-1]
     uniform = bool(np.all(np.ptp(dt_all, axis=0) <= 1e-6 * np.max(dt_all, axis=0)))
     rates = np.asarray(rates_dps, float)[:, None, None]
     half = 0.5 * np.asarray(backlashes_deg, float)[:, None, None]
     lags = np.zeros(len(rates)) if lags_s is None else np.asarray(lags_s, float)
 
     def steps(dt):  # (G, R, 1) rate limit per step and lag gain
-        a = np.where(lags[:, None] > 0,
-                     1.0 - np.exp(-dt[None, :] / np.maximum(lags[:, None], 1e-12)), 1.0)
+        a = np.where(
+            lags[:, None] > 0, 1.0 - np.exp(-dt[None, :] / np.maximum(lags[:, None], 1e-12)), 1.0
+        )
         limit = np.where(np.isfinite(rates), rates * dt[None, :, None], np.inf)
         return limit, a[:, :, None]
 
@@ -98,8 +112,9 @@ def rate_and_backlash_runs(ts: list[np.ndarray], xs: list[np.ndarray], rates_dps
         shaft = minimum(maximum(shaft, motor - half), motor + half)
         if k % stride == 0:
             out[k // stride] = shaft
-    return [out[: (len(x) + stride - 1) // stride, :, i].transpose(1, 0, 2)
-            for i, x in enumerate(xs)]
+    return [
+        out[: (len(x) + stride - 1) // stride, :, i].transpose(1, 0, 2) for i, x in enumerate(xs)
+    ]
 
 
 @dataclass(frozen=True)
@@ -113,16 +128,19 @@ class ActuatorModel:
 
     @property
     def is_identity(self) -> bool:
-        return (self.delay_s == 0 and self.lag_s == 0 and not np.isfinite(self.rate_dps)
-                and self.backlash_deg == 0)
+        return (
+            self.delay_s == 0
+            and self.lag_s == 0
+            and not np.isfinite(self.rate_dps)
+            and self.backlash_deg == 0
+        )
 
     def response(self, t: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
         """Applied deflection (N, m) [deg] for commands (N, m) [deg] at times t (N,) [s]."""
         u_cmd = np.asarray(u_cmd, dtype=float)
         x = delayed(t, u_cmd, self.delay_s)
         if np.isfinite(self.rate_dps) or self.backlash_deg > 0:
-            return rate_and_backlash(t, x, [self.rate_dps], [self.backlash_deg],
-                                     [self.lag_s])[0]
+            return rate_and_backlash(t, x, [self.rate_dps], [self.backlash_deg], [self.lag_s])[0]
         return first_order_lag(t, x, self.lag_s)
 
     def to_dict(self) -> dict:
@@ -133,9 +151,12 @@ class ActuatorModel:
     @classmethod
     def from_dict(cls, d: dict) -> ActuatorModel:
         rate = d.get("rate_dps")
-        return cls(float(d.get("delay_s", 0.0)), float(d.get("lag_s", 0.0)),
-                   float("inf") if rate is None else float(rate),
-                   float(d.get("backlash_deg", 0.0)))
+        return cls(
+            float(d.get("delay_s", 0.0)),
+            float(d.get("lag_s", 0.0)),
+            float("inf") if rate is None else float(rate),
+            float(d.get("backlash_deg", 0.0)),
+        )
 
 
 class LagAwareCommander:
@@ -157,8 +178,16 @@ class LagAwareCommander:
     gain_limit : cap on the lead factor.
     """
 
-    def __init__(self, actuator: ActuatorModel, dt_s: float, *, lower=-25.0, upper=25.0,
-                 gain_limit: float = 2.0, n_controls: int = 4) -> None:
+    def __init__(
+        self,
+        actuator: ActuatorModel,
+        dt_s: float,
+        *,
+        lower=-25.0,
+        upper=25.0,
+        gain_limit: float = 2.0,
+        n_controls: int = 4,
+    ) -> None:
         self.actuator = actuator
         self.dt_s = float(dt_s)
         self.lower, self.upper = lower, upper
@@ -188,8 +217,9 @@ class LagAwareCommander:
         return command
 
 
-def lag_aware_commands(t: np.ndarray, u_want: np.ndarray, actuator: ActuatorModel, *,
-                       lower=-25.0, upper=25.0) -> np.ndarray:
+def lag_aware_commands(
+    t: np.ndarray, u_want: np.ndarray, actuator: ActuatorModel, *, lower=-25.0, upper=25.0
+) -> np.ndarray:
     """Offline: commands (N, m) so that ``actuator`` applies ``u_want`` (N, m) [deg].
 
     Inverts the lag exactly (c = u + lag du/dt) and the delay by advancing in time; clipped to

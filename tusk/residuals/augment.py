@@ -43,8 +43,11 @@ PER_RUN = (drift.FAMILY, periodic.FAMILY)
 
 def rmse(r: np.ndarray) -> dict:
     """{'aggregate', 'per_channel', 'channels'} of a residual (N, 6) [N, N m]."""
-    return {"aggregate": float(np.sqrt(np.mean(r**2))),
-            "per_channel": np.sqrt(np.mean(r**2, axis=0)).tolist(), "channels": list(WRENCH)}
+    return {
+        "aggregate": float(np.sqrt(np.mean(r**2))),
+        "per_channel": np.sqrt(np.mean(r**2, axis=0)).tolist(),
+        "channels": list(WRENCH),
+    }
 
 
 def term_design(family: str, term: dict, views: list[RunView], scale: np.ndarray):
@@ -60,11 +63,13 @@ def term_design(family: str, term: dict, views: list[RunView], scale: np.ndarray
 def per_run_basis(family: str, term: dict, t: np.ndarray, design):
     """Basis of a per-run fix on each segment: a re-tare and trend, or a sinusoid."""
     if family == drift.FAMILY:
+
         def basis(s, idx):
             sl = design.segment(s)
             tt = t[sl]
             full = np.column_stack([np.ones(len(tt)), drift.legendre_basis(tt, term["order"])])
             return full[idx - sl.start]
+
         return basis
     return periodic.sinusoid_basis(t, term["frequency_hz"])
 
@@ -107,14 +112,18 @@ def effects_before_after(ctx, effects) -> BeforeAfter:
         if fam in MODEL_TERMS:
             x, shared = term_design(fam, term, ctx.views, scale)
             xw = x * w.reshape((-1,) + (1,) * (x.ndim - 1))
-            r = r - out_of_fold(xw, r * w[:, None], design, shared=shared,
-                                ridge=ctx.ridge) / w[:, None]
+            r = (
+                r
+                - out_of_fold(xw, r * w[:, None], design, shared=shared, ridge=ctx.ridge)
+                / w[:, None]
+            )
         elif fam in PER_RUN:
             r = r - block_fitted(per_run_basis(fam, term, data.t, design), r, design)
         steps.append({"family": fam, "rmse": rmse((r * scale)[valid])})
     before = data.r
-    return BeforeAfter(rmse(before[valid]), rmse((r * scale)[valid]), steps, before, r * scale,
-                       valid)
+    return BeforeAfter(
+        rmse(before[valid]), rmse((r * scale)[valid]), steps, before, r * scale, valid
+    )
 
 
 @dataclass
@@ -185,10 +194,15 @@ class AugmentedModel:
         header_terms = []
         for i, t in enumerate(self.terms):
             arrays[f"term{i}_coef"] = np.asarray(t["coef"], dtype=float)
-            header_terms.append({"family": t["family"], "term": t["term"],
-                                 "shared": bool(t["shared"])})
-        header = {"base_model": self.base_path, "terms": header_terms,
-                  "wrench_shift_s": self.wrench_shift_s, "per_run": self.per_run}
+            header_terms.append(
+                {"family": t["family"], "term": t["term"], "shared": bool(t["shared"])}
+            )
+        header = {
+            "base_model": self.base_path,
+            "terms": header_terms,
+            "wrench_shift_s": self.wrench_shift_s,
+            "per_run": self.per_run,
+        }
         return save_arrays(path, arrays, header, kind=KIND)
 
 
@@ -232,5 +246,11 @@ def load_augmented(path: str | Path, *, base: BaseModel | None = None) -> Augmen
         candidate = Path(path).parent / recorded
         base = load_base_model(candidate if candidate.is_file() else recorded)
     terms = [{**t, "coef": arrays[f"term{i}_coef"]} for i, t in enumerate(header["terms"])]
-    return AugmentedModel(base, terms, arrays["scale"], float(header.get("wrench_shift_s", 0.0)),
-                          list(header.get("per_run", [])), header.get("base_model"))
+    return AugmentedModel(
+        base,
+        terms,
+        arrays["scale"],
+        float(header.get("wrench_shift_s", 0.0)),
+        list(header.get("per_run", [])),
+        header.get("base_model"),
+    )

@@ -119,15 +119,18 @@ def as_base_model(model) -> BaseModel:
     return LearnedModel(model)
 
 
-def predict_run(model: BaseModel, run: Run, *, o: np.ndarray | None = None,
-                u: np.ndarray | None = None) -> np.ndarray:
+def predict_run(
+    model: BaseModel, run: Run, *, o: np.ndarray | None = None, u: np.ndarray | None = None
+) -> np.ndarray:
     """The model's wrench for every sample of ``run`` (o and u from the run unless given)."""
     o = model.observe(run) if o is None else o
     u = run.matrix(CONTROLS) if u is None else u
     y = np.asarray(model.predict(o, u), dtype=float)
     if y.shape != (len(run), len(WRENCH)):
-        raise DimensionError(f"model.predict returned shape {y.shape} for run '{run.name}', "
-                             f"expected ({len(run)}, {len(WRENCH)})")
+        raise DimensionError(
+            f"model.predict returned shape {y.shape} for run '{run.name}', "
+            f"expected ({len(run)}, {len(WRENCH)})"
+        )
     return y
 
 
@@ -137,6 +140,8 @@ def control_matrix(model: BaseModel, o: np.ndarray, u: np.ndarray) -> np.ndarray
     _, b = model.affine_terms(o)
     b = np.asarray(b, dtype=float)
     if b.shape != (len(o), len(WRENCH), len(CONTROLS)):
-        raise DimensionError(f"model.affine_terms returned B of shape {b.shape}, expected "
-                             f"({len(o)}, {len(WRENCH)}, {len(CONTROLS)})")
+        raise DimensionError(
+            f"model.affine_terms returned B of shape {b.shape}, expected "
+            f"({len(o)}, {len(WRENCH)}, {len(CONTROLS)})"
+        )
     return b

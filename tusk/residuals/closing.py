@@ -28,12 +28,14 @@ def lag_aware_filter(actuator: ActuatorModel, setup: Run, settings=None) -> LagA
     from ..tracking.setups import setup_rate_hz
 
     settings = settings or TrackingSettings()
-    return LagAwareCommander(actuator, 1.0 / setup_rate_hz(setup), lower=settings.lb_deg,
-                             upper=settings.ub_deg)
+    return LagAwareCommander(
+        actuator, 1.0 / setup_rate_hz(setup), lower=settings.lb_deg, upper=settings.ub_deg
+    )
 
 
-def tracking_before_after(model, setups: list[Run], actuator: ActuatorModel, *, config=None,
-                          seed: int = 0, settings=None) -> dict:
+def tracking_before_after(
+    model, setups: list[Run], actuator: ActuatorModel, *, config=None, seed: int = 0, settings=None
+) -> dict:
     """Track every set-up without and with the lag-aware command.
 
     Parameters
@@ -55,15 +57,36 @@ def tracking_before_after(model, setups: list[Run], actuator: ActuatorModel, *, 
     before, after = [], []
     for setup in setups:
         before.append(track_run(model, setup, config=config, seed=seed, settings=settings))
-        after.append(track_run(model, setup, config=config, seed=seed, settings=settings,
-                               command_filter=lag_aware_filter(actuator, setup, settings),
-                               name=f"{setup.name}_lag_aware"))
-    return {"before": tracking_metrics(before), "after": tracking_metrics(after),
-            "runs_before": before, "runs_after": after}
+        after.append(
+            track_run(
+                model,
+                setup,
+                config=config,
+                seed=seed,
+                settings=settings,
+                command_filter=lag_aware_filter(actuator, setup, settings),
+                name=f"{setup.name}_lag_aware",
+            )
+        )
+    return {
+        "before": tracking_metrics(before),
+        "after": tracking_metrics(after),
+        "runs_before": before,
+        "runs_after": after,
+    }
 
 
-def diagnosis_section(model, recorded: list[Run], out_dir: str | Path, *, setups=None,
-                      config=None, seed: int = 0, settings=None, tracking_model=None) -> dict:
+def diagnosis_section(
+    model,
+    recorded: list[Run],
+    out_dir: str | Path,
+    *,
+    setups=None,
+    config=None,
+    seed: int = 0,
+    settings=None,
+    tracking_model=None,
+) -> dict:
     """The demo report's diagnosis section.
 
     Parameters
@@ -96,19 +119,37 @@ def diagnosis_section(model, recorded: list[Run], out_dir: str | Path, *, setups
     tracking = None
     actuator = augmented_model(d).actuator
     if setups and actuator is not None:
-        result = tracking_before_after(tracking_model if tracking_model is not None else model,
-                                       setups, actuator, config=config, seed=seed,
-                                       settings=settings)
-        tracking = {"before": result["before"], "after": result["after"],
-                    "actuator": actuator.to_dict()}
-    lines = ["## Diagnosis: a recorded tracking run with servo lag", "",
-             f"The model does not declare the servo dynamics of the tunnel it flew in. The "
-             f"residual of its prediction on {len(recorded)} recorded tracking run(s), the "
-             f"diagnosis (figures in `{out.name}/`) and the errors before and after:", "",
-             "```", summary(payload), "```", ""]
+        result = tracking_before_after(
+            tracking_model if tracking_model is not None else model,
+            setups,
+            actuator,
+            config=config,
+            seed=seed,
+            settings=settings,
+        )
+        tracking = {
+            "before": result["before"],
+            "after": result["after"],
+            "actuator": actuator.to_dict(),
+        }
+    lines = [
+        "## Diagnosis: a recorded tracking run with servo lag",
+        "",
+        f"The model does not declare the servo dynamics of the tunnel it flew in. The "
+        f"residual of its prediction on {len(recorded)} recorded tracking run(s), the "
+        f"diagnosis (figures in `{out.name}/`) and the errors before and after:",
+        "",
+        "```",
+        summary(payload),
+        "```",
+        "",
+    ]
     if tracking is not None:
         b, a = tracking["before"]["overall"], tracking["after"]["overall"]
-        lines += [f"Tracking with the lag-aware command built from the estimate "
-                  f"({actuator.to_dict()}): RMSE {b['rmse']:.4g} -> {a['rmse']:.4g} (6-D), "
-                  f"Fz {b['rmse_per_channel'][2]:.4g} -> {a['rmse_per_channel'][2]:.4g} N.", ""]
+        lines += [
+            f"Tracking with the lag-aware command built from the estimate "
+            f"({actuator.to_dict()}): RMSE {b['rmse']:.4g} -> {a['rmse']:.4g} (6-D), "
+            f"Fz {b['rmse_per_channel'][2]:.4g} -> {a['rmse_per_channel'][2]:.4g} N.",
+            "",
+        ]
     return {"payload": payload, "tracking": tracking, "markdown": "\n".join(lines)}

@@ -73,9 +73,12 @@ class Settings:
             raise ConfigError("families", f"unknown {sorted(unknown)}; known: {FAMILIES}")
         need = int(np.ceil(2 * len(self.families) / self.alpha))
         if self.n_null < need:
-            raise ConfigError("n_null", f"{self.n_null} null draws cannot reach p <= alpha / (2 m)"
-                              f" = {self.alpha / (2 * len(self.families)):.4f} (two statistics "
-                              f"per family); use at least {need}")
+            raise ConfigError(
+                "n_null",
+                f"{self.n_null} null draws cannot reach p <= alpha / (2 m)"
+                f" = {self.alpha / (2 * len(self.families)):.4f} (two statistics "
+                f"per family); use at least {need}",
+            )
         if not 0 < self.alpha < 1 or self.min_share < 0:
             raise ConfigError("alpha", "alpha must be in (0, 1) and min_share >= 0")
 
@@ -151,20 +154,29 @@ def _time_alignment(best: Finding, rival: Finding) -> tuple[Finding, Finding, st
     d_hat = float(dly.parameters["delay_s"])
     align = dly.scan.get("sensor_alignment", {})
     d_sensor = float(align.get("best_s", 0.0))
-    shifted = (d_hat != 0 and np.sign(d_sensor) == np.sign(d_hat)
-               and abs(d_sensor) >= 0.5 * abs(d_hat))
+    shifted = (
+        d_hat != 0 and np.sign(d_sensor) == np.sign(d_hat) and abs(d_sensor) >= 0.5 * abs(d_hat)
+    )
     verdict = "the wrench stream is shifted" if shifted else "the wrench is in step with them"
     chosen, other = (dly, act) if shifted else (act, dly)
-    note = (f"measurement-delay ({100 * dly.share:.1f} %) and actuator-dynamics "
-            f"({100 * act.share:.1f} %) explain about as much; the sensors fit the wrench best "
-            f"at {1000 * d_sensor:+.1f} ms against a delay estimate of {1000 * d_hat:+.1f} ms, "
-            f"so {verdict}: {chosen.family}")
+    note = (
+        f"measurement-delay ({100 * dly.share:.1f} %) and actuator-dynamics "
+        f"({100 * act.share:.1f} %) explain about as much; the sensors fit the wrench best "
+        f"at {1000 * d_sensor:+.1f} ms against a delay estimate of {1000 * d_hat:+.1f} ms, "
+        f"so {verdict}: {chosen.family}"
+    )
     return chosen, other, note
 
 
-def diagnose(model, runs: Sequence[Run], *, settings: Settings | None = None,
-             exclude_columns: Sequence[str] = (), include_columns: Sequence[str] = (),
-             quiet: bool = True) -> Diagnosis:
+def diagnose(
+    model,
+    runs: Sequence[Run],
+    *,
+    settings: Settings | None = None,
+    exclude_columns: Sequence[str] = (),
+    include_columns: Sequence[str] = (),
+    quiet: bool = True,
+) -> Diagnosis:
     """Diagnose the residual of ``model`` on ``runs`` (runs it was not trained on).
 
     Parameters
@@ -177,21 +189,43 @@ def diagnose(model, runs: Sequence[Run], *, settings: Settings | None = None,
     quiet : no progress display.
     """
     with single_blas_thread():
-        return _diagnose(model, runs, settings or Settings(), tuple(exclude_columns),
-                         tuple(include_columns), quiet)
+        return _diagnose(
+            model,
+            runs,
+            settings or Settings(),
+            tuple(exclude_columns),
+            tuple(include_columns),
+            quiet,
+        )
 
 
-def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
-              include_columns: tuple, quiet: bool) -> Diagnosis:
+def _diagnose(
+    model,
+    runs: Sequence[Run],
+    s: Settings,
+    exclude_columns: tuple,
+    include_columns: tuple,
+    quiet: bool,
+) -> Diagnosis:
     s.check()
     model: BaseModel = as_base_model(model)
     data = compute_residuals(model, runs)
     analysis = analysis_grid(data, rate_hz=s.analysis_rate_hz)
     design = make_design(analysis.bounds, seed=s.seed)
     rng = np.random.default_rng(s.seed)
-    ctx = Context(model, data, analysis, design, make_design(data.bounds, seed=s.seed), None,
-                  draw_shifts(design, s.n_null, rng), rng, s.ridge, tuple(exclude_columns),
-                  tuple(include_columns))
+    ctx = Context(
+        model,
+        data,
+        analysis,
+        design,
+        make_design(data.bounds, seed=s.seed),
+        None,
+        draw_shifts(design, s.n_null, rng),
+        rng,
+        s.ridge,
+        tuple(exclude_columns),
+        tuple(include_columns),
+    )
     if s.nuisance:
         ctx.nuisance = Nuisance(data, analysis, weight=ctx.weight)
     r = ctx.remove(ctx.rs)
@@ -212,14 +246,20 @@ def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
                     f.refine()
                     f.refine = None
                     if f.unresolved:
-                        notes.append(f"{f.family} (held-out share {100 * f.share:.1f} %, p "
-                                     f"{f.p_value:.3g}) is not reported: {f.unresolved}")
+                        notes.append(
+                            f"{f.family} (held-out share {100 * f.share:.1f} %, p "
+                            f"{f.p_value:.3g}) is not reported: {f.unresolved}"
+                        )
             passing = [f for f in found.values() if passes(f, m, s)]
             chosen = None
             while passing and chosen is None:
                 best, ambiguous = _pick(passing, found, m, s, notes)
-                candidate = Effect(best, channel_names(best.share_per_channel,
-                                                       floor=s.channel_floor), step, ambiguous)
+                candidate = Effect(
+                    best,
+                    channel_names(best.share_per_channel, floor=s.channel_floor),
+                    step,
+                    ambiguous,
+                )
                 harm = _raises_error(ctx, effects, candidate)
                 if harm:
                     notes.append(harm)
@@ -238,14 +278,17 @@ def _diagnose(model, runs: Sequence[Run], s: Settings, exclude_columns: tuple,
     verdict = effects[0].family if effects else "none"
     if s.nuisance:
         misfit = 1.0 - float(np.sum(ctx.remove(ctx.rs) ** 2)) / ctx.total_ss
-        notes.append(f"the base model's own inputs (refit in its class, per-run means "
-                     f"included) explain {100 * misfit:.1f} % of the residual in-sample; "
-                     "effects are measured beyond that")
+        notes.append(
+            f"the base model's own inputs (refit in its class, per-run means "
+            f"included) explain {100 * misfit:.1f} % of the residual in-sample; "
+            "effects are measured beyond that"
+        )
     return Diagnosis(verdict, effects, steps, s, data, ctx, notes)
 
 
-def _pick(passing: list[Finding], found: dict, m: int, s: Settings,
-          notes: list[str]) -> tuple[Finding, str | None]:
+def _pick(
+    passing: list[Finding], found: dict, m: int, s: Settings, notes: list[str]
+) -> tuple[Finding, str | None]:
     """The passing family that explains most; measurement delay and actuator dynamics compared
     at their refined estimates and, when they explain about as much, by time alignment."""
     best = max(passing, key=lambda f: f.share)
@@ -274,9 +317,11 @@ def _raises_error(ctx: Context, effects: list[Effect], candidate: Effect) -> str
     if after <= before:
         return ""
     f = candidate.finding
-    return (f"{f.family} explains {100 * f.share:.1f} % of the weighted residual (p "
-            f"{f.p_value:.3g}) but adding it raises the held-out RMSE from {before:.4g} to "
-            f"{after:.4g}: not claimed")
+    return (
+        f"{f.family} explains {100 * f.share:.1f} % of the weighted residual (p "
+        f"{f.p_value:.3g}) but adding it raises the held-out RMSE from {before:.4g} to "
+        f"{after:.4g}: not claimed"
+    )
 
 
 def _drop(f: Finding, remaining: list[str], ctx: Context) -> None:

@@ -66,8 +66,10 @@ def fig_spectra(ba, data, path: Path, peak_hz: float | None) -> None:
     fs = 1.0 / data.dt(0)
     fig, axes = plt.subplots(2, 3, figsize=(11, 6))
     for c, ax in enumerate(axes.ravel()):
-        for label, r, color in (("before", ba.residual_before, "0.5"),
-                                ("after", ba.residual_after, "C0")):
+        for label, r, color in (
+            ("before", ba.residual_before, "0.5"),
+            ("after", ba.residual_after, "C0"),
+        ):
             ps = []
             for i in range(data.n_runs):
                 x = r[data.run_slice(i), c]
@@ -105,8 +107,9 @@ def fig_correlation(ba, data, path: Path, max_lag_s: float = 0.3) -> None:
         ax.grid(alpha=0.3)
         ax = axes[c, 1]
         for j in range(u.shape[1]):
-            ax.plot(lags * dt * 1000, _xcorr(r[:, c], u[:, j], lags), lw=1.0,
-                    label=CONTROL_NAMES[j])
+            ax.plot(
+                lags * dt * 1000, _xcorr(r[:, c], u[:, j], lags), lw=1.0, label=CONTROL_NAMES[j]
+            )
         bound = max(_bartlett(r[:, c], u[:, j], len(lags)) for j in range(u.shape[1]))
         ax.axhspan(-bound, bound, color="0.8", alpha=0.6, label="95 % bound (Bartlett)")
         ax.set_ylabel("cross-corr. [-]", fontsize=8)
@@ -131,13 +134,23 @@ def fig_scans(diagnosis, path: Path) -> None:
     dly = step0.get("measurement-delay")
     if dly is not None and dly.scan:
         d = np.array(dly.scan["delay_s"]) * 1000
-        ax.plot(d, 100 * np.array(dly.scan["held_out_share"]), "o-", ms=3,
-                label="measurement-delay share")
+        ax.plot(
+            d,
+            100 * np.array(dly.scan["held_out_share"]),
+            "o-",
+            ms=3,
+            label="measurement-delay share",
+        )
         al = dly.scan.get("sensor_alignment")
         if al:
             ax2 = ax.twinx()
-            ax2.plot(np.array(al["delay_s"]) * 1000, al["r2"], color="C2", lw=1,
-                     label="sensors-only fit of the wrench")
+            ax2.plot(
+                np.array(al["delay_s"]) * 1000,
+                al["r2"],
+                color="C2",
+                lw=1,
+                label="sensors-only fit of the wrench",
+            )
             ax2.set_ylabel("R$^2$ of sensors-only fit [-]", color="C2")
             ax2.legend(loc="lower right", fontsize=7)
     ax.set_xlabel("wrench compared at t + d, d [ms]")
@@ -149,10 +162,12 @@ def fig_scans(diagnosis, path: Path) -> None:
     act = step0.get("actuator-dynamics")
     if act is not None and act.scan:
         grid = act.scan["grid"]
-        delays = sorted({g["delay_s"] for g in grid if g["rate_dps"] is None and
-                         g["backlash_deg"] == 0})
-        lags = sorted({g["lag_s"] for g in grid if g["rate_dps"] is None and
-                       g["backlash_deg"] == 0})
+        delays = sorted(
+            {g["delay_s"] for g in grid if g["rate_dps"] is None and g["backlash_deg"] == 0}
+        )
+        lags = sorted(
+            {g["lag_s"] for g in grid if g["rate_dps"] is None and g["backlash_deg"] == 0}
+        )
         img = np.full((len(lags), len(delays)), np.nan)
         for g, s in zip(grid, act.scan["held_out_share"], strict=True):
             if g["rate_dps"] is None and g["backlash_deg"] == 0:
@@ -171,8 +186,9 @@ def fig_scans(diagnosis, path: Path) -> None:
         null = np.asarray(f.null)
         mu, sd = null.mean(), null.std() + 1e-12
         jitter = np.random.default_rng(i).uniform(-0.2, 0.2, len(null))
-        ax.scatter(i + jitter, (null - mu) / sd, s=2, color="0.6",
-                   label="null draws" if i == 0 else None)
+        ax.scatter(
+            i + jitter, (null - mu) / sd, s=2, color="0.6", label="null draws" if i == 0 else None
+        )
         ax.plot([i], [(f.stat - mu) / sd], "D", color="C3", label="real" if i == 0 else None)
     ax.set_xticks(range(len(step0)), [k.replace("-", "-\n") for k in sorted(step0)], fontsize=7)
     ax.set_yscale("symlog", linthresh=3)
@@ -198,8 +214,9 @@ def fig_before_after(payload: dict, path: Path) -> None:
         ax.set_ylabel(f"held-out RMSE [{unit}]")
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
-    fig.suptitle(f"RMSE before {before['aggregate']:.4g} -> after {after['aggregate']:.4g} "
-                 "(6-D aggregate)")
+    fig.suptitle(
+        f"RMSE before {before['aggregate']:.4g} -> after {after['aggregate']:.4g} (6-D aggregate)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -208,6 +225,7 @@ def fig_before_after(payload: dict, path: Path) -> None:
 def _md_table(header: list[str], rows: list[list]) -> str:
     def cell(v):
         return f"{v:.4g}" if isinstance(v, float) else str(v)
+
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
     return "\n".join(lines)
@@ -220,33 +238,68 @@ def write_report(diagnosis, ba, payload: dict, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = diagnosis.data
-    peak = next((e.finding.parameters.get("frequency_hz") for e in diagnosis.effects
-                 if e.family == "periodic"), None)
+    peak = next(
+        (
+            e.finding.parameters.get("frequency_hz")
+            for e in diagnosis.effects
+            if e.family == "periodic"
+        ),
+        None,
+    )
     fig_residuals(ba, data, out / "residuals.png")
     fig_spectra(ba, data, out / "spectra.png", peak)
     fig_correlation(ba, data, out / "correlation.png")
     fig_scans(diagnosis, out / "scans.png")
     fig_before_after(payload, out / "before_after.png")
-    effects = _md_table(
-        ["effect", "class", "held-out share", "p", "channels", "estimate", "fix"],
-        [[e["family"], e["class"], f"{100 * e['explained_share']:.1f} %", e["p_value"],
-          ", ".join(e["channels"]), _params_text(e["parameters"]),
-          e["parameters"].get("fix", "")] for e in payload["effects"]]) \
-        if payload["effects"] else "No effect passes (verdict `none`)."
-    tested = _md_table(["step", "family", "held-out share", "p", "threshold p", "passes"],
-                       [[t["step"], t["family"], f"{100 * (t['explained_share'] or 0):.2f} %",
-                         t["p_value"], t["threshold_p"], t["passes"]] for t in payload["tested"]])
+    effects = (
+        _md_table(
+            ["effect", "class", "held-out share", "p", "channels", "estimate", "fix"],
+            [
+                [
+                    e["family"],
+                    e["class"],
+                    f"{100 * e['explained_share']:.1f} %",
+                    e["p_value"],
+                    ", ".join(e["channels"]),
+                    _params_text(e["parameters"]),
+                    e["parameters"].get("fix", ""),
+                ]
+                for e in payload["effects"]
+            ],
+        )
+        if payload["effects"]
+        else "No effect passes (verdict `none`)."
+    )
+    tested = _md_table(
+        ["step", "family", "held-out share", "p", "threshold p", "passes"],
+        [
+            [
+                t["step"],
+                t["family"],
+                f"{100 * (t['explained_share'] or 0):.2f} %",
+                t["p_value"],
+                t["threshold_p"],
+                t["passes"],
+            ]
+            for t in payload["tested"]
+        ],
+    )
     b, a = payload["rmse_before"], payload["rmse_after"]
-    rmse = _md_table(["", "aggregate", *b["channels"]],
-                     [["before", b["aggregate"], *b["per_channel"]],
-                      ["after", a["aggregate"], *a["per_channel"]]])
+    rmse = _md_table(
+        ["", "aggregate", *b["channels"]],
+        [
+            ["before", b["aggregate"], *b["per_channel"]],
+            ["after", a["aggregate"], *a["per_channel"]],
+        ],
+    )
     s = payload["settings"]
-    text = f"""# Residual diagnosis
+    text = (
+        f"""# Residual diagnosis
 
-Model: `{payload['model']}`; data: {payload['data']['name']} ({len(payload['data']['runs'])}
-runs, {payload['data']['samples']} samples, {payload['data']['folds']} folds).
+Model: `{payload["model"]}`; data: {payload["data"]["name"]} ({len(payload["data"]["runs"])}
+runs, {payload["data"]["samples"]} samples, {payload["data"]["folds"]} folds).
 
-**Verdict: `{payload['verdict']}`**
+**Verdict: `{payload["verdict"]}`**
 
 ## Effects
 
@@ -254,8 +307,8 @@ runs, {payload['data']['samples']} samples, {payload['data']['folds']} folds).
 
 ## Every test
 
-An effect passes with p <= {s['alpha']} / (families tested in the step) and a held-out share
-of at least {100 * s['min_share']:.0f} % of the within-run residual variance ({s['n_null']}
+An effect passes with p <= {s["alpha"]} / (families tested in the step) and a held-out share
+of at least {100 * s["min_share"]:.0f} % of the within-run residual variance ({s["n_null"]}
 null draws).
 
 {tested}
@@ -278,7 +331,10 @@ null draws).
 
 ## Notes
 
-""" + "\n".join(f"- {n}" for n in payload["notes"]) + "\n"
+"""
+        + "\n".join(f"- {n}" for n in payload["notes"])
+        + "\n"
+    )
     path = out / "report.md"
     path.write_text(text, encoding="utf-8")
     return path

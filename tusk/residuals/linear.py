@@ -80,16 +80,22 @@ class LinearAffineModel:
         phi = self._phi(np.asarray(o, float))
         k = phi.shape[1]
         a = phi @ self.coef_[:k]
-        b = np.stack([phi @ self.coef_[k * (j + 1) : k * (j + 2)] for j in range(len(CONTROLS))],
-                     axis=2)
+        b = np.stack(
+            [phi @ self.coef_[k * (j + 1) : k * (j + 2)] for j in range(len(CONTROLS))], axis=2
+        )
         return a, b
 
     def save(self, path: str | Path) -> Path:
         self._check()
         arrays = {"coef": self.coef_, "center": self.center_, "scale": self.scale_}
-        header = {"observation": list(OBS_COLUMNS), "controls": list(CONTROLS),
-                  "outputs": list(WRENCH), "ridge": self.ridge, "data": self.fingerprint_,
-                  "trained_on": list(getattr(self, "trained_on", ()))}
+        header = {
+            "observation": list(OBS_COLUMNS),
+            "controls": list(CONTROLS),
+            "outputs": list(WRENCH),
+            "ridge": self.ridge,
+            "data": self.fingerprint_,
+            "trained_on": list(getattr(self, "trained_on", ())),
+        }
         return save_arrays(path, arrays, header, kind=KIND)
 
     @classmethod

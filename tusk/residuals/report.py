@@ -63,21 +63,38 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
     """The diagnosis as a JSON-ready mapping (schema in the module docstring)."""
     s = diagnosis.settings
     ctx = diagnosis.context
-    effects = [{
-        "family": e.family, "class": e.finding.klass, "channels": e.channels,
-        "parameters": e.finding.parameters, "explained_share": e.finding.share,
-        "p_value": e.finding.p_value,
-        "explained_share_per_channel": e.finding.share_per_channel, "ambiguous_with":
-        e.ambiguous_with, "step": e.step} for e in diagnosis.effects]
+    effects = [
+        {
+            "family": e.family,
+            "class": e.finding.klass,
+            "channels": e.channels,
+            "parameters": e.finding.parameters,
+            "explained_share": e.finding.share,
+            "p_value": e.finding.p_value,
+            "explained_share_per_channel": e.finding.share_per_channel,
+            "ambiguous_with": e.ambiguous_with,
+            "step": e.step,
+        }
+        for e in diagnosis.effects
+    ]
     tested = []
     for i, step in enumerate(diagnosis.steps):
         m = len(step)
         for f in sorted(step.values(), key=lambda f: -f.share):
-            tested.append({"step": i, "family": f.family, "explained_share": f.share,
-                           "p_value": f.p_value, "statistic": f.stat,
-                           "null_q95": f.null_quantile_95,
-                           "passes": bool(passes(f, m, s)), "threshold_p": p_threshold(f, m, s),
-                           "unresolved": f.unresolved or None, "line_db": f.line_db})
+            tested.append(
+                {
+                    "step": i,
+                    "family": f.family,
+                    "explained_share": f.share,
+                    "p_value": f.p_value,
+                    "statistic": f.stat,
+                    "null_q95": f.null_quantile_95,
+                    "passes": bool(passes(f, m, s)),
+                    "threshold_p": p_threshold(f, m, s),
+                    "unresolved": f.unresolved or None,
+                    "line_db": f.line_db,
+                }
+            )
     first = diagnosis.steps[0] if diagnosis.steps else {}
     align = {}
     if delay.FAMILY in first:
@@ -88,12 +105,17 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
     data = diagnosis.data
     notes = list(diagnosis.notes)
     b, a = before_after.rmse_before, before_after.rmse_after
-    worse = [c for c, x, y in zip(b["channels"], b["per_channel"], a["per_channel"], strict=True)
-             if y > x]
+    worse = [
+        c
+        for c, x, y in zip(b["channels"], b["per_channel"], a["per_channel"], strict=True)
+        if y > x
+    ]
     if diagnosis.effects and worse:
-        notes.append(f"adding the effects raises the held-out RMSE of {', '.join(worse)}: the "
-                     "model may compensate part of the effect where it was trained (through "
-                     "the wing taps); retraining with the effect's terms is the better fix")
+        notes.append(
+            f"adding the effects raises the held-out RMSE of {', '.join(worse)}: the "
+            "model may compensate part of the effect where it was trained (through "
+            "the wing taps); retraining with the effect's terms is the better fix"
+        )
     out = {
         "verdict": diagnosis.verdict,
         "effects": effects,
@@ -102,15 +124,29 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
         "rmse_steps": before_after.steps,
         "tested": tested,
         "time_alignment": align,
-        "descriptors": {"ljung_box_before": ljung_box(ctx.remove(ctx.rs)),
-                        "note": "Ljung-Box rejects whiteness for coloured sensor noise even on "
-                                "clean data: a descriptor, not a detector"},
-        "settings": {"alpha": s.alpha, "min_share": s.min_share, "n_null": s.n_null,
-                     "max_effects": s.max_effects, "nuisance": s.nuisance, "seed": s.seed,
-                     "analysis_rate_hz": s.analysis_rate_hz, "families": list(s.families)},
-        "data": {"name": data_name, "runs": [r.name for r in data.runs],
-                 "samples": int(len(data.t)), "analysis_samples": int(len(ctx.rs)),
-                 "folds": int(ctx.design.n_folds), "segments": int(ctx.design.n_segments)},
+        "descriptors": {
+            "ljung_box_before": ljung_box(ctx.remove(ctx.rs)),
+            "note": "Ljung-Box rejects whiteness for coloured sensor noise even on "
+            "clean data: a descriptor, not a detector",
+        },
+        "settings": {
+            "alpha": s.alpha,
+            "min_share": s.min_share,
+            "n_null": s.n_null,
+            "max_effects": s.max_effects,
+            "nuisance": s.nuisance,
+            "seed": s.seed,
+            "analysis_rate_hz": s.analysis_rate_hz,
+            "families": list(s.families),
+        },
+        "data": {
+            "name": data_name,
+            "runs": [r.name for r in data.runs],
+            "samples": int(len(data.t)),
+            "analysis_samples": int(len(ctx.rs)),
+            "folds": int(ctx.design.n_folds),
+            "segments": int(ctx.design.n_segments),
+        },
         "model": model_name,
         "notes": notes,
     }
@@ -118,9 +154,14 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
 
 
 def _params_text(params: dict) -> str:
-    keys = {"delay_s": "delay {:.1f} ms", "lag_s": "lag {:.1f} ms",
-            "rate_dps": "rate {:.0f} deg/s", "backlash_deg": "backlash {:.2f} deg",
-            "frequency_hz": "{:.2f} Hz", "column": "column {}"}
+    keys = {
+        "delay_s": "delay {:.1f} ms",
+        "lag_s": "lag {:.1f} ms",
+        "rate_dps": "rate {:.0f} deg/s",
+        "backlash_deg": "backlash {:.2f} deg",
+        "frequency_hz": "{:.2f} Hz",
+        "column": "column {}",
+    }
     parts = []
     for k, fmt in keys.items():
         v = params.get(k)
@@ -129,8 +170,10 @@ def _params_text(params: dict) -> str:
         parts.append(fmt.format(v * 1000 if k in ("delay_s", "lag_s") else v))
     if "effectiveness" in params:
         eff = params["effectiveness"]
-        parts.append("effectiveness at 20 deg " + ", ".join(
-            f"{k} {v['at_plus_20deg']:.2f}" for k, v in eff.items()))
+        parts.append(
+            "effectiveness at 20 deg "
+            + ", ".join(f"{k} {v['at_plus_20deg']:.2f}" for k, v in eff.items())
+        )
     if "rate_per_s" in params:
         fz = params["rate_per_s"].get("Fz_n")
         parts.append(f"Fz {fz:.3g} N/s" if fz is not None else "")
@@ -143,22 +186,46 @@ def summary(payload: dict) -> str:
 
     lines = [f"verdict: {payload['verdict']}"]
     first = [t for t in payload["tested"] if t["step"] == 0]
-    rows = [[t["family"], 100 * (t["explained_share"] or 0.0), t["p_value"],
-             "yes" if t["passes"] else "no"] for t in first]
-    lines.append(format_table(["family", "held-out share %", "p", "passes"], rows,
-                              floatfmt=".3g"))
+    rows = [
+        [
+            t["family"],
+            100 * (t["explained_share"] or 0.0),
+            t["p_value"],
+            "yes" if t["passes"] else "no",
+        ]
+        for t in first
+    ]
+    lines.append(format_table(["family", "held-out share %", "p", "passes"], rows, floatfmt=".3g"))
     if payload["effects"]:
-        rows = [[e["family"], e["class"], 100 * e["explained_share"], e["p_value"],
-                 " ".join(e["channels"]), _params_text(e["parameters"])]
-                for e in payload["effects"]]
+        rows = [
+            [
+                e["family"],
+                e["class"],
+                100 * e["explained_share"],
+                e["p_value"],
+                " ".join(e["channels"]),
+                _params_text(e["parameters"]),
+            ]
+            for e in payload["effects"]
+        ]
         lines.append("")
-        lines.append(format_table(["effect", "class", "share %", "p", "channels", "estimate"],
-                                  rows, floatfmt=".3g"))
+        lines.append(
+            format_table(
+                ["effect", "class", "share %", "p", "channels", "estimate"], rows, floatfmt=".3g"
+            )
+        )
     before, after = payload["rmse_before"], payload["rmse_after"]
-    rows = [[name, b, a, 100 * (a - b) / b if b else 0.0] for name, b, a in
-            zip(["aggregate", *before["channels"]], [before["aggregate"], *before["per_channel"]],
-                [after["aggregate"], *after["per_channel"]], strict=True)]
+    rows = [
+        [name, b, a, 100 * (a - b) / b if b else 0.0]
+        for name, b, a in zip(
+            ["aggregate", *before["channels"]],
+            [before["aggregate"], *before["per_channel"]],
+            [after["aggregate"], *after["per_channel"]],
+            strict=True,
+        )
+    ]
     lines.append("")
-    lines.append(format_table(["held-out RMSE", "before", "after", "change %"], rows,
-                              floatfmt=".4g"))
+    lines.append(
+        format_table(["held-out RMSE", "before", "after", "change %"], rows, floatfmt=".4g")
+    )
     return "\n".join(lines)

@@ -71,26 +71,35 @@ class ResidualData:
 
     def with_wrench(self, y: np.ndarray) -> ResidualData:
         """A copy with the measured wrench replaced (e.g. time-shifted); same ``scale``."""
-        return ResidualData(self.runs, self.bounds, self.t, y, self.yhat, self.o, self.u,
-                            self.scale)
+        return ResidualData(
+            self.runs, self.bounds, self.t, y, self.yhat, self.o, self.u, self.scale
+        )
 
 
 def compute_residuals(model: BaseModel, runs: Sequence[Run]) -> ResidualData:
     """Observation, prediction and residual of every run (the model is evaluated once)."""
     if not runs:
-        raise RunFormatError(None, "no runs to diagnose",
-                             fix="give runs with the wrench columns that the model was not "
-                                 "trained on (role 'validation' or 'tracking')")
+        raise RunFormatError(
+            None,
+            "no runs to diagnose",
+            fix="give runs with the wrench columns that the model was not "
+            "trained on (role 'validation' or 'tracking')",
+        )
     os_, us, ys, yh, ts = [], [], [], [], []
     for run in runs:
         run.require((TIME, *CONTROLS, *WRENCH), "residual diagnosis")
         if len(run) < 64:
-            raise RunFormatError(run.path, f"only {len(run)} samples; the diagnosis needs at "
-                                 "least 64 per run", fix="join short runs or record longer ones")
+            raise RunFormatError(
+                run.path,
+                f"only {len(run)} samples; the diagnosis needs at least 64 per run",
+                fix="join short runs or record longer ones",
+            )
         o = np.asarray(model.observe(run), dtype=float)
         if o.ndim != 2 or len(o) != len(run):
-            raise DimensionError(f"model.observe returned shape {o.shape} for run "
-                                 f"'{run.name}' of {len(run)} samples")
+            raise DimensionError(
+                f"model.observe returned shape {o.shape} for run "
+                f"'{run.name}' of {len(run)} samples"
+            )
         u = run.matrix(CONTROLS)
         os_.append(o)
         us.append(u)
@@ -101,8 +110,9 @@ def compute_residuals(model: BaseModel, runs: Sequence[Run]) -> ResidualData:
     y, yhat = np.vstack(ys), np.vstack(yh)
     scale = (y - yhat).std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
-    return ResidualData(list(runs), bounds, np.concatenate(ts), y, yhat, np.vstack(os_),
-                        np.vstack(us), scale)
+    return ResidualData(
+        list(runs), bounds, np.concatenate(ts), y, yhat, np.vstack(os_), np.vstack(us), scale
+    )
 
 
 @dataclass
@@ -138,8 +148,9 @@ def analysis_grid(data: ResidualData, *, rate_hz: float = 100.0) -> Analysis:
     return Analysis(np.concatenate(idx), np.array(bounds), np.array(strides))
 
 
-def make_design(run_bounds: np.ndarray, *, n_folds: int = 5, min_segments: int = 6,
-                seed: int = 0) -> Design:
+def make_design(
+    run_bounds: np.ndarray, *, n_folds: int = 5, min_segments: int = 6, seed: int = 0
+) -> Design:
     """Segments and folds over runs at ``run_bounds`` (R + 1 offsets): runs are segments; with
     fewer than ``min_segments`` runs each run is cut into equal contiguous pieces. Folds go by
     run when there are at least two runs (the fold of a run depends only on ``seed``)."""
@@ -174,8 +185,14 @@ class Nuisance:
     nothing new.
     """
 
-    def __init__(self, data: ResidualData, analysis: Analysis, *,
-                 weight: np.ndarray | None = None, max_components: int = 12) -> None:
+    def __init__(
+        self,
+        data: ResidualData,
+        analysis: Analysis,
+        *,
+        weight: np.ndarray | None = None,
+        max_components: int = 12,
+    ) -> None:
         o = data.o[analysis.idx]
         o = o - o.mean(axis=0)
         sd = o.std(axis=0)
@@ -188,7 +205,7 @@ class Nuisance:
         u = (u - u.mean(axis=0)) / (u.std(axis=0) + 1e-12)
         runs_ = np.zeros((len(o), data.n_runs))
         for i in range(data.n_runs):
-            runs_[analysis.bounds[i]:analysis.bounds[i + 1], i] = 1.0
+            runs_[analysis.bounds[i] : analysis.bounds[i + 1], i] = 1.0
         lead = z[:, :4]
         k = lead.shape[1]
         quad = [lead[:, i] * lead[:, j] for i in range(k) for j in range(i, k)]

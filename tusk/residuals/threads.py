@@ -14,16 +14,25 @@ import contextlib
 import ctypes
 from pathlib import Path
 
-_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-            "openblas_set_num_threads64_", "openblas_set_num_threads")
+_SETTERS = (
+    "scipy_openblas_set_num_threads64_",
+    "scipy_openblas_set_num_threads",
+    "openblas_set_num_threads64_",
+    "openblas_set_num_threads",
+)
 
 
 def _openblas_libs() -> list[tuple]:
     maps = Path("/proc/self/maps")
     if not maps.is_file():
         return []
-    paths = sorted({line.split()[-1] for line in maps.read_text().splitlines()
-                    if "openblas" in line.lower() and line.split()[-1].startswith("/")})
+    paths = sorted(
+        {
+            line.split()[-1]
+            for line in maps.read_text().splitlines()
+            if "openblas" in line.lower() and line.split()[-1].startswith("/")
+        }
+    )
     out = []
     for path in paths:
         try:

@@ -42,9 +42,16 @@ def _model(source):
 
 def _job(args) -> tuple[str, int, Run]:
     label, r, source, setup, settings, config, target = args
-    run = track_run(_model(source), setup, settings=settings, config=config,
-                    seed=round_seed(setup, r), target=target, label=label,
-                    name=f"{setup.name}_{label}_r{r}")
+    run = track_run(
+        _model(source),
+        setup,
+        settings=settings,
+        config=config,
+        seed=round_seed(setup, r),
+        target=target,
+        label=label,
+        name=f"{setup.name}_{label}_r{r}",
+    )
     run.meta["tracking"]["round"] = r
     run.meta["tracking"]["source"] = str(source) if isinstance(source, (str, Path)) else label
     return label, r, run
@@ -104,8 +111,12 @@ def tracking_experiment(
     start = time.perf_counter()
     settings = settings or TrackingSettings.experiment()
     sources = _sources(models, rounds)
-    jobs = [(label, r, src, s, settings, config, target)
-            for label, srcs in sources.items() for r, src in enumerate(srcs) for s in setups]
+    jobs = [
+        (label, r, src, s, settings, config, target)
+        for label, srcs in sources.items()
+        for r, src in enumerate(srcs)
+        for s in setups
+    ]
     recorded: dict[tuple[str, int], list[Run]] = {}
     keep = keep_runs if callable(keep_runs) else (lambda *_: bool(keep_runs))
     with Progress(len(jobs), "tracking", quiet=quiet) as bar:
@@ -127,8 +138,7 @@ def tracking_experiment(
         for r in range(len(srcs)):
             runs = recorded[label, r]
             per_round.append({"round": r, **tracking_metrics(runs)})
-            result["runs"].setdefault(label, []).extend(
-                run for run in runs if keep(label, r, run))
+            result["runs"].setdefault(label, []).extend(run for run in runs if keep(label, r, run))
         result["models"][label] = {"per_round": per_round, "summary": summarize_rounds(per_round)}
     if not keep_runs:
         del result["runs"]
@@ -136,11 +146,19 @@ def tracking_experiment(
     result.update(
         settings=settings.to_dict(),
         allocator={speed_key(v): settings.resolved(v).to_dict() for v in speeds},
-        weights_reference=(reference_control_power()
-                           if settings.weights_rule == "coefficients" else None),
+        weights_reference=(
+            reference_control_power() if settings.weights_rule == "coefficients" else None
+        ),
         rounds=rounds,
-        setups=[{"name": s.name, "speed_mps": setup_speed_mps(s), "stage": s.meta.get("stage"),
-                 "duration_s": float(s["t_s"][-1] - s["t_s"][0])} for s in setups],
+        setups=[
+            {
+                "name": s.name,
+                "speed_mps": setup_speed_mps(s),
+                "stage": s.meta.get("stage"),
+                "duration_s": float(s["t_s"][-1] - s["t_s"][0]),
+            }
+            for s in setups
+        ],
         channels=list(WRENCH),
         controls=list(CONTROLS),
         wall_time_s=time.perf_counter() - start,

@@ -85,8 +85,10 @@ class TrackingSettings:
         if self.weights_rule not in WEIGHT_RULES:
             raise ConfigError("weights_rule", f"{self.weights_rule!r}; use one of {WEIGHT_RULES}")
         if not (self.kappa > 0 and self.l0_rel >= 0):
-            raise ConfigError("kappa, l0_rel", f"need kappa > 0 and l0_rel >= 0, got "
-                              f"{self.kappa!r}, {self.l0_rel!r}")
+            raise ConfigError(
+                "kappa, l0_rel",
+                f"need kappa > 0 and l0_rel >= 0, got {self.kappa!r}, {self.l0_rel!r}",
+            )
 
     @classmethod
     def experiment(cls, **changes) -> TrackingSettings:
@@ -104,16 +106,26 @@ class TrackingSettings:
         if self.weights_rule == "fixed":
             return self
         if speed_mps is None:
-            raise ConfigError("speed_mps", "the coefficients rule scales W with the tunnel "
-                              "speed: call settings.resolved(speed_mps) first")
+            raise ConfigError(
+                "speed_mps",
+                "the coefficients rule scales W with the tunnel "
+                "speed: call settings.resolved(speed_mps) first",
+            )
         w, l0, l1 = coefficient_weights(speed_mps, kappa=self.kappa, l0_rel=self.l0_rel)
         return replace(self, weights=tuple(float(x) for x in w), l0=l0, l1=l1)
 
     def allocator(self, model, *, speed_mps: float | None = None) -> Allocator:
         s = self.resolved(speed_mps)
         limits = {"lb": s.lb_deg, "ub": s.ub_deg, "rate": s.rate_dps}
-        return Allocator(model, backend=s.backend, limits=limits, weights=s.weights,
-                         l0=s.l0, l1=s.l1, u_trim=s.u_trim_deg)
+        return Allocator(
+            model,
+            backend=s.backend,
+            limits=limits,
+            weights=s.weights,
+            l0=s.l0,
+            l1=s.l1,
+            u_trim=s.u_trim_deg,
+        )
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -201,8 +213,11 @@ def track_run(
     if isinstance(model, str) and model == ORACLE:
         model = TunnelOracle(tunnel)
     label = label or getattr(model, "name", type(model).__name__)
-    shim = _LinearizedAtPrevious(model) if (
-        settings.linearize == "previous" and _needs_linearization(model)) else model
+    shim = (
+        _LinearizedAtPrevious(model)
+        if (settings.linearize == "previous" and _needs_linearization(model))
+        else model
+    )
     allocator = settings.allocator(shim, speed_mps=speed)
     if shim is not model:
         shim.allocator = allocator
@@ -218,10 +233,18 @@ def track_run(
     ports, taps = list(PROBE_PORTS), list(TAPS)
     y_pred = np.zeros(len(WRENCH))  # held over fallback ticks, which predict nothing
     for j in range(n):
-        step = controller.step(sample[TIME], [sample[c] for c in ports],
-                               [sample[c] for c in taps], sample["air_density_kgm3"], dt)
-        command = step.u_deg if command_filter is None else np.asarray(
-            command_filter.step(step.u_deg), dtype=float)
+        step = controller.step(
+            sample[TIME],
+            [sample[c] for c in ports],
+            [sample[c] for c in taps],
+            sample["air_density_kgm3"],
+            dt,
+        )
+        command = (
+            step.u_deg
+            if command_filter is None
+            else np.asarray(command_filter.step(step.u_deg), dtype=float)
+        )
         sample = tunnel.step(command, **_slow_kwargs(slow[j + 1]))
         row = table[j]
         row[:width] = list(sample.values())

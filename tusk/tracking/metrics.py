@@ -66,8 +66,16 @@ def tracking_metrics(runs: list[Run]) -> dict:
     return {"overall": group_metrics(runs), "per_speed": per_speed}
 
 
-NUMERIC = ("rmse", "rmse_per_channel", "floor_rmse", "floor_per_channel", "rmssd_deg",
-           "rmssd_mean_deg", "saturated_share", "failed_share")
+NUMERIC = (
+    "rmse",
+    "rmse_per_channel",
+    "floor_rmse",
+    "floor_per_channel",
+    "rmssd_deg",
+    "rmssd_mean_deg",
+    "saturated_share",
+    "failed_share",
+)
 
 
 def mean_std(values) -> dict:
@@ -101,9 +109,15 @@ def pick(metrics: dict, speed: str | None = None, stage: str | None = None) -> d
     return g if stage is None else g["per_stage"][stage]
 
 
-def paired_reduction(per_round_a: list[dict], per_round_b: list[dict], key: str, *,
-                     index: int | None = None, speed: str | None = None,
-                     stage: str | None = None) -> dict:
+def paired_reduction(
+    per_round_a: list[dict],
+    per_round_b: list[dict],
+    key: str,
+    *,
+    index: int | None = None,
+    speed: str | None = None,
+    stage: str | None = None,
+) -> dict:
     """Per round, 100 (1 - a / b) of metric ``key`` (element ``index`` of a list metric), for
     rounds run with the same seeds; mean and std over rounds. Positive: ``a`` is lower."""
     vals = []

@@ -24,8 +24,10 @@ STAGES = ("I", "II")
 
 def is_setup(run: Run) -> bool:
     """True for a tracking set-up (targets, no measurements), False for a recorded run."""
-    return run.role == "tracking" and all(c in run for c in TARGETS) and not all(
-        c in run for c in WRENCH
+    return (
+        run.role == "tracking"
+        and all(c in run for c in TARGETS)
+        and not all(c in run for c in WRENCH)
     )
 
 
@@ -55,9 +57,7 @@ def setup_rate_hz(run: Run) -> float:
 
 def schedule(run: Run) -> np.ndarray:
     """(n, 4) rig alpha, rig beta [deg], vane yaw [deg], vane stage position [m]; 0 if absent."""
-    return np.column_stack(
-        [run[c] if c in run else np.zeros(len(run)) for c in SCHEDULE]
-    )
+    return np.column_stack([run[c] if c in run else np.zeros(len(run)) for c in SCHEDULE])
 
 
 def truncated(run: Run, duration_s: float | None) -> Run:

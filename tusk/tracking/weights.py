@@ -62,9 +62,15 @@ def reference_control_power() -> dict:
     Bw = w0[:, None] * B0
     lam0 = float(np.trace(Bw.T @ Bw) / B0.shape[1])
     eig = np.linalg.eigvalsh(Bw.T @ Bw) / lam0  # relative control power of each direction
-    return {"speed_mps": REFERENCE_MPS, "rho_kgm3": rho0, "B0": B0.tolist(),
-            "weights_ref": w0.tolist(), "lambda0": lam0, "relative_power": eig.tolist(),
-            "time_constant_ticks": (-1.0 / np.log(1.0 / (1.0 + eig))).tolist()}
+    return {
+        "speed_mps": REFERENCE_MPS,
+        "rho_kgm3": rho0,
+        "B0": B0.tolist(),
+        "weights_ref": w0.tolist(),
+        "lambda0": lam0,
+        "relative_power": eig.tolist(),
+        "time_constant_ticks": (-1.0 / np.log(1.0 / (1.0 + eig))).tolist(),
+    }
 
 
 def channel_weights(speed_mps: float, rho_kgm3: float) -> np.ndarray:
@@ -74,8 +80,9 @@ def channel_weights(speed_mps: float, rho_kgm3: float) -> np.ndarray:
     return CONTROLLED / (q_pa * CHANNEL_AREA_M2)
 
 
-def coefficient_weights(speed_mps: float, *, kappa: float = DEFAULT_KAPPA,
-                        l0_rel: float = DEFAULT_L0_REL) -> tuple[np.ndarray, float, float]:
+def coefficient_weights(
+    speed_mps: float, *, kappa: float = DEFAULT_KAPPA, l0_rel: float = DEFAULT_L0_REL
+) -> tuple[np.ndarray, float, float]:
     """(W (6,), l0, l1) of the coefficients rule at ``speed_mps`` (module docstring)."""
     ref = reference_control_power()
     w = channel_weights(speed_mps, ref["rho_kgm3"])

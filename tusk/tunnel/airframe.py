@@ -36,8 +36,9 @@ def lifting_line_operator(edges_m: np.ndarray, chord_m: float, slope: float) -> 
     return np.linalg.inv(np.eye(len(centres)) + downwash * 0.5 * chord_m * slope)
 
 
-def stall_lift(alpha_eff: np.ndarray, *, slope: float, stall: bool = True,
-               attached: np.ndarray | None = None) -> np.ndarray:
+def stall_lift(
+    alpha_eff: np.ndarray, *, slope: float, stall: bool = True, attached: np.ndarray | None = None
+) -> np.ndarray:
     """Section lift coefficient at effective angle [rad]: linear, blending to a flat plateau
     with the attached-flow share ``attached`` (computed when not given)."""
     linear = slope * alpha_eff
@@ -132,10 +133,10 @@ class Airframe:
         # per-strip (fx, fy, fz, section pitching moment / c) -> wrench at the reference centre
         n, x, y = self.n, P.WING_AC_X_M, self.y_m
         g = np.zeros((4 * n, 6))
-        g[:n, 0], g[n:2 * n, 1], g[2 * n:3 * n, 2] = 1.0, 1.0, 1.0
-        g[2 * n:3 * n, 3] = y  # Tx = y Fz - z Fy, strips at z = 0
-        g[2 * n:3 * n, 4], g[3 * n:, 4] = -x, P.CHORD_M  # Ty = z Fx - x Fz + M_section
-        g[n:2 * n, 5], g[:n, 5] = x, -y  # Tz = x Fy - y Fx
+        g[:n, 0], g[n : 2 * n, 1], g[2 * n : 3 * n, 2] = 1.0, 1.0, 1.0
+        g[2 * n : 3 * n, 3] = y  # Tx = y Fz - z Fy, strips at z = 0
+        g[2 * n : 3 * n, 4], g[3 * n :, 4] = -x, P.CHORD_M  # Ty = z Fx - x Fz + M_section
+        g[n : 2 * n, 5], g[:n, 5] = x, -y  # Tz = x Fy - y Fx
         self.strip_to_wrench = g
         self.stall = stall
         self.surface_drag = surface_drag
@@ -156,8 +157,11 @@ class Airframe:
             attached = separation(alpha_eff)
             cl = stall_lift(alpha_eff, slope=P.SECTION_LIFT_SLOPE, attached=attached)
             sin_a = np.sin(alpha_eff)
-            cd = P.WING_CD0 + P.SECTION_POLAR_K * (cl - P.SECTION_CL_MIN_DRAG) ** 2 + (
-                (1.0 - attached) * P.SEPARATED_DRAG) * (sin_a * sin_a)
+            cd = (
+                P.WING_CD0
+                + P.SECTION_POLAR_K * (cl - P.SECTION_CL_MIN_DRAG) ** 2
+                + ((1.0 - attached) * P.SEPARATED_DRAG) * (sin_a * sin_a)
+            )
         else:
             cl = P.SECTION_LIFT_SLOPE * alpha_eff
             cd = P.WING_CD0 + P.SECTION_POLAR_K * (cl - P.SECTION_CL_MIN_DRAG) ** 2
@@ -195,20 +199,49 @@ class Airframe:
         downwash. One step (T = 1) runs on Python floats, a block on arrays: the same
         formulas through ``math`` or ``numpy``."""
         if len(out) == 1:
-            args = (flow.q_inf_pa, flow.tail_alpha, wing_cl, flow.elevator_rad, flow.fin_beta,
-                    flow.rudder_rad, flow.alpha, flow.beta)
-            out[0] += body_loads(*(float(a[0]) for a in args), xp=math,
-                                 surface_drag=self.surface_drag)
+            args = (
+                flow.q_inf_pa,
+                flow.tail_alpha,
+                wing_cl,
+                flow.elevator_rad,
+                flow.fin_beta,
+                flow.rudder_rad,
+                flow.alpha,
+                flow.beta,
+            )
+            out[0] += body_loads(
+                *(float(a[0]) for a in args), xp=math, surface_drag=self.surface_drag
+            )
             return
-        loads = body_loads(flow.q_inf_pa, flow.tail_alpha, wing_cl, flow.elevator_rad,
-                           flow.fin_beta, flow.rudder_rad, flow.alpha, flow.beta, xp=np,
-                           surface_drag=self.surface_drag)
+        loads = body_loads(
+            flow.q_inf_pa,
+            flow.tail_alpha,
+            wing_cl,
+            flow.elevator_rad,
+            flow.fin_beta,
+            flow.rudder_rad,
+            flow.alpha,
+            flow.beta,
+            xp=np,
+            surface_drag=self.surface_drag,
+        )
         for i, value in enumerate(loads):
             out[:, i] += value
 
 
-def body_loads(q_pa, tail_alpha, wing_cl, elevator_rad, fin_beta, rudder_rad, alpha, beta, *,
-               xp, surface_drag: bool = True):
+def body_loads(
+    q_pa,
+    tail_alpha,
+    wing_cl,
+    elevator_rad,
+    fin_beta,
+    rudder_rad,
+    alpha,
+    beta,
+    *,
+    xp,
+    surface_drag: bool = True,
+):
     """Tail, fin and fuselage wrench components (Fx, Fy, Fz, Tx, Ty, Tz) [N, N m].
 
     ``xp`` is ``math`` (floats) or ``numpy`` (arrays); the tail angle is reduced by the wing's
@@ -222,14 +255,17 @@ def body_loads(q_pa, tail_alpha, wing_cl, elevator_rad, fin_beta, rudder_rad, al
     cy_fus = P.FUSELAGE_CY_BETA * xp.sin(beta) * qs
     cd = P.BODY_CD0
     if surface_drag:
-        cd = cd + (P.CD_PER_RAD["elevator"] * abs(elevator_rad)
-                   + P.CD_PER_RAD["rudder"] * abs(rudder_rad))
+        cd = cd + (
+            P.CD_PER_RAD["elevator"] * abs(elevator_rad) + P.CD_PER_RAD["rudder"] * abs(rudder_rad)
+        )
     drag = qs * cd
     cb = xp.cos(beta)
     lift_z = -lift_t * xp.cos(tail_alpha)
-    return (lift_t * xp.sin(tail_alpha) - drag * xp.cos(alpha) * cb,
-            cy + cy_fus - drag * xp.sin(beta),
-            lift_z - drag * xp.sin(alpha) * cb,
-            -P.VTAIL_Z_M * cy,
-            -P.HTAIL_X_M * lift_z + qs * P.CHORD_M * P.BODY_CM0,
-            P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus)
+    return (
+        lift_t * xp.sin(tail_alpha) - drag * xp.cos(alpha) * cb,
+        cy + cy_fus - drag * xp.sin(beta),
+        lift_z - drag * xp.sin(alpha) * cb,
+        -P.VTAIL_Z_M * cy,
+        -P.HTAIL_X_M * lift_z + qs * P.CHORD_M * P.BODY_CM0,
+        P.VTAIL_X_M * cy + P.FUSELAGE_SIDE_X_M * cy_fus,
+    )

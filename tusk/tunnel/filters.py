@@ -62,8 +62,9 @@ class FilterBank:
         _, group = np.unique(rows, axis=0, return_inverse=True)
         groups = [np.flatnonzero(group.ravel() == g) for g in range(group.max() + 1)]
         # a group of consecutive channels is filtered through a view, without copies
-        self._groups = [slice(g[0], g[-1] + 1) if g[-1] - g[0] + 1 == len(g) else g
-                        for g in groups]
+        self._groups = [
+            slice(g[0], g[-1] + 1) if g[-1] - g[0] + 1 == len(g) else g for g in groups
+        ]
         self._first_order = not (b[:, 1:].any() or a[:, 2].any())
         self._b0, self._b1, self._b2 = b[:, 0].copy(), b[:, 1].copy(), b[:, 2].copy()
         self._a1, self._a2 = a[:, 1].copy(), a[:, 2].copy()

@@ -105,8 +105,16 @@ class GustVane:
         cx, cy = np.cos(psi) * P.VANE_CHORD_M, np.sin(psi) * P.VANE_CHORD_M
         return (px, py), (px + 0.25 * cx, py + 0.25 * cy), (px - 0.75 * cx, py - 0.75 * cy)
 
-    def advance(self, k0: int, speed_mps: float, psi: np.ndarray, stage_m: np.ndarray,
-                stage_rate_mps: np.ndarray, x_m: np.ndarray, y_m: np.ndarray):
+    def advance(
+        self,
+        k0: int,
+        speed_mps: float,
+        psi: np.ndarray,
+        stage_m: np.ndarray,
+        stage_rate_mps: np.ndarray,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+    ):
         """Field at points (X, Y) = (x_m, y_m), each (n, Pn) [m], for physics steps k0+1 .. k0+n.
 
         Returns ``(u, v, deficit)``, each (n, Pn): the potential velocity perturbation of the
@@ -116,8 +124,9 @@ class GustVane:
         steps = np.arange(k0 + 1, k0 + 1 + n)
         t = steps * self.dt
         if n == 1:  # one step: the vane's scalars in floats
-            cl, cd = vane_coefficients(float(psi[0]) + math.atan(float(stage_rate_mps[0]) / V),
-                                       stall=self.stall, xp=math)
+            cl, cd = vane_coefficients(
+                float(psi[0]) + math.atan(float(stage_rate_mps[0]) / V), stall=self.stall, xp=math
+            )
             cl, cd = np.array([cl]), np.array([cd])
         else:
             psi_eff = psi + np.arctan(stage_rate_mps / V)
@@ -135,8 +144,9 @@ class GustVane:
             table = self.table
         u, v = np.zeros(x_m.shape), np.zeros(x_m.shape)
         if cfg.bound_vortex:
-            bu, bv = lamb_oseen(x_m - pivot[0], y_m - pivot[1][:, None], gamma_b[:, None],
-                                cfg.core_radius_m)
+            bu, bv = lamb_oseen(
+                x_m - pivot[0], y_m - pivot[1][:, None], gamma_b[:, None], cfg.core_radius_m
+            )
             u += bu
             v += bv
         if len(table):
@@ -203,8 +213,12 @@ class GustVane:
         if not active.any():
             return _NO_ROWS
         width = P.VANE_CHORD_M * np.sin(apsi)
-        freq = cfg.strouhal * V * (1.0 + cfg.strouhal_jitter * jitter) / np.maximum(
-            width, 0.02 * P.VANE_CHORD_M)
+        freq = (
+            cfg.strouhal
+            * V
+            * (1.0 + cfg.strouhal_jitter * jitter)
+            / np.maximum(width, 0.02 * P.VANE_CHORD_M)
+        )
         phase = np.cumsum(np.concatenate([[self.phase], _TWO_PI * self.dt * freq * active]))
         count = np.floor(phase / np.pi)
         self.phase = float(phase[-1])
@@ -236,7 +250,8 @@ class GustVane:
         noise.
         """
         live = (table[:, 2] <= t[-1] + 1e-9 * self.dt) & (
-            table[:, 0] - table[:, 4] * (t[0] - table[:, 2]) > P.WAKE_WINDOW_END_X_M)
+            table[:, 0] - table[:, 4] * (t[0] - table[:, 2]) > P.WAKE_WINDOW_END_X_M
+        )
         if not live.any():
             return
         x0, y0, t0, gam, uc, core = table[live].astype(np.float32).T[:, :, None]
@@ -245,9 +260,12 @@ class GustVane:
         ramp = np.minimum(np.maximum((xv - P.WAKE_WINDOW_END_X_M) / P.WAKE_TAPER_M, 0.0), 1.0)
         weight = (gam * (age >= 0)) * ramp
         rc = np.sqrt(core * core + (4 * self.cfg.core_growth_m2s) * np.maximum(age, 0.0))
-        du, dv = lamb_oseen(x_m.astype(np.float32) - xv[..., None],
-                            y_m.astype(np.float32) - y0[..., None], weight[..., None],
-                            rc[..., None])
+        du, dv = lamb_oseen(
+            x_m.astype(np.float32) - xv[..., None],
+            y_m.astype(np.float32) - y0[..., None],
+            weight[..., None],
+            rc[..., None],
+        )
         u += du.sum(axis=0)
         v += dv.sum(axis=0)
 

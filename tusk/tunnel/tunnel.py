@@ -91,7 +91,8 @@ class VirtualTunnel:
         self.upwash_weights = np.zeros((n, 2))
         for probe, strips in enumerate((np.arange(n - 3, n), np.arange(3))):
             self.upwash_weights[strips, probe] = (
-                self.config.probes.upwash_fraction / 3 / slope[strips].mean())
+                self.config.probes.upwash_fraction / 3 / slope[strips].mean()
+            )
         self.reset(seed=seed, speed_mps=speed_mps)
 
     # ------------------------------------------------------------------ state
@@ -124,8 +125,15 @@ class VirtualTunnel:
         ad = cfg.actuator_dynamics
         s = ad.strength
         dyn = ad.enabled and s > 0
-        params = ServoParams(cfg.servo.limit_deg, dyn, ad.delay_s * s, ad.lag_s * s,
-                             ad.rate_dps / max(s, 1e-9), ad.deadband_deg * s, ad.backlash_deg * s)
+        params = ServoParams(
+            cfg.servo.limit_deg,
+            dyn,
+            ad.delay_s * s,
+            ad.lag_s * s,
+            ad.rate_dps / max(s, 1e-9),
+            ad.deadband_deg * s,
+            ad.backlash_deg * s,
+        )
         self.servos = Servos(params, self.dt)
         self.servos.reset(np.asarray(u_deg, dtype=float))
         self._build_filters()
@@ -142,10 +150,17 @@ class VirtualTunnel:
         a0, b0 = np.radians([[rig_alpha_deg]]), np.radians([[rig_beta_deg]])
         rho0 = np.array([air_density_kgm3(cfg.air.static_pa, cfg.air.temp_c)])
         self._last = None  # the arrays of the last block; None: at rest after reset
-        self._rest = dict(alpha=a0[0], beta=b0[0], rho=rho0, a_g=np.zeros((1, n)),
-                          g=np.zeros((1, n)), a_loc=np.repeat(a0, npts, 1),
-                          b_loc=np.repeat(b0, npts, 1), applied=np.array(self.servos.surface),
-                          load=np.zeros(6))
+        self._rest = dict(
+            alpha=a0[0],
+            beta=b0[0],
+            rho=rho0,
+            a_g=np.zeros((1, n)),
+            g=np.zeros((1, n)),
+            a_loc=np.repeat(a0, npts, 1),
+            b_loc=np.repeat(b0, npts, 1),
+            applied=np.array(self.servos.surface),
+            load=np.zeros(6),
+        )
 
     def _build_filters(self) -> None:
         cfg, n = self.config, self.airframe.n
@@ -170,9 +185,17 @@ class VirtualTunnel:
         if self._last is None:
             return self._rest
         alpha, beta, rho, a_g, g, a_loc, b_loc, applied, load, zero = self._last
-        return dict(alpha=alpha[-1:], beta=beta[-1:], rho=rho[-1:], a_g=a_g[-1:], g=g[-1:],
-                    a_loc=a_loc[-1:], b_loc=b_loc[-1:], applied=applied[-1],
-                    load=_last_row(load) + _last_row(zero))
+        return dict(
+            alpha=alpha[-1:],
+            beta=beta[-1:],
+            rho=rho[-1:],
+            a_g=a_g[-1:],
+            g=g[-1:],
+            a_loc=a_loc[-1:],
+            b_loc=b_loc[-1:],
+            applied=applied[-1],
+            load=_last_row(load) + _last_row(zero),
+        )
 
     @property
     def time_s(self) -> float:
@@ -228,25 +251,38 @@ class VirtualTunnel:
         return A, B
 
     # ------------------------------------------------------------------ stepping
-    def step(self, u_cmd_deg, *, rig_alpha_deg: float | None = None,
-             rig_beta_deg: float | None = None, gust_yaw_deg: float | None = None,
-             gust_x_m: float | None = None) -> dict[str, float]:
+    def step(
+        self,
+        u_cmd_deg,
+        *,
+        rig_alpha_deg: float | None = None,
+        rig_beta_deg: float | None = None,
+        gust_yaw_deg: float | None = None,
+        gust_x_m: float | None = None,
+    ) -> dict[str, float]:
         """Apply the command (4,) [deg] for one output period; return the sample at its end.
 
         Rig and vane values that are None keep their previous value.
         """
         held = self.prev_slow
-        slow = np.array([[held[i] if v is None else v for i, v in
-                          enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m))]],
-                        dtype=float)
+        slow = np.array(
+            [
+                [
+                    held[i] if v is None else v
+                    for i, v in enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m))
+                ]
+            ],
+            dtype=float,
+        )
         u = np.asarray(u_cmd_deg, dtype=float)
         if u.shape != (4,):
             raise DimensionError(f"u_cmd_deg must have shape (4,), got {u.shape}")
         row = self._advance(u[None, :], slow)[0]
         return dict(zip(COLUMNS, row.tolist(), strict=True))
 
-    def advance(self, u_cmd_deg, rig_alpha_deg, rig_beta_deg, gust_yaw_deg=0.0,
-                gust_x_m=0.0) -> dict[str, np.ndarray]:
+    def advance(
+        self, u_cmd_deg, rig_alpha_deg, rig_beta_deg, gust_yaw_deg=0.0, gust_x_m=0.0
+    ) -> dict[str, np.ndarray]:
         """Advance n output samples; commands (n, 4) [deg], rig and vane values (n,) or scalars.
 
         Returns every column of :data:`COLUMNS` as an (n,) array.
@@ -299,12 +335,24 @@ class VirtualTunnel:
         q_motion = q_inf * np.cos(beta) ** 2
         a_m = af.geometric_alpha(alpha, beta) + flap * af.flap_alpha_gain
         a_g = (a_loc[:, s] - alpha[:, None]) + af.dihedral_gain * (
-            np.sin(b_loc[:, s]) - np.sin(beta)[:, None])
+            np.sin(b_loc[:, s]) - np.sin(beta)[:, None]
+        )
         g = q_loc[:, s] * np.cos(b_loc[:, s]) ** 2 / q_motion[:, None] - 1.0
         a_dyn, g_dyn = self._unsteady(a_m, a_g, g)
-        flow = StripFlow(a_dyn, a_loc[:, s], b_loc[:, s], q_motion[:, None] * (1 + g_dyn), flap,
-                         a_loc[:, self.tail], b_loc[:, self.fin], q_inf, alpha, beta,
-                         np.radians(eff[:, 2]), np.radians(eff[:, 3]))
+        flow = StripFlow(
+            a_dyn,
+            a_loc[:, s],
+            b_loc[:, s],
+            q_motion[:, None] * (1 + g_dyn),
+            flap,
+            a_loc[:, self.tail],
+            b_loc[:, self.fin],
+            q_inf,
+            alpha,
+            beta,
+            np.radians(eff[:, 2]),
+            np.radians(eff[:, 3]),
+        )
         wrench, alpha_eff, cl = af.loads(flow)
         self._last = (alpha, beta, rho, a_g, g, a_loc, b_loc, applied, env["load"], env["zero"])
 
@@ -316,8 +364,13 @@ class VirtualTunnel:
         ts = self.tap_model.strip
         flap_gain = flap[:, ts] * af.gain[ts]
         attached = separation(alpha_eff[:, ts]) if cfg.airframe.stall else 1.0
-        p_tap = self.tap_model.pressures(alpha_eff[:, ts] - flap_gain * P.FLAP_TAU, flap_gain,
-                                         attached, flow.q_pa[:, ts], static[:, ts])
+        p_tap = self.tap_model.pressures(
+            alpha_eff[:, ts] - flap_gain * P.FLAP_TAU,
+            flap_gain,
+            attached,
+            flow.q_pa[:, ts],
+            static[:, ts],
+        )
         pressures = self._sense(np.concatenate([p_probe, p_tap], axis=1), t_out)
         measured = self.balance.measure(wrench + env["load"], self.k, t_out, env["zero"])
 
@@ -363,8 +416,12 @@ class VirtualTunnel:
             a, b = float(alpha[0]), float(beta[0])
             ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
         else:
-            ca, sa, cb, sb = (np.cos(alpha)[:, None], np.sin(alpha)[:, None],
-                              np.cos(beta)[:, None], np.sin(beta)[:, None])
+            ca, sa, cb, sb = (
+                np.cos(alpha)[:, None],
+                np.sin(alpha)[:, None],
+                np.cos(beta)[:, None],
+                np.sin(beta)[:, None],
+            )
         cacb, casb, sacb, sasb = ca * cb, ca * sb, sa * cb, sa * sb
         rx, ry, rz = np.full((m, 1), V), np.zeros((m, 1)), 0.0
         static = np.zeros((m, 1))
@@ -372,8 +429,9 @@ class VirtualTunnel:
             xb, yb, zb = self._points_xyz
             x_t = cacb * xb + sb * yb + sacb * zb
             y_t = cb * yb - casb * xb - sasb * zb
-            u, v, deficit = self.gust.advance(self.k, V, np.radians(slow_p[:, 2]), slow_p[:, 3],
-                                              stage_rate, x_t, y_t)
+            u, v, deficit = self.gust.advance(
+                self.k, V, np.radians(slow_p[:, 2]), slow_p[:, 3], stage_rate, x_t, y_t
+            )
             rx, ry = V - u, -v
             static = 0.5 * rho[:, None] * (V * V - (rx * rx + ry * ry))
             rx = rx - deficit

@@ -68,14 +68,17 @@ def _resolve(name: str) -> tuple[type[Backend], dict]:
     else:
         family, _, suffix = name.partition(":")
         if family not in _FAMILIES or (family == "qpsolvers" and not suffix):
-            raise BackendNotFound(f"unknown allocation backend '{name}' "
-                                  f"(available: {available_backends()})")
+            raise BackendNotFound(
+                f"unknown allocation backend '{name}' (available: {available_backends()})"
+            )
         module, cls, package, extra, keyword = _FAMILIES[family]
         kwargs = {keyword: suffix} if suffix else {}
     if not _installed(package):
-        raise BackendNotFound(f"backend '{name}' needs '{package}', which is not installed "
-                              f"(available: {available_backends()}); install it with "
-                              f"`pip install 'tusk-control[{extra}]'`")
+        raise BackendNotFound(
+            f"backend '{name}' needs '{package}', which is not installed "
+            f"(available: {available_backends()}); install it with "
+            f"`pip install 'tusk-control[{extra}]'`"
+        )
     return getattr(_module(module), cls), kwargs
 
 

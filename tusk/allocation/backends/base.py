@@ -39,7 +39,8 @@ class Backend(ABC):
             raise AllocationError(
                 f"backend '{self.name}' solves box constraints only; G u <= h needs a QP "
                 "backend such as 'qpsolvers:daqp', 'osqp', 'casadi' or 'cvxpy' "
-                "(see tusk.allocation.available_backends())")
+                "(see tusk.allocation.available_backends())"
+            )
         self.n = n
         self.m = m
 

@@ -30,8 +30,14 @@ class BoxBackend(Backend):
         self._state: list[int] | None = None
 
     def solve(self, qp: AllocationQP) -> BackendResult:
-        u, state, iterations = solve_box_qp(qp.H.tolist(), qp.f.tolist(), qp.lo.tolist(),
-                                            qp.hi.tolist(), self._state, max_iter=self.max_iter)
+        u, state, iterations = solve_box_qp(
+            qp.H.tolist(),
+            qp.f.tolist(),
+            qp.lo.tolist(),
+            qp.hi.tolist(),
+            self._state,
+            max_iter=self.max_iter,
+        )
         self._state = state
         return BackendResult(np.array(u), iterations=iterations, state=state)
 

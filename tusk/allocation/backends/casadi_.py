@@ -45,8 +45,15 @@ PLUGIN_OPTIONS: dict[str, dict] = {
     "qpoases": {"printLevel": "none", "sparse": False},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "daqp": {},
-    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True,
-                      "max_iter": 20000}},
+    "osqp": {
+        "osqp": {
+            "verbose": False,
+            "eps_abs": 1e-9,
+            "eps_rel": 1e-9,
+            "polishing": True,
+            "max_iter": 20000,
+        }
+    },
     "proxqp": {"proxqp": {"eps_abs": 1e-12}},
 }
 # Plugins given the objective scaled to unit curvature (max diag H = 1), so that absolute
@@ -60,8 +67,9 @@ _UNCHECKED_OPTIONS = {
 # returns wrong answers that it reports as successful (the tests found it).
 COLD = frozenset({"qrqp"})
 EXACT_PLUGINS = frozenset({"qpoases", "qrqp", "daqp"})
-_REFUSED = {"hpipm": "hpipm needs an optimal-control structure and crashes without linear "
-                     "constraints"}
+_REFUSED = {
+    "hpipm": "hpipm needs an optimal-control structure and crashes without linear constraints"
+}
 
 
 def installed_plugins() -> list[str]:
@@ -94,14 +102,23 @@ class ConicQP:
     warm_start : start each solve from the previous solution (else from zero).
     """
 
-    def __init__(self, h_sparsity, a_sparsity, plugin: str = DEFAULT_PLUGIN,
-                 options: dict | None = None, *, warm_start: bool = True) -> None:
+    def __init__(
+        self,
+        h_sparsity,
+        a_sparsity,
+        plugin: str = DEFAULT_PLUGIN,
+        options: dict | None = None,
+        *,
+        warm_start: bool = True,
+    ) -> None:
         ca = require("casadi", "casadi", "the 'casadi' allocation backends")
         if plugin in _REFUSED:
             raise BackendNotFound(f"'casadi:{plugin}' is not offered: {_REFUSED[plugin]}")
         if not ca.has_conic(plugin):
-            raise BackendNotFound(f"'casadi:{plugin}' not available in this CasADi build "
-                                  f"(found: {['casadi:' + p for p in installed_plugins()]})")
+            raise BackendNotFound(
+                f"'casadi:{plugin}' not available in this CasADi build "
+                f"(found: {['casadi:' + p for p in installed_plugins()]})"
+            )
         defaults = PLUGIN_OPTIONS.get(plugin, _UNCHECKED_OPTIONS.get(plugin, {}))
         opts = {**defaults, **(options or {}), "error_on_fail": False}
         self.n, self.nc = h_sparsity.size1(), a_sparsity.size1()
@@ -117,10 +134,21 @@ class ConicQP:
         parts = ca.vertsplit(p, list(np.cumsum([0, *sizes])))
         H = ca.MX(h_sparsity, parts[0])
         A = ca.MX(a_sparsity, parts[2])
-        out = solver(h=H, g=parts[1], a=A, lba=parts[3], uba=parts[4], lbx=parts[5],
-                     ubx=parts[6], x0=parts[7], lam_x0=parts[8], lam_a0=parts[9])
-        self._f = ca.Function("tusk_qp_packed", [p], [ca.vertcat(out["x"], out["lam_x"],
-                                                                 out["lam_a"])])
+        out = solver(
+            h=H,
+            g=parts[1],
+            a=A,
+            lba=parts[3],
+            uba=parts[4],
+            lbx=parts[5],
+            ubx=parts[6],
+            x0=parts[7],
+            lam_x0=parts[8],
+            lam_a0=parts[9],
+        )
+        self._f = ca.Function(
+            "tusk_qp_packed", [p], [ca.vertcat(out["x"], out["lam_x"], out["lam_a"])]
+        )
         self._buffer = np.zeros(sum(sizes))
         self._offsets = np.cumsum([0, *sizes])
         self.plugin = plugin
@@ -136,8 +164,8 @@ class ConicQP:
         """Solve with these values (``h_nz``, ``a_nz``: nonzeros in CasADi's order)."""
         o, b, n, nc = self._offsets, self._buffer, self.n, self.nc
         for k, value in enumerate((h_nz, g, a_nz, lba, uba, lbx, ubx)):
-            b[o[k]:o[k + 1]] = value
-        b[o[7]:] = self._warm
+            b[o[k] : o[k + 1]] = value
+        b[o[7] :] = self._warm
         if self._first:  # qpOASES prints its licence banner when its memory is first made
             self._first = False
             with quiet_stdout():
@@ -148,9 +176,14 @@ class ConicQP:
         success = bool(stats.get("success", False)) and bool(np.isfinite(out).all())
         if success and self.warm_start:
             self._warm = out.copy()
-        return ConicResult(x=out[:n], lam_x=out[n:2 * n], lam_a=out[2 * n:2 * n + nc],
-                           success=success, status=str(stats.get("return_status", "")),
-                           iterations=int(stats.get("iter_count", 0) or 0))
+        return ConicResult(
+            x=out[:n],
+            lam_x=out[n : 2 * n],
+            lam_a=out[2 * n : 2 * n + nc],
+            success=success,
+            status=str(stats.get("return_status", "")),
+            iterations=int(stats.get("iter_count", 0) or 0),
+        )
 
 
 class CasadiBackend(Backend):
@@ -158,12 +191,20 @@ class CasadiBackend(Backend):
 
     exact = False
 
-    def __init__(self, n: int, m: int = 0, *, plugin: str = DEFAULT_PLUGIN,
-                 scale_objective: bool | None = None, warm_start: bool | None = None,
-                 **options) -> None:
+    def __init__(
+        self,
+        n: int,
+        m: int = 0,
+        *,
+        plugin: str = DEFAULT_PLUGIN,
+        scale_objective: bool | None = None,
+        warm_start: bool | None = None,
+        **options,
+    ) -> None:
         super().__init__(n, m)
-        self.scale_objective = (plugin in SCALED if scale_objective is None
-                                else bool(scale_objective))
+        self.scale_objective = (
+            plugin in SCALED if scale_objective is None else bool(scale_objective)
+        )
         ca = require("casadi", "casadi", "the 'casadi' allocation backends")
         self.name = "casadi" if plugin == DEFAULT_PLUGIN else f"casadi:{plugin}"
         self.exact = plugin in EXACT_PLUGINS
@@ -172,8 +213,9 @@ class CasadiBackend(Backend):
         self._extra = 1 if plugin == "osqp" else 0
         rows = m + self._extra
         warm = plugin not in COLD if warm_start is None else bool(warm_start)
-        self._qp = ConicQP(ca.Sparsity.dense(n, n), ca.Sparsity.dense(rows, n), plugin, options,
-                           warm_start=warm)
+        self._qp = ConicQP(
+            ca.Sparsity.dense(n, n), ca.Sparsity.dense(rows, n), plugin, options, warm_start=warm
+        )
         self._lba = np.concatenate([np.full(m, -np.inf), np.zeros(self._extra)])
         self._uba = np.zeros(rows)
         self._a_nz = np.zeros(rows * n)
@@ -181,13 +223,19 @@ class CasadiBackend(Backend):
     def solve(self, qp: AllocationQP) -> BackendResult:
         if self.m:
             a = self._a_nz.reshape(self.n, self.m + self._extra)  # column-major: (n, rows)
-            a[:, :self.m] = qp.G.T
-            self._uba[:self.m] = qp.h
+            a[:, : self.m] = qp.G.T
+            self._uba[: self.m] = qp.h
         scale = 1.0 / float(np.max(np.diag(qp.H))) if self.scale_objective else 1.0
-        r = self._qp.solve(qp.H.ravel(order="F") * scale, qp.f * -scale, self._a_nz, self._lba,
-                           self._uba, qp.lo, qp.hi)
-        return BackendResult(np.array(r.x), ok=r.success, iterations=r.iterations,
-                             info=r.status)
+        r = self._qp.solve(
+            qp.H.ravel(order="F") * scale,
+            qp.f * -scale,
+            self._a_nz,
+            self._lba,
+            self._uba,
+            qp.lo,
+            qp.hi,
+        )
+        return BackendResult(np.array(r.x), ok=r.success, iterations=r.iterations, info=r.status)
 
     def reset(self) -> None:
         self._qp.reset()

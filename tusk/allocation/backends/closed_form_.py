@@ -32,8 +32,9 @@ class ClosedFormBackend(Backend):
         inside = bool(np.all(u >= qp.lo - tol) and np.all(u <= qp.hi + tol))
         if inside and qp.m:
             inside = bool(np.all(qp.G @ u <= qp.h + ACTIVE_RTOL * (1.0 + np.abs(qp.h))))
-        return BackendResult(u, iterations=1,
-                             status=Status.OPTIMAL if inside else Status.UNCONSTRAINED)
+        return BackendResult(
+            u, iterations=1, status=Status.OPTIMAL if inside else Status.UNCONSTRAINED
+        )
 
 
 class ClosedFormClipBackend(ClosedFormBackend):
@@ -47,5 +48,6 @@ class ClosedFormClipBackend(ClosedFormBackend):
         u = np.array(solve_spd(qp.H.tolist(), qp.f.tolist()))
         clipped = np.minimum(np.maximum(u, qp.lo), qp.hi)
         changed = bool(np.any(clipped != u))
-        return BackendResult(clipped, iterations=1,
-                             status=Status.CLIPPED if changed else Status.OPTIMAL)
+        return BackendResult(
+            clipped, iterations=1, status=Status.CLIPPED if changed else Status.OPTIMAL
+        )

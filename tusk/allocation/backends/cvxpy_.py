@@ -21,8 +21,12 @@ from .base import Backend
 DEFAULT_SOLVER = "CLARABEL"  # interior point
 # Clarabel's default tolerances leave errors of about 1e-4 deg here; these reach 1e-8.
 DEFAULT_OPTIONS: dict[str, dict] = {
-    "CLARABEL": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
-                 "tol_ktratio": 1e-10},
+    "CLARABEL": {
+        "tol_gap_abs": 1e-12,
+        "tol_gap_rel": 1e-12,
+        "tol_feas": 1e-12,
+        "tol_ktratio": 1e-10,
+    },
     "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
 }
 _BIG_DEG = 1e9
@@ -34,8 +38,12 @@ def _compiled(n: int, m: int, solver: str):
     if key not in _COMPILED:
         cp = require("cvxpy", "cvxpy", "the 'cvxpy' allocation backend")
         u = cp.Variable(n)
-        params = {"Lt": cp.Parameter((n, n)), "f": cp.Parameter(n),
-                  "lo": cp.Parameter(n), "hi": cp.Parameter(n)}
+        params = {
+            "Lt": cp.Parameter((n, n)),
+            "f": cp.Parameter(n),
+            "lo": cp.Parameter(n),
+            "hi": cp.Parameter(n),
+        }
         constraints = [u >= params["lo"], u <= params["hi"]]
         if m:
             params["G"] = cp.Parameter((m, n))
@@ -59,8 +67,9 @@ class CvxpyBackend(Backend):
         super().__init__(n, m)
         cp = require("cvxpy", "cvxpy", "the 'cvxpy' allocation backend")
         if solver not in cp.installed_solvers():
-            raise BackendNotFound(f"cvxpy solver '{solver}' is not installed "
-                                  f"(found: {cp.installed_solvers()})")
+            raise BackendNotFound(
+                f"cvxpy solver '{solver}' is not installed (found: {cp.installed_solvers()})"
+            )
         self.solver = solver
         self.options = {**DEFAULT_OPTIONS.get(solver, {}), **options}
         self._problem, self._u, self._params = _compiled(n, m, solver)
@@ -85,9 +94,13 @@ class CvxpyBackend(Backend):
         ok = status in ("optimal", "optimal_inaccurate") and x is not None
         stats = self._problem.solver_stats
         iterations = int(stats.num_iters) if stats and stats.num_iters is not None else 0
-        return BackendResult(np.array(x if x is not None else np.full(self.n, np.nan)), ok=ok,
-                             iterations=iterations, inaccurate=status == "optimal_inaccurate",
-                             info=str(status))
+        return BackendResult(
+            np.array(x if x is not None else np.full(self.n, np.nan)),
+            ok=ok,
+            iterations=iterations,
+            inaccurate=status == "optimal_inaccurate",
+            info=str(status),
+        )
 
     def reset(self) -> None:
         self._warm = False

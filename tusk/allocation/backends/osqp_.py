@@ -61,8 +61,7 @@ class OSQPBackend(Backend):
             data += [1.0] + [0.0] * m
             indices += [j] + list(range(n, n + m))
         indptr = np.arange(n + 1) * (1 + m)
-        self._A = sp.csc_matrix((np.array(data), np.array(indices), indptr),
-                                shape=(self._rows, n))
+        self._A = sp.csc_matrix((np.array(data), np.array(indices), indptr), shape=(self._rows, n))
         self._G = None
         self._l = np.zeros(self._rows)
         self._u = np.zeros(self._rows)
@@ -71,8 +70,10 @@ class OSQPBackend(Backend):
     def _setup(self, qp: AllocationQP) -> None:
         import scipy.sparse as sp
 
-        P = sp.csc_matrix((qp.H[self._p_rows, self._p_cols], (self._p_rows, self._p_cols)),
-                          shape=(self.n, self.n))
+        P = sp.csc_matrix(
+            (qp.H[self._p_rows, self._p_cols], (self._p_rows, self._p_cols)),
+            shape=(self.n, self.n),
+        )
         self._set_G(qp.G)
         self._fill_bounds(qp)
         solver = self._osqp.OSQP()
@@ -82,8 +83,10 @@ class OSQPBackend(Backend):
             raise AllocationError(f"backend 'osqp': setup failed ({exc})") from exc
         self._solver = solver
         self._ext = getattr(solver, "_solver", None)
-        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat",
-                                                   "solve", "solution", "info")):
+        if not all(
+            hasattr(self._ext, a)
+            for a in ("update_data_vec", "update_data_mat", "solve", "solution", "info")
+        ):
             self._ext = None
 
     def _set_G(self, G) -> None:
@@ -99,8 +102,8 @@ class OSQPBackend(Backend):
         np.clip(qp.lo, -_OSQP_INFTY, _OSQP_INFTY, out=self._l[:n])
         np.clip(qp.hi, -_OSQP_INFTY, _OSQP_INFTY, out=self._u[:n])
         if m:
-            self._l[n:n + m] = -_OSQP_INFTY
-            np.clip(qp.h, -_OSQP_INFTY, _OSQP_INFTY, out=self._u[n:n + m])
+            self._l[n : n + m] = -_OSQP_INFTY
+            np.clip(qp.h, -_OSQP_INFTY, _OSQP_INFTY, out=self._u[n : n + m])
 
     def solve(self, qp: AllocationQP) -> BackendResult:
         if self._solver is None:
@@ -114,8 +117,9 @@ class OSQPBackend(Backend):
                 self._ext.update_data_vec(q=-qp.f, l=self._l, u=self._u)
                 self._ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
             else:
-                self._solver.update(q=-qp.f, l=self._l, u=self._u, Px=Px,
-                                    **({"Ax": Ax} if Ax is not None else {}))
+                self._solver.update(
+                    q=-qp.f, l=self._l, u=self._u, Px=Px, **({"Ax": Ax} if Ax is not None else {})
+                )
         if self._ext is not None:
             self._ext.solve()
             info = self._ext.info
@@ -126,9 +130,13 @@ class OSQPBackend(Backend):
         status = info.status_val
         solved = self._osqp.SolverStatus.OSQP_SOLVED
         inaccurate = self._osqp.SolverStatus.OSQP_SOLVED_INACCURATE
-        return BackendResult(x, ok=status in (solved, inaccurate), iterations=int(info.iter),
-                             inaccurate=status == inaccurate or info.status_polish != 1,
-                             info=f"{info.status} (polish {info.status_polish})")
+        return BackendResult(
+            x,
+            ok=status in (solved, inaccurate),
+            iterations=int(info.iter),
+            inaccurate=status == inaccurate or info.status_polish != 1,
+            info=f"{info.status} (polish {info.status_polish})",
+        )
 
     def reset(self) -> None:
         self._solver = None

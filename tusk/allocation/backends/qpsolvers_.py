@@ -31,8 +31,12 @@ DEFAULT_OPTIONS: dict[str, dict] = {
     "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0},
     # HiGHS regularizes QPs by 1e-7 by default, which moves the answer by about 1e-4 deg; its QP
     # solver can also cycle (seen on a problem of condition number 8), hence the limits.
-    "highs": {"output_flag": False, "qp_regularization_value": 0.0, "qp_iteration_limit": 10000,
-              "time_limit": 1.0},
+    "highs": {
+        "output_flag": False,
+        "qp_regularization_value": 0.0,
+        "qp_iteration_limit": 10000,
+        "time_limit": 1.0,
+    },
     "scs": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 100000},
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
 }
@@ -50,21 +54,24 @@ class QpsolversBackend(Backend):
 
     exact = False
 
-    def __init__(self, n: int, m: int = 0, *, solver: str, scale_objective: bool | None = None,
-                 **options) -> None:
+    def __init__(
+        self, n: int, m: int = 0, *, solver: str, scale_objective: bool | None = None, **options
+    ) -> None:
         super().__init__(n, m)
         self._qpsolvers = require("qpsolvers", "qpsolvers", "the 'qpsolvers:*' backends")
         if solver not in self._qpsolvers.available_solvers:
             raise BackendNotFound(
                 f"'qpsolvers:{solver}' not installed (found: "
                 f"{['qpsolvers:' + s for s in installed_solvers()]}); try "
-                f"`pip install qpsolvers[{solver}]`")
+                f"`pip install qpsolvers[{solver}]`"
+            )
         self.name = f"qpsolvers:{solver}"
         self.solver = solver
         self.exact = solver in EXACT_SOLVERS
         self.options = {**DEFAULT_OPTIONS.get(solver, {}), **options}
-        self.scale_objective = (solver in SCALED if scale_objective is None
-                                else bool(scale_objective))
+        self.scale_objective = (
+            solver in SCALED if scale_objective is None else bool(scale_objective)
+        )
         self._sparse = solver not in self._qpsolvers.dense_solvers
         # OSQP prints on every solve whose active set is empty unless some row is an equality
         # (osqp/osqp issue #785): give it one zero row, 0 u = 0.
@@ -84,8 +91,15 @@ class QpsolversBackend(Backend):
         else:
             A = self._eq[0]
         problem = self._qpsolvers.Problem(
-            P, q, G, None if qp.G is None else np.minimum(qp.h, 1e20), A, self._eq[1],
-            lb=np.clip(qp.lo, -_BIG_DEG, _BIG_DEG), ub=np.clip(qp.hi, -_BIG_DEG, _BIG_DEG))
+            P,
+            q,
+            G,
+            None if qp.G is None else np.minimum(qp.h, 1e20),
+            A,
+            self._eq[1],
+            lb=np.clip(qp.lo, -_BIG_DEG, _BIG_DEG),
+            ub=np.clip(qp.hi, -_BIG_DEG, _BIG_DEG),
+        )
         warm = self._x if self.solver in WARM_START else None
         with warnings.catch_warnings():
             # qpsolvers calls osqp's solve() without raise_error, which osqp 1.x warns about
@@ -93,11 +107,13 @@ class QpsolversBackend(Backend):
             if self._first:  # HiGHS prints a banner once, whatever its options say
                 self._first = False
                 with quiet_stdout():
-                    sol = self._qpsolvers.solve_problem(problem, solver=self.solver,
-                                                        initvals=warm, **self.options)
+                    sol = self._qpsolvers.solve_problem(
+                        problem, solver=self.solver, initvals=warm, **self.options
+                    )
             else:
-                sol = self._qpsolvers.solve_problem(problem, solver=self.solver,
-                                                    initvals=warm, **self.options)
+                sol = self._qpsolvers.solve_problem(
+                    problem, solver=self.solver, initvals=warm, **self.options
+                )
         x = sol.x
         ok = bool(sol.found) and x is not None
         if ok:

@@ -41,8 +41,12 @@ REFINE_BACKLASH = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0)
 
 def grid() -> list[ActuatorModel]:
     pts = [ActuatorModel(d, lag) for d in DELAYS_S for lag in LAGS_S if d or lag]
-    pts += [ActuatorModel(d, lag, rate) for d in LOOP_DELAYS_S for lag in LOOP_LAGS_S
-            for rate in LOOP_RATES_DPS]
+    pts += [
+        ActuatorModel(d, lag, rate)
+        for d in LOOP_DELAYS_S
+        for lag in LOOP_LAGS_S
+        for rate in LOOP_RATES_DPS
+    ]
     return pts + [ActuatorModel(d, lag, np.inf, bl) for d, lag, bl in LOOP_BACKLASH]
 
 
@@ -57,8 +61,9 @@ def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
     return features_from_applied(view, model.response(view.t, view.u)), False
 
 
-def applied_runs(views: list[RunView], models: list[ActuatorModel],
-                 strides) -> list[list[np.ndarray]]:
+def applied_runs(
+    views: list[RunView], models: list[ActuatorModel], strides
+) -> list[list[np.ndarray]]:
     """Applied deflections [run][model] (n_i / stride_i, 4); the sequential servo stages of all
     runs and models run in one pass per distinct delay."""
     out = [[None] * len(models) for _ in views]
@@ -71,10 +76,14 @@ def applied_runs(views: list[RunView], models: list[ActuatorModel],
             out[i][g] = first_order_lag(v.t, delayed(v.t, v.u, mdl.delay_s), mdl.lag_s)[::k]
     k_min = int(np.gcd.reduce(np.asarray(strides, dtype=int)))
     for d, idx in loop.items():
-        res = rate_and_backlash_runs([v.t for v in views], [delayed(v.t, v.u, d) for v in views],
-                                     [models[g].rate_dps for g in idx],
-                                     [models[g].backlash_deg for g in idx],
-                                     [models[g].lag_s for g in idx], stride=k_min)
+        res = rate_and_backlash_runs(
+            [v.t for v in views],
+            [delayed(v.t, v.u, d) for v in views],
+            [models[g].rate_dps for g in idx],
+            [models[g].backlash_deg for g in idx],
+            [models[g].lag_s for g in idx],
+            stride=k_min,
+        )
         for i, k in enumerate(strides):
             for j, g in enumerate(idx):
                 out[i][g] = res[i][j][:: int(k) // k_min]
@@ -93,9 +102,18 @@ class _Features:
         per_run = applied_runs(views, models, strides)
         thin = [(v.b[::k], v.u[::k]) for v, k in zip(views, strides, strict=True)]
         w = self.ctx.weight[:, None, None]
-        return [self.ctx.standardized(np.concatenate(
-            [np.einsum("ncj,nj->nc", b, per_run[i][g] - u)[:, :, None]
-             for i, (b, u) in enumerate(thin)])) * w for g in range(len(models))]
+        return [
+            self.ctx.standardized(
+                np.concatenate(
+                    [
+                        np.einsum("ncj,nj->nc", b, per_run[i][g] - u)[:, :, None]
+                        for i, (b, u) in enumerate(thin)
+                    ]
+                )
+            )
+            * w
+            for g in range(len(models))
+        ]
 
     def one(self, model: ActuatorModel) -> np.ndarray:
         return self.of([model])[0]
@@ -104,7 +122,7 @@ class _Features:
         """In-sample gain of each model's features (for the estimate, not the test)."""
         out = []
         for i in range(0, len(models), chunk):
-            out += [self.ctx.gain(x, r, shared=False) for x in self.of(models[i:i + chunk])]
+            out += [self.ctx.gain(x, r, shared=False) for x in self.of(models[i : i + chunk])]
         return np.array(out)
 
 
@@ -119,8 +137,10 @@ def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
     for step in (0.005, 0.0015):
         ds = np.clip(d + step * np.arange(-3, 4), 0.0, 0.3)
         ls = np.clip(lag + step * np.arange(-3, 4), 0.0, 0.5)
-        models = sorted({ActuatorModel(float(a), float(b)) for a in ds for b in ls},
-                        key=lambda m: (m.delay_s, m.lag_s))
+        models = sorted(
+            {ActuatorModel(float(a), float(b)) for a in ds for b in ls},
+            key=lambda m: (m.delay_s, m.lag_s),
+        )
         gains = feats.gains(models, r)
         d, lag = models[int(np.argmax(gains))].delay_s, models[int(np.argmax(gains))].lag_s
     best = ActuatorModel(d, lag)
@@ -134,14 +154,28 @@ def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
     options = [best_rate, best_bl, both]
     top = options[int(np.argmax(feats.gains(options, r)))]
     # finer: the grids above are ~30 % apart in rate and 0.25-1 deg in backlash
-    fine = [ActuatorModel(top.delay_s, top.lag_s, top.rate_dps * f, top.backlash_deg)
-            for f in (0.8, 0.87, 0.93, 1.0, 1.07, 1.15, 1.25)] if np.isfinite(top.rate_dps) else []
-    fine += [ActuatorModel(top.delay_s, top.lag_s, top.rate_dps, top.backlash_deg * f)
-             for f in (0.8, 0.9, 1.0, 1.1, 1.2)] if top.backlash_deg > 0 else []
+    fine = (
+        [
+            ActuatorModel(top.delay_s, top.lag_s, top.rate_dps * f, top.backlash_deg)
+            for f in (0.8, 0.87, 0.93, 1.0, 1.07, 1.15, 1.25)
+        ]
+        if np.isfinite(top.rate_dps)
+        else []
+    )
+    fine += (
+        [
+            ActuatorModel(top.delay_s, top.lag_s, top.rate_dps, top.backlash_deg * f)
+            for f in (0.8, 0.9, 1.0, 1.1, 1.2)
+        ]
+        if top.backlash_deg > 0
+        else []
+    )
     if fine:
         top = fine[int(np.argmax(feats.gains(fine, r)))]
-    if ctx.held_out_share(feats.one(top), r, shared=False) > \
-            ctx.held_out_share(feats.one(best), r, shared=False) + 0.002:
+    if (
+        ctx.held_out_share(feats.one(top), r, shared=False)
+        > ctx.held_out_share(feats.one(best), r, shared=False) + 0.002
+    ):
         best = top
     return best
 
@@ -171,12 +205,16 @@ def _unresolved(finding: Finding, ctx: Context, est: ActuatorModel, share_pc) ->
     if not (np.isfinite(est.rate_dps) or est.backlash_deg):
         effective = g * (est.delay_s + est.lag_s)
         if effective < dt:
-            return (f"servo delay + lag of about {1000 * effective:.2f} ms is under one sample "
-                    f"period ({1000 * dt:.2f} ms)")
+            return (
+                f"servo delay + lag of about {1000 * effective:.2f} ms is under one sample "
+                f"period ({1000 * dt:.2f} ms)"
+            )
     if not GAIN_RANGE[0] <= g <= GAIN_RANGE[1]:
-        return (f"the lagging part is {g:.2f} of the model's control effect, not all of it: a "
-                f"lag of the surfaces' aerodynamics (unsteady lift), not of the servos "
-                f"(delay {1000 * est.delay_s:.0f} ms, lag {1000 * est.lag_s:.0f} ms)")
+        return (
+            f"the lagging part is {g:.2f} of the model's control effect, not all of it: a "
+            f"lag of the surfaces' aerodynamics (unsteady lift), not of the servos "
+            f"(delay {1000 * est.delay_s:.0f} ms, lag {1000 * est.lag_s:.0f} ms)"
+        )
     return ""
 
 
@@ -185,9 +223,11 @@ def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ActuatorModel) -
     x = _Features(ctx).one(est)
     gain = fit_coefficients(ctx.remove(x), r, ridge=ctx.ridge)[:, 0]
     finding.parameters = {
-        **est.to_dict(), "gain_per_channel": gain.tolist(),
+        **est.to_dict(),
+        "gain_per_channel": gain.tolist(),
         "fix": "model the servo: feed the estimated applied deflection to the model, and lead "
-               "the commands (tusk.residuals.actuator.LagAwareCommander)"}
+        "the commands (tusk.residuals.actuator.LagAwareCommander)",
+    }
     finding.term = {"actuator": est.to_dict()}
     finding.fitted = ctx.fitted(x, r, shared=False)
 
@@ -211,6 +251,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     scan = {"grid": [m.to_dict() for m in pts], "held_out_share": res.grid_share.tolist()}
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, {}, np.zeros_like(r), {}, scan)
     _finish(finding, ctx, r, grid_best)
+
     def refine_finding() -> None:
         start = grid_best
         if np.isfinite(start.rate_dps) or start.backlash_deg:

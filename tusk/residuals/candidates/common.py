@@ -124,14 +124,22 @@ class Context:
     def __post_init__(self) -> None:
         if not self.views:
             d = self.data
-            self.views = [RunView(run, self.model, d.t[d.run_slice(i)], d.o[d.run_slice(i)],
-                                  d.u[d.run_slice(i)], d.yhat[d.run_slice(i)])
-                          for i, run in enumerate(d.runs)]
+            self.views = [
+                RunView(
+                    run,
+                    self.model,
+                    d.t[d.run_slice(i)],
+                    d.o[d.run_slice(i)],
+                    d.u[d.run_slice(i)],
+                    d.yhat[d.run_slice(i)],
+                )
+                for i, run in enumerate(d.runs)
+            ]
         # the residual with each run's mean removed: a per-run offset can be attributed to no
         # family (model misfit at one speed and a tare error look alike)
         rs = self.data.rs[self.analysis.idx]
         b = self.analysis.bounds
-        parts = [rs[b[i]:b[i + 1]] - rs[b[i]:b[i + 1]].mean(axis=0) for i in range(len(b) - 1)]
+        parts = [rs[b[i] : b[i + 1]] - rs[b[i] : b[i + 1]].mean(axis=0) for i in range(len(b) - 1)]
         self.run_weight = run_weights(parts)
         self.weight = np.repeat(self.run_weight, np.diff(b))
         self.rs = np.concatenate(parts) * self.weight[:, None]
@@ -149,8 +157,9 @@ class Context:
     def total_ss_per_channel(self) -> np.ndarray:
         return np.sum(self.rs**2, axis=0)
 
-    def concat(self, per_run: Callable[[RunView], np.ndarray], *,
-               weighted: bool = True) -> np.ndarray:
+    def concat(
+        self, per_run: Callable[[RunView], np.ndarray], *, weighted: bool = True
+    ) -> np.ndarray:
         """A per-run feature builder applied to every run at the full rate, thinned to the
         analysis samples, concatenated and (``weighted``) multiplied by the run weights, as the
         residual is."""
@@ -187,14 +196,29 @@ class Context:
             self.cache[key] = self.remove(build()).astype(np.float32)
         return self.cache[key]
 
-    def shift_test(self, make: Callable[[int], np.ndarray], n_grid: int, r: np.ndarray, *,
-                   shared: bool = False, perp: bool = False) -> ShiftResult:
+    def shift_test(
+        self,
+        make: Callable[[int], np.ndarray],
+        n_grid: int,
+        r: np.ndarray,
+        *,
+        shared: bool = False,
+        perp: bool = False,
+    ) -> ShiftResult:
         """:func:`~tusk.residuals.selection.nulltest.shift_test` with this context's design,
         null draws and nuisance (``perp``: the features already have it removed)."""
-        return shift_test(make, n_grid, r, self.design, self.shifts, self.total_ss,
-                          shared=shared, ridge=self.ridge,
-                          total_ss_per_channel=self.total_ss_per_channel,
-                          project=None if perp else self.remove)
+        return shift_test(
+            make,
+            n_grid,
+            r,
+            self.design,
+            self.shifts,
+            self.total_ss,
+            shared=shared,
+            ridge=self.ridge,
+            total_ss_per_channel=self.total_ss_per_channel,
+            project=None if perp else self.remove,
+        )
 
     def gain(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False) -> float:
         """In-sample gain of features ``x`` (nuisance removed) on all data: for estimating
@@ -208,8 +232,9 @@ class Context:
         fit = self.fitted(x, r, shared=shared)
         return float((np.sum(r**2) - np.sum((r - fit) ** 2)) / self.total_ss)
 
-    def fitted(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False,
-               perp: bool = False) -> np.ndarray:
+    def fitted(
+        self, x: np.ndarray, r: np.ndarray, *, shared: bool = False, perp: bool = False
+    ) -> np.ndarray:
         """Out-of-fold fit of features ``x`` (nuisance removed unless ``perp``) to ``r``."""
         x = np.asarray(x if perp else self.remove(x), dtype=float)
         return out_of_fold(x, r, self.design, shared=shared, ridge=self.ridge)
@@ -262,13 +287,32 @@ class Finding:
     channel_null: np.ndarray | None = None  # (M,) the largest per-channel share per null draw
 
     @classmethod
-    def of_shift(cls, family: str, klass: str, res: ShiftResult, parameters: dict,
-                 fitted: np.ndarray, term: dict, scan: dict | None = None) -> Finding:
+    def of_shift(
+        cls,
+        family: str,
+        klass: str,
+        res: ShiftResult,
+        parameters: dict,
+        fitted: np.ndarray,
+        term: dict,
+        scan: dict | None = None,
+    ) -> Finding:
         """A finding from a :func:`~tusk.residuals.selection.nulltest.shift_test` result:
         the aggregate share and its null, and the largest per-channel share and its null."""
-        return cls(family, klass, res.share, res.share_per_channel, res.p_value, res.null,
-                   parameters, fitted, term, scan or {}, p_channel=res.p_channel,
-                   channel_null=res.channel_null)
+        return cls(
+            family,
+            klass,
+            res.share,
+            res.share_per_channel,
+            res.p_value,
+            res.null,
+            parameters,
+            fitted,
+            term,
+            scan or {},
+            p_channel=res.p_channel,
+            channel_null=res.channel_null,
+        )
 
     @property
     def top_channel_share(self) -> float:
@@ -291,8 +335,17 @@ class Finding:
 
 def not_applicable(family: str, klass: str, why: str, n: int) -> Finding:
     """A finding for a family that cannot be tested on this data (e.g. no unused columns)."""
-    return Finding(family, klass, 0.0, np.zeros(6), 1.0, np.zeros(0), {"not_tested": why},
-                   np.zeros((n, 6)), {})
+    return Finding(
+        family,
+        klass,
+        0.0,
+        np.zeros(6),
+        1.0,
+        np.zeros(0),
+        {"not_tested": why},
+        np.zeros((n, 6)),
+        {},
+    )
 
 
 def channel_names(share_per_channel: np.ndarray, *, floor: float) -> list[str]:

@@ -34,8 +34,10 @@ def features(view, delay_s: float) -> np.ndarray:
 
 def shifted_wrench(data, delay_s: float) -> np.ndarray:
     """The measured wrench at t + d, run by run, every sample (N, 6) [N, N m]."""
-    parts = [delayed(data.t[data.run_slice(i)], data.y[data.run_slice(i)], -delay_s)
-             for i in range(data.n_runs)]
+    parts = [
+        delayed(data.t[data.run_slice(i)], data.y[data.run_slice(i)], -delay_s)
+        for i in range(data.n_runs)
+    ]
     return np.concatenate(parts)
 
 
@@ -72,8 +74,9 @@ def estimate(ctx: Context, r: np.ndarray, grid) -> float:
     lo, hi = grid[max(g - 1, 0)], grid[min(g + 1, len(grid) - 1)]
     if sse[-1] <= sse[g]:
         lo, hi = min(lo, 0.0), max(hi, 0.0)
-    opt = minimize_scalar(lambda d: scan(ctx, r, [d])[0], bounds=(lo, hi), method="bounded",
-                          options={"xatol": 2e-4})
+    opt = minimize_scalar(
+        lambda d: scan(ctx, r, [d])[0], bounds=(lo, hi), method="bounded", options={"xatol": 2e-4}
+    )
     return float(opt.x)
 
 
@@ -109,15 +112,21 @@ def sensor_alignment(ctx: Context, *, max_s: float = 0.16, step_s: float = 0.002
         for i, v in enumerate(ctx.views):
             k = ctx.analysis.strides[i]
             ts = v.t[::k]
-            parts.append(np.column_stack([np.interp(ts + dly, v.t, y_full[i][:, c])
-                                          for c in range(6)]))
+            parts.append(
+                np.column_stack([np.interp(ts + dly, v.t, y_full[i][:, c]) for c in range(6)])
+            )
         y = np.concatenate(parts) * w
         y, ok = y[keep], o[keep]
         h = ok.T @ y
         r2.append(float(np.sum(h * (g_inv @ h)) / np.sum(y**2)))
     r2 = np.array(r2)
-    out = {"delay_s": grid.tolist(), "r2": r2.tolist(), "best_s": float(grid[int(np.argmax(r2))]),
-           "r2_at_zero": float(r2[np.argmin(np.abs(grid))]), "r2_best": float(r2.max())}
+    out = {
+        "delay_s": grid.tolist(),
+        "r2": r2.tolist(),
+        "best_s": float(grid[int(np.argmax(r2))]),
+        "r2_at_zero": float(r2[np.argmin(np.abs(grid))]),
+        "r2_best": float(r2.max()),
+    }
     ctx.cache["alignment"] = out
     return out
 
@@ -127,21 +136,31 @@ def test(ctx: Context, r: np.ndarray, *, grid=GRID_S) -> Finding:
 
     def make(g: int) -> np.ndarray:
         d = float(grid[g])
-        return ctx.perp((FAMILY, d),
-                        lambda: ctx.standardized(ctx.concat(lambda v: features(v, d))))
+        return ctx.perp(
+            (FAMILY, d), lambda: ctx.standardized(ctx.concat(lambda v: features(v, d)))
+        )
 
     res = ctx.shift_test(make, len(grid), r, perp=True)
     d_hat = estimate(ctx, r, grid)
-    finding = Finding.of_shift(FAMILY, ARTEFACT, res, _parameters(d_hat),
-                               ctx.fitted(make(res.best), r, perp=True), {"delay_s": d_hat},
-                               scan={"delay_s": grid.tolist(),
-                                     "held_out_share": res.grid_share.tolist(),
-                                     "sensor_alignment": sensor_alignment(ctx)})
+    finding = Finding.of_shift(
+        FAMILY,
+        ARTEFACT,
+        res,
+        _parameters(d_hat),
+        ctx.fitted(make(res.best), r, perp=True),
+        {"delay_s": d_hat},
+        scan={
+            "delay_s": grid.tolist(),
+            "held_out_share": res.grid_share.tolist(),
+            "sensor_alignment": sensor_alignment(ctx),
+        },
+    )
     dt = ctx.sample_period_s
     if abs(d_hat) < dt:
         # a shift of less than one sample is the balance's bandwidth, not a shifted stream
-        finding.unresolved = (f"delay {1000 * d_hat:.2f} ms is under one sample period "
-                              f"({1000 * dt:.2f} ms)")
+        finding.unresolved = (
+            f"delay {1000 * d_hat:.2f} ms is under one sample period ({1000 * dt:.2f} ms)"
+        )
     else:
         # a shifted stream shifts the whole wrench: the feature's coefficient is near 1
         x = ctx.standardized(ctx.concat(lambda v: features(v, d_hat)))
@@ -150,13 +169,18 @@ def test(ctx: Context, r: np.ndarray, *, grid=GRID_S) -> Finding:
         g = weighted_gain(gain, res.share_per_channel)
         finding.parameters["gain_per_channel"] = gain.tolist()
         if not GAIN_RANGE[0] <= g <= GAIN_RANGE[1]:
-            finding.unresolved = (f"the shifted part is {g:.2f} of the predicted wrench, not all "
-                                  "of it: a dynamic of part of the load, not a shifted stream")
+            finding.unresolved = (
+                f"the shifted part is {g:.2f} of the predicted wrench, not all "
+                "of it: a dynamic of part of the load, not a shifted stream"
+            )
     return finding
 
 
 def _parameters(d: float) -> dict:
     direction = "wrench lags the other streams" if d > 0 else "wrench leads the other streams"
-    return {"delay_s": d, "direction": direction,
-            "fix": f"compare the model with the wrench at t + {d * 1000:.1f} ms (shift the "
-                   "balance stream)"}
+    return {
+        "delay_s": d,
+        "direction": direction,
+        "fix": f"compare the model with the wrench at t + {d * 1000:.1f} ms (shift the "
+        "balance stream)",
+    }

@@ -42,24 +42,39 @@ def make_basis(ctx: Context):
 
     def basis(s: int, idx: np.ndarray) -> np.ndarray:
         return perp[idx, s]
+
     return basis
 
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
     basis = make_basis(ctx)
-    share, per_ch, null, null_ch = block_test(basis, r, ctx.design, ctx.total_ss,
-                                              n_blocks=N_BLOCKS, shifts=ctx.shifts)
+    share, per_ch, null, null_ch = block_test(
+        basis, r, ctx.design, ctx.total_ss, n_blocks=N_BLOCKS, shifts=ctx.shifts
+    )
     coef = block_coefficients(basis, r, ctx.design)  # (S, 3, C)
-    durations = np.array([np.ptp(ctx.t[ctx.design.segment(s)])
-                          for s in range(ctx.design.n_segments)])
+    durations = np.array(
+        [np.ptp(ctx.t[ctx.design.segment(s)]) for s in range(ctx.design.n_segments)]
+    )
     slope = coef[:, 0, :] * 2 / durations[:, None] * ctx.data.scale  # d/dt of P1 term
     rate = np.median(np.abs(slope), axis=0)
-    params = {"rate_per_s": dict(zip(WRENCH, rate.tolist(), strict=True)),
-              "unit": "N/s for forces, N m/s for moments (median |slope| over runs)",
-              "fix": "per run: re-tare the balance before each run, or remove each run's "
-                     "trend from the wrench"}
+    params = {
+        "rate_per_s": dict(zip(WRENCH, rate.tolist(), strict=True)),
+        "unit": "N/s for forces, N m/s for moments (median |slope| over runs)",
+        "fix": "per run: re-tare the balance before each run, or remove each run's "
+        "trend from the wrench",
+    }
     top = per_ch / ctx.total_ss_per_channel
     channel_null = (null_ch / ctx.total_ss_per_channel).max(axis=1)
-    return Finding(FAMILY, NUISANCE, share, top, p_value(share, null), null, params,
-                   block_fitted(basis, r, ctx.design, n_blocks=N_BLOCKS), {"order": ORDER},
-                   p_channel=p_value(top.max(), channel_null), channel_null=channel_null)
+    return Finding(
+        FAMILY,
+        NUISANCE,
+        share,
+        top,
+        p_value(share, null),
+        null,
+        params,
+        block_fitted(basis, r, ctx.design, n_blocks=N_BLOCKS),
+        {"order": ORDER},
+        p_channel=p_value(top.max(), channel_null),
+        channel_null=channel_null,
+    )

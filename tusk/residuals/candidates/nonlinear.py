@@ -56,8 +56,9 @@ def _monomials(v: np.ndarray, part: str) -> list[tuple[str, int, np.ndarray]]:
     for j, s in enumerate(SURFACES):
         if part == "even":
             out.append((f"u_{s}^2", j, v[:, j] ** 2))
-            out += [(f"u_{s}*u_{o}", j, v[:, j] * v[:, i])
-                    for i, o in enumerate(SURFACES) if i != j]
+            out += [
+                (f"u_{s}*u_{o}", j, v[:, j] * v[:, i]) for i, o in enumerate(SURFACES) if i != j
+            ]
         else:
             out += [(f"|u_{s}|u_{s}", j, np.abs(v[:, j]) * v[:, j]), (f"u_{s}^3", j, v[:, j] ** 3)]
     return out
@@ -83,8 +84,9 @@ def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
     v = view.u / U_REF_DEG
     terms = _monomials(v, term["part"])
     if term["kind"] == "through-B":
-        return np.stack([view.b[:, :, j] * (U_REF_DEG * x)[:, None] for _, j, x in terms],
-                        axis=2), False
+        return np.stack(
+            [view.b[:, :, j] * (U_REF_DEG * x)[:, None] for _, j, x in terms], axis=2
+        ), False
     q = q_proxy(view)[:, None] / term["q_ref"]
     seen, cols = set(), []
     for name, _, x in terms:
@@ -97,6 +99,7 @@ def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
 
 def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
     """Per surface: g(+-20 deg) relative to the small-deflection slope, through B."""
+
     def per_run(view):
         u = view.u
         basis = [u, u * np.abs(u) / U_REF_DEG, u**3 / U_REF_DEG**2, u**2 / U_REF_DEG]
@@ -108,8 +111,10 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
     out = {}
     for j, name in enumerate(SURFACES):
         base = 1.0 + e[j]
-        out[name] = {"at_plus_20deg": float((base + a[j] + b[j] + c[j]) / base),
-                     "at_minus_20deg": float((base + a[j] + b[j] - c[j]) / base)}
+        out[name] = {
+            "at_plus_20deg": float((base + a[j] + b[j] + c[j]) / base),
+            "at_minus_20deg": float((base + a[j] + b[j] - c[j]) / base),
+        }
     return out
 
 
@@ -127,12 +132,17 @@ DRAG_CHANNELS = (WRENCH.index("Fx_n"), WRENCH.index("Tz_nm"))
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
     q_ref = float(np.mean(ctx.concat(q_proxy, weighted=False))) or 1.0
-    terms = [{"kind": kind, "part": part, "q_ref": q_ref}
-             for part in ("even", "odd") for kind in ("q-poly", "through-B")]
+    terms = [
+        {"kind": kind, "part": part, "q_ref": q_ref}
+        for part in ("even", "odd")
+        for kind in ("q-poly", "through-B")
+    ]
 
     def make(g: int) -> np.ndarray:
-        return ctx.perp((FAMILY, g), lambda: ctx.standardized(
-            ctx.concat(lambda v: term_features(v, terms[g])[0])))
+        return ctx.perp(
+            (FAMILY, g),
+            lambda: ctx.standardized(ctx.concat(lambda v: term_features(v, terms[g])[0])),
+        )
 
     res = ctx.shift_test(make, len(terms), r, perp=True)
     term = terms[res.best]
@@ -143,10 +153,14 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     names = term_names(term)
     top = [names[i] for i in np.argsort(size)[::-1][:3]]
     eff = _effectiveness(ctx, r)
-    params = {"effectiveness": eff, "leading_terms": top, "features": term["kind"],
-              "part": term["part"],
-              "fix": "add the nonlinear control terms to the model (retrain with them, or a "
-                     "model that is not affine in u over the range used)"}
+    params = {
+        "effectiveness": eff,
+        "leading_terms": top,
+        "features": term["kind"],
+        "part": term["part"],
+        "fix": "add the nonlinear control terms to the model (retrain with them, or a "
+        "model that is not affine in u over the range used)",
+    }
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
     if term["part"] == "odd":
         finding.min_share_factor = ODD_FACTOR

@@ -25,6 +25,7 @@ def sinusoid_basis(t: np.ndarray, f_hz: float):
     def basis(s: int, idx: np.ndarray) -> np.ndarray:
         w = 2 * np.pi * f_hz * t[idx]
         return np.column_stack([np.sin(w), np.cos(w)])
+
     return basis
 
 
@@ -46,24 +47,47 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
         r = ctx.cache[(FAMILY, "r")] = full_rate_residual(ctx)
     t, design = ctx.data.t, ctx.design_full
     total = float(np.sum(r**2))
-    stat, null, p, f_peak, freqs, power = peak_test(r, t, design, n_null=ctx.n_null,
-                                                    rng=ctx.rng)
+    stat, null, p, f_peak, freqs, power = peak_test(r, t, design, n_null=ctx.n_null, rng=ctx.rng)
     scan = {"freqs_hz": freqs.tolist(), "power": power.tolist(), "peak_log_ratio": stat}
     if not np.isfinite(f_peak):
-        return Finding(FAMILY, ARTEFACT, 0.0, np.zeros(6), 1.0, null,
-                       {"not_tested": "runs too short for a spectrum"},
-                       np.zeros_like(r_analysis), {}, scan, statistic=stat)
+        return Finding(
+            FAMILY,
+            ARTEFACT,
+            0.0,
+            np.zeros(6),
+            1.0,
+            null,
+            {"not_tested": "runs too short for a spectrum"},
+            np.zeros_like(r_analysis),
+            {},
+            scan,
+            statistic=stat,
+        )
     f_hat = refine_frequency(r, t, design, f_peak, 2 * (freqs[1] - freqs[0]), n=161)
     basis = sinusoid_basis(t, f_hat)
     share, per_ch, _, _ = block_test(basis, r, design, total, n_blocks=N_BLOCKS)
     coef = block_coefficients(basis, r, design)  # (S, 2, C)
     weights = ctx.run_weight[design.run][:, None]
     amp = np.median(np.hypot(coef[:, 0], coef[:, 1]) / weights, axis=0) * ctx.data.scale
-    params = {"frequency_hz": f_hat, "amplitude": dict(zip(WRENCH, amp.tolist(), strict=True)),
-              "fix": f"notch the wrench at {f_hat:.2f} Hz, or fit and remove the sinusoid per run"}
+    params = {
+        "frequency_hz": f_hat,
+        "amplitude": dict(zip(WRENCH, amp.tolist(), strict=True)),
+        "fix": f"notch the wrench at {f_hat:.2f} Hz, or fit and remove the sinusoid per run",
+    }
     fitted = ctx.thin(block_fitted(basis, r, design, n_blocks=N_BLOCKS))
-    finding = Finding(FAMILY, ARTEFACT, share, per_ch / np.sum(r**2, axis=0), p, null,
-                      params, fitted, {"frequency_hz": f_hat}, scan, statistic=stat)
+    finding = Finding(
+        FAMILY,
+        ARTEFACT,
+        share,
+        per_ch / np.sum(r**2, axis=0),
+        p,
+        null,
+        params,
+        fitted,
+        {"frequency_hz": f_hat},
+        scan,
+        statistic=stat,
+    )
     finding.line_db = float(10 * np.log10(np.e) * stat)  # stat is a natural log power ratio
     params["line_height_db"] = finding.line_db
     return finding

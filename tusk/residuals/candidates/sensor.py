@@ -53,8 +53,9 @@ def sensitivity(view: RunView, cols: list[str], stride: int = 1) -> np.ndarray:
 
 def rates(view: RunView, cols: list[str], cutoff_hz: float, stride: int = 1) -> np.ndarray:
     """(n / stride, k) smoothed rates dp/dt [Pa/s] of the columns (taken at the full rate)."""
-    return np.column_stack([smooth_derivative(view.t, view.run[c], cutoff_hz=cutoff_hz)[::stride]
-                            for c in cols])
+    return np.column_stack(
+        [smooth_derivative(view.t, view.run[c], cutoff_hz=cutoff_hz)[::stride] for c in cols]
+    )
 
 
 def term_features(view: RunView, term: dict, *, stride: int = 1) -> tuple[np.ndarray, bool]:
@@ -72,8 +73,12 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     terms = [{"columns": cols, "cutoff_hz": f} for f in CUTOFFS_HZ]
 
     def build(g: int) -> np.ndarray:
-        x = np.concatenate([term_features(v, terms[g], stride=k)[0]
-                            for v, k in zip(ctx.views, ctx.analysis.strides, strict=True)])
+        x = np.concatenate(
+            [
+                term_features(v, terms[g], stride=k)[0]
+                for v, k in zip(ctx.views, ctx.analysis.strides, strict=True)
+            ]
+        )
         return ctx.standardized(x) * ctx.weight[:, None, None]
 
     def make(g: int) -> np.ndarray:
@@ -85,22 +90,32 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     lags = fit_coefficients(np.asarray(x, float), r, shared=True, ridge=ctx.ridge)
     per_port = dict(zip(cols, (float(v) for v in lags), strict=True))
     groups = {}
-    for name, members in (("probe0", PROBE_PORTS[:5]), ("probe1", PROBE_PORTS[5:]),
-                          ("taps", TAPS)):
+    for name, members in (
+        ("probe0", PROBE_PORTS[:5]),
+        ("probe1", PROBE_PORTS[5:]),
+        ("taps", TAPS),
+    ):
         vals = [per_port[c] for c in members if c in per_port]
         if vals:
             groups[name] = float(np.median(vals))
-    params = {"lag_s": float(np.median([per_port[c] for c in cols if c in PROBE_PORTS]
-                                       or list(per_port.values()))),
-              "lag_s_per_group": groups, "lag_s_per_column": per_port,
-              "derivative_cutoff_hz": term["cutoff_hz"],
-              "fix": "undo the tubing lag in preprocessing (p + lag dp/dt per column) or model "
-                     "it; shorter or wider tubing"}
-    finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params,
-                               ctx.fitted(x, r, shared=True, perp=True), term)
+    params = {
+        "lag_s": float(
+            np.median([per_port[c] for c in cols if c in PROBE_PORTS] or list(per_port.values()))
+        ),
+        "lag_s_per_group": groups,
+        "lag_s_per_column": per_port,
+        "derivative_cutoff_hz": term["cutoff_hz"],
+        "fix": "undo the tubing lag in preprocessing (p + lag dp/dt per column) or model "
+        "it; shorter or wider tubing",
+    }
+    finding = Finding.of_shift(
+        FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, shared=True, perp=True), term
+    )
     if params["lag_s"] <= 0:
         # a tube delays the pressure, it cannot lead the flow: a negative lag says the wrench
         # lags the pressures (unsteady lift, the balance's own dynamics, a shifted stream)
-        finding.unresolved = (f"the tubing lag comes out negative ({1000 * params['lag_s']:.1f}"
-                              " ms): the wrench lags the pressures, not the pressures the flow")
+        finding.unresolved = (
+            f"the tubing lag comes out negative ({1000 * params['lag_s']:.1f}"
+            " ms): the wrench lags the pressures, not the pressures the flow"
+        )
     return finding

@@ -30,8 +30,14 @@ REFERENCE_COLUMNS = (RIG_ATTITUDE[0], RIG_ATTITUDE[1], TUNNEL_SPEED)
 
 
 def candidate_columns(ctx: Context) -> list[str]:
-    skip = {TIME, *WRENCH, *TARGETS, *ctx.model.input_columns, *ctx.exclude_columns,
-            *(c for c in REFERENCE_COLUMNS if c not in ctx.include_columns)}
+    skip = {
+        TIME,
+        *WRENCH,
+        *TARGETS,
+        *ctx.model.input_columns,
+        *ctx.exclude_columns,
+        *(c for c in REFERENCE_COLUMNS if c not in ctx.include_columns),
+    }
     common = [c for c in ctx.views[0].run.columns if all(c in v.run for v in ctx.views)]
     out = []
     for c in common:
@@ -51,25 +57,33 @@ def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
 def test(ctx: Context, r: np.ndarray) -> Finding:
     cols = candidate_columns(ctx)
     if not cols:
-        return not_applicable(FAMILY, MODEL_TERM, "no logged column beyond the model's inputs",
-                              len(r))
+        return not_applicable(
+            FAMILY, MODEL_TERM, "no logged column beyond the model's inputs", len(r)
+        )
     terms = []
     for c in cols:
         z = ctx.data.column(c)
         terms.append({"column": c, "center": float(z.mean()), "scale": float(z.std() or 1.0)})
+
     def make(g: int) -> np.ndarray:
         t = terms[g]
-        return ctx.perp((FAMILY, t["column"]),
-                        lambda: ctx.concat(lambda v: term_features(v, t)[0]))
+        return ctx.perp(
+            (FAMILY, t["column"]), lambda: ctx.concat(lambda v: term_features(v, t)[0])
+        )
 
     res = ctx.shift_test(make, len(terms), r, perp=True)
     term = terms[res.best]
     x = make(res.best)
     coef = fit_coefficients(np.asarray(x, float), r, ridge=ctx.ridge) * ctx.data.scale[:, None]
-    params = {"column": term["column"], "columns_tested": cols,
-              "coefficients": {"per_unit": (coef[:, 0] / term["scale"]).tolist(),
-                               "per_unit_squared": (coef[:, 1] / term["scale"] ** 2).tolist()},
-              "held_out_share_per_column": dict(zip(cols, res.grid_share.tolist(), strict=True)),
-              "fix": f"add '{term['column']}' to the model's inputs (or remove its load "
-                     "in preprocessing)"}
+    params = {
+        "column": term["column"],
+        "columns_tested": cols,
+        "coefficients": {
+            "per_unit": (coef[:, 0] / term["scale"]).tolist(),
+            "per_unit_squared": (coef[:, 1] / term["scale"] ** 2).tolist(),
+        },
+        "held_out_share_per_column": dict(zip(cols, res.grid_share.tolist(), strict=True)),
+        "fix": f"add '{term['column']}' to the model's inputs (or remove its load "
+        "in preprocessing)",
+    }
     return Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)

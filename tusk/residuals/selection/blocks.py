@@ -42,9 +42,16 @@ def _solve(g: np.ndarray, h: np.ndarray, ridge: float) -> np.ndarray:
     return np.linalg.solve(g + lam * np.eye(k), h)
 
 
-def block_test(basis: Basis, r: np.ndarray, design: Design, total_ss: float, *,
-               n_blocks: int = 16, shifts: np.ndarray | None = None,
-               ridge: float = 1e-6) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+def block_test(
+    basis: Basis,
+    r: np.ndarray,
+    design: Design,
+    total_ss: float,
+    *,
+    n_blocks: int = 16,
+    shifts: np.ndarray | None = None,
+    ridge: float = 1e-6,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """Held-out share of a per-segment basis by even/odd block cross-fitting, and its null.
 
     Parameters
@@ -78,18 +85,23 @@ def block_test(basis: Basis, r: np.ndarray, design: Design, total_ss: float, *,
             (pf, ps) = (p * m[:, None] for m in masks)
             g_fit, g_sc = pf.T @ pf, ps.T @ ps
             # h(shift) = sum_l p(l) r(l + shift), every shift at once: (n, k, C)
-            h_fit, h_sc = (np.fft.irfft(np.conj(np.fft.rfft(q, axis=0))[:, :, None]
-                                        * fr[:, None, :], n, axis=0)[shifts[:, s] % n]
-                           for q in (pf, ps))
+            h_fit, h_sc = (
+                np.fft.irfft(
+                    np.conj(np.fft.rfft(q, axis=0))[:, :, None] * fr[:, None, :], n, axis=0
+                )[shifts[:, s] % n]
+                for q in (pf, ps)
+            )
             beta = _solve(g_fit, h_fit, ridge)  # (M+1, k, C)
-            gains += 2 * np.sum(beta * h_sc, axis=1) - np.einsum("mkc,kj,mjc->mc", beta, g_sc,
-                                                                  beta)
+            gains += 2 * np.sum(beta * h_sc, axis=1) - np.einsum(
+                "mkc,kj,mjc->mc", beta, g_sc, beta
+            )
     stats = gains.sum(axis=1) / total_ss
     return float(stats[0]), gains[0], stats[1:], gains[1:]
 
 
-def block_fitted(basis: Basis, r: np.ndarray, design: Design, *, n_blocks: int = 16,
-                 ridge: float = 1e-6) -> np.ndarray:
+def block_fitted(
+    basis: Basis, r: np.ndarray, design: Design, *, n_blocks: int = 16, ridge: float = 1e-6
+) -> np.ndarray:
     """(N, C) cross-fitted prediction of ``r``: odd blocks from the even ones and back; samples
     outside the equal blocks (a segment's tail) are predicted from all blocks."""
     out = np.zeros_like(r)
@@ -111,8 +123,9 @@ def block_fitted(basis: Basis, r: np.ndarray, design: Design, *, n_blocks: int =
     return out
 
 
-def block_coefficients(basis: Basis, r: np.ndarray, design: Design, *,
-                       ridge: float = 1e-6) -> np.ndarray:
+def block_coefficients(
+    basis: Basis, r: np.ndarray, design: Design, *, ridge: float = 1e-6
+) -> np.ndarray:
     """(S, k, C) in-sample coefficients per segment (for the parameter estimate)."""
     out = []
     for s in range(design.n_segments):

@@ -63,8 +63,9 @@ class Design:
         return mask
 
 
-def draw_shifts(design: Design, n_null: int, rng: np.random.Generator, *,
-                min_frac: float = 0.1) -> np.ndarray:
+def draw_shifts(
+    design: Design, n_null: int, rng: np.random.Generator, *, min_frac: float = 0.1
+) -> np.ndarray:
     """(n_null + 1, S) circular shifts [samples]; row 0 is zero (the real fit).
 
     Shifts avoid the ``min_frac`` of the segment length nearest zero, where a smooth feature
@@ -95,9 +96,16 @@ def _gram(x: np.ndarray) -> np.ndarray:
     return np.matmul(xt.transpose(0, 2, 1), xt)
 
 
-def tables(x: np.ndarray, r: np.ndarray, design: Design, shifts: np.ndarray, *,
-           shared: bool = False, project: Callable[[np.ndarray], np.ndarray] | None = None,
-           r_fft: list | None = None) -> Tables:
+def tables(
+    x: np.ndarray,
+    r: np.ndarray,
+    design: Design,
+    shifts: np.ndarray,
+    *,
+    shared: bool = False,
+    project: Callable[[np.ndarray], np.ndarray] | None = None,
+    r_fft: list | None = None,
+) -> Tables:
     """Gram matrices and cross-products at ``shifts`` of features ``x`` with residual ``r``.
 
     Parameters
@@ -189,11 +197,13 @@ def fold_fits(tab: Tables, design: Design, *, ridge: float = 1e-3) -> FoldFit:
         g_fit = gs_tot - gs_f[f]
         h_fit = h_tot - hs_f[:, f]
         beta = _ridge_solve(g_fit, h_fit, ridge)  # (M+1, C', k)
-        fit_gain[:, f] = np.sum(2 * beta * h_fit - beta * np.einsum("ckl,mcl->mck", g_fit, beta),
-                                axis=(1, 2))
+        fit_gain[:, f] = np.sum(
+            2 * beta * h_fit - beta * np.einsum("ckl,mcl->mck", g_fit, beta), axis=(1, 2)
+        )
         b = np.broadcast_to(beta, (m1, n_ch, beta.shape[2]))
-        score_ch[:, f] = np.sum(2 * b * h_f[:, f] - b * np.einsum("ckl,mcl->mck", g_f[f], b),
-                                axis=2)
+        score_ch[:, f] = np.sum(
+            2 * b * h_f[:, f] - b * np.einsum("ckl,mcl->mck", g_f[f], b), axis=2
+        )
         coefs.append(beta[0])
     return FoldFit(fit_gain, score_ch.sum(axis=2), score_ch, score_ch[0], np.stack(coefs))
 
@@ -220,10 +230,19 @@ def p_value(stat: float, null: np.ndarray) -> float:
     return float((1 + np.sum(null >= stat)) / (1 + len(null)))
 
 
-def shift_test(make_features: Callable[[int], np.ndarray], n_grid: int, r: np.ndarray,
-               design: Design, shifts: np.ndarray, total_ss: float, *,
-               shared: bool = False, ridge: float = 1e-3, total_ss_per_channel=None,
-               project=None) -> ShiftResult:
+def shift_test(
+    make_features: Callable[[int], np.ndarray],
+    n_grid: int,
+    r: np.ndarray,
+    design: Design,
+    shifts: np.ndarray,
+    total_ss: float,
+    *,
+    shared: bool = False,
+    ridge: float = 1e-3,
+    total_ss_per_channel=None,
+    project=None,
+) -> ShiftResult:
     """Held-out share of the best grid point, with the grid search repeated in every null draw.
 
     Parameters
@@ -237,16 +256,18 @@ def shift_test(make_features: Callable[[int], np.ndarray], n_grid: int, r: np.nd
     fits, full_gain = [], np.empty(n_grid)
     r_fft = residual_ffts(r, design)
     for g in range(n_grid):
-        tab = tables(make_features(g), r, design, shifts, shared=shared, project=project,
-                     r_fft=r_fft)
+        tab = tables(
+            make_features(g), r, design, shifts, shared=shared, project=project, r_fft=r_fft
+        )
         fits.append(fold_fits(tab, design, ridge=ridge))
         full_gain[g] = _full_gain(tab, ridge)
     fit_gain = np.stack([f.fit_gain for f in fits])  # (G, M+1, F)
     chosen = np.argmax(fit_gain, axis=0)  # (M+1, F)
     score = np.stack([f.score_gain for f in fits])  # (G, M+1, F)
     score_ch = np.stack([f.score_channel for f in fits])  # (G, M+1, F, C)
-    m_idx, f_idx = np.meshgrid(np.arange(chosen.shape[0]), np.arange(chosen.shape[1]),
-                               indexing="ij")
+    m_idx, f_idx = np.meshgrid(
+        np.arange(chosen.shape[0]), np.arange(chosen.shape[1]), indexing="ij"
+    )
     per_draw = score[chosen, m_idx, f_idx].sum(axis=1) / total_ss
     per_draw_ch = score_ch[chosen, m_idx, f_idx].sum(axis=1)  # (M+1, C)
     if total_ss_per_channel is not None:
@@ -255,9 +276,19 @@ def shift_test(make_features: Callable[[int], np.ndarray], n_grid: int, r: np.nd
     top = per_draw_ch.max(axis=1)
     coef = [fits[chosen[0, f]].coef[f] for f in range(chosen.shape[1])]
     grid_share = score[:, 0].sum(axis=1) / total_ss
-    return ShiftResult(float(per_draw[0]), per_channel, per_draw[1:],
-                       p_value(per_draw[0], per_draw[1:]), chosen[0], int(np.argmax(full_gain)),
-                       coef, grid_share, full_gain, top[1:], p_value(top[0], top[1:]))
+    return ShiftResult(
+        float(per_draw[0]),
+        per_channel,
+        per_draw[1:],
+        p_value(per_draw[0], per_draw[1:]),
+        chosen[0],
+        int(np.argmax(full_gain)),
+        coef,
+        grid_share,
+        full_gain,
+        top[1:],
+        p_value(top[0], top[1:]),
+    )
 
 
 def _full_gain(tab: Tables, ridge: float) -> float:
@@ -272,8 +303,14 @@ def _full_gain(tab: Tables, ridge: float) -> float:
     return float(np.sum(beta * h))
 
 
-def fit_coefficients(x: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None, *,
-                     shared: bool = False, ridge: float = 1e-3) -> np.ndarray:
+def fit_coefficients(
+    x: np.ndarray,
+    r: np.ndarray,
+    mask: np.ndarray | None = None,
+    *,
+    shared: bool = False,
+    ridge: float = 1e-3,
+) -> np.ndarray:
     """Ridge coefficients of features ``x`` for residual ``r`` on the rows in ``mask``.
 
     Returns (C, k) (per-channel) or (k,) (shared), in the units of ``x``.
@@ -307,8 +344,9 @@ def apply_coefficients(x: np.ndarray, beta: np.ndarray) -> np.ndarray:
     return np.einsum("nck,ck->nc", x, beta)
 
 
-def moment_gain(g: np.ndarray, h: np.ndarray, *, shared: bool = False,
-                ridge: float = 1e-3) -> float:
+def moment_gain(
+    g: np.ndarray, h: np.ndarray, *, shared: bool = False, ridge: float = 1e-3
+) -> float:
     """Reduction of the sum of squares by a ridge fit, from Gram (C, k, k) and cross (C, k)."""
     if shared:
         g, h = g.sum(axis=0, keepdims=True), h.sum(axis=0, keepdims=True)
@@ -318,16 +356,18 @@ def moment_gain(g: np.ndarray, h: np.ndarray, *, shared: bool = False,
     return float(np.sum(2 * beta * (h / d) - beta * np.einsum("ckl,cl->ck", gs, beta)))
 
 
-def in_sample_gain(x: np.ndarray, r: np.ndarray, *, shared: bool = False,
-                   ridge: float = 1e-3) -> float:
+def in_sample_gain(
+    x: np.ndarray, r: np.ndarray, *, shared: bool = False, ridge: float = 1e-3
+) -> float:
     """Reduction of the sum of squares of ``r`` by a ridge fit of ``x`` on all rows."""
     beta = fit_coefficients(x, r, shared=shared, ridge=ridge)
     fitted = apply_coefficients(x, beta)
     return float(np.sum(r**2) - np.sum((r - fitted) ** 2))
 
 
-def out_of_fold(x: np.ndarray, r: np.ndarray, design: Design, *, shared: bool = False,
-                ridge: float = 1e-3) -> np.ndarray:
+def out_of_fold(
+    x: np.ndarray, r: np.ndarray, design: Design, *, shared: bool = False, ridge: float = 1e-3
+) -> np.ndarray:
     """(N, C) prediction of ``r`` from ``x``, each fold predicted by a fit on the others."""
     out = np.zeros_like(r)
     for f in range(design.n_folds):

@@ -52,7 +52,7 @@ def peak_ratio(p: np.ndarray) -> np.ndarray:
     """(K, C) log of power over its local median (see the module docstring)."""
     pad = np.pad(p, ((HALF_WIDTH, HALF_WIDTH), (0, 0)), mode="reflect")
     win = sliding_window_view(pad, 2 * HALF_WIDTH + 1, axis=0)  # (K, C, W)
-    keep = np.r_[0:HALF_WIDTH - GAP, HALF_WIDTH + GAP + 1:2 * HALF_WIDTH + 1]
+    keep = np.r_[0 : HALF_WIDTH - GAP, HALF_WIDTH + GAP + 1 : 2 * HALF_WIDTH + 1]
     med = np.median(win[..., keep], axis=-1)
     return np.log(p / np.maximum(med, 1e-300))
 
@@ -63,8 +63,9 @@ def band(freqs: np.ndarray, *, f_min_hz: float = 1.0) -> np.ndarray:
     return k[(freqs >= f_min_hz) & (k >= HALF_WIDTH + GAP) & (k < len(freqs) - HALF_WIDTH - 1)]
 
 
-def peak_test(r: np.ndarray, t: np.ndarray, design: Design, *, n_null: int,
-              rng: np.random.Generator):
+def peak_test(
+    r: np.ndarray, t: np.ndarray, design: Design, *, n_null: int, rng: np.random.Generator
+):
     """Held-out peak statistic, its null and the peak frequency picked on all segments.
 
     Returns
@@ -96,8 +97,9 @@ def peak_test(r: np.ndarray, t: np.ndarray, design: Design, *, n_null: int,
     return float(stat), null, p_value(stat, null), f_peak, freqs, all_power
 
 
-def refine_frequency(r: np.ndarray, t: np.ndarray, design: Design, f0_hz: float,
-                     width_hz: float, *, n: int = 81) -> float:
+def refine_frequency(
+    r: np.ndarray, t: np.ndarray, design: Design, f0_hz: float, width_hz: float, *, n: int = 81
+) -> float:
     """The frequency near ``f0_hz`` with the most sinusoidal power, each segment with its own
     phase (a zero-padded periodogram summed over segments and channels)."""
     grid = np.linspace(f0_hz - width_hz, f0_hz + width_hz, n)
@@ -108,6 +110,6 @@ def refine_frequency(r: np.ndarray, t: np.ndarray, design: Design, f0_hz: float,
         ts, rs = t[sl] - t[sl][0], r[sl]
         acc = np.zeros((n, rs.shape[1]), dtype=complex)
         for a in range(0, len(ts), chunk):
-            acc += np.exp(-2j * np.pi * np.outer(grid, ts[a:a + chunk])) @ rs[a:a + chunk]
+            acc += np.exp(-2j * np.pi * np.outer(grid, ts[a : a + chunk])) @ rs[a : a + chunk]
         total += np.sum(np.abs(acc) ** 2, axis=1)
     return float(grid[int(np.argmax(total))])
