@@ -198,22 +198,7 @@ class Airframe:
         """Add the tail, fin and fuselage loads to ``out`` (T, 6); the tail sees the wing's
         downwash. One step (T = 1) runs on Python floats, a block on arrays: the same
         formulas through ``math`` or ``numpy``."""
-        if len(out) == 1:
-            args = (
-                flow.q_inf_pa,
-                flow.tail_alpha,
-                wing_cl,
-                flow.elevator_rad,
-                flow.fin_beta,
-                flow.rudder_rad,
-                flow.alpha,
-                flow.beta,
-            )
-            out[0] += body_loads(
-                *(float(a[0]) for a in args), xp=math, surface_drag=self.surface_drag
-            )
-            return
-        loads = body_loads(
+        args = (
             flow.q_inf_pa,
             flow.tail_alpha,
             wing_cl,
@@ -222,6 +207,14 @@ class Airframe:
             flow.rudder_rad,
             flow.alpha,
             flow.beta,
+        )
+        if len(out) == 1:
+            out[0] += body_loads(
+                *(float(a[0]) for a in args), xp=math, surface_drag=self.surface_drag
+            )
+            return
+        loads = body_loads(
+            *args,
             xp=np,
             surface_drag=self.surface_drag,
         )
