@@ -201,6 +201,10 @@ class Allocator:
         f = BtQ @ (y - A)
         f += self.l1 * self._u_prev + self._l0_trim
         step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
+        return self._box_qp(H, f, step, A, B, y)
+
+    def _box_qp(self, H, f, step, A, B, y) -> AllocationQP:
+        """The QP with this allocator's position box cut by the rate box of ``step`` [deg]."""
         lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
         return frozen_instance(
             AllocationQP,
@@ -221,20 +225,7 @@ class Allocator:
         step = rate_step(
             self.rate, dt if isinstance(dt, float) and dt >= 0 and math.isfinite(dt) else 0.0
         )
-        lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
-        qp = AllocationQP(
-            H=np.eye(self.n),
-            f=np.zeros(self.n),
-            lo=lo,
-            hi=hi,
-            G=self.G,
-            h=self.h,
-            A=A,
-            B=B,
-            y_des=y,
-            u_prev=self._u_prev,
-            recovering=recovering,
-        )
+        qp = self._box_qp(np.eye(self.n), np.zeros(self.n), step, A, B, y)
         return self._emit(fallback(qp, status, info, self.backend.name))
 
     def _emit(self, sol: AllocationSolution) -> AllocationSolution:
