@@ -172,11 +172,7 @@ def bench_loop(
     s["compute"] = compute
     s["realtime"] = loop.realtime
     s["logged"] = log is not None
-    s["meets_aims"] = bool(
-        abs(stats.rate_hz - rate_hz) <= 0.01 * rate_hz
-        and stats.compute_ms["p99"] < 2.0
-        and stats.missed_fraction < 1e-3
-    )
+    s["meets_aims"] = stats.meets_aims(rate_hz)
     return s
 
 

@@ -135,11 +135,7 @@ def bench_rate(
         load_avg_before=list(load_before),
         load_avg_after=list(os.getloadavg()),
     )
-    s["meets_aims"] = bool(
-        abs(stats.rate_hz - rate_hz) <= 0.01 * rate_hz
-        and stats.compute_ms["p99"] < 2.0
-        and stats.missed_fraction < 1e-3
-    )
+    s["meets_aims"] = stats.meets_aims(rate_hz)
     return s
 
 

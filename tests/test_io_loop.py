@@ -176,3 +176,16 @@ def test_rate_comes_from_the_device_hello():
     loop = OnboardLoop(link, constant())
     assert loop.rate_hz == pytest.approx(250.0)
     assert loop.deadline_s == pytest.approx(0.004)
+
+
+def test_loop_stats_meet_the_aims_only_when_rate_compute_and_misses_all_do():
+    from tusk.io.loop import LoopStats
+
+    good = LoopStats(rate_hz=397.0, compute_ms={"p99": 0.5}, missed_fraction=0.0005)
+    assert good.meets_aims(400.0)
+    assert not LoopStats(rate_hz=395.0, compute_ms={"p99": 0.5}).meets_aims(400.0)  # -1.25 %
+    assert not LoopStats(rate_hz=400.0, compute_ms={"p99": 2.0}).meets_aims(400.0)
+    assert not LoopStats(rate_hz=400.0, compute_ms={"p99": 0.5}, missed_fraction=0.001).meets_aims(
+        400.0
+    )
+    assert not LoopStats(rate_hz=400.0).meets_aims(400.0)  # no ticks: no compute figures

@@ -127,6 +127,15 @@ class LoopStats:
     def as_dict(self) -> dict:
         return asdict(self)
 
+    def meets_aims(self, target_hz: float) -> bool:
+        """The onboard aims: the rate within 1 % of ``target_hz``, compute p99 under 2 ms,
+        under 0.1 % of the frames missed (the benchmarks' verdict)."""
+        return bool(
+            abs(self.rate_hz - target_hz) <= 0.01 * target_hz
+            and self.compute_ms.get("p99", math.inf) < 2.0
+            and self.missed_fraction < 1e-3
+        )
+
     def summary(self) -> str:
         """A few human lines."""
         c, lat = self.compute_ms, self.latency_ms
