@@ -188,18 +188,20 @@ def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
 def test_device_never_blocks_when_the_host_stops_reading(device):
     with SerialLink(device.start()) as link:
         first = link.read_sensor(0.5)
-        t0 = time.monotonic()
         time.sleep(1.0)  # a pty holds about 20 kB: full after about half a second
         got = sensors(collect(link, 0.3))
-        elapsed = time.monotonic() - t0
-    # a device that blocked on writes would never drop a frame; this one dropped what did not
-    # fit and flagged it, and kept sampling: a frozen one would stop near the 190 frames that
-    # fit in the buffer, fewer than half a second's worth at RATE_HZ. (How many it dropped
-    # depends on how much CPU the peer got while the host slept, so only its sign is checked.)
+    # a device that blocked on writes would never drop a frame and would send every seq; this
+    # one dropped what did not fit, flagged it, and kept sampling: the seqs of the frames it
+    # dropped are missing from what arrived, and no more of them than it counted as dropped.
+    # (How many it dropped depends on how much CPU the peer got while the host slept, so only
+    # their sign and that bound are checked, never a count per second of the host's clock.)
+    seqs = np.array([first.seq] + [f.seq for f in got], dtype=np.int64)
+    dropped = got[-1].tx_dropped - first.tx_dropped
+    missing = int(seqs[-1] - seqs[0]) - (len(seqs) - 1)
     assert any(f.status & P.Status.TX_DROPPED for f in got)
-    assert got[-1].tx_dropped - first.tx_dropped > 0
-    assert 0.5 * RATE_HZ * elapsed > 190
-    assert got[-1].seq - first.seq >= 0.5 * RATE_HZ * elapsed
+    assert dropped > 0
+    assert (np.diff(seqs) > 0).all()
+    assert 0 < missing <= dropped
     assert all(genuine(f) for f in got)
 
 
