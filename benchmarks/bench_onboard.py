@@ -37,7 +37,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from tusk.controller import WrenchController, WrenchTarget  # noqa: E402
 from tusk.io import OnboardLoop, SerialLink  # noqa: E402
-from tusk.io.pipeline import OnboardCompute, device_allocator  # noqa: E402
+from tusk.io.host.pipeline import OnboardCompute, device_allocator  # noqa: E402
 from tusk.learning import load_model  # noqa: E402
 from tusk.runs import read_run, write_json  # noqa: E402
 

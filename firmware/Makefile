@@ -2,7 +2,7 @@
 #   make -C firmware            -> build/peer (pty peer), build/check (vector driver) and
 #                                  build/sketch_check (the Teensy sketch on host stand-ins)
 #   make -C firmware BUILD=DIR  -> the same into DIR
-# The tests build the same way through tusk.io.cpeer.build (no make needed). The Teensy sketch
+# The tests build the same way through tusk.io.firmware.cpeer.build (no make needed). The Teensy sketch
 # (teensy/tusk_teensy/) compiles src/ as an Arduino library: see library.properties.
 CC      ?= gcc
 CXX     ?= g++

@@ -11,8 +11,8 @@ import pytest
 
 from tusk.io import cobs
 from tusk.io import protocol as P
+from tusk.io.device.safety import SafetyConfig
 from tusk.io.protocol import frame_from_dict, frame_to_dict
-from tusk.io.safety import SafetyConfig
 
 from .test_io_protocol import VECTORS
 from .test_io_pty import build_firmware_or_skip

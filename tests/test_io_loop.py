@@ -9,7 +9,7 @@ import pytest
 from tusk.errors import DimensionError, RunFormatError
 from tusk.io import OnboardLoop
 from tusk.io import protocol as P
-from tusk.io.mock import MockLink
+from tusk.io.host.mock import MockLink
 from tusk.runs import CONTROLS, PROBE_PORTS, TAPS, read_run
 
 
@@ -179,7 +179,7 @@ def test_rate_comes_from_the_device_hello():
 
 
 def test_loop_stats_meet_the_aims_only_when_rate_compute_and_misses_all_do():
-    from tusk.io.loop import LoopStats
+    from tusk.io.host.loop import LoopStats
 
     good = LoopStats(rate_hz=397.0, compute_ms={"p99": 0.5}, missed_fraction=0.0005)
     assert good.meets_aims(400.0)

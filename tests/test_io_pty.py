@@ -14,9 +14,9 @@ import pytest
 
 from tusk.io import OnboardLoop, SerialLink, cpeer
 from tusk.io import protocol as P
-from tusk.io.device import APPLIED, DeviceEmulator
-from tusk.io.safety import SafetyConfig
-from tusk.runs import PROBE_PORTS, TAPS, read_run
+from tusk.io.device import DeviceEmulator
+from tusk.io.device.safety import SafetyConfig
+from tusk.runs import APPLIED, PROBE_PORTS, TAPS, read_run
 
 RATE_HZ = 400.0
 PERIOD_US = 2500

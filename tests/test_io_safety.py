@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tusk.errors import ConfigError
-from tusk.io.safety import Safety, SafetyConfig
+from tusk.io.device.safety import Safety, SafetyConfig
 
 VECTOR_DIR = Path(__file__).resolve().parents[1] / "firmware" / "vectors"
 SCENARIOS = json.loads((VECTOR_DIR / "safety.json").read_text())

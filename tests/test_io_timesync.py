@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tusk.io.timesync import WRAP, ClockSync, Unwrapper
+from tusk.io.host.timesync import WRAP, ClockSync, Unwrapper
 
 
 def test_unwrap_across_several_wraps_and_out_of_order_samples():

@@ -15,16 +15,16 @@ from tusk.allocation import Allocator
 from tusk.controller import WrenchController, WrenchTarget
 from tusk.errors import ConfigError, RunFormatError
 from tusk.io import protocol as P
-from tusk.io.inprocess import Timing, track_in_process
-from tusk.io.join import (
+from tusk.io.device.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
+from tusk.io.host.pipeline import EXTRAS, OnboardCompute, device_allocator
+from tusk.io.logs.inprocess import Timing, track_in_process
+from tusk.io.logs.join import (
     join_balance,
     next_log_path,
     run_rows,
     tracking_metrics,
     write_tracked,
 )
-from tusk.io.pipeline import EXTRAS, OnboardCompute, device_allocator
-from tusk.io.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
 from tusk.runs import CONTROLS, PROBE_PORTS, TAPS, TARGETS, WRENCH, Run, read_campaign
 from tusk.tunnel import VirtualTunnel
 

@@ -180,9 +180,9 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(
 
 def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float | None = RHO):
     from tusk.controller import WrenchController, WrenchTarget
-    from tusk.io.inprocess import track_in_process
-    from tusk.io.pipeline import device_allocator
-    from tusk.io.tunnel_plant import TunnelPlant, tunnel_from_options
+    from tusk.io.device.tunnel_plant import TunnelPlant, tunnel_from_options
+    from tusk.io.host.pipeline import device_allocator
+    from tusk.io.logs.inprocess import track_in_process
     from tusk.learning import load_model
 
     _, model_file, setup_file = trained
@@ -207,7 +207,7 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
 
 @pytest.mark.slow
 def test_serial_path_is_the_in_process_loop_with_the_serial_timing(trained, serial_run):
-    from tusk.io.inprocess import compare, serial_timing
+    from tusk.io.logs.inprocess import compare, serial_timing
 
     logs, _ = serial_run
     joined = read_run(logs / "onboard" / "onboard_000_tracked.csv")
@@ -241,7 +241,7 @@ def tracking_reference(trained):
 
 @pytest.mark.slow
 def test_the_in_process_reference_is_tusk_tracking(trained):
-    """With the nominal timing and the tunnel's own density, tusk.io.inprocess is the
+    """With the nominal timing and the tunnel's own density, tusk.io.logs.inprocess is the
     closed loop of tusk.tracking (which records 6 decimals)."""
     ref = tracking_reference(trained)
     n = len(read_run(trained[2]))
@@ -257,7 +257,7 @@ def test_the_in_process_reference_is_tusk_tracking(trained):
 def test_serial_tracking_matches_nominal_in_process_tracking(trained, serial_run):
     """Serial vs tusk.tracking: the timing (late and skipped frames) and the density (the
     onboard's fixed --rho, the tunnel's own in process) differ; the tracking RMSE agrees."""
-    from tusk.io.inprocess import compare, serial_timing
+    from tusk.io.logs.inprocess import compare, serial_timing
 
     logs, _ = serial_run
     joined = read_run(logs / "onboard" / "onboard_000_tracked.csv")

@@ -30,6 +30,8 @@ TIME = "t_s"
 PROBE_PORTS = tuple(f"probe{p}_p{i}_pa" for p in (0, 1) for i in range(1, 6))
 TAPS = tuple(f"ps{i}_pa" for i in range(7))
 CONTROLS = ("u_la_deg", "u_ra_deg", "u_el_deg", "u_ru_deg")
+# the deflections the servos reached (a plant that models them reports these beside the command)
+APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
 WRENCH = ("Fx_n", "Fy_n", "Fz_n", "Tx_nm", "Ty_nm", "Tz_nm")
 TARGETS = tuple(f"target_{c}" for c in WRENCH)
 TUNNEL_SPEED = "tunnel_speed_mps"

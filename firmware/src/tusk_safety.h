@@ -11,7 +11,7 @@
  * commands that queued up while the device stalled cannot feed the watchdog; DISARM, which only
  * makes things safer, is taken however old.
  *
- * The Python twin is tusk/io/safety.py; both run the scenarios in firmware/vectors/.
+ * The Python twin is tusk/io/device/safety.py; both run the scenarios in firmware/vectors/.
  */
 #ifndef TUSK_SAFETY_H
 #define TUSK_SAFETY_H

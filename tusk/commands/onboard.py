@@ -158,8 +158,8 @@ def onboard(args: argparse.Namespace) -> int:
     from ..controller import WrenchController
     from ..errors import ConfigError
     from ..io import OnboardLoop, SerialLink
-    from ..io.join import next_log_path
-    from ..io.pipeline import OnboardCompute, device_allocator
+    from ..io.host.pipeline import OnboardCompute, device_allocator
+    from ..io.logs.join import next_log_path
 
     if args.balance_log is not None and args.log is None:
         raise ConfigError("--balance-log", "needs --log DIR (the joined run is written there)")
@@ -261,7 +261,7 @@ def _meta(args, model, allocator, dev, rate, rho, how) -> dict:
 
 def _join(log_path: Path, balance_log: Path) -> dict:
     """Join the run with the tunnel's balance; write it and list it in campaign.json."""
-    from ..io.join import join_balance, newest_log, tracking_metrics, write_tracked
+    from ..io.logs.join import join_balance, newest_log, tracking_metrics, write_tracked
     from ..runs import WRENCH, read_run
 
     tunnel_log = newest_log(balance_log)

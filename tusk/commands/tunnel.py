@@ -219,10 +219,10 @@ def serve(args: argparse.Namespace) -> int:
 
     from ..errors import ConfigError
     from ..io.device import serve_pty
-    from ..io.join import next_log_path
-    from ..io.loop import set_realtime
-    from ..io.safety import SafetyConfig
-    from ..io.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
+    from ..io.device.safety import SafetyConfig
+    from ..io.device.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
+    from ..io.host.loop import set_realtime
+    from ..io.logs.join import next_log_path
     from ..runs import read_run
 
     constants = {

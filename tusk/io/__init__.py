@@ -1,24 +1,34 @@
-"""The onboard side of tusk: wire protocol, serial link, onboard loop, device emulator.
+"""The onboard side of tusk, one folder per job around the shared wire protocol.
 
-- :mod:`~tusk.io.protocol`: frame types and the codec (COBS, CRC-16/CCITT-FALSE, packed
-  little-endian fields), specified in docs/protocol.md; the C twin is under firmware/.
-- :mod:`~tusk.io.link`: :class:`Link` with newest-frame reads and time sync;
-  :mod:`~tusk.io.serial_`: :class:`SerialLink` (pyserial) with reconnects;
-  :class:`~tusk.io.mock.MockLink` for unit tests.
-- :mod:`~tusk.io.safety`: the device's arming, failsafe, watchdog, sequence and clamp logic.
-- :mod:`~tusk.io.devicecore`: :class:`DeviceCore`, the firmware's device logic in Python;
-  :mod:`~tusk.io.device`: :class:`DeviceEmulator`, it behind a pseudo-terminal with a
-  pluggable plant.
-- :mod:`~tusk.io.loop`: :class:`OnboardLoop`, one command per sensor frame, logged as a run.
+- :mod:`~tusk.io.protocol` (and :mod:`~tusk.io.cobs`): the wire protocol both ends speak, frame
+  types and the codec (COBS, CRC-16/CCITT-FALSE, packed little-endian fields), specified in
+  docs/protocol.md; the C twin is under firmware/.
+- :mod:`tusk.io.host`: the host loop and its link (what runs on the Jetson): :class:`Link`,
+  :class:`SerialLink`, :class:`MockLink`, :class:`OnboardLoop`, the per-frame compute.
+- :mod:`tusk.io.device`: the device emulator (the firmware's logic in Python behind a pty):
+  :class:`DeviceCore`, :class:`Safety`, :class:`DeviceEmulator`, the tunnel as its plant.
+- :mod:`tusk.io.firmware`: build helpers for the firmware's C code
+  (:mod:`~tusk.io.firmware.cpeer`).
+- :mod:`tusk.io.logs`: post-processing of onboard logs (joined with the tunnel's log, the
+  in-process reference of a serial run).
 
 pyserial is imported only when a :class:`SerialLink` is created.
 """
 
-from .device import DeviceEmulator, StandInPlant, serve_pty
-from .devicecore import DeviceCore
-from .link import Link, LinkEvent, LinkStats
-from .loop import LoopStats, OnboardLoop, set_realtime
-from .mock import MockLink
+from .device import DeviceCore, DeviceEmulator, Safety, SafetyConfig, StandInPlant, serve_pty
+from .firmware import cpeer
+from .host import (
+    ClockSync,
+    Link,
+    LinkEvent,
+    LinkStats,
+    LoopStats,
+    MockLink,
+    OnboardLoop,
+    SerialLink,
+    Unwrapper,
+    set_realtime,
+)
 from .protocol import (
     PROTOCOL_VERSION,
     Command,
@@ -34,9 +44,6 @@ from .protocol import (
     decode_packet,
     encode,
 )
-from .safety import Safety, SafetyConfig
-from .serial_ import SerialLink
-from .timesync import ClockSync, Unwrapper
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -64,6 +71,7 @@ __all__ = [
     "Status",
     "TimeSync",
     "Unwrapper",
+    "cpeer",
     "decode_packet",
     "encode",
     "serve_pty",

@@ -12,8 +12,8 @@ import json
 from pathlib import Path
 
 from .device import StandInPlant, serve_pty
+from .device.safety import SafetyConfig
 from .protocol import N_SERVO
-from .safety import SafetyConfig
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
     args = parser.parse_args(argv)
     if args.realtime:
-        from .loop import set_realtime
+        from .host.loop import set_realtime
 
         set_realtime()
     safety = SafetyConfig(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .. import runs
 
-APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
+APPLIED = runs.APPLIED
 TRUE_WRENCH = tuple(f"true_{c}" for c in runs.WRENCH)
 TRUE_PROBE_FLOW = tuple(
     f"true_probe{p}_{q}" for p in (0, 1) for q in ("speed_mps", "alpha_deg", "beta_deg")

@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RunFormatError
-from ..runs import (
+from ...errors import RunFormatError
+from ...runs import (
+    APPLIED,
     CONTROLS,
     DENSITY,
     PROBE_PORTS,
@@ -40,7 +41,6 @@ from ..runs import (
     Run,
     run_from_arrays,
 )
-from .device import APPLIED
 
 HOST_CONTROLS = tuple(f"host_{c}" for c in CONTROLS)
 # the frame carries these already (as float32); the tunnel's copies are left out
@@ -179,7 +179,7 @@ def write_tracked(joined: Run, log_path: str | Path) -> Path:
     that ``tusk evaluate --role tracking`` reads."""
     import json
 
-    from ..runs import CAMPAIGN_FILE, CONVENTIONS, sidecar_path, write_json, write_run
+    from ...runs import CAMPAIGN_FILE, CONVENTIONS, sidecar_path, write_json, write_run
 
     log_path = Path(log_path)
     out = write_run(joined, log_path.with_name(f"{log_path.stem}_tracked.csv"))

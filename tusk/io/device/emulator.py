@@ -1,6 +1,6 @@
 """A device that speaks tusk's protocol as the Teensy does, for running without hardware.
 
-:class:`DeviceEmulator` puts :class:`~tusk.io.devicecore.DeviceCore` (the firmware's device
+:class:`DeviceEmulator` puts :class:`~tusk.io.device.core.DeviceCore` (the firmware's device
 logic in Python) behind a pseudo-terminal at a fixed sensor rate, with a pluggable *plant* that
 produces the sensor values:
 
@@ -14,7 +14,7 @@ command is reported as applied); anything else (balance, rig state) only goes to
 emulator's own log. A plant with a ``bind(emulator)`` method gets the emulator once, so it can
 read the device state (``emulator.core.safety.status``) when it steps.
 :class:`StandInPlant` is a simple one for tests and benchmarks; the virtual tunnel plugs in
-through :class:`tusk.io.tunnel_plant.TunnelPlant`.
+through :class:`tusk.io.device.tunnel_plant.TunnelPlant`.
 """
 
 from __future__ import annotations
@@ -31,13 +31,12 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..runs import PROBE_PORTS, TAPS, RunWriter
-from . import protocol as P
-from .devicecore import DeviceCore, Sample
+from ...errors import ConfigError
+from ...runs import APPLIED, PROBE_PORTS, TAPS, RunWriter
+from .. import protocol as P
+from .core import DeviceCore, Sample
 from .safety import SafetyConfig
 
-APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
 COMMANDED = ("u_la_deg", "u_ra_deg", "u_el_deg", "u_ru_deg")
 
 
@@ -88,7 +87,7 @@ class StandInPlant:
         noise_pa: float = 0.5,
         seed: int = 0,
     ) -> None:
-        from ..atmosphere import SEA_LEVEL_DENSITY_KGM3
+        from ...atmosphere import SEA_LEVEL_DENSITY_KGM3
 
         self.q_pa = 0.5 * SEA_LEVEL_DENSITY_KGM3 * speed_mps**2
         tau_samples = sample_rate_hz * servo_tau_s

@@ -1,6 +1,6 @@
 """The serial path's reference: the same controller and tunnel stepped in one process.
 
-:func:`track_in_process` runs a :class:`~tusk.io.tunnel_plant.TunnelPlant` and a
+:func:`track_in_process` runs a :class:`~tusk.io.device.tunnel_plant.TunnelPlant` and a
 :class:`~tusk.controller.WrenchController` in a plain loop: sample j of the tunnel -> the
 controller -> the command, applied from sample j + 1 on (a command can only act after the
 sample it was computed from, in process as over the wire). With ``timing`` it instead replays
@@ -14,7 +14,7 @@ compared with.
 
 This is a minimal loop of its own, kept until :mod:`tusk.tracking` lands; it uses the same
 controller and the same tunnel reset as the served tunnel, and the same dt and allocator-reset
-rules as :class:`~tusk.io.pipeline.OnboardCompute`.
+rules as :class:`~tusk.io.host.pipeline.OnboardCompute`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..runs import CONTROLS, DENSITY, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
-from . import protocol as P
+from ...runs import CONTROLS, DENSITY, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
+from .. import protocol as P
 
 
 @dataclass
@@ -56,7 +56,7 @@ class Timing:
 
 
 def serial_timing(joined: Run, tunnel: Run) -> Timing:
-    """The timing of a serial run from its joined log (:func:`tusk.io.join.join_balance`) and
+    """The timing of a serial run from its joined log (:func:`tusk.io.logs.join.join_balance`) and
     the tunnel's log: every tunnel sample of the run up to the host's last frame, the frames
     the host processed live, and the command the device held at each sample (its
     ``last_cmd_seq`` and status)."""

@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .device import PlantPort, StandInPlant
-from .devicecore import DeviceCore
+from ..device.core import DeviceCore
+from ..device.emulator import PlantPort, StandInPlant
+from ..device.safety import SafetyConfig
 from .link import Link
-from .safety import SafetyConfig
 
 
 class MockLink(Link):

@@ -15,9 +15,9 @@ import subprocess
 import time
 from pathlib import Path
 
-from ..errors import ConfigError, LinkError
+from ...errors import ConfigError, LinkError
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
+FIRMWARE_DIR = Path(__file__).resolve().parents[3] / "firmware"
 SOURCES = ("src/tusk_protocol.c", "src/tusk_safety.c", "src/tusk_device.c")
 PROGRAMS = {"peer": "host/peer.c", "check": "host/check.c"}
 SKETCH = "teensy/tusk_teensy/tusk_teensy.ino"

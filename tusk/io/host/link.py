@@ -2,8 +2,8 @@
 
 :class:`Link` holds everything that does not depend on the transport: decoding, newest-frame
 selection with counters (corrupted, skipped, stale, lost), the device's HELLO, time sync and
-events. :class:`tusk.io.serial_.SerialLink` is the real transport on pyserial;
-:class:`tusk.io.mock.MockLink` an in-memory one for unit tests.
+events. :class:`tusk.io.host.serial_.SerialLink` is the real transport on pyserial;
+:class:`tusk.io.host.mock.MockLink` an in-memory one for unit tests.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field
 
-from ..errors import LinkTimeout
-from . import protocol as P
+from ...errors import LinkTimeout
+from .. import protocol as P
 from .timesync import ClockSync, Unwrapper
 
 HOST_ID = "tusk-host"
@@ -80,7 +80,7 @@ class Link(ABC):
     Attributes
     ----------
     stats : :class:`LinkStats`.
-    clock : :class:`~tusk.io.timesync.ClockSync` of the device clock.
+    clock : :class:`~tusk.io.host.timesync.ClockSync` of the device clock.
     device : the device's last :class:`~tusk.io.protocol.Hello`, or None.
     generation : counts (re)connections; the loop compares it to notice a reconnect.
     rx_us : host time at which the bytes of the last returned frame arrived.

@@ -1,4 +1,4 @@
-"""The serial transport of :class:`~tusk.io.link.Link`, on pyserial (imported on first use).
+"""The serial transport of :class:`~tusk.io.host.link.Link`, on pyserial (imported on first use).
 
 Rules from shared/REFERENCES.md "Serial link": open with ``exclusive=True``; never
 ``read(n)`` (it blocks for n bytes) but ``select`` then ``read(in_waiting)``; ``in_waiting`` can
@@ -12,8 +12,8 @@ import os
 import select
 import time
 
-from ..errors import LinkError, require
-from . import protocol as P
+from ...errors import LinkError, require
+from .. import protocol as P
 from .link import Link
 
 _BACKLOG_READ = 2048  # [bytes]: half the Linux tty buffer; a normal tick reads one or two frames

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
-from .protocol import N_SERVO, CommandFlag, ErrorCode, Status
+from ...errors import ConfigError
+from ..protocol import N_SERVO, CommandFlag, ErrorCode, Status
 
 # shared/REFERENCES.md "Servos": the UMN model's surfaces are limited to +-25 deg.
 DEFAULT_LIMIT_DEG = 25.0

@@ -2,14 +2,14 @@
 
 :class:`OnboardCompute` wraps the one per-tick step shared with in-process tracking
 (:class:`tusk.controller.WrenchController`: calibration -> observation -> A(o), B(o) -> the
-Allocator) for :class:`~tusk.io.loop.OnboardLoop`, and adds what a serial link needs:
+Allocator) for :class:`~tusk.io.host.loop.OnboardLoop`, and adds what a serial link needs:
 
 - **Runs and run time.** A run starts at the first frame the device reports live after a frame
   that was not armed (the first arming of a session; the device's DISARM or a new HELLO end a
   run); a re-arm after a watchdog failsafe continues it. Run time is counted in device samples,
   ``run_t_s = (seq - seq_start + 1) / rate_hz``: the device samples on an absolute schedule, so
   this is the sample instant on the device's clock, and exactly the time the served tunnel's
-  rig schedule and an in-process loop use (:mod:`tusk.io.tunnel_plant`).
+  rig schedule and an in-process loop use (:mod:`tusk.io.device.tunnel_plant`).
 - **Trim while not live.** Before a run and in failsafe the device holds trim and ignores
   commands; the compute then sends trim without stepping the controller and resets the
   allocator to trim, so a run starts from the servos' true position and rate limits.
@@ -30,8 +30,8 @@ import math
 
 import numpy as np
 
-from ..runs import DENSITY, TARGETS, WRENCH
-from . import protocol as P
+from ...runs import DENSITY, TARGETS, WRENCH
+from .. import protocol as P
 
 FLOW_EXTRAS = (
     "o_V0_mps",
@@ -57,7 +57,7 @@ _LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
 
 
 def _status_codes() -> dict[str, float]:
-    from ..allocation import Status
+    from ...allocation import Status
 
     return {s.value: float(i) for i, s in enumerate(Status)}
 
@@ -120,7 +120,7 @@ class OnboardCompute:
 
     def _hold_target(self, frame: P.Sensor) -> bool:
         """Hold the trim wrench of ``frame`` as the target; False if the frame gives none."""
-        from ..controller import WrenchTarget
+        from ...controller import WrenchTarget
 
         _, _, y_trim = self._idle_terms(frame)
         if not np.isfinite(y_trim).all():
@@ -200,7 +200,7 @@ def device_allocator(
     """The :class:`tusk.allocation.Allocator` for a device: its position limits and trim (from
     its HELLO), a rate limit (default the reference servos' 150 deg/s, shared/REFERENCES.md
     "Servos") and the allocation weights (default the package's ``l0``, ``l1``)."""
-    from ..allocation import DEFAULT_L0, DEFAULT_L1, ActuatorLimits, Allocator
+    from ...allocation import DEFAULT_L0, DEFAULT_L1, ActuatorLimits, Allocator
 
     rate = ActuatorLimits().rate if rate_dps is None else float(rate_dps)
     limits = {

@@ -1,10 +1,10 @@
 """The device side of the protocol, the Python twin of firmware/src/tusk_device.c.
 
 :class:`DeviceCore` receives bytes, answers HELLO and TIME_SYNC, runs the safety logic
-(:mod:`tusk.io.safety`) and emits sensor frames on an absolute schedule, dropping (and counting)
-frames instead of blocking when the host stops reading. It does no I/O: a port supplies
+(:mod:`tusk.io.device.safety`) and emits sensor frames on an absolute schedule, dropping (and
+counting) frames instead of blocking when the host stops reading. It does no I/O: a port supplies
 ``sample``, ``write`` and the clock (:class:`~tusk.io.device.DeviceEmulator` over a pty,
-:class:`~tusk.io.mock.MockLink` in memory).
+:class:`~tusk.io.host.mock.MockLink` in memory).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
-from . import protocol as P
+from ...errors import ConfigError
+from .. import protocol as P
 from .safety import Safety, SafetyConfig
 
 REF_RING = 32  # sample times kept to age commands (tusk_device.h TUSK_REF_RING)

@@ -10,12 +10,12 @@ and vane at the schedule's start, noise streams re-seeded from the tunnel's seed
 schedule clock starts. So sample ``j`` of a run (``run_t_s = (j + 1) / rate``) is what an
 in-process loop gets from its ``j``-th ``tunnel.step`` after the same reset, which is what makes
 the serial path comparable with in-process tracking sample for sample
-(:mod:`tusk.io.inprocess`). A re-arm after a watchdog failsafe continues the run. Before the
+(:mod:`tusk.io.logs.inprocess`). A re-arm after a watchdog failsafe continues the run. Before the
 first run the tunnel idles at the schedule's start with the servos at trim.
 
 The tunnel's balance (``Fx_n .. Tz_nm``) and truth columns are not on the wire (a Teensy does
 not read the balance); they go to the emulator's log with the device's ``seq``, where
-:func:`tusk.io.join.join_balance` finds them.
+:func:`tusk.io.logs.join.join_balance` finds them.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..runs import GUST, RIG_ATTITUDE, TIME, Run
-from . import protocol as P
+from ...errors import ConfigError
+from ...runs import GUST, RIG_ATTITUDE, TIME, Run
+from .. import protocol as P
 
 SCHEDULE_COLUMNS = (*RIG_ATTITUDE, *GUST)  # rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m
 _LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
@@ -94,7 +94,7 @@ class TunnelPlant:
     schedule : rig and vane over run time (default: all zero, vane parked).
     trim_deg : servo trim (the device's), where the tunnel idles before the first run.
 
-    Without a device (:meth:`bind` never called, as in :mod:`tusk.io.inprocess`) the first
+    Without a device (:meth:`bind` never called, as in :mod:`tusk.io.logs.inprocess`) the first
     step starts the run.
     """
 
@@ -167,8 +167,8 @@ def tunnel_from_options(
 
     Returns ``(VirtualTunnel, RigSchedule or None, speed_mps)``.
     """
-    from ..runs import TUNNEL_SPEED
-    from ..tunnel import VirtualTunnel
+    from ...runs import TUNNEL_SPEED
+    from ...tunnel import VirtualTunnel
 
     if speed_mps is None and setup is not None:
         if TUNNEL_SPEED in setup.meta:

@@ -1,6 +1,6 @@
 """The onboard loop core: one command per sensor frame, every tick logged as a run.
 
-Each tick: the newest sensor frame from the :class:`~tusk.io.link.Link` -> ``compute(frame) ->
+Each tick: the newest sensor frame from the :class:`~tusk.io.host.link.Link` -> ``compute(frame) ->
 (u_cmd_deg (4,), extras)`` -> a command frame back -> one log row. The loop is clocked by the
 device: it sleeps in ``select`` until a frame arrives and never busy-waits. ``compute`` is where
 the pipeline goes (calibration -> observation -> model -> Allocator.step, see docs/onboard.md);
@@ -24,13 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DimensionError, LinkTimeout, RunFormatError
-from ..runs import CONTROLS, PROBE_PORTS, TAPS, RunWriter, sidecar_path, write_json
-from . import protocol as P
-from .device import APPLIED
+from ...errors import DimensionError, LinkTimeout, RunFormatError
+from ...runs import APPLIED, CONTROLS, PROBE_PORTS, TAPS, RunWriter, sidecar_path, write_json
+from .. import protocol as P
 from .link import Link
 
-log = logging.getLogger("tusk.io.loop")
+log = logging.getLogger("tusk.io.host.loop")
 
 Compute = Callable[[P.Sensor], "tuple[np.ndarray, Mapping[str, float]]"]
 _LINK_COUNTERS = (
@@ -156,7 +155,7 @@ class OnboardLoop:
 
     Parameters
     ----------
-    link : an open :class:`~tusk.io.link.Link`.
+    link : an open :class:`~tusk.io.host.link.Link`.
     compute : ``compute(frame) -> (u_cmd_deg, extras)``; ``u_cmd_deg`` has shape (4,)
         (la, ra, el, ru in [deg]), ``extras`` maps log column names to floats.
     rate_hz : the device's sensor rate in [Hz] (from its HELLO when None).
