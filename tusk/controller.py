@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .contract import FrameModel
 from .errors import DimensionError
 from .runs import TARGETS, TIME, Run
 
@@ -73,14 +74,14 @@ class WrenchController:
 
     Parameters
     ----------
-    model : a wrench model with ``observation_frame(pressures_pa, taps_pa, rho_kgm3)`` and
-        ``affine_terms(o)`` (a :class:`tusk.learning.WrenchModel`), or any object with both.
+    model : any model kind of the contract (:class:`tusk.contract.FrameModel`: a
+        :class:`tusk.learning.WrenchModel`, the tunnel oracle, an augmented model).
     allocator : a :class:`tusk.allocation.Allocator` (it keeps the previous command and never
         raises; its solution says whether bounds were active or the command is a fallback).
     target : the desired wrench over time.
     """
 
-    model: object
+    model: FrameModel
     allocator: object
     target: WrenchTarget
     _statuses: dict = field(default_factory=dict, repr=False)

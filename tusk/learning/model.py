@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contract import FlowCalibration, measured_speed_mps
 from ..errors import ConfigError, DimensionError, ModelFileError, TuskWarning
 from ..persist import load_arrays, save_arrays
 from ..runs import CONTROLS, WRENCH, Run
 from .fastpath import FastWrench
-from .observation import FlowCalibration, observation, observation_frame
+from .observation import _flow, observation, observation_frame
 from .specs import N_FLOW, N_OBS, N_U, ModelSpec, check_scaling, model_spec
 
 MODEL_KIND = "tusk.wrench-model"
@@ -136,6 +137,20 @@ class WrenchModel:
     def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float) -> np.ndarray:
         """One onboard frame (probe pressures (10,) [Pa], taps (7,) [Pa], density) -> o."""
         return observation_frame(pressures_pa, taps_pa, rho_kgm3, self.calibration, taps=self.taps)
+
+    def flow(self, pressures_pa, rho_kgm3) -> np.ndarray:
+        """The flow (N, 6) of the calibrated probes, as :meth:`FlowCalibration.flow`."""
+        p = np.atleast_2d(np.asarray(pressures_pa, dtype=float))
+        rho = np.broadcast_to(np.asarray(rho_kgm3, dtype=float), (len(p),))
+        return _flow(self.calibration, p, rho, f"model '{self.name}'", invalid="nan")
+
+    def airspeed_mps(self, o) -> float:
+        """The airspeed [m/s] measured in o: the mean of the two probes' V (NaN without flow)."""
+        return measured_speed_mps(o)
+
+    def predict_run(self, run: Run) -> np.ndarray:
+        """The wrench (N, 6) [N, N m] predicted along ``run`` (its observations and controls)."""
+        return self.predict(self.observation(run), run.matrix(CONTROLS))
 
     def to_torch(self, dtype=None):
         """The torch network with these weights, normalization and scaling: its ``forward`` and

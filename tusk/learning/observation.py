@@ -14,21 +14,14 @@ with columns in :data:`tusk.runs.PROBE_PORTS` order, density (N,) [kg/m^3], resu
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
 
+from ..contract import FlowCalibration
 from ..errors import CalibrationError, DimensionError
 from ..runs import CONTROLS, PROBE_PORTS, TAPS, WRENCH, Run, air_density
 from .specs import N_FLOW, N_OBS
 
-
-class FlowCalibration(Protocol):
-    """What the observation needs from a probe calibration."""
-
-    def flow(self, pressures_pa: np.ndarray, rho_kgm3: np.ndarray) -> np.ndarray:
-        """(N, 10) port pressures [Pa] and (N,) density [kg/m^3] -> (N, 6) [V, alpha, beta] x 2."""
-        ...
+__all__ = ["FlowCalibration", "controls", "observation", "observation_frame", "wrench"]
 
 
 def _flow(

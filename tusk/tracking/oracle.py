@@ -38,6 +38,10 @@ class TunnelOracle:
         """The frame itself (17 pressures and the density): the oracle needs no calibration."""
         return np.concatenate([np.ravel(pressures_pa), np.ravel(taps_pa), [float(rho_kgm3)]])
 
+    def airspeed_mps(self, o=None) -> float:
+        """The tunnel's airspeed [m/s] now (the oracle measures nothing; ``o`` is ignored)."""
+        return float(self.tunnel.speed_mps)
+
     def affine_terms(self, o=None, u0=None) -> tuple[np.ndarray, np.ndarray]:
         """A (6,) [N, N m] and B (6, 4) [N/deg, N m/deg] of the tunnel now; ``o`` is ignored."""
         return self.tunnel.true_affine_terms(aero_only=self.aero_only)
