@@ -6,8 +6,9 @@
 
 The device is the virtual tunnel served behind a pty in its own process (the `paper` tunnel:
 servo and tubing dynamics, vane shedding); the loop runs here with the real pipeline: the
-model's probe calibration, the wrench model, the `box` allocator (WrenchController through
-OnboardCompute, as `tusk onboard` builds it), and its run log. Make a model with
+model's probe calibration, the wrench model, the controller set-up's allocator (--controller
+FILE, default the built-in one; WrenchController through OnboardCompute, as `tusk onboard`
+builds it), and its run log. Make a model with
 
     tusk tunnel simulate --campaign paper --out data/paper
     tusk train data/paper --model affine-sym --out affine_sym.safetensors
@@ -35,11 +36,12 @@ from pathlib import Path
 # loop's matrices are tiny, and BLAS worker threads do not inherit SCHED_FIFO.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from tusk.controller import WrenchController, WrenchTarget  # noqa: E402
+from tusk.controller import ControllerSetup  # noqa: E402
 from tusk.io import OnboardLoop, SerialLink  # noqa: E402
-from tusk.io.host.pipeline import OnboardCompute, device_allocator  # noqa: E402
+from tusk.io.host.pipeline import OnboardCompute, for_device  # noqa: E402
 from tusk.learning import load_model  # noqa: E402
 from tusk.runs import read_run, write_json  # noqa: E402
+from tusk.tracking.setups import setup_speed_mps  # noqa: E402
 
 RHO_KGM3 = 1.2041  # the tunnel's nominal air (20 degC, 101325 Pa)
 
@@ -88,7 +90,7 @@ def bench_rate(
     setup: Path | None,
     seed: int,
     realtime: bool,
-    backend: str,
+    controller: ControllerSetup,
     keep: Path | None = None,
 ) -> dict:
     load_before = os.getloadavg()
@@ -97,16 +99,14 @@ def bench_rate(
         with SerialLink(device.path) as link, tempfile.TemporaryDirectory() as tmp:
             dev = link.device
             model = load_model(model_file)
-            allocator = device_allocator(
-                model,
-                lower_deg=dev.lower_deg,
-                upper_deg=dev.upper_deg,
-                trim_deg=dev.trim_deg,
-                backend=backend,
+            flown = for_device(
+                controller, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg, trim_deg=dev.trim_deg
             )
-            target = WrenchTarget.from_run(read_run(setup)) if setup else None
+            run = read_run(setup) if setup else None
+            target = flown.target_for(run) if run is not None else None
+            speed = setup_speed_mps(run) if run is not None else None
             compute = OnboardCompute(
-                WrenchController(model, allocator, target),
+                flown.controller(model, target, speed_mps=speed),
                 rate_hz=rate_hz,
                 rho_kgm3=RHO_KGM3,
                 trim_deg=dev.trim_deg,
@@ -130,7 +130,7 @@ def bench_rate(
     s.update(
         device_report=served,
         realtime=loop.realtime,
-        backend=backend,
+        controller=flown.to_dict(),
         allocation_status=statuses,
         load_avg_before=list(load_before),
         load_avg_after=list(os.getloadavg()),
@@ -154,7 +154,10 @@ def main(argv: list[str] | None = None) -> int:
         "at 35 deg shedding, target held at trim)",
     )
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--backend", default="box")
+    parser.add_argument(
+        "--controller", type=Path, help="controller set-up (TOML; default the built-in one)"
+    )
+    parser.add_argument("--backend", help="override the set-up's allocation backend")
     parser.add_argument(
         "--realtime", action="store_true", help="SCHED_FIFO for the loop and the served tunnel"
     )
@@ -168,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     rates = [float(r) for r in args.sweep.split(",")] if args.sweep else [args.rate]
+    controller = (
+        ControllerSetup.from_toml(args.controller) if args.controller else ControllerSetup()
+    )
+    if args.backend:
+        controller = controller.replace(backend=args.backend)
     result = {
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
         "model": str(args.model),
@@ -182,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             setup=args.setup,
             seed=args.seed,
             realtime=args.realtime,
-            backend=args.backend,
+            controller=controller,
             keep=args.keep_logs,
         )
         result["loop"].append(r)

@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from tusk.controller import WrenchController, WrenchTarget
+from tusk.controller import ControllerSetup, WrenchController, WrenchTarget
 from tusk.runs import PROBE_PORTS, TAPS, write_json
-from tusk.tracking import ORACLE, TrackingSettings, TunnelOracle, track_run, tunnel_setups
+from tusk.tracking import ORACLE, TunnelOracle, track_run, tunnel_setups
 from tusk.tracking.setups import schedule
 from tusk.tunnel import VirtualTunnel
 
@@ -59,8 +59,8 @@ def main() -> None:
         model = load_model(args.model)
     else:
         model = TunnelOracle(tunnel)
-    settings = TrackingSettings.experiment()  # the tracking experiment's allocator
-    allocator = settings.allocator(model, speed_mps=10.0)
+    controller = ControllerSetup()  # the tracking experiment's controller
+    allocator = controller.allocator(model, speed_mps=10.0)
     ctrl = WrenchController(model, allocator, WrenchTarget.from_run(setup))
     p, taps = [sample[c] for c in PROBE_PORTS], [sample[c] for c in TAPS]
 
@@ -69,7 +69,7 @@ def main() -> None:
 
     short = setup.slice(slice(0, n + 1))
     t0 = time.process_time()
-    track_run(model if args.model else ORACLE, short, seed=1, settings=settings)
+    track_run(model if args.model else ORACLE, short, seed=1, controller=controller)
     loop = (time.process_time() - t0) / n
     out = {
         "tunnel_step_us": 1e6 * _cpu_per_call(tunnel_step, n),

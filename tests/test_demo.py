@@ -112,3 +112,12 @@ def test_outputs_can_be_read_back(demo):
     assert len(runs.runs) == 4 * 8  # three models and the oracle, every set-up, round 0
     assert all(r.role == "tracking" and "pred_Fz_n" in r for r in runs.runs)
     assert len(list((demo / "models").glob("*_seed0.safetensors"))) == 5
+
+
+def test_the_controller_file_it_flew_is_in_the_folder_and_named_by_the_report(demo):
+    from tusk.controller import ControllerSetup
+
+    flown = ControllerSetup.from_toml(demo / "controller.toml")
+    results = json.loads((demo / "results.json").read_text())
+    assert flown.to_dict() == results["tracking"]["controller"] == results["plan"]["controller"]
+    assert "the controller set-up `controller.toml`" in (demo / "report.md").read_text()

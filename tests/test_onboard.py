@@ -16,7 +16,7 @@ from tusk.controller import WrenchController, WrenchTarget
 from tusk.errors import ConfigError, RunFormatError
 from tusk.io import protocol as P
 from tusk.io.device.tunnel_plant import RigSchedule, TunnelPlant, tunnel_from_options
-from tusk.io.host.pipeline import EXTRAS, OnboardCompute, device_allocator
+from tusk.io.host.pipeline import EXTRAS, OnboardCompute, for_device
 from tusk.io.logs.inprocess import Timing, track_in_process
 from tusk.io.logs.join import (
     join_balance,
@@ -230,15 +230,20 @@ def test_compute_holds_the_trim_wrench_without_a_target_and_logs_bad_frames_fini
     assert np.isfinite(u).all()
 
 
-def test_device_allocator_takes_the_device_limits_and_trim():
-    alloc = device_allocator(
-        LinearModel(),
+def test_the_set_up_on_a_device_takes_its_limits_and_trim():
+    from tusk.controller import ControllerSetup
+
+    setup = ControllerSetup(weights_rule="fixed", rate_dps=90, lower_deg=[-30, -20, -10, -25])
+    flown = for_device(
+        setup,
         lower_deg=[-20, -20, -15, -10],
         upper_deg=[20, 20, 15, 10],
         trim_deg=[0, 0, 1, 0],
-        rate_dps=90,
     )
-    assert alloc.lb.tolist() == [-20, -20, -15, -10] and alloc.rate.tolist() == [90] * 4
+    alloc = flown.allocator(LinearModel())
+    # the tighter of the set-up's and the device's limits; the device's trim
+    assert alloc.lb.tolist() == [-20, -20, -10, -10] and alloc.ub.tolist() == [20, 20, 15, 10]
+    assert alloc.rate.tolist() == [90] * 4
     assert alloc.u_prev.tolist() == [0, 0, 1, 0] and alloc.backend_name == "box"
 
 

@@ -179,21 +179,22 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(
 
 
 def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float | None = RHO):
-    from tusk.controller import WrenchController, WrenchTarget
+    from tusk.controller import ControllerSetup
     from tusk.io.device.tunnel_plant import TunnelPlant, tunnel_from_options
-    from tusk.io.host.pipeline import device_allocator
+    from tusk.io.host.pipeline import for_device
     from tusk.io.logs.inprocess import track_in_process
     from tusk.learning import load_model
+    from tusk.tracking.setups import setup_speed_mps
 
     _, model_file, setup_file = trained
     setup = read_run(setup_file)
     model = load_model(model_file)
     tunnel, schedule, _ = tunnel_from_options(seed=SEED, rate_hz=RATE_HZ, setup=setup)
     limits = ([-25.0] * 4, [25.0] * 4)
-    allocator = device_allocator(
-        model, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
+    flown = for_device(
+        ControllerSetup(), lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
     )
-    controller = WrenchController(model, allocator, WrenchTarget.from_run(setup))
+    controller = flown.controller(model, flown.target_for(setup), speed_mps=setup_speed_mps(setup))
     return track_in_process(
         TunnelPlant(tunnel, schedule),
         controller,
@@ -224,7 +225,7 @@ def tracking_reference(trained):
     run's conventions: the target at each row's own sample, ``host_u_*`` the command computed
     from that sample (the next row's ``u_*_deg``)."""
     tracking = pytest.importorskip("tusk.tracking")
-    from tusk.controller import WrenchTarget
+    from tusk.controller import ControllerSetup
     from tusk.learning import load_model
     from tusk.runs import TIME, Run
 
@@ -234,7 +235,7 @@ def tracking_reference(trained):
     data = dict(run.data)
     for c in CONTROLS:
         data[f"host_{c}"] = np.append(run[c][1:], np.nan)
-    target = WrenchTarget.from_run(setup)
+    target = ControllerSetup().target_for(setup)  # the default set-up's: attitude
     data.update(zip(TARGETS, np.array([target.at(t) for t in run[TIME]]).T, strict=True))
     return Run({k: v[:-1] for k, v in data.items()}, dict(run.meta))
 

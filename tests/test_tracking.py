@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from tusk.allocation import AllocationProblem, solve_allocation
+from tusk.controller import ControllerSetup
 from tusk.runs import CONTROLS, TARGETS, TIME, WRENCH, Run, validate_run
 from tusk.tracking import (
     ORACLE,
-    TrackingSettings,
     TunnelOracle,
     balance_noise_floor,
     group_metrics,
@@ -31,6 +31,10 @@ STEADY = TunnelConfig.preset("clean").updated(
         "gust.enabled": False,
     }
 )
+
+
+# the allocation defaults on the set-up's own target (what these tests are stated for)
+FIXED = ControllerSetup(weights_rule="fixed", target_rule="setup")
 
 
 def wrench_at(u_deg, config=STEADY, speed_mps: float = 10.0) -> np.ndarray:
@@ -72,7 +76,9 @@ def test_perfect_model_tracks_at_the_balance_noise_floor():
         fixed_setup(targets),
         config=STEADY,
         seed=1,
-        settings=TrackingSettings.unbounded(l0=1e-9, l1=1e-9),
+        controller=ControllerSetup.unbounded(
+            weights_rule="fixed", l0=1e-9, l1=1e-9, target_rule="setup"
+        ),
     )
     m = group_metrics([run])
     sigma, floor = balance_noise_floor(STEADY)
@@ -96,8 +102,8 @@ def test_tight_rate_bounds_are_never_exceeded():
 
     setup = tunnel_setups([10.0], stages=("I",), quick=True)[0]
     setup = Run({k: v[:300] for k, v in setup.data.items()}, dict(setup.meta))
-    settings = TrackingSettings(lb_deg=-10.0, ub_deg=10.0, rate_dps=20.0)
-    run = track_run(ORACLE, setup, settings=settings, seed=3)
+    controller = FIXED.replace(lower_deg=-10.0, upper_deg=10.0, rate_dps=20.0)
+    run = track_run(ORACLE, setup, controller=controller, seed=3)
     u = run.matrix(CONTROLS)
     step = np.abs(np.diff(np.vstack([np.zeros(4), u]), axis=0))  # from the trim command on
     assert step.max() <= 20.0 * 0.01 + 1e-9
@@ -112,7 +118,9 @@ def test_unattainable_target_is_saturated_at_the_best_the_bounds_allow():
     q_s = 0.5 * 1.2 * 10.0**2 * WING_AREA_M2
     target = trim.copy()
     target[2] -= 3.0 * q_s  # three times the wing's q S more lift: out of reach
-    run = track_run(ORACLE, fixed_setup(np.tile(target, (200, 1))), config=STEADY, seed=2)
+    run = track_run(
+        ORACLE, fixed_setup(np.tile(target, (200, 1))), config=STEADY, seed=2, controller=FIXED
+    )
     m = group_metrics([run.slice(slice(50, None))])  # after the 150 deg/s ramp to the bounds
     assert m["saturated_share"] == 1.0 and m["failed_share"] == 0.0
     counts = run.meta["tracking"]["status_counts"]
@@ -124,15 +132,15 @@ def test_unattainable_target_is_saturated_at_the_best_the_bounds_allow():
     tunnel = VirtualTunnel(STEADY, speed_mps=10.0, sample_rate_hz=RATE_HZ)
     tunnel.reset(u_deg=u_end, rig_alpha_deg=ALPHA_DEG)
     A, B = TunnelOracle(tunnel).affine_terms()
-    s = TrackingSettings()
+    s = FIXED
     best = solve_allocation(
         AllocationProblem(
             A=A,
             B=B,
             y_des=target,
             u_prev=u_end,
-            lb=s.lb_deg,
-            ub=s.ub_deg,
+            lb=s.lower_deg,
+            ub=s.upper_deg,
             rate=s.rate_dps,
             dt=0.01,
             l0=s.l0,
@@ -149,7 +157,7 @@ def test_unattainable_target_is_saturated_at_the_best_the_bounds_allow():
 def test_recorded_run_is_a_valid_tracking_run():
     targets = np.tile(wrench_at(np.array([2.0, -2.0, 0.0, 0.0])), (60, 1))
     setup = fixed_setup(targets)
-    run = track_run(ORACLE, setup, config=STEADY, seed=0, label="perfect")
+    run = track_run(ORACLE, setup, config=STEADY, seed=0, label="perfect", controller=FIXED)
     validate_run(run)
     assert len(run) == len(setup) - 1
     assert run.role == "tracking" and run.name == "fixed_perfect"
@@ -181,7 +189,9 @@ class Halve:
 def test_command_filter_sits_between_allocator_and_servos():
     targets = np.tile(wrench_at(np.array([6.0, -6.0, 0.0, 0.0])), (40, 1))
     f = Halve()
-    run = track_run(ORACLE, fixed_setup(targets), config=STEADY, command_filter=f)
+    run = track_run(
+        ORACLE, fixed_setup(targets), config=STEADY, command_filter=f, controller=FIXED
+    )
     np.testing.assert_allclose(run.matrix(CONTROLS), 0.5 * run.matrix(ALLOC_U), atol=1e-6)
     np.testing.assert_array_equal(f.reset_to, np.zeros(4))
     assert run.meta["tracking"]["command_filter"] == "Halve"
@@ -189,7 +199,10 @@ def test_command_filter_sits_between_allocator_and_servos():
 
 def test_a_model_that_cannot_see_falls_back_and_is_counted_as_failed():
     class Blind:
-        name = "blind"
+        name, taps, affine = "blind", True, True
+
+        def airspeed_mps(self, o):
+            return float("nan")
 
         def observation_frame(self, p, taps, rho):
             return np.full(13, np.nan)
@@ -198,7 +211,7 @@ def test_a_model_that_cannot_see_falls_back_and_is_counted_as_failed():
             raise AssertionError("not reached: the allocator rejects a NaN observation")
 
     targets = np.tile(wrench_at(np.zeros(4)), (30, 1))
-    run = track_run(Blind(), fixed_setup(targets), config=STEADY)
+    run = track_run(Blind(), fixed_setup(targets), config=STEADY, controller=FIXED)
     m = group_metrics([run])
     assert m["failed_share"] == 1.0 and m["saturated_share"] == 0.0
     np.testing.assert_array_equal(run.matrix(CONTROLS), 0.0)  # the safe hold at trim

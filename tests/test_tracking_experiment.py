@@ -86,7 +86,7 @@ def test_track_command(tmp_path, capsys):
             "1",
             "--workers",
             "1",
-            "--rate",
+            "--rate-limit",
             "100",
             "--json",
             str(out),
@@ -99,7 +99,7 @@ def test_track_command(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "force tracking, 1 round(s)" in text and "oracle" in text
     res = json.loads(out.read_text())
-    assert res["settings"]["rate_dps"] == 100.0
+    assert res["controller"]["limits"]["rate_dps"] == 100.0
     g = res["models"]["oracle"]["summary"]["per_speed"]["10"]["per_stage"]["II"]
     assert 0.0 <= g["saturated_share"]["mean"] <= 1.0 and g["failed_share"]["mean"] == 0.0
     assert read_campaign(tmp_path / "runs").runs[0].name == "track_v10_stage2_oracle_r0"

@@ -10,10 +10,10 @@ import pytest
 from tests.test_tracking import RATE_HZ, STEADY, fixed_setup
 from tusk.allocation import Allocator
 from tusk.cli import main
+from tusk.controller import ControllerSetup
 from tusk.runs import TARGETS, WRENCH
 from tusk.tracking import (
     ORACLE,
-    TrackingSettings,
     attitude_target,
     balance_noise_floor,
     coefficient_weights,
@@ -57,8 +57,8 @@ def test_weights_are_coefficients_of_the_four_controlled_channels():
 def test_the_command_moves_half_way_each_tick_at_the_mean_control_power():
     ref = reference_control_power()
     B0 = np.asarray(ref["B0"])
-    s = TrackingSettings.experiment().resolved(10.0)
-    W = np.asarray(s.weights)
+    s = ControllerSetup().resolved(10.0)
+    W = np.asarray(s.W)
     lam, vec = np.linalg.eigh((W[:, None] * B0).T @ (W[:, None] * B0))
     np.testing.assert_allclose(lam / ref["lambda0"], ref["relative_power"], rtol=1e-9)
     assert np.mean(lam) == pytest.approx(ref["lambda0"])
@@ -86,8 +86,9 @@ def test_the_rudder_holds_the_yaw_moment_not_the_side_force():
     setup = fixed_setup(target)
     setup.data["rig_beta_deg"] = np.full(len(target), 6.0)
     err = {}
-    for name, settings in (("rule", TrackingSettings.experiment()), ("I", TrackingSettings())):
-        run = track_run(ORACLE, setup, config=STEADY, seed=4, settings=settings)
+    rule = ControllerSetup(target_rule="setup")
+    for name, controller in (("rule", rule), ("I", rule.replace(weights_rule="fixed"))):
+        run = track_run(ORACLE, setup, config=STEADY, seed=4, controller=controller)
         late = run.slice(slice(100, None))  # settled
         err[name] = np.abs(np.mean(late.matrix(WRENCH) - late.matrix(TARGETS), axis=0))
     yaw_from_beta = abs(steady_at(6.0)[TZ] - target[0, TZ])
@@ -127,7 +128,7 @@ def test_the_attitude_target_is_reachable_by_design():
                     with_target([setup], mode)[0],
                     config=STEADY,
                     seed=1,
-                    settings=TrackingSettings.experiment(),
+                    controller=ControllerSetup(target_rule="setup"),
                 )
             ]
         )
@@ -159,8 +160,8 @@ def test_track_command_weights_and_targets(tmp_path, capsys):
     ]
     assert main([*base, "--json", str(out)]) == 0
     res = json.loads(out.read_text())
-    assert res["settings"]["weights_rule"] == "coefficients"
-    w = res["allocator"]["14"]["weights"]
+    assert res["controller"]["weights"]["rule"] == "coefficients"
+    w = res["allocator"]["14"]["weights"]["W"]
     assert w[:2] == [0.0, 0.0] and w[2] == pytest.approx(coefficient_weights(14.0)[0][2])
     assert res["weights_reference"]["lambda0"] > 0
     assert "coefficients rule (kappa 1)" in capsys.readouterr().out
@@ -171,9 +172,10 @@ def test_track_command_weights_and_targets(tmp_path, capsys):
         == 0
     )
     res = json.loads(out.read_text())
-    assert res["allocator"]["14"]["l1"] == 0.01 and res["allocator"]["14"]["weights"] is None
+    fixed = res["allocator"]["14"]["weights"]
+    assert fixed["l1"] == 0.01 and "W" not in fixed and fixed["rule"] == "fixed"
     assert "l1 0.01" in capsys.readouterr().out
     assert main([*base, "--l1", "0.01"]) == 2
-    assert "'--l1': does not apply to --weights coefficients" in capsys.readouterr().err
+    assert "'--l1': does not apply to the coefficients weights rule" in capsys.readouterr().err
     assert main([*base, "--target", str(tmp_path / "none.csv")]) == 2
-    assert "neither attitude nor setup nor a run file" in capsys.readouterr().err
+    assert "neither attitude nor setup nor a file" in capsys.readouterr().err

@@ -24,6 +24,7 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.diagnose",
     "tusk.commands.onboard",
     "tusk.commands.track",
+    "tusk.commands.controller",
     "tusk.commands.demo",
 ]
 

@@ -48,6 +48,7 @@ class FrameModel(Protocol):
 
     name: str
     taps: bool  # whether o holds the wing taps
+    affine: bool  # y is affine in u (affine_terms exact); else a linearization at u0
 
     def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float) -> np.ndarray:
         """One frame (probe pressures (10,) [Pa], taps (7,) [Pa], density [kg/m^3]) -> o

@@ -64,12 +64,15 @@ class ConfigError(TuskError, ValueError):
     Attributes
     ----------
     key : dotted path of the offending entry, e.g. ``"servo.rate_limit_dps"``.
+    path : the file it came from, if any (named first in the message).
     """
 
-    def __init__(self, key: str, problem: str) -> None:
+    def __init__(self, key: str, problem: str, *, path: str | Path | None = None) -> None:
         self.key = key
         self.problem = problem
-        super().__init__(f"config '{key}': {problem}")
+        self.path = None if path is None else Path(path)
+        where = "" if path is None else f"{path}: "
+        super().__init__(f"{where}config '{key}': {problem}")
 
 
 class NotFittedError(TuskError, AttributeError):

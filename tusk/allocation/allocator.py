@@ -94,12 +94,7 @@ class Allocator:
         self.l0, self.l1 = float(l0), float(l1)
         if not (self.l0 >= 0 and self.l1 >= 0 and self.l0 + self.l1 > 0):
             raise AllocationError(f"l0, l1: need l0, l1 >= 0 and l0 + l1 > 0 (got {l0}, {l1})")
-        self._w2, self._Q = _weights(weights)
-        self.k = (
-            None
-            if self._Q is None and self._w2 is None
-            else (self._w2.shape[0] if self._w2 is not None else self._Q.shape[0])
-        )
+        self.set_weights(weights)
         if (G is None) != (h is None):
             raise AllocationError("G, h: give both or neither")
         self.G = None if G is None else np.array(G, dtype=float)
@@ -131,6 +126,16 @@ class Allocator:
     @u_prev.setter
     def u_prev(self, value) -> None:
         self._u_prev = _vector("u_prev", value, self.n)
+
+    def set_weights(self, weights) -> None:
+        """Replace the wrench weights W (diagonal (k,), (k, k) or None for identity); the
+        controller does this every tick under the coefficients rule (W at the airspeed)."""
+        self._w2, self._Q = _weights(weights)
+        self.k = (
+            None
+            if self._Q is None and self._w2 is None
+            else (self._w2.shape[0] if self._w2 is not None else self._Q.shape[0])
+        )
 
     def reset(self, u_prev=None) -> None:
         """Start over: ``u_prev`` (default ``u_trim``), no warm start, zero counts."""

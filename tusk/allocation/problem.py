@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AllocationError
+from .servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 
 # Regularization defaults for wrenches in N / N m and deflections in deg: control derivatives of
 # the reference airframe are about 0.1 N/deg at tunnel speeds (shared/REFERENCES.md, Ultra Stick
@@ -53,13 +54,12 @@ class ActuatorLimits:
     lb, ub : lower and upper deflection limits in [deg], scalars or one per actuator.
     rate : rate limit in [deg/s], a scalar or one per actuator (``inf``: none).
 
-    The default is the UMN servo model of the reference airframe: +-25 deg and 150 deg/s
-    (shared/REFERENCES.md, "Servos").
+    The default is the reference servos (:mod:`tusk.allocation.servo`): +-25 deg and 150 deg/s.
     """
 
-    lb: float | np.ndarray = -25.0
-    ub: float | np.ndarray = 25.0
-    rate: float | np.ndarray = 150.0
+    lb: float | np.ndarray = -SERVO_LIMIT_DEG
+    ub: float | np.ndarray = SERVO_LIMIT_DEG
+    rate: float | np.ndarray = SERVO_RATE_DPS
 
     @classmethod
     def coerce(cls, value) -> ActuatorLimits:

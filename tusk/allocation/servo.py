@@ -19,6 +19,17 @@ from dataclasses import asdict, dataclass, fields
 
 from ..errors import ConfigError
 
+# The reference servos (the UMN Ultra Stick 25e model's: Dorobantu et al. 2013, "System
+# identification for small, low-cost, fixed-wing unmanned aircraft", J. Aircraft 50(4)):
+# surfaces limited to +-25 deg, 150 deg/s, a 20 ms transport delay and a 30 ms first-order lag,
+# 1 deg hysteresis. Every default in tusk that stands for "the servos" comes from here: the
+# allocator's limits, the device's clamp, the virtual tunnel's servos, the set-up's [servo].
+SERVO_LIMIT_DEG = 25.0
+SERVO_RATE_DPS = 150.0
+SERVO_DELAY_S = 0.020
+SERVO_LAG_S = 0.030
+SERVO_BACKLASH_DEG = 1.0
+
 
 def _finite_nonnegative(key: str, value: float, *, upper: float, unit: str) -> float:
     try:
@@ -178,3 +189,10 @@ class MpcSettings:
         if unknown:
             raise ConfigError(f"mpc.{unknown[0]}", f"unknown key; [mpc] has {sorted(known)}")
         return cls(**d)
+
+
+# the set-up's default [servo]: the reference servos' delay, lag and rate (backlash is left to
+# the plant; the MPC plans with a smooth servo)
+REFERENCE_SERVO = ServoModel(
+    delay_s=SERVO_DELAY_S, lag_s=SERVO_LAG_S, rate_dps=SERVO_RATE_DPS, source="reference servos"
+)

@@ -7,14 +7,16 @@ import os
 from pathlib import Path
 
 from . import add_common, emit_json
+from .controller import add_controller_options, controller_from_args
 
 EPILOG = """\
 Generates the paper campaign in the virtual tunnel, calibrates the probes, trains the five
 models (one per seed), evaluates them, runs force tracking with Affine Sym, Affine and
 Unstructured (and the tunnel's own quasi-steady model as the reference), and writes
 DIR/report.md (every table, the paper's claims checked), DIR/*.png and DIR/results.json, with
-the campaign, the models and round 0's tracking runs beside them. Progress stage by stage on
-standard error, the total time at the end.
+the campaign, the models, round 0's tracking runs and the controller set-up every model flew
+(DIR/controller.toml: `tusk track/onboard --controller` it to fly the same) beside them.
+Progress stage by stage on standard error, the total time at the end.
 
   tusk demo                      # full: 3 seeds, 2-4 minutes on two lightly loaded cores
                                  # (4 minutes of CPU; up to about 8 minutes under heavy load)
@@ -49,18 +51,11 @@ def register(commands) -> None:
     p.add_argument(
         "--target",
         choices=("attitude", "setup"),
-        default="attitude",
-        help="tracking target: attitude (default: the set-ups' program on the trim "
-        "at each instant's rig attitude) or setup (their own target_* columns: the "
-        "trim at the run's mean attitude)",
+        help="tracking target (default the controller's, attitude): attitude (the set-ups' "
+        "program on the trim at each instant's rig attitude) or setup (their own target_* "
+        "columns: the trim at the run's mean attitude)",
     )
-    p.add_argument(
-        "--weights",
-        choices=("coefficients", "fixed"),
-        default="coefficients",
-        help="allocator weights rule: coefficients (default, docs/tracking.md) or "
-        "fixed (W = I, l0 1e-4, l1 1e-3: the allocation defaults)",
-    )
+    add_controller_options(p)
     add_common(p, json_help="also write results.json to this path")
     p.set_defaults(func=_demo)
 
@@ -73,8 +68,7 @@ def _demo(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         workers=args.workers,
         campaign_seed=args.seed,
-        target=args.target,
-        weights=args.weights,
+        controller=controller_from_args(args, target=args.target),
     )
     results = run_demo(args.out, plan=plan, quiet=args.quiet)
     for c in results["claims"]:

@@ -8,14 +8,18 @@ import time
 from pathlib import Path
 
 from . import add_common, emit_json, format_table
+from .controller import add_controller_options, controller_from_args
 
 DEFAULT_AIR = (20.0, 101325.0)  # [degC], [Pa]: a lab at standard pressure (the virtual tunnel's)
 
 DESCRIPTION = """\
 Run the onboard loop: read sensor frames from the device (a Teensy on USB serial, or
 `tusk tunnel serve --pty`), compute calibration -> observation -> wrench model -> allocation
-for each frame (the WrenchController that in-process tracking uses), send one servo command
-back per frame, and log every tick as a tracking run.
+for each frame (the WrenchController that in-process tracking uses, built from the same
+controller set-up: --controller FILE, default the one `tusk track` flies; its weights follow the
+airspeed the probes measure each tick), send one servo command back per frame, and log every
+tick as a tracking run. The allocator's limits are the set-up's cut to the device's, its trim
+the device's.
 
 The loop is clocked by the device's frames. It arms the device, sends trim while the device is
 not live, and starts the run (target time 0) at its first live frame; run time counts device
@@ -33,7 +37,7 @@ tracking error printed, so `tusk evaluate MODEL DIR --role tracking` reads it.
 
 example (two terminals):
   tusk tunnel serve --pty --setup data/paper/track_v10_stage1.csv --log runs/tunnel
-  tusk onboard --port /dev/pts/7 --model affine_sym.safetensors \\
+  tusk onboard --port /dev/pts/7 --model affine_sym.safetensors --controller controller.toml \\
       --target data/paper/track_v10_stage1.csv --log runs/onboard --balance-log runs/tunnel
 """
 
@@ -65,25 +69,17 @@ def register(commands) -> None:
         "--target",
         type=Path,
         metavar="FILE",
-        help="run with target_* columns (a tracking set-up); default: hold the "
-        "wrench the model predicts at trim on the first live frame",
+        help="the tracking set-up flown (a run with target_* columns and the rig schedule, "
+        "as `tusk tunnel serve --setup` takes): its target by the controller's target rule "
+        "(attitude: its program on the trim at each instant's rig attitude; setup: its "
+        "own columns); default: hold the wrench the model predicts at trim on the first "
+        "live frame",
     )
-    p.add_argument("--backend", default="box", help="allocation backend (default box)")
     p.add_argument(
         "--rate",
         type=float,
         metavar="HZ",
-        help="sensor rate (default: the device's, from its HELLO)",
-    )
-    p.add_argument(
-        "--rate-limit",
-        type=float,
-        metavar="DEG_S",
-        help="servo rate limit for the allocator (default 150 deg/s)",
-    )
-    p.add_argument("--l0", type=float, help="allocation weight toward trim (default 1e-4)")
-    p.add_argument(
-        "--l1", type=float, help="allocation weight toward the previous command (default 1e-3)"
+        help="sensor rate [Hz] (default: the device's, from its HELLO)",
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--rho", type=float, metavar="KG_M3", help="air density")
@@ -103,6 +99,7 @@ def register(commands) -> None:
         help="re-arm after a failsafe (default: stay at trim and log it)",
     )
     p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
+    add_controller_options(p)
     add_common(p, json_help="also write the loop statistics (and tracking metrics) as JSON")
     p.set_defaults(func=onboard)
 
@@ -142,59 +139,58 @@ def _load_model(args: argparse.Namespace):
     return model
 
 
-def _target(args: argparse.Namespace):
-    """The target and what the log keeps of its run (name, stage)."""
-    if args.target is None:
-        return None, {}
+def _target(args: argparse.Namespace, controller):
+    """The target, what the log keeps of its set-up (name, stage) and the set-up's speed."""
     from ..controller import WrenchTarget
     from ..runs import read_run
 
+    if controller.target_rule == "file":
+        run = read_run(controller.target_path())
+        return WrenchTarget.from_run(run), {"target_file": str(controller.target_path())}, None
+    if args.target is None:
+        return None, {}, None
+    from ..tracking.setups import setup_speed_mps
+
     run = read_run(args.target)
     keep = {"setup": run.name, **({"stage": run.meta["stage"]} if "stage" in run.meta else {})}
-    return WrenchTarget.from_run(run), keep
+    return controller.target_for(run), keep, setup_speed_mps(run)
 
 
 def onboard(args: argparse.Namespace) -> int:
-    from ..controller import WrenchController
     from ..errors import ConfigError
     from ..io import OnboardLoop, SerialLink
-    from ..io.host.pipeline import OnboardCompute, device_allocator
+    from ..io.host.pipeline import OnboardCompute, for_device
     from ..io.logs.join import next_log_path
 
     if args.balance_log is not None and args.log is None:
         raise ConfigError("--balance-log", "needs --log DIR (the joined run is written there)")
     rho, how = air_density(args)
     model = _load_model(args)
-    target, target_meta = _target(args)
+    setup = controller_from_args(args)
+    target, target_meta, speed = _target(args, setup)
     print(f"air density {rho:.4f} kg/m^3 ({how})")
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         with SerialLink(args.port) as link:
             dev = link.device
             rate = args.rate or 1e6 / dev.sensor_period_us
-            allocator = device_allocator(
-                model,
-                lower_deg=dev.lower_deg,
-                upper_deg=dev.upper_deg,
-                trim_deg=dev.trim_deg,
-                backend=args.backend,
-                rate_dps=args.rate_limit,
-                l0=args.l0,
-                l1=args.l1,
+            flown = for_device(
+                setup, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg, trim_deg=dev.trim_deg
             )
-            controller = WrenchController(model, allocator, target)
+            controller = flown.controller(model, target, speed_mps=speed)
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
             log_path = None if args.log is None else next_log_path(args.log, "onboard")
-            meta = {**_meta(args, model, allocator, dev, rate, rho, how), **target_meta}
+            meta = {**_meta(args, model, flown, dev, rate, rho, how), **target_meta}
             print(
                 f"device '{dev.firmware_id}' on {args.port}: {rate:g} Hz, limits "
                 f"{list(dev.lower_deg)}..{list(dev.upper_deg)} deg, trim {list(dev.trim_deg)}, "
                 f"watchdog {dev.watchdog_ms} ms"
             )
             print(
-                f"model '{model.name}' ({args.model}), backend '{allocator.backend_name}', "
-                f"target {args.target or 'hold trim wrench'}"
-                + (f", log {log_path}" if log_path else ""),
+                f"model '{model.name}' ({args.model}); controller {args.controller or 'default'}:"
+                f" {flown.describe()}; target "
+                + (f"{args.target} ({flown.target_rule})" if target is not None else "hold trim")
+                + (f"; log {log_path}" if log_path else ""),
                 flush=True,
             )
             compute.warm_up(link)
@@ -237,7 +233,7 @@ def _interrupt(signum, frame):  # SIGTERM ends the run like Ctrl-C
     raise KeyboardInterrupt
 
 
-def _meta(args, model, allocator, dev, rate, rho, how) -> dict:
+def _meta(args, model, flown, dev, rate, rho, how) -> dict:
     from ..runs import DENSITY
 
     return {
@@ -250,10 +246,8 @@ def _meta(args, model, allocator, dev, rate, rho, how) -> dict:
         "model_file": str(args.model),
         "calibration_file": str(args.calibration or ""),
         "target_file": str(args.target or ""),
-        "backend": allocator.backend_name,
-        "l0": allocator.l0,
-        "l1": allocator.l1,
-        "rate_limit_dps": allocator.rate.tolist(),
+        "controller_file": str(args.controller or ""),
+        "controller": flown.to_dict(),
         "port": str(args.port),
         "firmware_id": dev.firmware_id,
     }

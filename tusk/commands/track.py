@@ -3,20 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import math
 import os
 from pathlib import Path
 
 from ..errors import ConfigError
 from . import add_common, emit_json, format_table
+from .controller import add_controller_options, controller_from_args
 
 EPILOG = """\
 Every tick the tunnel's probes and taps go through the model's calibration to the observation,
 the model gives A(o), B(o), the allocator the command for the target wrench, the tunnel's servos
-apply it and the balance measures the result. Every model gets the same allocator: by default
-W, l0, l1 by the coefficients rule (W: Fz, Tx, Ty, Tz as coefficients, Fx and Fy unweighted; l1
-= kappa x the surfaces' mean control power: half-way each tick at kappa 1; docs/tracking.md);
---weights fixed gives the allocation defaults W = I, l0 1e-4, l1 1e-3 (or --l0/--l1). Stage I
+apply it and the balance measures the result. Every model flies the same controller set-up
+(--controller FILE, `tusk controller init`; the options below override its entries): by default
+W, l0, l1 by the coefficients rule at the airspeed measured each tick (W: Fz, Tx, Ty, Tz as
+coefficients, Fx and Fy unweighted; l1 = kappa x the surfaces' mean control power: half-way each
+tick at kappa 1; docs/tracking.md); --weights fixed gives the allocation defaults W = I, l0
+1e-4, l1 1e-3 (or --l0/--l1). Stage I
 sweeps alpha, beta and the gust vane while the target is tracked; Stage II holds the rig at
 set-points with the vane active. Targets: attitude (default: the set-up's Fz steps of 6 % of
 q S and 0.1 Hz sinusoid on the trim at each instant's rig attitude, reachable by design),
@@ -27,6 +29,7 @@ as failure.
 examples:
   tusk track affine_sym.safetensors --campaign paper-campaign --seeds 3 --json track.json
   tusk track a.safetensors b.safetensors --speed 10 14 --stage II --oracle --record runs/
+  tusk track affine_sym.safetensors --speed 10 --controller controller.toml --rate-limit 100
 """
 
 
@@ -55,17 +58,15 @@ def register(commands) -> None:
         action="append",
         help="only this stage (repeat for both; default both)",
     )
-    p.add_argument("--backend", default="box", help="allocation backend (default box, exact)")
     p.add_argument(
         "--seeds", type=int, default=3, help="rounds with different tunnel seeds (default 3)"
     )
     p.add_argument(
         "--target",
-        default="attitude",
         metavar="attitude|setup|FILE",
-        help="the target: attitude (default: trim at each instant's rig attitude "
-        "plus the set-up's program), setup (the set-ups' own target_* columns), or "
-        "a run file whose target_* columns replace them",
+        help="the target (default the controller's target rule, attitude): attitude (trim "
+        "at each instant's rig attitude plus the set-up's program), setup (the set-ups' own "
+        "target_* columns), or a run file whose target_* columns replace them",
     )
     p.add_argument(
         "--oracle",
@@ -76,30 +77,6 @@ def register(commands) -> None:
         "--config",
         type=Path,
         help="tunnel config JSON (default: the set-ups' own, else the paper preset)",
-    )
-    p.add_argument(
-        "--weights",
-        choices=("coefficients", "fixed"),
-        default="coefficients",
-        help="allocator weights rule: coefficients (default) or fixed (W = I and "
-        "--l0/--l1, the allocation defaults)",
-    )
-    p.add_argument(
-        "--kappa", type=float, help="coefficients rule: l1 over the mean control power (default 1)"
-    )
-    p.add_argument(
-        "--l0", type=float, help="fixed rule: weight of ||u - u_trim||^2 (default 1e-4)"
-    )
-    p.add_argument(
-        "--l1", type=float, help="fixed rule: weight of ||u - u_prev||^2 (default 1e-3)"
-    )
-    p.add_argument("--limit", type=float, default=25.0, help="position limit +-[deg] (25)")
-    p.add_argument("--rate", type=float, default=150.0, help="rate limit [deg/s] (150; inf: none)")
-    p.add_argument(
-        "--linearize",
-        choices=("previous", "trim"),
-        default="previous",
-        help="where unstructured models are linearized (default previous command)",
     )
     p.add_argument("--quick", action="store_true", help="with --speed: the short set-ups")
     p.add_argument(
@@ -120,37 +97,14 @@ def register(commands) -> None:
         metavar="DIR",
         help="write every closed-loop run there as a campaign (role tracking)",
     )
+    add_controller_options(p)
     add_common(p)
     p.set_defaults(func=_track)
 
 
-def _settings(args):
-    from ..tracking import TrackingSettings
-
-    given = {k: getattr(args, k) for k in ("l0", "l1", "kappa") if getattr(args, k) is not None}
-    wrong = [k for k in given if (k == "kappa") != (args.weights == "coefficients")]
-    if wrong:
-        raise ConfigError(
-            f"--{wrong[0]}",
-            f"does not apply to --weights {args.weights} "
-            "(--kappa: coefficients; --l0, --l1: fixed)",
-        )
-    if not (args.limit > 0 and args.rate > 0):
-        raise ConfigError("--limit/--rate", f"must be positive, got {args.limit}, {args.rate}")
-    return TrackingSettings(
-        backend=args.backend,
-        lb_deg=-args.limit,
-        ub_deg=args.limit,
-        rate_dps=args.rate,
-        linearize=args.linearize,
-        weights_rule=args.weights,
-        **given,
-    )
-
-
-def _setups(args):
+def _setups(args, controller):
     from ..runs import read_campaign
-    from ..tracking import TARGET_MODES, campaign_setups, truncated, tunnel_setups, with_target
+    from ..tracking import campaign_setups, truncated, tunnel_setups, with_target
 
     stages = tuple(args.stage) if args.stage else None
     if args.campaign is not None:
@@ -159,15 +113,15 @@ def _setups(args):
         setups = tunnel_setups(
             args.speed, stages=stages or ("I", "II"), quick=args.quick, config=args.config
         )
-    if args.target in TARGET_MODES:  # before truncating: the program is relative to the mean
-        setups = with_target(setups, args.target)
+    if controller.target_rule != "file":  # before truncating: the program is relative to the mean
+        setups = with_target(setups, controller.target_rule)
     return [truncated(s, args.duration) for s in setups]
 
 
 def _track(args: argparse.Namespace) -> int:
     from ..controller import WrenchTarget
     from ..runs import read_run
-    from ..tracking import ORACLE, TARGET_MODES, tracking_experiment, write_tracking_runs
+    from ..tracking import ORACLE, tracking_experiment, write_tracking_runs
 
     if args.seeds < 1:
         raise ConfigError("--seeds", f"must be at least 1, got {args.seeds}")
@@ -177,19 +131,16 @@ def _track(args: argparse.Namespace) -> int:
     sources = {(ORACLE if m == ORACLE else Path(m).stem): m for m in args.models}
     if args.oracle:
         sources[ORACLE] = ORACLE
-    settings, target = _settings(args), None
-    if args.target not in TARGET_MODES:
-        if not Path(args.target).is_file():
-            raise ConfigError(
-                "--target", f"{args.target}: neither {' nor '.join(TARGET_MODES)} nor a run file"
-            )
-        target = WrenchTarget.from_run(read_run(args.target))
-    setups = _setups(args)
+    controller = controller_from_args(args, target=args.target)
+    target = None
+    if controller.target_rule == "file":
+        target = WrenchTarget.from_run(read_run(controller.target_path()))
+    setups = _setups(args, controller)
     result = tracking_experiment(
         sources,
         setups,
         rounds=args.seeds,
-        settings=settings,
+        controller=controller,
         config=args.config,
         target=target,
         workers=args.workers,
@@ -236,13 +187,16 @@ def _summary(result: dict) -> str:
         "saturated [%]",
         "failed [%]",
     ]
-    s = result["settings"]
-    rate = "none" if s["rate_dps"] is None or not math.isfinite(s["rate_dps"]) else s["rate_dps"]
-    if s["weights_rule"] == "coefficients":
-        weights = f"weights by the coefficients rule (kappa {s['kappa']:g})"
+    s = result["controller"]
+    rate = s["limits"].get("rate_dps")
+    rate = "none" if rate is None else rate
+    w = s["weights"]
+    if w["rule"] == "coefficients":
+        weights = f"weights by the coefficients rule (kappa {w['kappa']:g})"
     else:
-        weights = f"W {s['weights'] or 'I'}, l0 {s['l0']:g}, l1 {s['l1']:g}"
+        weights = f"W {w.get('W') or 'I'}, l0 {w['l0']:g}, l1 {w['l1']:g}"
     return (
-        f"force tracking, {result['rounds']} round(s), backend {s['backend']}, {weights}, "
+        f"force tracking, {result['rounds']} round(s), backend {s['allocation']['backend']}, "
+        f"{weights}, "
         f"rate {rate} deg/s (mean ± std over rounds)\n" + format_table(header, rows)
     )

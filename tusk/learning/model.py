@@ -85,6 +85,7 @@ class WrenchModel:
     taps = property(lambda self: self.spec.taps)
     n_obs = property(lambda self: self.spec.n_obs)
     obs_names = property(lambda self: self.spec.obs_names)
+    affine = property(lambda self: self.spec.structure == "affine")
 
     def __repr__(self) -> str:
         return (

@@ -23,15 +23,17 @@ from __future__ import annotations
 import os
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from .. import __version__
+from ..controller import ControllerSetup
 from ..errors import ConfigError
 from ..progress import stage
 from ..runs import write_campaign, write_json
 
 TRACKED = ("affine-sym", "affine", "unstructured")
+CONTROLLER_FILE = "controller.toml"  # the controller set-up the demo flew, in its folder
 ORACLE_LABEL = "oracle"
 
 
@@ -42,9 +44,8 @@ class DemoPlan:
     ``track_s``: the tracking set-ups are tracked for their first 20 s in the full demo: one
     whole cycle of the target (the four 5 s Fz steps 0, +, 0, -, two periods of the 0.1 Hz
     sinusoid) where the 30 s set-up would add half a cycle more, and a third less tracking time.
-    ``target``: ``attitude`` (the program on the trim at each instant's rig attitude) or
-    ``setup`` (the set-ups' own columns); ``weights``: the allocator's weights rule,
-    ``coefficients`` or ``fixed`` (:class:`tusk.tracking.TrackingSettings`).
+    ``controller``: the controller set-up every model flies (:class:`ControllerSetup`; its
+    target rule is ``attitude`` or ``setup``); the demo writes it to ``DIR/controller.toml``.
     """
 
     quick: bool = False
@@ -55,8 +56,7 @@ class DemoPlan:
     patience: int = 20
     oracle: bool = True
     track_s: float | None = 20.0
-    target: str = "attitude"
-    weights: str = "coefficients"
+    controller: ControllerSetup = field(default_factory=ControllerSetup)
 
     @classmethod
     def make(
@@ -66,18 +66,15 @@ class DemoPlan:
         seeds: int | None = None,
         workers: int = 2,
         campaign_seed: int = 0,
-        target: str = "attitude",
-        weights: str = "coefficients",
+        controller: ControllerSetup | None = None,
     ) -> DemoPlan:
-        from ..tracking import TARGET_MODES, WEIGHT_RULES
-
         if seeds is not None and seeds < 1:
             raise ConfigError("seeds", f"must be at least 1, got {seeds}")
-        if target not in TARGET_MODES or weights not in WEIGHT_RULES:
+        controller = controller or ControllerSetup()
+        if controller.target_rule == "file":
             raise ConfigError(
-                "target, weights",
-                f"{target!r}, {weights!r}: targets are "
-                f"{TARGET_MODES}, weights rules {WEIGHT_RULES}",
+                "target.rule",
+                'the demo tracks its own campaign\'s set-ups: use "attitude" or "setup"',
             )
         return cls(
             quick=quick,
@@ -87,14 +84,13 @@ class DemoPlan:
             max_epochs=60 if quick else 200,
             patience=10 if quick else 20,
             track_s=None if quick else 20.0,
-            target=target,
-            weights=weights,
+            controller=controller,
         )
 
-    def tracking_settings(self):
-        from ..tracking import TrackingSettings
-
-        return TrackingSettings(weights_rule=self.weights)
+    def as_dict(self) -> dict:
+        """JSON-ready (the controller as its file's sections)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "controller"}
+        return {**d, "controller": self.controller.to_dict(), "controller_file": CONTROLLER_FILE}
 
     def train_config(self):
         from ..learning import TrainConfig
@@ -151,6 +147,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
     plan = plan or DemoPlan.make()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    plan.controller.to_toml(out / CONTROLLER_FILE)  # the set-up every model flies, for reuse
     stages = Stages(7, quiet)
     load_start = _load()
     with warnings.catch_warnings(record=True) as caught:
@@ -200,14 +197,14 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             sources[ORACLE_LABEL] = [ORACLE_LABEL]
         setups = [
             truncated(s, plan.track_s)  # the target first: it needs the whole schedule
-            for s in with_target(campaign_setups(campaign), plan.target)
+            for s in with_target(campaign_setups(campaign), plan.controller.target_rule)
         ]
         tracking = tracking_experiment(
             sources,
             setups,
             rounds=plan.seeds,
             workers=plan.workers,
-            settings=plan.tracking_settings(),
+            controller=plan.controller,
             keep_runs=lambda label, r, run: r == 0,
             quiet=quiet,
         )
@@ -227,7 +224,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         stages.begin("figures and report")
         results = {
             "tusk_version": __version__,
-            "plan": asdict(plan),
+            "plan": plan.as_dict(),
             "campaign": _campaign_summary(campaign),
             "calibration": {name: r.stats for name, r in cal_eval.items()},
             "comparison": comparison,

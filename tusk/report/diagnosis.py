@@ -5,7 +5,7 @@ The demo records Affine Sym (seed 0) tracking the 10 m/s set-ups in the campaign
 the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: delay, lag,
 deadband and backlash multiplied, the rate limit divided), an effect its training data did not
 have. ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config,
-seed, settings)`` finds the residual, names the effect, adds it, reports the errors before and
+seed, controller)`` finds the residual, names the effect, adds it, reports the errors before and
 after, and flies the set-ups again with the lag-aware command. Where :mod:`tusk.residuals`
 does not offer it (an older build), the section says so; if it raises, the rest of the report
 is still written and the section names the error.
@@ -60,25 +60,24 @@ def _demote(markdown: str) -> str:
     )
 
 
-def _allocator_text(settings) -> str:
-    if settings.weights_rule == "coefficients":
+def _allocator_text(controller) -> str:
+    if controller.weights_rule == "coefficients":
         return "the tracking experiment's allocator (the coefficients rule)"
-    w = "I" if settings.weights is None else str(list(settings.weights))
+    w = "I" if controller.W is None else str(list(controller.W))
     return (
-        f"the allocation defaults as `tusk onboard` flies them (W = {w}, l0 {settings.l0:g}, "
-        f"l1 {settings.l1:g})"
+        f"the allocation defaults, the `fixed` weights rule (W = {w}, l0 {controller.l0:g}, "
+        f"l1 {controller.l1:g})"
     )
 
 
 def diagnosis_section(
-    *, out: Path, setups: list, model_file, seed: int = 0, settings=None
+    *, out: Path, setups: list, model_file, seed: int = 0, controller=None
 ) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
-    ``settings``: the allocator the slow-servo runs are flown with. Default
-    :class:`tusk.tracking.TrackingSettings` (the allocation defaults W = I, l0 1e-4, l1 1e-3),
-    which is what ``tusk onboard`` flies unless told otherwise: the section stands for a user's
-    recorded onboard runs. (The tracking experiment's ``coefficients`` rule smooths the commands
+    ``controller``: the controller set-up the slow-servo runs are flown with. Default the
+    ``fixed`` weights rule (W = I, l0 1e-4, l1 1e-3) on the set-ups' targets as given: a user's
+    runs recorded with the allocation defaults. (The ``coefficients`` rule smooths the commands
     to a time constant of about 1.4 ticks; with it, the surfaces move too little near the servo
     bandwidth for the lag to carry a material share of the residual: 2.5 %, under the 10 %
     rule, in the demo's setting.)"""
@@ -89,9 +88,10 @@ def diagnosis_section(
             "figures": [],
             "results": {"status": "pending", "provider": ".".join(PROVIDER)},
         }
+    from ..controller import ControllerSetup
     from ..learning import load_model
     from ..runs import Campaign, write_campaign
-    from ..tracking import TrackingSettings, round_seed, track_run
+    from ..tracking import round_seed, track_run
     from ..tracking.setups import select_setups
     from ..tunnel import TunnelConfig
 
@@ -100,7 +100,7 @@ def diagnosis_section(
         {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS}
     )
     truth = servo_truth(config)
-    settings = settings or TrackingSettings()
+    controller = controller or ControllerSetup(weights_rule="fixed", target_rule="setup")
     try:
         model = load_model(model_file)
         recorded = [
@@ -109,7 +109,7 @@ def diagnosis_section(
                 s,
                 config=config,
                 seed=round_seed(s, DIAGNOSIS_ROUND),
-                settings=settings,
+                controller=controller,
                 label="affine-sym",
                 name=f"{s.name}_slow_servos",
             )
@@ -123,7 +123,7 @@ def diagnosis_section(
             setups=chosen,
             config=config,
             seed=seed,
-            settings=settings,
+            controller=controller,
         )
     except Exception as exc:  # noqa: BLE001 - one section must not cost the whole report
         message = f"{type(exc).__name__}: {exc}"
@@ -138,7 +138,7 @@ def diagnosis_section(
         f"tunnel with servos {SLOW_SERVOS:g} times slower than in its training data (the truth: "
         f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
         f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
-        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)}; the "
+        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(controller)}; the "
         "recorded runs are in `diagnosis_runs/`."
     )
     links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)

@@ -145,15 +145,16 @@ def _estimation(results: dict) -> list[str]:
 
 
 def _weights_text(tracking: dict) -> str:
-    s = tracking["settings"]
-    if s["weights_rule"] != "coefficients":
-        w = "identity" if s["weights"] is None else s["weights"]
-        return f"W = {w}, l0 = {s['l0']:g}, l1 = {s['l1']:g} (N^2/deg^2; the allocation defaults)"
+    w = tracking["controller"]["weights"]
+    if w["rule"] != "coefficients":
+        W = "identity" if w.get("W") is None else w["W"]
+        return f"W = {W}, l0 = {w['l0']:g}, l1 = {w['l1']:g} (N^2/deg^2, rule `{w['rule']}`)"
     ref = tracking.get("weights_reference") or {}
     tau = ref.get("time_constant_ticks", [])
     at = tracking.get("allocator", {})
     ws = "; ".join(
-        f"{v} m/s: 1/W = " + ", ".join("-" if w == 0 else f"{1 / w:.3g}" for w in a["weights"])
+        f"{v} m/s: 1/W = "
+        + ", ".join("-" if x == 0 else f"{1 / x:.3g}" for x in a["weights"]["W"])
         for v, a in at.items()
     )
     spread = (
@@ -163,12 +164,13 @@ def _weights_text(tracking: dict) -> str:
     )
     return (
         "weights by the `coefficients` rule, fixed before any tracking: W weights Fz, Tx, Ty, "
-        "Tz as coefficients (1/(q S), 1/(q S b), 1/(q S c), 1/(q S b) at the set-up's speed) "
+        "Tz as coefficients (1/(q S), 1/(q S b), 1/(q S c), 1/(q S b) at the airspeed the "
+        "probes measure each tick; at the set-up's speed) "
         "and leaves Fx and Fy unweighted (no surface sets drag; the one rudder ties side force "
-        f"to yaw moment) [{ws}]; l1 = {s['kappa']:g} x the surfaces' mean squared control power "
+        f"to yaw moment) [{ws}]; l1 = {w['kappa']:g} x the surfaces' mean squared control power "
         f"in coefficients ({ref.get('lambda0', float('nan')):.3g} per deg^2, the tunnel's B at "
         "10 m/s, alpha = beta = 0): at the mean power the command moves half-way to the "
-        f"unsmoothed optimum each tick{spread}; l0 = {s['l0_rel']:g} x that power"
+        f"unsmoothed optimum each tick{spread}; l0 = {w['l0_rel']:g} x that power"
     )
 
 
@@ -189,18 +191,27 @@ def _target_text(mode: str) -> str:
 
 
 def _settings_text(tracking: dict, plan: dict) -> str:
-    s, track_s = tracking["settings"], plan.get("track_s")
+    s, track_s = tracking["controller"], plan.get("track_s")
     span = (
         "the whole set-up"
         if track_s is None
         else (f"its first {track_s:g} s (one whole cycle of the target)")
     )
+    lim = s["limits"]
     bound = lambda x: "none" if x is None else f"{x:g}"  # noqa: E731
+    limits = (
+        "none (unbounded)"
+        if lim.get("unbounded")
+        else f"{bound(lim['lower_deg'])} .. {bound(lim['upper_deg'])} deg "
+        f"and {bound(lim['rate_dps'])} deg/s"
+    )
+    a = s["allocation"]
+    file = plan.get("controller_file")
+    named = f" (the controller set-up `{file}`)" if file else ""
     return (
-        f"One allocator for every model: backend `{s['backend']}`, {_weights_text(tracking)}; "
-        f"limits {bound(s['lb_deg'])} .. {bound(s['ub_deg'])} deg "
-        f"and {bound(s['rate_dps'])} deg/s, unstructured models linearized at the "
-        f"{s['linearize']} command. {_target_text(plan.get('target', 'setup'))}. Stage I "
+        f"One controller for every model{named}: backend `{a['backend']}`, "
+        f"{_weights_text(tracking)}; limits {limits}, unstructured models linearized at the "
+        f"{a['linearize']} command. {_target_text(s['target']['rule'])}. Stage I "
         "sweeps alpha, beta and the vane while the target is tracked, Stage II holds two rig "
         f"set-points with the vane active; each is tracked for {span}. The tunnel is the "
         "campaign's (servo delay, lag, rate limit and backlash, probe tubing lag on). "

@@ -21,20 +21,29 @@ from ..runs import Run
 from .actuator import ActuatorModel, LagAwareCommander
 
 
-def lag_aware_filter(actuator: ActuatorModel, setup: Run, settings=None) -> LagAwareCommander:
+def lag_aware_filter(actuator: ActuatorModel, setup: Run, controller=None) -> LagAwareCommander:
     """The command filter for :func:`tusk.tracking.track_run`: ``step(u)`` and ``reset(u)``,
-    clipped to the tracking allocator's position limits."""
-    from ..tracking import TrackingSettings
+    clipped to the controller set-up's position limits."""
+    from ..controller import ControllerSetup
     from ..tracking.setups import setup_rate_hz
 
-    settings = settings or TrackingSettings()
+    controller = controller or ControllerSetup()
     return LagAwareCommander(
-        actuator, 1.0 / setup_rate_hz(setup), lower=settings.lb_deg, upper=settings.ub_deg
+        actuator,
+        1.0 / setup_rate_hz(setup),
+        lower=min(controller.lower_deg),
+        upper=max(controller.upper_deg),
     )
 
 
 def tracking_before_after(
-    model, setups: list[Run], actuator: ActuatorModel, *, config=None, seed: int = 0, settings=None
+    model,
+    setups: list[Run],
+    actuator: ActuatorModel,
+    *,
+    config=None,
+    seed: int = 0,
+    controller=None,
 ) -> dict:
     """Track every set-up without and with the lag-aware command.
 
@@ -45,7 +54,7 @@ def tracking_before_after(
     actuator : the diagnosed servo model (:attr:`AugmentedModel.actuator`).
     config : tunnel config the runs are flown in (default: each set-up's own).
     seed : tunnel seed, the same for both (so the difference is the command alone).
-    settings : the allocator (:class:`tusk.tracking.TrackingSettings`).
+    controller : the controller set-up (:class:`tusk.controller.ControllerSetup`).
 
     Returns
     -------
@@ -56,15 +65,15 @@ def tracking_before_after(
 
     before, after = [], []
     for setup in setups:
-        before.append(track_run(model, setup, config=config, seed=seed, settings=settings))
+        before.append(track_run(model, setup, config=config, seed=seed, controller=controller))
         after.append(
             track_run(
                 model,
                 setup,
                 config=config,
                 seed=seed,
-                settings=settings,
-                command_filter=lag_aware_filter(actuator, setup, settings),
+                controller=controller,
+                command_filter=lag_aware_filter(actuator, setup, controller),
                 name=f"{setup.name}_lag_aware",
             )
         )
@@ -84,7 +93,7 @@ def diagnosis_section(
     setups=None,
     config=None,
     seed: int = 0,
-    settings=None,
+    controller=None,
     tracking_model=None,
 ) -> dict:
     """The demo report's diagnosis section.
@@ -94,7 +103,7 @@ def diagnosis_section(
     model : the base model (a ``tusk.learning`` model or a :class:`BaseModel`).
     recorded : recorded tracking runs flown with servo lag the model does not declare.
     out_dir : folder for the figures (``report.md`` of the diagnosis goes there too).
-    setups, config, seed, settings : when ``setups`` is given and the verdict names actuator
+    setups, config, seed, controller : when ``setups`` is given and the verdict names actuator
         dynamics, the set-ups are flown again without and with the lag-aware command
         (:func:`tracking_before_after`).
     tracking_model : the model the tracking allocator uses (default ``model``).
@@ -125,7 +134,7 @@ def diagnosis_section(
             actuator,
             config=config,
             seed=seed,
-            settings=settings,
+            controller=controller,
         )
         tracking = {
             "before": result["before"],

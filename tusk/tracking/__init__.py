@@ -4,8 +4,8 @@ balance, in closed loop, tick by tick (see docs/tracking.md).
 - :func:`track_run`: one closed-loop run of a set-up with one model, recorded as a run;
 - :func:`tracking_experiment`: several models x set-ups x rounds with one allocator, metrics
   and their mean and std over rounds;
-- :class:`TrackingSettings`: the allocator every model shares (``experiment()``: weights by
-  the ``coefficients`` rule of :mod:`tusk.tracking.weights`);
+- the controller every model shares is a :class:`tusk.controller.ControllerSetup` (weights by
+  the ``coefficients`` rule of :mod:`tusk.tracking.weights` by default);
 - :class:`TunnelOracle`: the tunnel's own quasi-steady wrench as a model (the reference);
 - set-ups: :func:`campaign_setups`, :func:`tunnel_setups`, :func:`truncated`; targets:
   :func:`attitude_target` (the trim at each instant's rig attitude), :func:`with_target`;
@@ -16,7 +16,7 @@ Importing this package imports neither torch nor matplotlib.
 """
 
 from .experiment import tracking_experiment, write_tracking_runs
-from .loop import TrackingSettings, round_seed, track_run
+from .loop import round_seed, track_run
 from .metrics import (
     balance_noise_floor,
     group_metrics,
@@ -33,7 +33,6 @@ __all__ = [
     "ORACLE",
     "TARGET_MODES",
     "WEIGHT_RULES",
-    "TrackingSettings",
     "TunnelOracle",
     "attitude_target",
     "balance_noise_floor",

@@ -14,10 +14,11 @@ from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from ..controller import ControllerSetup
 from ..learning.evaluate import speed_key
 from ..progress import Progress
 from ..runs import CONTROLS, WRENCH, Campaign, Run, write_campaign
-from .loop import TrackingSettings, round_seed, track_run
+from .loop import round_seed, track_run
 from .metrics import summarize_rounds, tracking_metrics
 from .oracle import ORACLE
 from .setups import setup_speed_mps
@@ -41,11 +42,11 @@ def _model(source):
 
 
 def _job(args) -> tuple[str, int, Run]:
-    label, r, source, setup, settings, config, target = args
+    label, r, source, setup, controller, config, target = args
     run = track_run(
         _model(source),
         setup,
-        settings=settings,
+        controller=controller,
         config=config,
         seed=round_seed(setup, r),
         target=target,
@@ -73,7 +74,7 @@ def tracking_experiment(
     setups: list[Run],
     *,
     rounds: int = 3,
-    settings: TrackingSettings | None = None,
+    controller: ControllerSetup | None = None,
     config=None,
     target=None,
     workers: int = 1,
@@ -89,8 +90,8 @@ def tracking_experiment(
         object, or ``"oracle"``.
     setups : tracking set-ups (:mod:`tusk.tracking.setups`).
     rounds : rounds of the models given one source (at least 3 for a mean and std).
-    settings : the allocator, the same for every model (default
-        :meth:`TrackingSettings.experiment`: the ``coefficients`` weights rule).
+    controller : the controller set-up, the same for every model (default
+        :class:`~tusk.controller.ControllerSetup`: the ``coefficients`` weights rule).
     config : tunnel config for every run (default each set-up's own ``effects``).
     target : a :class:`~tusk.controller.WrenchTarget` replacing every set-up's own target.
     workers : processes (1: in this one).
@@ -101,7 +102,7 @@ def tracking_experiment(
     Returns
     -------
     ``models`` -> label -> ``per_round`` (:func:`~tusk.tracking.metrics.tracking_metrics` with
-    ``round``) and ``summary`` (mean/std over rounds); ``settings`` (the rule), ``allocator``
+    ``round``) and ``summary`` (mean/std over rounds); ``controller`` (the set-up), ``allocator``
     (speed key -> the W, l0, l1 used there), ``weights_reference`` (the rule's reference
     control power, or None), ``setups``, ``rounds``, ``channels``, ``controls``,
     ``wall_time_s``; and ``runs`` (label -> list) if kept.
@@ -109,10 +110,10 @@ def tracking_experiment(
     if rounds < 1:
         raise ValueError(f"rounds must be at least 1, got {rounds}")
     start = time.perf_counter()
-    settings = settings or TrackingSettings.experiment()
+    controller = controller or ControllerSetup()
     sources = _sources(models, rounds)
     jobs = [
-        (label, r, src, s, settings, config, target)
+        (label, r, src, s, controller, config, target)
         for label, srcs in sources.items()
         for r, src in enumerate(srcs)
         for s in setups
@@ -144,10 +145,10 @@ def tracking_experiment(
         del result["runs"]
     speeds = sorted({setup_speed_mps(s) for s in setups})
     result.update(
-        settings=settings.to_dict(),
-        allocator={speed_key(v): settings.resolved(v).to_dict() for v in speeds},
+        controller=controller.to_dict(),
+        allocator={speed_key(v): controller.resolved(v).to_dict() for v in speeds},
         weights_reference=(
-            reference_control_power() if settings.weights_rule == "coefficients" else None
+            reference_control_power() if controller.weights_rule == "coefficients" else None
         ),
         rounds=rounds,
         setups=[

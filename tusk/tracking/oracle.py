@@ -29,6 +29,7 @@ class TunnelOracle:
 
     name = ORACLE
     taps = True
+    affine = True
 
     def __init__(self, tunnel, *, aero_only: bool = False) -> None:
         self.tunnel = tunnel

@@ -26,8 +26,10 @@ tracking experiment's; docs/tracking.md gives the reasons):
   toward trim by l0 / (lambda + l0) of the way in steady state, under 0.1 % at the mean power.
 
 Since W scales with 1 / q(V) and B with q(V), W B is the same coefficient matrix at every speed
-and so are the time constants. The weights are the same for every model. ``fixed`` keeps the
-allocation defaults: W = I, l0 = 1e-4, l1 = 1e-3 N^2/deg^2 (tusk.allocation).
+and so are the time constants. The weights are the same for every model. The controller
+applies the rule at the airspeed it measures each tick (:class:`tusk.controller.ControllerSetup`).
+``fixed`` keeps the allocation defaults: W = I, l0 = 1e-4, l1 = 1e-3 N^2/deg^2 (tusk.allocation);
+``explicit`` takes W, l0, l1 as given.
 """
 
 from __future__ import annotations
@@ -36,16 +38,14 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..controller.setup import DEFAULT_KAPPA, DEFAULT_L0_REL, WEIGHT_RULES  # noqa: F401
 from ..tunnel import params as P
 
-WEIGHT_RULES = ("coefficients", "fixed")
 REFERENCE_MPS = 10.0  # the training speed, in distribution (tusk.learning.comparison)
 CONTROLLED = np.array([0.0, 0.0, 1.0, 1.0, 1.0, 1.0])  # Fx, Fy out; Fz, Tx, Ty, Tz in
 # coefficient normalization of each channel: S for forces, S b for roll and yaw, S c for pitch
 # (span b 1.27 m, chord c 0.25 m, area S 0.3097 m^2: shared/REFERENCES.md, "Airframe")
 CHANNEL_AREA_M2 = P.WING_AREA_M2 * np.array([1.0, 1.0, 1.0, P.SPAN_M, P.CHORD_M, P.SPAN_M])
-DEFAULT_KAPPA = 1.0
-DEFAULT_L0_REL = 1e-3
 
 
 @lru_cache(maxsize=1)

@@ -27,6 +27,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..allocation.servo import (  # noqa: F401 - re-exported: the reference servos, defined once
+    SERVO_BACKLASH_DEG,
+    SERVO_DELAY_S,
+    SERVO_LAG_S,
+    SERVO_LIMIT_DEG,
+    SERVO_RATE_DPS,
+)
+
 DEG = np.pi / 180.0
 
 # ---------------------------------------------------------------- geometry [UMN]
@@ -180,11 +188,8 @@ TAPS = (
 THICKNESS_CP = {0.05: -0.391, 0.50: -0.260, 0.90: 0.049}
 
 # ---------------------------------------------------------------- servos [UMN], [Hobby]
-SERVO_LIMIT_DEG = 25.0
-SERVO_DELAY_S = 0.020
-SERVO_LAG_S = 0.030
-SERVO_RATE_DPS = 150.0
-SERVO_BACKLASH_DEG = 1.0  # UMN hysteresis
+# SERVO_LIMIT_DEG, SERVO_DELAY_S, SERVO_LAG_S, SERVO_RATE_DPS, SERVO_BACKLASH_DEG: the
+# reference servos, defined once in tusk.allocation.servo (imported above)
 SERVO_DEADBAND_DEG = 0.2
 
 # ---------------------------------------------------------------- sensors and balance

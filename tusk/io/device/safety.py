@@ -20,11 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...allocation.servo import SERVO_LIMIT_DEG as DEFAULT_LIMIT_DEG
 from ...errors import ConfigError
 from ..protocol import N_SERVO, CommandFlag, ErrorCode, Status
 
-# shared/REFERENCES.md "Servos": the UMN model's surfaces are limited to +-25 deg.
-DEFAULT_LIMIT_DEG = 25.0
 DEFAULT_WATCHDOG_MS = 50.0
 
 # plain ints: IntFlag's ~ keeps only the defined bits, the firmware keeps all 16

@@ -186,33 +186,16 @@ class OnboardCompute:
         return o, y_des, np.asarray(y_pred, dtype=float).ravel()
 
 
-def device_allocator(
-    model,
-    *,
-    lower_deg,
-    upper_deg,
-    trim_deg,
-    backend: str = "box",
-    rate_dps: float | None = None,
-    l0: float | None = None,
-    l1: float | None = None,
-):
-    """The :class:`tusk.allocation.Allocator` for a device: its position limits and trim (from
-    its HELLO), a rate limit (default the reference servos' 150 deg/s, shared/REFERENCES.md
-    "Servos") and the allocation weights (default the package's ``l0``, ``l1``)."""
-    from ...allocation import DEFAULT_L0, DEFAULT_L1, ActuatorLimits, Allocator
-
-    rate = ActuatorLimits().rate if rate_dps is None else float(rate_dps)
-    limits = {
-        "lb": np.asarray(lower_deg, dtype=float),
-        "ub": np.asarray(upper_deg, dtype=float),
-        "rate": rate,
-    }
-    return Allocator(
-        model,
-        backend=backend,
-        limits=limits,
-        l0=DEFAULT_L0 if l0 is None else l0,
-        l1=DEFAULT_L1 if l1 is None else l1,
-        u_trim=np.asarray(trim_deg, dtype=float),
+def for_device(setup, *, lower_deg, upper_deg, trim_deg):
+    """The controller set-up ``setup`` on a device: its position limits cut to the device's
+    (from its HELLO; the device clamps to them anyway) and the device's trim (what it holds
+    while not live, so a run starts from the servos' true position)."""
+    lower = np.maximum(np.asarray(setup.lower_deg), np.asarray(lower_deg, dtype=float))
+    upper = np.minimum(np.asarray(setup.upper_deg), np.asarray(upper_deg, dtype=float))
+    if setup.is_unbounded:  # unbounded set-up: the device's limits, no rate limit
+        lower, upper = np.asarray(lower_deg, dtype=float), np.asarray(upper_deg, dtype=float)
+    return setup.replace(
+        lower_deg=tuple(lower.tolist()),
+        upper_deg=tuple(upper.tolist()),
+        trim_deg=tuple(float(x) for x in trim_deg),
     )

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contract import FrameModel
-from .errors import DimensionError
-from .runs import TARGETS, TIME, Run
+from ..contract import FrameModel
+from ..errors import DimensionError
+from ..runs import TARGETS, TIME, Run
 
 
 @dataclass
@@ -68,6 +68,59 @@ class ControlStep:
     saturated: bool  # a position or rate bound was active: the target was out of reach
 
 
+class Reweight:
+    """The coefficients rule's W at the airspeed measured each tick: W(V) = W(1 m/s) / V^2.
+
+    W scales with 1 / q and q with V^2 (:mod:`tusk.tracking.weights`), so one vector and a
+    division give the rule's W at any speed exactly. A speed below ``min_speed_mps`` weighs as
+    at it; a tick without a valid airspeed (NaN: the probes give no flow) keeps the last W (the
+    allocator then falls back on the NaN observation anyway).
+    """
+
+    def __init__(self, w_unit: np.ndarray, *, speed_mps: float, min_speed_mps: float) -> None:
+        self.w_unit = np.asarray(w_unit, dtype=float)
+        self.min_speed_mps = float(min_speed_mps)
+        self.speed_mps = float(speed_mps)  # the speed the current W is for
+
+    def weights(self, speed_mps: float) -> np.ndarray:
+        """W (6,) at ``speed_mps`` [m/s] (clamped below at ``min_speed_mps``)."""
+        v = max(float(speed_mps), self.min_speed_mps)
+        return self.w_unit / (v * v)
+
+    def __call__(self, allocator, speed_mps: float) -> None:
+        if speed_mps == speed_mps:  # not NaN: re-weight, else keep the last W
+            v = max(speed_mps, self.min_speed_mps)
+            if v != self.speed_mps:
+                allocator.set_weights(self.w_unit / (v * v))
+                self.speed_mps = v
+
+
+class LinearizedAtPrevious:
+    """A model that is not control-affine, linearized at the allocator's previous command.
+
+    Forwards the frame contract (:class:`tusk.contract.FrameModel`) and answers
+    ``affine_terms(o)`` with the model's linearization at ``allocator.u_prev`` (a successive
+    linearization; the set-up's ``linearize = "previous"``).
+    """
+
+    affine = True
+
+    def __init__(self, model: FrameModel) -> None:
+        self.model = model
+        self.name = model.name
+        self.taps = model.taps
+        self.allocator = None
+
+    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3):
+        return self.model.observation_frame(pressures_pa, taps_pa, rho_kgm3)
+
+    def airspeed_mps(self, o) -> float:
+        return self.model.airspeed_mps(o)
+
+    def affine_terms(self, o, u0=None):
+        return self.model.affine_terms(o, self.allocator.u_prev if u0 is None else u0)
+
+
 @dataclass
 class WrenchController:
     """Frame -> observation -> (A, B) -> allocated command, every tick.
@@ -76,14 +129,21 @@ class WrenchController:
     ----------
     model : any model kind of the contract (:class:`tusk.contract.FrameModel`: a
         :class:`tusk.learning.WrenchModel`, the tunnel oracle, an augmented model).
-    allocator : a :class:`tusk.allocation.Allocator` (it keeps the previous command and never
-        raises; its solution says whether bounds were active or the command is a fallback).
-    target : the desired wrench over time.
+    allocator : the allocator (:class:`tusk.allocation.Allocator` or the MPC allocator; it
+        keeps the previous command and never raises; its solution says whether bounds were
+        active or the command is a fallback).
+    target : the desired wrench over time (None: set later, as the onboard loop does).
+    reweight : the weights rule at the measured airspeed (:class:`Reweight`; None: fixed W),
+        applied before each allocation with ``model.airspeed_mps(o)``.
+
+    Build one from a :class:`~tusk.controller.setup.ControllerSetup` with
+    :meth:`ControllerSetup.controller`: tracking and the onboard loop both do.
     """
 
     model: FrameModel
     allocator: object
-    target: WrenchTarget
+    target: WrenchTarget | None
+    reweight: Reweight | None = None
     _statuses: dict = field(default_factory=dict, repr=False)
 
     def step(self, t_s: float, pressures_pa, taps_pa, rho_kgm3: float, dt_s: float) -> ControlStep:
@@ -98,6 +158,12 @@ class WrenchController:
             )
         except Exception:  # noqa: BLE001 - a bad frame must not stop the loop; the allocator falls back
             o = np.full(1, np.nan)
+        if self.reweight is not None:
+            try:
+                speed = float(self.model.airspeed_mps(o))
+            except Exception:  # noqa: BLE001 - no airspeed: keep the last weights
+                speed = float("nan")
+            self.reweight(self.allocator, speed)
         y_des = self.target.at(t_s)
         sol = self.allocator.step(o, y_des, dt_s)
         status = sol.status.value
