@@ -74,6 +74,17 @@ def trained(tmp_path_factory):
     return root, model_file, write_run(setup, root / f"{SETUP}.csv")
 
 
+@pytest.fixture(scope="module")
+def controller_file(trained):
+    """One controller file for the serial loop, its in-process replay and tusk.tracking: not the
+    default (slower servos, more smoothing), so that each must really read it."""
+    from tusk.controller import ControllerSetup
+
+    path = trained[0] / "controller.toml"
+    ControllerSetup(rate_dps=120.0, kappa=1.5).to_toml(path)
+    return path
+
+
 def serve(*args: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "tusk.cli", "tunnel", "serve", "--pty", *args],
@@ -95,7 +106,7 @@ def stop(proc: subprocess.Popen) -> str:
 
 
 @pytest.fixture(scope="module")
-def serial_run(trained):
+def serial_run(trained, controller_file):
     """3 s of closed-loop tracking through the pty; the logs and the onboard JSON."""
     root, model_file, setup = trained
     logs = root / "logs"
@@ -119,6 +130,8 @@ def serial_run(trained):
                 str(model_file),
                 "--target",
                 str(setup),
+                "--controller",
+                str(controller_file),
                 "--duration",
                 "3",
                 "--rho",
@@ -179,6 +192,7 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(
 
 
 def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float | None = RHO):
+    """The onboard loop's in-process reference with the controller file of the serial run."""
     from tusk.controller import ControllerSetup
     from tusk.io.device.tunnel_plant import TunnelPlant, tunnel_from_options
     from tusk.io.host.pipeline import for_device
@@ -191,8 +205,9 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
     model = load_model(model_file)
     tunnel, schedule, _ = tunnel_from_options(seed=SEED, rate_hz=RATE_HZ, setup=setup)
     limits = ([-25.0] * 4, [25.0] * 4)
+    setup_file_controller = ControllerSetup.from_toml(trained[0] / "controller.toml")
     flown = for_device(
-        ControllerSetup(), lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
+        setup_file_controller, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
     )
     controller = flown.controller(model, flown.target_for(setup), speed_mps=setup_speed_mps(setup))
     return track_in_process(
@@ -208,6 +223,8 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
 
 @pytest.mark.slow
 def test_serial_path_is_the_in_process_loop_with_the_serial_timing(trained, serial_run):
+    """One controller file, the same commands: the serial loop and its in-process replay (the
+    closed loop of tusk.tracking with the serial run's timing and the wire's rounding)."""
     from tusk.io.logs.inprocess import compare, serial_timing
 
     logs, _ = serial_run
@@ -231,17 +248,18 @@ def tracking_reference(trained):
 
     _, model_file, setup_file = trained
     setup = read_run(setup_file)
-    run = tracking.track_run(load_model(model_file), setup, seed=SEED)
+    controller = ControllerSetup.from_toml(trained[0] / "controller.toml")
+    run = tracking.track_run(load_model(model_file), setup, seed=SEED, controller=controller)
     data = dict(run.data)
     for c in CONTROLS:
         data[f"host_{c}"] = np.append(run[c][1:], np.nan)
-    target = ControllerSetup().target_for(setup)  # the default set-up's: attitude
+    target = controller.target_for(setup)  # the file's rule: attitude
     data.update(zip(TARGETS, np.array([target.at(t) for t in run[TIME]]).T, strict=True))
     return Run({k: v[:-1] for k, v in data.items()}, dict(run.meta))
 
 
 @pytest.mark.slow
-def test_the_in_process_reference_is_tusk_tracking(trained):
+def test_the_in_process_reference_is_tusk_tracking(trained, controller_file):
     """With the nominal timing and the tunnel's own density, tusk.io.logs.inprocess is the
     closed loop of tusk.tracking (which records 6 decimals)."""
     ref = tracking_reference(trained)

@@ -23,13 +23,15 @@ recorded run.
 from __future__ import annotations
 
 import zlib
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..allocation import Status
 from ..controller import ControllerSetup, WrenchTarget
+from ..controller.step import ControlStep
 from ..errors import DimensionError
-from ..runs import CONTROLS, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
+from ..runs import CONTROLS, DENSITY, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
 from .oracle import ORACLE, TunnelOracle
 from .setups import schedule, setup_rate_hz, setup_speed_mps
 
@@ -37,6 +39,106 @@ PRED = tuple(f"pred_{c}" for c in WRENCH)
 ALLOC_U = tuple(c.replace("u_", "alloc_", 1) for c in CONTROLS)
 STATUS_COLUMNS = ("alloc_status", "alloc_saturated", "alloc_failed")
 STATUS_CODES = {s.value: i for i, s in enumerate(Status)}
+
+
+@dataclass
+class Timing:
+    """When the controller acted, per plant sample j of a run (length n each): the timing hook
+    of :func:`closed_loop`.
+
+    Attributes
+    ----------
+    processed : the controller stepped on sample j (in process: every sample but the last,
+        whose command would act after the run; over serial: the frames the host received live).
+    applied_from : the sample whose command the plant got over sample j; -1: trim.
+    clock_start : the sample at which the controller's run clock starts (0; over serial, the
+        first live frame the host received, later than the plant's run start when the host
+        skipped the run's first frames): sample j is at run time ``(j + 1 - clock_start) / rate``.
+    """
+
+    processed: np.ndarray
+    applied_from: np.ndarray
+    clock_start: int = 0
+
+    @classmethod
+    def nominal(cls, n: int) -> Timing:
+        """Every sample processed, each command applied over the next sample."""
+        return cls(np.ones(n, dtype=bool), np.arange(n) - 1)
+
+    def off_nominal(self) -> int:
+        """Samples whose timing differs from :meth:`nominal` (skipped frames, late commands)."""
+        nominal = Timing.nominal(len(self.processed))
+        return int(
+            (
+                (self.processed != nominal.processed) | (self.applied_from != nominal.applied_from)
+            ).sum()
+        )
+
+
+@dataclass
+class Tick:
+    """Sample j of a closed loop: what the plant gave and what the controller did with it."""
+
+    row: dict  # the plant's sample (run-format columns)
+    u_applied: np.ndarray  # (4,) the command the plant got over this sample [deg]
+    step: ControlStep | None  # the controller's tick on this sample (None: not processed)
+    u_host: np.ndarray  # (4,) the last command computed, up to this sample [deg]
+
+
+def closed_loop(
+    plant,
+    controller,
+    *,
+    n_samples: int,
+    rate_hz: float,
+    trim_deg,
+    timing: Timing | None = None,
+    rho_kgm3: float | None = None,
+    command_filter=None,
+    wire=None,
+):
+    """THE closed loop, tracking's and the onboard loop's in-process reference: yields a
+    :class:`Tick` per plant sample j = 0 .. n_samples - 1.
+
+    Sample j: the plant steps with the command of sample ``timing.applied_from[j]`` (trim before
+    any), ``plant(u_deg, j) -> row``; where ``timing.processed[j]`` the controller steps on the
+    row's pressures at run time ``(j + 1 - timing.clock_start) / rate_hz`` (the device's sample
+    clock) with ``dt``
+    the time since the last processed sample; its command (through ``command_filter.step``, if
+    given) is what a later sample applies. ``timing`` None is the nominal timing (every sample,
+    each command over the next one). ``rho_kgm3`` None uses the row's own density. ``wire``
+    (``command(u) -> u``, ``frame(p, taps) -> (p, taps)``) rounds what crosses a serial link.
+    The allocator (and the filter) start from trim.
+    """
+    trim = np.asarray(trim_deg, dtype=float)
+    timing = timing or Timing.nominal(n_samples)
+    controller.allocator.reset(trim)
+    if command_filter is not None:
+        command_filter.reset(trim)
+    sent: dict[int, np.ndarray] = {}  # sample -> the command computed from it, as sent
+    ports, taps = list(PROBE_PORTS), list(TAPS)
+    last_j, u_host = None, trim.copy()
+    for j in range(n_samples):
+        u = sent.get(int(timing.applied_from[j]), trim)
+        if wire is not None:
+            u = wire.command(u)
+        row = plant(u, j)
+        step = None
+        if timing.processed[j]:
+            p, tp = [row[c] for c in ports], [row[c] for c in taps]
+            if wire is not None:
+                p, tp = wire.frame(p, tp)
+            dt = 1.0 / rate_hz if last_j is None else (j - last_j) / rate_hz
+            rho = row[DENSITY] if rho_kgm3 is None else rho_kgm3
+            step = controller.step((j + 1 - timing.clock_start) / rate_hz, p, tp, rho, dt)
+            u_host = np.asarray(step.u_deg, dtype=float)
+            sent[j] = (
+                u_host
+                if command_filter is None
+                else np.asarray(command_filter.step(u_host), dtype=float)
+            )
+            last_j = j
+        yield Tick(row, u, step, u_host)
 
 
 def round_seed(setup: Run, round_index: int) -> int:
@@ -75,7 +177,7 @@ def track_run(
     seed : tunnel seed (noise, turbulence, vortex shedding); see :func:`round_seed`.
     target : the desired wrench (default the controller's target rule on the set-up:
         :meth:`ControllerSetup.target_for`).
-    command_filter : optional object with ``step(u_deg) -> command`` (and ``reset(u_deg)``)
+    command_filter : optional object with ``step(u_deg) -> command`` and ``reset(u_deg)``
         between the allocator and the servos, e.g. :class:`tusk.residuals.LagAwareCommander`.
     label, name : the model's label and the recorded run's name (defaults from both names).
 
@@ -90,44 +192,38 @@ def track_run(
         config = setup.meta.get("effects")
     cfg = TunnelConfig.coerce(config)
     speed, rate = setup_speed_mps(setup), setup_rate_hz(setup)
-    dt = 1.0 / rate
     slow = schedule(setup)
     if len(slow) < 2:
         raise DimensionError(f"tracking set-up '{setup.name}' needs at least 2 rows")
     target = target if target is not None else controller.target_for(setup)
     tunnel = VirtualTunnel(cfg, seed=seed, speed_mps=speed, sample_rate_hz=rate)
     u_trim = np.asarray(controller.trim_deg, dtype=float)
-    tunnel.reset(u_deg=u_trim, **_slow_kwargs(slow[0]))
+    tunnel.reset(u_deg=u_trim, **_slow_kwargs(slow[0]))  # the set-up's start, servos at trim
     if isinstance(model, str) and model == ORACLE:
         model = TunnelOracle(tunnel)
     label = label or model.name
     wrench_controller = controller.controller(model, target, speed_mps=speed)
-    if command_filter is not None and hasattr(command_filter, "reset"):
-        command_filter.reset(u_trim)
-
-    sample = tunnel.step(u_trim, **_slow_kwargs(slow[0]))
     n = len(slow) - 1
     width = len(COLUMNS)
     extra = len(TARGETS) + len(PRED) + len(ALLOC_U) + len(STATUS_COLUMNS)
     table = np.empty((n, width + extra))
-    ports, taps = list(PROBE_PORTS), list(TAPS)
     y_pred = np.zeros(len(WRENCH))  # held over fallback ticks, which predict nothing
-    for j in range(n):
-        step = wrench_controller.step(
-            sample[TIME],
-            [sample[c] for c in ports],
-            [sample[c] for c in taps],
-            sample["air_density_kgm3"],
-            dt,
-        )
-        command = (
-            step.u_deg
-            if command_filter is None
-            else np.asarray(command_filter.step(step.u_deg), dtype=float)
-        )
-        sample = tunnel.step(command, **_slow_kwargs(slow[j + 1]))
+    # sample 0 is the reset tunnel's first; row j records sample j + 1, the result of tick j
+    nominal = Timing.nominal(n + 1)
+    nominal.processed[n] = False  # the last sample's command would act after the run
+    ticks = closed_loop(
+        lambda u, j: tunnel.step(u, **_slow_kwargs(slow[j])),
+        wrench_controller,
+        n_samples=n + 1,
+        rate_hz=rate,
+        trim_deg=u_trim,
+        timing=nominal,
+        command_filter=command_filter,
+    )
+    step = next(ticks).step
+    for j, tick in enumerate(ticks):
         row = table[j]
-        row[:width] = list(sample.values())
+        row[:width] = list(tick.row.values())
         row[width : width + 6] = step.y_des
         if np.isfinite(step.y_pred).all():
             y_pred = step.y_pred
@@ -136,6 +232,7 @@ def track_run(
         row[width + 16] = STATUS_CODES[step.status]
         row[width + 17] = float(step.saturated)
         row[width + 18] = float(step.status.startswith("fallback-"))
+        step = tick.step
     names = (*COLUMNS, *TARGETS, *PRED, *ALLOC_U, *STATUS_COLUMNS)
     data = {c: np.round(table[:, i], 6) for i, c in enumerate(names)}
     data[TIME] = table[:, 0]

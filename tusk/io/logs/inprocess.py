@@ -1,72 +1,47 @@
 """The serial path's reference: the same controller and tunnel stepped in one process.
 
 :func:`track_in_process` runs a :class:`~tusk.io.device.tunnel_plant.TunnelPlant` and a
-:class:`~tusk.controller.WrenchController` in a plain loop: sample j of the tunnel -> the
-controller -> the command, applied from sample j + 1 on (a command can only act after the
-sample it was computed from, in process as over the wire). With ``timing`` it instead replays
-the timing a serial run actually had, read from its logs by :func:`serial_timing`: which frames
-the host processed (a skipped frame steps no controller) and which command each tunnel sample
-got (a late command leaves the previous one for one more sample). With the wire's float32
-rounding of pressures and commands (``wire_float32``), the replay is the serial path without
-the wire: its commands equal the serial run's, which is what tests/test_onboard_serial.py
-checks. The nominal timing (``timing=None``) is the in-process experiment the serial path is
-compared with.
+:class:`~tusk.controller.WrenchController` in THE closed loop,
+:func:`tusk.tracking.loop.closed_loop` (the one :func:`tusk.tracking.track_run` runs): sample j
+of the tunnel -> the controller -> the command, applied from sample j + 1 on (a command can
+only act after the sample it was computed from, in process as over the wire). With ``timing``
+(the loop's timing hook) it replays the timing a serial run actually had, read from its logs by
+:func:`serial_timing`: which frames the host processed (a skipped frame steps no controller)
+and which command each tunnel sample got (a late command leaves the previous one for one more
+sample). With the wire's float32 rounding of pressures and commands (``wire_float32``), the
+replay is the serial path without the wire: its commands equal the serial run's, which is what
+tests/test_onboard_serial.py checks. The nominal timing (``timing=None``) is the in-process
+experiment the serial path is compared with.
 
-This is a minimal loop of its own, kept until :mod:`tusk.tracking` lands; it uses the same
-controller and the same tunnel reset as the served tunnel, and the same dt and allocator-reset
-rules as :class:`~tusk.io.host.pipeline.OnboardCompute`.
+It uses the same controller and the same tunnel reset as the served tunnel, and the same dt and
+allocator-reset rules as :class:`~tusk.io.host.pipeline.OnboardCompute`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from ...runs import CONTROLS, DENSITY, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
+from ...runs import CONTROLS, TARGETS, TIME, WRENCH, Run
+from ...tracking.loop import Timing, closed_loop
 from .. import protocol as P
 
-
-@dataclass
-class Timing:
-    """When the host acted, per tunnel sample j of a run (length n each).
-
-    Attributes
-    ----------
-    processed : host computed a command from sample j (it received frame j, live).
-    applied_from : the sample whose command the tunnel got over sample j; -1: trim.
-    """
-
-    processed: np.ndarray
-    applied_from: np.ndarray
-
-    @classmethod
-    def nominal(cls, n: int) -> Timing:
-        """Every frame processed, each command applied over the next sample."""
-        return cls(np.ones(n, dtype=bool), np.arange(n) - 1)
-
-    def off_nominal(self) -> int:
-        """Samples whose timing differs from :meth:`nominal` (skipped frames, late commands)."""
-        nominal = Timing.nominal(len(self.processed))
-        return int(
-            (
-                (self.processed != nominal.processed) | (self.applied_from != nominal.applied_from)
-            ).sum()
-        )
+__all__ = ["Float32Wire", "Timing", "compare", "serial_timing", "track_in_process"]
 
 
 def serial_timing(joined: Run, tunnel: Run) -> Timing:
     """The timing of a serial run from its joined log (:func:`tusk.io.logs.join.join_balance`) and
-    the tunnel's log: every tunnel sample of the run up to the host's last frame, the frames
-    the host processed live, and the command the device held at each sample (its
-    ``last_cmd_seq`` and status)."""
+    the tunnel's log: every tunnel sample of the run (from the tunnel's run start) up to the
+    host's last frame, the frames the host processed live, the command the device held at each
+    sample (its ``last_cmd_seq`` and status), and where the host's run clock started (its first
+    live frame: later than the tunnel's run start when it skipped the run's first frames)."""
     rate = float(joined.meta.get("sample_rate_hz", tunnel.meta.get("sample_rate_hz", 400.0)))
     run_index = joined.meta.get("join", {}).get("run_index", 0)
     live_bits = int(P.Status.ARMED | P.Status.FAILSAFE)
     host_live = (joined["status"].astype(int) & live_bits) == int(P.Status.ARMED)
-    seq0 = int(joined["seq"][0] - round(joined[TIME][0] * rate) + 1)
+    host_seq0 = int(joined["seq"][0] - round(joined[TIME][0] * rate) + 1)
     in_run = (tunnel["run_index"] == run_index) & (tunnel["run_t_s"] > 0)
     t_seq = tunnel["seq"][in_run].astype(int)
+    seq0 = int(t_seq[0] - round(tunnel["run_t_s"][in_run][0] * rate) + 1)  # the tunnel's start
     j_host = joined["seq"].astype(int) - seq0
     n = int(j_host.max() + 1)  # up to the host's last frame of the run
     processed = np.zeros(n, dtype=bool)
@@ -80,7 +55,26 @@ def serial_timing(joined: Run, tunnel: Run) -> Timing:
     ):
         if 0 <= k - seq0 < n and live:
             applied[k - seq0] = source.get(last, -1)
-    return Timing(processed, applied)
+    return Timing(processed, applied, clock_start=host_seq0 - seq0)
+
+
+class Float32Wire:
+    """What the wire does to a frame and a command: float32 values, the device's clamp (in
+    float32, as the firmware does) to ``limits_deg`` = (lower (4,), upper (4,)) if given."""
+
+    def __init__(self, limits_deg=None) -> None:
+        self.lower, self.upper = (
+            (None, None) if limits_deg is None else map(np.float32, limits_deg)
+        )
+
+    def command(self, u) -> np.ndarray:
+        u = np.float32(u)
+        if self.lower is not None:
+            u = np.minimum(np.maximum(u, self.lower), self.upper)
+        return u.astype(float)
+
+    def frame(self, pressures_pa, taps_pa):
+        return _f32(pressures_pa), _f32(taps_pa)
 
 
 def _f32(x) -> np.ndarray:
@@ -108,40 +102,28 @@ def track_in_process(
     limits_deg : (lower (4,), upper (4,)) the device clamps commands to (float32, as it does).
 
     Returns a tracking run: ``t_s``, the tunnel's columns (its ``u_*_deg`` the command applied
-    over each sample), ``target_*``, the computed command ``host_u_*_deg`` (the previous one
-    where no frame was processed), ``processed``.
+    over each sample), ``target_*``, the computed command ``host_u_*_deg`` (trim where no frame
+    was processed, as the host sends while the device is not live), ``processed``.
     """
     rate = plant.rate_hz
     timing = timing or Timing.nominal(n_samples)
-    trim = plant.trim_deg
-    lower, upper = (None, None) if limits_deg is None else map(np.float32, limits_deg)
-    controller.allocator.reset(trim)
-    commands: dict[int, np.ndarray] = {}
     rows: list[dict] = []
-    last_j, u_host = None, trim.copy()
-    for j in range(n_samples):
-        src = int(timing.applied_from[j])
-        u = commands.get(src, trim)
-        if wire_float32:
-            u = np.float32(u)
-            if lower is not None:
-                u = np.minimum(np.maximum(u, lower), upper)
-            u = u.astype(float)
-        row = plant.step(u)
-        t_s = (j + 1) / rate
-        if timing.processed[j]:
-            p = np.array([row[c] for c in PROBE_PORTS])
-            taps = np.array([row[c] for c in TAPS])
-            if wire_float32:
-                p, taps = _f32(p), _f32(taps)
-            dt = 1.0 / rate if last_j is None else (j - last_j) / rate
-            step = controller.step(
-                t_s, p, taps, row[DENSITY] if rho_kgm3 is None else rho_kgm3, dt
-            )
-            commands[j] = u_host = np.asarray(step.u_deg, dtype=float)
-            last_j = j
+    ticks = closed_loop(
+        lambda u, j: plant.step(u),
+        controller,
+        n_samples=n_samples,
+        rate_hz=rate,
+        trim_deg=plant.trim_deg,
+        timing=timing,
+        rho_kgm3=rho_kgm3,
+        wire=Float32Wire(limits_deg) if wire_float32 else None,
+    )
+    for j, tick in enumerate(ticks):
+        t_s = (j + 1 - timing.clock_start) / rate  # the controller's run clock
+        row = tick.row
         row.update({TIME: t_s, "processed": float(timing.processed[j])})
         row.update(zip(TARGETS, controller.target.at(t_s).tolist(), strict=True))
+        u_host = tick.u_host if tick.step is not None else plant.trim_deg  # trim while not live
         row.update((f"host_{c}", v) for c, v in zip(CONTROLS, u_host.tolist(), strict=True))
         rows.append(row)
     data = {k: np.array([r[k] for r in rows]) for k in rows[0]}
