@@ -25,8 +25,10 @@ from .problem import (
     _vector,
     affine_terms_at,
     frozen_instance,
+    qp_terms,
     rate_box,
     rate_step,
+    weight_terms,
 )
 from .solution import AllocationSolution, Status
 from .solve import DEFAULT_BACKEND, fallback, run_backend
@@ -113,7 +115,6 @@ class Allocator:
         self.n = n
         self._cI = (self.l0 + self.l1) * np.eye(n)
         self._rates_finite = bool(np.isfinite(self.rate).all())
-        self._l0_trim = self.l0 * self.u_trim
         self.counts: Counter[Status] = Counter()
         self._u_prev = self.u_trim.copy()
 
@@ -195,16 +196,17 @@ class Allocator:
 
     # -- internals --------------------------------------------------------------------------
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
-        if self._w2 is not None:
-            BtQ = B.T * self._w2
-        elif self._Q is not None:
-            BtQ = B.T @ self._Q
-        else:
-            BtQ = B.T
-        H = BtQ @ B
-        H += self._cI
-        f = BtQ @ (y - A)
-        f += self.l1 * self._u_prev + self._l0_trim
+        H, f = qp_terms(
+            B,
+            y - A,
+            self._u_prev,
+            self.u_trim,
+            l0=self.l0,
+            l1=self.l1,
+            w2=self._w2,
+            Q=self._Q,
+            ridge=self._cI,  # cached: (l0 + l1) I
+        )
         step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
         return self._box_qp(H, f, step, A, B, y)
 
@@ -258,8 +260,6 @@ def _weights(weights):
     W = np.array(weights, dtype=float)
     if not np.isfinite(W).all():
         raise AllocationError("weights: non-finite values")
-    if W.ndim == 1:
-        return W * W, None
-    if W.ndim == 2 and W.shape[0] == W.shape[1]:
-        return None, W.T @ W
+    if W.ndim == 1 or (W.ndim == 2 and W.shape[0] == W.shape[1]):
+        return weight_terms(W)
     raise AllocationError(f"weights: shape {W.shape}, expected (k,) or (k, k)")

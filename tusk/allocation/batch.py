@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import AllocationError
 from .boxqp import FIXED, FREE, LOWER, UPPER, solve_box_qp
-from .problem import DEFAULT_L0, DEFAULT_L1, rate_box, rate_step, weight_gram
+from .problem import DEFAULT_L0, DEFAULT_L1, qp_terms, rate_box, rate_step, weight_terms
 from .solution import Status
 
 _TAU = 1e-13
@@ -317,7 +317,7 @@ def allocate_batch(
     Wv = np.ones(k) if W is None else np.asarray(W, dtype=float)
     if Wv.shape not in ((k,), (k, k)) or not np.isfinite(Wv).all():
         raise AllocationError(f"W: shape {Wv.shape}, expected ({k},) or ({k}, {k}), finite")
-    Q = Wv * Wv if Wv.ndim == 1 else weight_gram(Wv)
+    weights = weight_terms(Wv)  # (w2, None) or (None, W'W)
     u = np.empty((N, n))
     code = np.empty(N, dtype=np.int8)
     lower = np.empty((N, n), dtype=bool)
@@ -326,7 +326,7 @@ def allocate_batch(
     for s in range(0, N, CHUNK):
         sl = slice(s, min(s + CHUNK, N))
         chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
-        uc, cc, lc, hc, wc = _chunk(A[sl], Q, l0, l1, backend, max_iter, **chunk)
+        uc, cc, lc, hc, wc = _chunk(A[sl], weights, l0, l1, backend, max_iter, **chunk)
         u[sl], code[sl], lower[sl], upper[sl], wrench[sl] = uc.T, cc, lc.T, hc.T, wc.T
     y = args["y"]
     return BatchAllocation(
@@ -339,7 +339,7 @@ def allocate_batch(
     )
 
 
-def _chunk(A, Q, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
+def _chunk(A, weights, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
     """One chunk on lanes (problem axis last); returns u, codes, masks and the wrench."""
     Bt = np.ascontiguousarray(B.transpose(1, 2, 0))  # (k, n, N)
     At, yt, up, ut = A.T, y.T, u_prev.T, u_trim.T
@@ -359,14 +359,19 @@ def _chunk(A, Q, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rat
         up, ut = np.where(np.isfinite(up), up, 0.0), np.where(finite, ut, 0.0)
     step = np.full((n, N), np.inf) if dt is None else rate_step(rate.T, np.where(good_dt, dt, 0.0))
     lo, hi, recovering = rate_box(up, lb.T, ub.T, step)
-    r = yt - At
-    QB = Bt * Q[:, None, None] if Q.ndim == 1 else np.einsum("kl,lin->kin", Q, Bt)
-    H = np.empty((n, n, N))
-    for i in range(n):
-        for j in range(i, n):
-            H[i, j] = H[j, i] = np.einsum("kn,kn->n", Bt[:, i], QB[:, j])
-        H[i, i] += l0 + l1
-    f = np.einsum("kin,kn->in", QB, r) + l1 * up + l0 * ut
+    w2, Q = weights
+    Hb, fb = qp_terms(  # the one builder, on (N, ...) problems, then to lanes
+        B if finite.all() else np.ascontiguousarray(Bt.transpose(2, 0, 1)),
+        (yt - At).T,
+        up.T,
+        ut.T,
+        l0=l0,
+        l1=l1,
+        w2=w2,
+        Q=Q,
+    )
+    H = np.ascontiguousarray(Hb.transpose(1, 2, 0))
+    f = np.ascontiguousarray(fb.T)
     if backend == "box":
         u, state = _solve_lanes(H, f, lo, hi, max_iter)
         active = state != FREE

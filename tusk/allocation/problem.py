@@ -199,9 +199,34 @@ def frozen_instance(cls, **fields):
     return obj
 
 
-def weight_gram(W: np.ndarray) -> np.ndarray:
-    """``W'W`` as a (k, k) matrix from diagonal weights (k,) or a matrix (k, k)."""
-    return np.diag(W * W) if W.ndim == 1 else W.T @ W
+def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, ridge=None):
+    """THE builder of the standard form's ``H`` and ``f`` (module docstring), for one problem or
+    a batch: every path that allocates (:meth:`AllocationProblem.to_qp`, the
+    :class:`~tusk.allocation.Allocator` tick, :func:`~tusk.allocation.allocate_batch`) calls it.
+
+    ``H = B' Q B + (l0 + l1) I`` and ``f = B' Q r + l1 u_prev + l0 u_trim``, with
+    ``B`` (..., k, n), ``r = y_des - A`` (..., k), ``u_prev``, ``u_trim`` (..., n); ``Q = W'W``
+    given as ``w2`` (k,) (diagonal W, its squares), ``Q`` (k, k), or neither (W = I). ``ridge``:
+    ``(l0 + l1) I`` (n, n) precomputed by a caller that builds many (the allocator's tick).
+    Returns ``H`` (..., n, n) and ``f`` (..., n), new arrays.
+    """
+    Bt = np.swapaxes(B, -1, -2)
+    BtQ = Bt * w2 if w2 is not None else (Bt @ Q if Q is not None else Bt)
+    H = BtQ @ B
+    H += (l0 + l1) * np.eye(B.shape[-1]) if ridge is None else ridge
+    f = BtQ @ r if r.ndim == 1 else (BtQ @ r[..., None])[..., 0]
+    f += l1 * u_prev
+    f += l0 * u_trim
+    return H, f
+
+
+def weight_terms(W) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``(w2, Q)`` of :func:`qp_terms` for wrench weights ``W``: diagonal (k,) -> its squares;
+    (k, k) -> ``W'W``; None -> identity (both None)."""
+    if W is None:
+        return None, None
+    W = np.asarray(W, dtype=float)
+    return (W * W, None) if W.ndim == 1 else (None, W.T @ W)
 
 
 @dataclass(frozen=True, eq=False)
@@ -305,9 +330,17 @@ class AllocationProblem:
 
     @cached_property
     def _standard_form(self) -> AllocationQP:
-        BtQ = self.B.T @ weight_gram(self.W)
-        H = BtQ @ self.B + (self.l0 + self.l1) * np.eye(self.n)
-        f = BtQ @ (self.y_des - self.A) + self.l1 * self.u_prev + self.l0 * self.u_trim
+        w2, Q = weight_terms(self.W)
+        H, f = qp_terms(
+            self.B,
+            self.y_des - self.A,
+            self.u_prev,
+            self.u_trim,
+            l0=self.l0,
+            l1=self.l1,
+            w2=w2,
+            Q=Q,
+        )
         lo, hi, recovering = self.box()
         return AllocationQP(
             H=H,
