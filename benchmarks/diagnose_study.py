@@ -36,17 +36,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tusk.effects import EFFECT_FAMILIES  # noqa: E402
 from tusk.residuals import Settings, before_after, diagnose  # noqa: E402
 
-TUNNEL_FAMILIES = (
-    "actuator-dynamics",
-    "sensor-dynamics",
-    "measurement-delay",
-    "control-nonlinearity",
-    "unused-channel",
-    "periodic",
-    "drift",
-)
+TUNNEL_FAMILIES = EFFECT_FAMILIES
 PLANT_CASES = {  # plant effect -> family the verdict must name
     "actuator-dynamics": "actuator-dynamics",
     "actuator-rate": "actuator-dynamics",

@@ -31,19 +31,12 @@ import numpy as np
 from scipy import signal
 
 from tusk import runs
+from tusk.effects import EFFECT_FAMILIES
 
 FS_HZ = 200.0
 S_M2, SPAN_M, CHORD_M = 0.28, 1.2, 0.24  # this plant's own geometry
 RHO_KGM3 = 1.19
-FAMILIES = (
-    "actuator-dynamics",
-    "sensor-dynamics",
-    "measurement-delay",
-    "control-nonlinearity",
-    "unused-channel",
-    "periodic",
-    "drift",
-)
+FAMILIES = EFFECT_FAMILIES
 
 
 @dataclass

@@ -33,7 +33,7 @@ from .problem import (
 from .solution import AllocationSolution, Status
 from .solve import DEFAULT_BACKEND, fallback, run_backend
 
-TUSK_CONTROLS = 4  # u = [d_la, d_ra, d_el, d_ru] (DESIGN.md, conventions)
+TUSK_CONTROLS = 4  # u = [d_la, d_ra, d_el, d_ru] (tusk.runs.CONTROLS)
 
 
 class Allocator:

@@ -190,7 +190,7 @@ def bench_backends(
 
 def format_report(report: dict) -> str:
     """The benchmark as a plain-text table."""
-    from ..commands import format_table
+    from ..plaintable import format_table
 
     header = [
         "backend",

@@ -5,7 +5,7 @@ The random family ``tusk-random-1`` (:func:`random_family`) is the default of
 makes bounds inactive or active in known proportions:
 
 - ``B`` (6 x 4, per deg; columns left flaperon, right flaperon, elevator, rudder) from the Ultra
-  Stick 25e control derivatives (shared/REFERENCES.md, "Airframe"; per-side flaperon CL 0.608,
+  Stick 25e control derivatives (docs/references.md, "Airframe"; per-side flaperon CL 0.608,
   Cl 0.117, Cn 0.039, Cm 0.047 per rad; CL_de 0.0983, Cm_de -0.849; CY_dr 0.191, Cl_dr 0.0115,
   Cn_dr -0.181) at a dynamic pressure for 7-14 m/s, signs per the tusk conventions, each entry
   scaled by ``1 + 0.2 N(0, 1)`` plus a 2 % fill, so every problem differs and B has full rank;
@@ -43,7 +43,7 @@ def airframe_B(q_pa: float) -> np.ndarray:
     """Control effectiveness (6, 4) per deg at dynamic pressure ``q_pa`` [Pa] (FRD body axes).
 
     Columns: d_la (TE down), d_ra (TE up), d_el (TE down), d_ru (TE left); a positive command on
-    either flaperon rolls right wing down (DESIGN.md conventions).
+    either flaperon rolls right wing down (the conventions of tusk.runs).
     """
     qS, qSb, qSc = q_pa * _S, q_pa * _S * _B_SPAN, q_pa * _S * _C
     B = np.zeros((6, 4))

@@ -39,8 +39,8 @@ from ..errors import AllocationError
 from .servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 
 # Regularization defaults for wrenches in N / N m and deflections in deg: control derivatives of
-# the reference airframe are about 0.1 N/deg at tunnel speeds (shared/REFERENCES.md, Ultra Stick
-# 25e), so B'B is about 1e-2 and these weights shape, but do not dominate, the solution.
+# the reference airframe are about 0.1 N/deg at tunnel speeds (docs/references.md, "Airframe"),
+# so B'B is about 1e-2 and these weights shape, but do not dominate, the solution.
 DEFAULT_L0 = 1e-4  # pull toward trim [N^2/deg^2]
 DEFAULT_L1 = 1e-3  # pull toward the previous command [N^2/deg^2]
 

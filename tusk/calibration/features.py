@@ -28,7 +28,8 @@ from ..errors import CalibrationError, DimensionError
 
 N_PORTS = 5
 # Default smallest usable spread [Pa]. At the paper's slowest speed (7 m/s, q about 30 Pa) the
-# spread is about half of q, about 15 Pa; sensor noise is 0.5-1 Pa (shared/REFERENCES.md).
+# spread is about half of q, about 15 Pa; sensor noise is 0.5-1 Pa (docs/references.md,
+# "Five-hole probe").
 MIN_DP_PA = 1.0
 _ON_LOW = ("raise", "nan")
 

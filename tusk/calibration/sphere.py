@@ -4,7 +4,7 @@
 
 with g_i the angle between port i's normal and the direction the flow comes from. Potential flow
 gives k = 9/4; fitted to the real Aeroprobe files of shared/data/aeroprobe, k about 2.0 and a
-cone angle of about 29 deg bring the rms error in Cp to about 0.02 (shared/REFERENCES.md,
+cone angle of about 29 deg bring the rms error in Cp to about 0.02 (docs/references.md,
 "Five-hole probe"). Ports follow tusk's conventions: 1 centre, 2 upper, 3 lower, 4 left,
 5 right seen from behind; positive alpha (flow from below) raises port 3, positive beta (flow
 from the right) raises port 5.
@@ -20,7 +20,7 @@ import numpy as np
 
 from ..runs import PROBE_PORTS, RIG_ATTITUDE, TIME, TUNNEL_SPEED, Run
 
-K_SPHERE = 2.0  # fitted to the Aeroprobe files (shared/REFERENCES.md); potential flow: 9/4
+K_SPHERE = 2.0  # fitted to the Aeroprobe files (docs/references.md); potential flow: 9/4
 CONE_DEG = 29.0  # [deg] outer port cone angle, same source
 RHO_KGM3 = 1.2  # [kg/m^3] default air density of the synthetic runs
 
@@ -37,7 +37,7 @@ def sphere_pressures_pa(
     """(N, 5) port pressures relative to static [Pa] for flow angles [deg] and q [Pa].
 
     ``cp_offsets`` (5,) adds a per-port Cp offset (real probes differ by 0.01-0.02 in Cp at zero
-    angle, shared/REFERENCES.md).
+    angle, docs/references.md).
     """
     a = np.radians(np.atleast_1d(np.asarray(alpha_deg, dtype=float)))
     b = np.radians(np.atleast_1d(np.asarray(beta_deg, dtype=float)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..plaintable import format_table  # noqa: F401 - the commands' table, re-exported
 from ..runs import write_json
 
 
@@ -27,23 +28,3 @@ def emit_json(args: argparse.Namespace, payload: dict) -> None:
     if getattr(args, "json", None) is not None:
         write_json(args.json, payload)
         print(f"wrote {args.json}")
-
-
-def format_table(header: list[str], rows: list[list], *, floatfmt: str = ".4g") -> str:
-    """A plain-text table with right-aligned columns (numbers formatted with ``floatfmt``)."""
-
-    def cell(v) -> str:
-        if isinstance(v, float):
-            return format(v, floatfmt)
-        return str(v)
-
-    cells = [[cell(v) for v in row] for row in rows]
-    widths = [
-        max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(header)
-    ]
-    lines = [
-        "  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True)),
-        "  ".join("-" * w for w in widths),
-    ]
-    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells]
-    return "\n".join(lines)

@@ -2,7 +2,7 @@
 
 On the wire a frame is ``COBS(body) 0x00`` with ``body = version (u8) | type (u8) | payload |
 CRC (u16)``; the CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF; ``binascii.crc_hqx(x,
-0xFFFF)``, check value 0x29B1 for b"123456789", shared/REFERENCES.md "Serial link") over version,
+0xFFFF)``, check value 0x29B1 for b"123456789", docs/references.md "Serial link") over version,
 type and payload. Every field is little-endian and packed. The specification is
 docs/protocol.md; the C twin is firmware/src/tusk_protocol.c, and both decode the shared vectors
 in firmware/vectors/frames.json.

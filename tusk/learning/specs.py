@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..errors import ConfigError
-from ..runs import CONTROLS, WRENCH
+from ..runs import CONTROLS, TAPS, WRENCH
 
 # The paper's mirror signs: B[:, la] + SIGN * B[:, ra] = 0 for a left/right-symmetric airframe
 # (tusk's sign conventions make a positive command on either flaperon roll right wing down).
@@ -33,7 +33,7 @@ SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 FLAPERONS = (0, 1)  # columns of u (and B) of the left and right flaperon
 
 FLOW_NAMES = ("V0_mps", "alpha0_deg", "beta0_deg", "V1_mps", "alpha1_deg", "beta1_deg")
-TAP_NAMES = tuple(f"ps{i}_pa" for i in range(7))
+TAP_NAMES = TAPS  # the wing taps, named once in tusk.runs
 OBS_NAMES = FLOW_NAMES + TAP_NAMES
 N_FLOW, N_OBS, N_U, N_Y = len(FLOW_NAMES), len(OBS_NAMES), len(CONTROLS), len(WRENCH)
 

@@ -1,7 +1,7 @@
 """A small analytic campaign, independent of the virtual tunnel, for tests and benchmarks.
 
 The plant is exactly control-affine, y = A(o) + B(o) u, with strip-like lift per wing half
-(geometry and derivatives of the Ultra Stick 25e, shared/REFERENCES.md, from UASLab/OpenFlight
+(geometry and derivatives of the Ultra Stick 25e, docs/references.md, from UASLab/OpenFlight
 ``UltraStick25e_config.m``), a gust that raises the local angle of attack of the right wing only,
 and seven wing taps on the right wing that respond to the local angle *and* to the right
 flaperon directly: the confounding the paper describes, which lets an unconstrained affine model
@@ -27,7 +27,7 @@ CALIBRATION_KIND = "tusk.synthetic-probe-calibration"
 K_PER_DEG = 0.02
 RHO_KGM3 = 1.2
 
-# Ultra Stick 25e (shared/REFERENCES.md: UASLab/OpenFlight UltraStick25e_config.m), per radian.
+# Ultra Stick 25e (docs/references.md: UASLab/OpenFlight UltraStick25e_config.m), per radian.
 S_M2, SPAN_M, CHORD_M = 0.3097, 1.27, 0.25
 CL0, CL_ALPHA, CL_FLAPERON, CL_DE = 0.1086, 4.58, 0.608, 0.0983
 CD0, K_DRAG = 0.0434, 0.0815

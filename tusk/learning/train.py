@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from ..errors import CalibrationError, TuskWarning, require
+from ..errors import TuskWarning, require
 from ..persist import fingerprint
 from ..progress import Progress
 from ..runs import CONTROLS, Campaign
@@ -33,20 +33,9 @@ from .specs import FLAPERONS, ModelSpec, TrainConfig, model_spec
 
 def default_calibration(campaign: Campaign, *, seed: int = 0, quiet: bool = False):
     """Calibrate the probes on the campaign's calibration runs (tusk.calibration defaults)."""
-    try:
-        from .. import calibration as cal
-    except ImportError as exc:
-        raise CalibrationError(
-            f"no probe calibration given and tusk.calibration is not available "
-            f"({exc}); pass one with --calibration"
-        ) from exc
-    fit = getattr(cal, "calibrate_campaign", None)
-    if fit is None:
-        raise CalibrationError(
-            "no probe calibration given and this tusk.calibration has no "
-            "calibrate_campaign(); pass one with --calibration FILE"
-        )
-    return fit(campaign, seed=seed, quiet=quiet)
+    from ..calibration import calibrate_campaign
+
+    return calibrate_campaign(campaign, seed=seed, quiet=quiet)
 
 
 def normalization(o: np.ndarray, u: np.ndarray, y: np.ndarray) -> dict:

@@ -6,37 +6,17 @@ the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: de
 deadband and backlash multiplied, the rate limit divided), an effect its training data did not
 have. ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config,
 seed, controller)`` finds the residual, names the effect, adds it, reports the errors before and
-after, and flies the set-ups again with the lag-aware command. Where :mod:`tusk.residuals`
-does not offer it (an older build), the section says so; if it raises, the rest of the report
-is still written and the section names the error.
+after, and flies the set-ups again with the lag-aware command. If it raises, the rest of the
+report is still written and the section names the error.
 """
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-PROVIDER = ("tusk.residuals.closing", "diagnosis_section")
 SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
 DIAGNOSIS_SPEED_MPS = 10.0  # in distribution: the residual is the servo's, not extrapolation
 DIAGNOSIS_ROUND = 100  # tunnel seeds apart from the tracking rounds'
-
-PENDING = (
-    "*Not available in this build:* `tusk.residuals.closing.diagnosis_section` is missing, so "
-    "this section (a recorded tracking run with servo lag, its residual, the diagnosis, the "
-    "effect added, the errors before and after, and a lag-aware command) is left out. "
-    "`tusk diagnose DIR/models/affine-sym_seed0.safetensors DIR/tracking_runs` diagnoses the "
-    "demo's own tracking runs.\n"
-)
-
-
-def _provider():
-    module_name, attr = PROVIDER
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError:
-        return None
-    return getattr(module, attr, None)
 
 
 def servo_truth(config) -> dict:
@@ -54,7 +34,7 @@ def servo_truth(config) -> dict:
 
 
 def _demote(markdown: str) -> str:
-    """The provider's headings one level down, under the report's own section heading."""
+    """The diagnosis report's headings one level down, under the report's own section heading."""
     return "\n".join(
         "#" + line if line.startswith("## ") else line for line in markdown.splitlines()
     )
@@ -81,15 +61,9 @@ def diagnosis_section(
     to a time constant of about 1.4 ticks; with it, the surfaces move too little near the servo
     bandwidth for the lag to carry a material share of the residual: 2.5 %, under the 10 %
     rule, in the demo's setting.)"""
-    provider = _provider()
-    if provider is None:
-        return {
-            "markdown": PENDING,
-            "figures": [],
-            "results": {"status": "pending", "provider": ".".join(PROVIDER)},
-        }
     from ..controller import ControllerSetup
     from ..learning import load_model
+    from ..residuals.closing import diagnosis_section as section_of
     from ..runs import Campaign, write_campaign
     from ..tracking import round_seed, track_run
     from ..tracking.setups import select_setups
@@ -116,7 +90,7 @@ def diagnosis_section(
             for s in chosen
         ]
         write_campaign(Campaign("slow-servos", recorded), out / "diagnosis_runs")
-        section = provider(
+        section = section_of(
             model,
             recorded,
             out / "diagnosis",

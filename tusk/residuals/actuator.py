@@ -5,7 +5,7 @@ The chain, in this order: transport delay ``delay_s``; the motor follows the del
 a first-order lag ``lag_s`` whose speed is clipped to the rate limit ``rate_dps`` (a position
 loop with a saturated motor); the surface follows the motor through a backlash of total width
 ``backlash_deg`` (it moves only once the motor has taken up the play). Typical hobby servos:
-20-30 ms delay and lag, 150-600 deg/s, 0.2-1 deg backlash (shared/REFERENCES.md, "Servos").
+20-30 ms delay and lag, 150-600 deg/s, 0.2-1 deg backlash (docs/references.md, "Servos").
 
 :class:`ActuatorModel` is what the diagnosis estimates and what allocation or tracking can use:
 ``response`` predicts the applied deflection of a command history; :class:`LagAwareCommander`

@@ -182,7 +182,7 @@ def _params_text(params: dict) -> str:
 
 def summary(payload: dict) -> str:
     """The terminal summary: tested families ranked by explained share, effects, errors."""
-    from ..commands import format_table
+    from ..plaintable import format_table
 
     lines = [f"verdict: {payload['verdict']}"]
     first = [t for t in payload["tested"] if t["step"] == 0]

@@ -44,7 +44,7 @@ from ..tunnel import params as P
 REFERENCE_MPS = 10.0  # the training speed, in distribution (tusk.learning.comparison)
 CONTROLLED = np.array([0.0, 0.0, 1.0, 1.0, 1.0, 1.0])  # Fx, Fy out; Fz, Tx, Ty, Tz in
 # coefficient normalization of each channel: S for forces, S b for roll and yaw, S c for pitch
-# (span b 1.27 m, chord c 0.25 m, area S 0.3097 m^2: shared/REFERENCES.md, "Airframe")
+# (span b 1.27 m, chord c 0.25 m, area S 0.3097 m^2: docs/references.md, "Airframe")
 CHANNEL_AREA_M2 = P.WING_AREA_M2 * np.array([1.0, 1.0, 1.0, P.SPAN_M, P.CHORD_M, P.SPAN_M])
 
 

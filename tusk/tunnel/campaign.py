@@ -1,6 +1,6 @@
 """Campaigns: lists of runs generated in the virtual tunnel, deterministic from a seed.
 
-The ``paper`` campaign follows the paper's design (DESIGN.md):
+The ``paper`` campaign follows the paper's design (docs/tunnel.md):
 
 - ``cal_vVV_calm`` / ``cal_vVV_gust`` (role ``calibration``): V in {8, 10, 12} m/s, a 5 x 5 grid
   of alpha, beta in {-10, -5, 0, 5, 10} deg held with settling, flaperons at trim, the vane

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..effects import EFFECT_FAMILIES as FAMILY_NAMES
+from ..effects import config_section
 from ..errors import ConfigError
 from . import params as P
 
@@ -253,16 +255,8 @@ SECTIONS: dict[str, type] = {
     "drift": Drift,
 }
 
-# Family names used by `tusk diagnose` -> config section.
-EFFECT_FAMILIES: dict[str, str] = {
-    "actuator-dynamics": "actuator_dynamics",
-    "sensor-dynamics": "sensor_dynamics",
-    "measurement-delay": "measurement_delay",
-    "control-nonlinearity": "control_nonlinearity",
-    "unused-channel": "unused_channel",
-    "periodic": "periodic",
-    "drift": "drift",
-}
+# Family names used by `tusk diagnose` -> config section (tusk.effects names them once).
+EFFECT_FAMILIES: dict[str, str] = {f: config_section(f) for f in FAMILY_NAMES}
 
 _TUPLE_LENGTHS = {
     "balance.noise_std": 6,

@@ -1,6 +1,6 @@
 """Physical parameters of the virtual tunnel, each with its source.
 
-Sources (see ../shared/REFERENCES.md):
+Sources (docs/references.md):
 
 [UMN]   University of Minnesota UAV lab, ``UASLab/OpenFlight``,
         ``Simulation/Libraries/UltraStick25e_config.m`` and ``UASLab/OpenFlightSim``
@@ -172,7 +172,7 @@ PROBE_TAU_S = ((0.004, 0.006, 0.009, 0.012, 0.016), (0.005, 0.007, 0.011, 0.014,
 TAP_TAU_S = (0.004, 0.005, 0.006, 0.004, 0.005, 0.006, 0.004)
 TUBING_DELAY_S = 0.0009
 
-# ---------------------------------------------------------------- wing taps (DESIGN.md)
+# ---------------------------------------------------------------- wing taps (the paper's layout)
 # (span y [m], chord x/c, surface +1 upper / -1 lower): ps0-ps3 near the tip, ps4-ps6 mid-span.
 TAPS = (
     (0.50, 0.05, 1),

@@ -24,7 +24,7 @@ values change from tick to tick.
 iteration limit on about 3 % of the benchmark family, highs returned a wrong vertex as "Optimal"
 on one problem in 2000 (qpsolvers:highs solves it), superscs is off by about 1e-5. hpipm is
 refused: it expects an optimal-control structure, rejects a dense ``H`` and crashes without
-linear constraints (shared/REFERENCES.md, "Known solver traps").
+linear constraints (docs/references.md, "Control allocation").
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Set up once per shape with a dense upper-triangular ``P`` pattern and ``A = [I; G; 0]``; each
 solve updates ``P``'s values, ``q``, ``l`` and ``u`` in place and starts from the previous
 primal-dual pair (OSQP's ``warm_starting``). Default tolerances are tightened and the solution is
-polished: at OSQP's defaults the answer is off by about 1e-3 (shared/REFERENCES.md, "Control
+polished: at OSQP's defaults the answer is off by about 1e-3 (docs/references.md, "Control
 allocation").
 
 Two workarounds, both for OSQP 1.x:

@@ -4,7 +4,7 @@ Each solve builds a ``qpsolvers.Problem`` (dense) and calls ``qpsolvers.solve_pr
 previous solution as ``initvals`` for the solvers that use it. The objective is scaled to unit
 curvature first and per-solver defaults tighten tolerances, so answers agree with the exact
 ``box`` solver to 1e-6. proxqp is never warm-started: proxsuite 0.8.0 crashes when warm-started
-with box constraints (shared/REFERENCES.md, "Known solver traps").
+with box constraints (docs/references.md, "Control allocation").
 """
 
 from __future__ import annotations

@@ -71,7 +71,7 @@ class PlantPort:
 class StandInPlant:
     """A simple plant for tests and benchmarks (not a tunnel model).
 
-    Servos: first-order lag with time constant ``servo_tau_s`` (shared/REFERENCES.md "Servos":
+    Servos: first-order lag with time constant ``servo_tau_s`` (docs/references.md "Servos":
     the UMN model's 30 ms). Pressures relative to static in [Pa]: the probe centre ports read the
     dynamic pressure q = rho V^2 / 2 (ISA sea-level density), the outer ports fixed fractions of
     it; the taps a fixed suction pattern plus a term linear in the right flaperon (the taps sit

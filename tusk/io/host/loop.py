@@ -76,7 +76,7 @@ BASE_COLUMNS = (
 
 
 def set_realtime(priority: int = 50) -> bool:
-    """Ask for SCHED_FIFO at ``priority`` (shared/REFERENCES.md "Serial link": p99 jitter about
+    """Ask for SCHED_FIFO at ``priority`` (docs/references.md "Serial link": p99 jitter about
     0.25 ms instead of 2 ms at 400 Hz). Returns False where not permitted; the loop then runs
     at normal priority. Safe only because the loop blocks in select and never spins."""
     try:

@@ -2,7 +2,7 @@
 
 For unit tests of code above the link (the onboard loop's bookkeeping, logging, statistics):
 deterministic and instant. It exercises the real codec and device logic but no operating-system
-I/O; the link itself is tested over real pseudo-terminals (STYLE.md section 8).
+I/O; the link itself is tested over real pseudo-terminals (tests/test_io_pty.py).
 """
 
 from __future__ import annotations

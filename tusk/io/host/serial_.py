@@ -1,6 +1,6 @@
 """The serial transport of :class:`~tusk.io.host.link.Link`, on pyserial (imported on first use).
 
-Rules from shared/REFERENCES.md "Serial link": open with ``exclusive=True``; never
+Rules from docs/references.md "Serial link": open with ``exclusive=True``; never
 ``read(n)`` (it blocks for n bytes) but ``select`` then ``read(in_waiting)``; ``in_waiting`` can
 raise a plain OSError when a pty goes away; take the newest frame, since kernel buffers
 otherwise build up lag.

@@ -1,7 +1,7 @@
 """Time sync with the device clock: unwrap its 32-bit microsecond counter, and estimate its
 offset and drift against the host clock from four-timestamp round trips.
 
-The Teensy's ``micros()`` wraps every 2^32 us = 71.6 min (shared/REFERENCES.md "Serial link"), so
+The Teensy's ``micros()`` wraps every 2^32 us = 71.6 min (docs/references.md "Serial link"), so
 every device timestamp goes through :class:`Unwrapper` first. A round trip gives, NTP style,
 
 .. math:: \\theta = \\frac{(t_2 - t_1) + (t_3 - t_4)}{2}, \\qquad

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...effects import ACTUATOR_DYNAMICS
 from ..actuator import (
     ActuatorModel,
     delayed,
@@ -27,7 +28,7 @@ from ..actuator import (
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView
 
-FAMILY = "actuator-dynamics"
+FAMILY = ACTUATOR_DYNAMICS
 DELAYS_S = (0.0, 0.01, 0.02, 0.035, 0.055, 0.085, 0.13)
 LAGS_S = (0.0, 0.015, 0.03, 0.05, 0.08, 0.13, 0.2)
 # rate limits and backlash on a coarser (delay, lag) subset: slow servos are often all three

@@ -16,12 +16,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from ...effects import MEASUREMENT_DELAY
 from ..actuator import delayed
 from ..selection.nulltest import fit_coefficients
 from .actuator import GAIN_RANGE, weighted_gain
 from .common import ARTEFACT, Context, Finding
 
-FAMILY = "measurement-delay"
+FAMILY = MEASUREMENT_DELAY
 _STEPS_MS = (2.5, 5, 10, 15, 20, 30, 40, 60, 80, 120, 160)
 GRID_S = tuple(sorted([-s / 1000 for s in _STEPS_MS] + [s / 1000 for s in _STEPS_MS]))
 

@@ -13,12 +13,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.polynomial import legendre
 
+from ...effects import DRIFT
 from ...runs import WRENCH
 from ..selection.blocks import block_coefficients, block_fitted, block_test
 from ..selection.nulltest import p_value
 from .common import NUISANCE, Context, Finding
 
-FAMILY = "drift"
+FAMILY = DRIFT
 ORDER = 3
 N_BLOCKS = 16
 

@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...effects import CONTROL_NONLINEARITY
 from ...runs import WRENCH
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView, smooth
 
-FAMILY = "control-nonlinearity"
+FAMILY = CONTROL_NONLINEARITY
 U_REF_DEG = 20.0
 CENTRE_PORTS = ("probe0_p1_pa", "probe1_p1_pa")
 SURFACES = ("la", "ra", "el", "ru")

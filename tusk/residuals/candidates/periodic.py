@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...effects import PERIODIC
 from ...runs import WRENCH
 from ..selection.blocks import block_coefficients, block_fitted, block_test
 from ..selection.spectral import peak_test, refine_frequency
 from .common import ARTEFACT, Context, Finding
 
-FAMILY = "periodic"
+FAMILY = PERIODIC
 N_BLOCKS = 16
 
 

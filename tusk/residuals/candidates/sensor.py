@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...effects import SENSOR_DYNAMICS
 from ...runs import PROBE_PORTS, TAPS
 from ..base import predict_run
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView, not_applicable, smooth
 
-FAMILY = "sensor-dynamics"
+FAMILY = SENSOR_DYNAMICS
 # dp/dt is taken after a zero-phase low-pass; the cutoff trades noise (which biases the lags
 # low, errors in variables) against bandwidth, so it is a grid the test searches (null included)
 CUTOFFS_HZ = (3.0, 6.0, 12.0, 24.0)

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...effects import UNUSED_CHANNEL
 from ...runs import RIG_ATTITUDE, TARGETS, TIME, TUNNEL_SPEED, WRENCH
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView, not_applicable
 
-FAMILY = "unused-channel"
+FAMILY = UNUSED_CHANNEL
 # simulator truth, and what a tracking loop derives from the model (its prediction, the
 # allocator's own deflection and status): none of it is an independent measurement
 TRUTH_PREFIXES = ("applied_", "true_", "truth_", "pred_", "alloc_")
