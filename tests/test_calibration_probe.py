@@ -41,15 +41,17 @@ def test_init_stores_hyperparameters_only_and_predict_needs_fit():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"method": "spline"}, "method must be one of"),
-        ({"inputs": "cs"}, "inputs must be one of"),
-        ({"method": "polynomial", "degree": 0}, "degree must be"),
-        ({"width": 0}, "width must be a positive integer"),
+        ({"method": "spline"}, "config 'method': 'spline'; use one of"),
+        ({"inputs": "cs"}, "config 'inputs': 'cs'; use one of"),
+        ({"method": "polynomial", "degree": 0}, "config 'degree': 0; give 1..10"),
+        ({"width": 0}, "config 'width': 0; give a positive integer"),
     ],
 )
-def test_bad_hyperparameters_raise_value_error(kwargs, match):
+def test_bad_hyperparameters_raise_config_error_naming_the_key(kwargs, match):
+    from tusk.errors import ConfigError
+
     p, a, b, q = sphere_points(40, seed=0)
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ConfigError, match=match):
         ProbeCalibrator(**kwargs).fit(p, a, b, q)
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .atmosphere import air_density_kgm3 as _gas_law_density
-from .errors import RunFormatError
+from .errors import ConfigError, RunFormatError
 
 CONVENTIONS = "tusk-1"
 
@@ -45,7 +45,7 @@ STATIC_PRESSURE = "static_pa"  # absolute static pressure, unlike the probe and 
 def probe_ports(probe: int) -> tuple[str, ...]:
     """Column names of the five ports of ``probe`` (0: right wing tip, 1: left)."""
     if probe not in (0, 1):
-        raise ValueError(f"probe must be 0 (right) or 1 (left), got {probe!r}")
+        raise ConfigError("probe", f"{probe!r}; give 0 (right wing tip) or 1 (left)")
     return PROBE_PORTS[5 * probe : 5 * probe + 5]
 
 
@@ -479,7 +479,7 @@ class Campaign:
         """Runs whose role is one of ``roles``, in campaign order."""
         unknown = set(roles) - set(ROLES)
         if unknown:
-            raise ValueError(f"unknown role(s) {sorted(unknown)}; roles are {ROLES}")
+            raise ConfigError("role", f"unknown role(s) {sorted(unknown)}; roles are {ROLES}")
         return [r for r in self.runs if r.role in roles]
 
     def __len__(self) -> int:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import CalibrationError, DimensionError, NotFittedError
+from ..errors import CalibrationError, ConfigError, DimensionError, NotFittedError
 from ..runs import Campaign, read_runs
 from . import steady
 from .calibrator import ProbeCalibrator
@@ -66,7 +66,7 @@ def holdout_attitudes(
     points test interpolation, not extrapolation.
     """
     if not 0.0 <= fraction < 1.0:
-        raise ValueError(f"holdout_fraction must be in [0, 1), got {fraction!r}")
+        raise ConfigError("holdout_fraction", f"{fraction!r}; give a value in [0, 1)")
     ids = np.unique(points.hold)
     _, att = steady.attitude_groups(
         [points.holds[h].alpha_deg for h in ids], [points.holds[h].beta_deg for h in ids], tol_deg

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import CalibrationError, DimensionError, NotFittedError
+from ..errors import CalibrationError, ConfigError, DimensionError, NotFittedError
 from ..persist import fingerprint
 from . import neural, polynomial
 from .features import MIN_DP_PA, as_pressures, speed_from_q, treaster_yocum
@@ -156,22 +156,20 @@ class ProbeCalibrator:
 
     def _check_params(self) -> None:
         if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+            raise ConfigError("method", f"{self.method!r}; use one of {METHODS}")
         if self.out_of_range not in OUT_OF_RANGE:
-            raise ValueError(
-                f"out_of_range must be one of {OUT_OF_RANGE}, got {self.out_of_range!r}"
-            )
+            raise ConfigError("out_of_range", f"{self.out_of_range!r}; use one of {OUT_OF_RANGE}")
         if not float(self.range_margin) >= 0:
-            raise ValueError(f"range_margin must be >= 0, got {self.range_margin!r}")
+            raise ConfigError("range_margin", f"{self.range_margin!r}; give a value >= 0")
         if self.inputs not in INPUTS:
-            raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+            raise ConfigError("inputs", f"{self.inputs!r}; use one of {INPUTS}")
         for name in ("width", "depth", "repeats", "max_steps", "inner_iter", "patience"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+                raise ConfigError(name, f"{getattr(self, name)!r}; give a positive integer")
         if self.degree is not None and not 1 <= int(self.degree) <= 10:
-            raise ValueError(f"degree must be 1..10 or None, got {self.degree!r}")
+            raise ConfigError("degree", f"{self.degree!r}; give 1..10 or None")
         if not self.degrees or any(not 1 <= int(d) <= 10 for d in self.degrees):
-            raise ValueError(f"degrees must be a non-empty list of 1..10, got {self.degrees!r}")
+            raise ConfigError("degrees", f"{self.degrees!r}; give a non-empty list of 1..10")
 
     @property
     def is_fitted(self) -> bool:

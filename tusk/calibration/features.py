@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import CalibrationError, DimensionError
+from ..errors import CalibrationError, ConfigError, DimensionError
 
 N_PORTS = 5
 # Default smallest usable spread [Pa]. At the paper's slowest speed (7 m/s, q about 30 Pa) the
@@ -69,7 +69,7 @@ def _check_low_dp(
     what: str = "port pressure spread dp = p_max - p_min",
 ) -> np.ndarray:
     if on_low_dp not in _ON_LOW:
-        raise ValueError(f"on_low_dp must be one of {_ON_LOW}, got {on_low_dp!r}")
+        raise ConfigError("on_low_dp", f"{on_low_dp!r}; use one of {_ON_LOW}")
     valid = np.isfinite(dp_pa) & (dp_pa >= min_dp_pa)
     if on_low_dp == "raise" and not valid.all():
         rows = np.flatnonzero(~valid)

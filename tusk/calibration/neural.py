@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import require
+from ..errors import CalibrationError, ConfigError, require
 from ..progress import Progress
 
 
@@ -35,11 +35,11 @@ def fold_masks(n: int, folds: int, seed: int, *, repeats: int = 1) -> np.ndarray
     Each repeat is a fresh random partition into ``folds`` parts.
     """
     if folds < 2:
-        raise ValueError(
-            f"folds must be at least 2 (early stopping needs held-out points), got {folds}"
+        raise ConfigError(
+            "folds", f"{folds}; give at least 2 (early stopping needs held-out points)"
         )
     if n < 2 * folds:
-        raise ValueError(f"{n} calibration points are too few for {folds} folds")
+        raise CalibrationError(f"{n} calibration points are too few for {folds} folds")
     rng = np.random.default_rng(seed)
     held = np.zeros((folds * repeats, n), dtype=bool)
     for r in range(repeats):

@@ -103,7 +103,7 @@ def probe_from_arrays(cls, arrays: dict, header: dict, *, source: str = ""):
 
     try:
         if header.get("poly_scale", POLY_SCALE) != POLY_SCALE:
-            raise ValueError(f"poly_scale {header['poly_scale']} is not {POLY_SCALE}")
+            raise ModelFileError(f"poly_scale {header['poly_scale']} is not {POLY_SCALE}")
         params = dict(header["params"])
         params["degrees"] = tuple(params["degrees"])
         cal = cls(**params)

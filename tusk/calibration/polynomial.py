@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import CalibrationError, DimensionError
+
 DEGREES = (3, 4, 5, 6)
 
 
@@ -30,9 +32,9 @@ def fit_polynomial(u, v, target, degree: int) -> np.ndarray:
     """Least-squares coefficients of ``target`` as a polynomial of ``degree`` in (u, v)."""
     design = monomials(u, v, degree)
     if design.shape[1] > len(target):
-        raise ValueError(
+        raise CalibrationError(
             f"degree {degree} has {design.shape[1]} terms, more than the "
-            f"{len(target)} calibration points"
+            f"{len(target)} calibration points; lower the degree or add points"
         )
     coef, *_ = np.linalg.lstsq(design, target, rcond=None)
     return coef
@@ -43,7 +45,7 @@ def eval_polynomial(u, v, coef: np.ndarray) -> np.ndarray:
     n = len(coef)
     degree = int(round((np.sqrt(8 * n + 1) - 3) / 2))
     if n_terms(degree) != n:
-        raise ValueError(f"{n} coefficients do not make a full polynomial in two variables")
+        raise DimensionError(f"{n} coefficients do not make a full polynomial in two variables")
     return monomials(np.asarray(u, float), np.asarray(v, float), degree) @ coef
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import CalibrationError
+from ..errors import CalibrationError, ConfigError
 from ..runs import (
     PROBE_PORTS,
     REQUIRED_BY_ROLE,
@@ -67,7 +67,7 @@ def steady_mask(
     """(N,) True where attitude and speed were steady over the preceding ``settle_s``."""
     run.require(REQUIRED_BY_ROLE["calibration"], "probe calibration")
     if settle_s < 0 or tol_deg < 0 or tol_mps < 0:
-        raise ValueError("settle_s, tol_deg and tol_mps must be non-negative")
+        raise ConfigError("settle_s, tol_deg, tol_mps", "give non-negative values")
     t = run[TIME]
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     w = int(np.ceil(settle_s / dt - 1e-9))
@@ -92,7 +92,7 @@ def find_holds(
 ) -> list[Hold]:
     """Steady holds of one calibration run (see the module docstring)."""
     if min_steady_s < 0:
-        raise ValueError("min_steady_s must be non-negative")
+        raise ConfigError("min_steady_s", "give a non-negative value [s]")
     ok = steady_mask(run, settle_s=settle_s, tol_deg=tol_deg, tol_mps=tol_mps)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
     t = run[TIME]

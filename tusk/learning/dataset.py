@@ -136,7 +136,7 @@ def split_runs(n_runs: int, holdout_fraction: float, seed: int) -> tuple[np.ndar
     """Indices of training and held-out runs: ``round(fraction * n)`` runs (at least one) held
     out, chosen by ``seed``. With one run both are ``[0]`` (the caller splits it in time)."""
     if n_runs < 1:
-        raise ValueError("no runs to split")
+        raise RunFormatError(None, "no runs to split", fix="give at least one run")
     if n_runs == 1:
         return np.array([0]), np.array([0])
     n_hold = min(max(1, int(round(holdout_fraction * n_runs))), n_runs - 1)

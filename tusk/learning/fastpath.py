@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ConfigError
 from .scaling import V0_COL, V1_COL, scale_observation
 from .specs import N_FLOW, N_U, N_Y, check_scaling
 
@@ -77,7 +78,7 @@ class FastWrench:
             self.W1u = np.ascontiguousarray(W1[:, self.n_obs :] / u_scale)  # (H, 4)
             self.W1uT = np.ascontiguousarray(self.W1u.T)
         else:
-            raise ValueError(f"unknown structure {structure!r}")
+            raise ConfigError("structure", f"unknown {structure!r}; use affine or unstructured")
         self.b1 = b1
         self.WT = [np.ascontiguousarray(W1o.T)] + [
             np.ascontiguousarray(W.T) for W, _ in hidden[1:]

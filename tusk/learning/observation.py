@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contract import FlowCalibration
-from ..errors import CalibrationError, DimensionError
+from ..errors import CalibrationError, ConfigError, DimensionError
 from ..runs import CONTROLS, PROBE_PORTS, TAPS, WRENCH, Run, air_density
 from .specs import N_FLOW, N_OBS
 
@@ -79,7 +79,7 @@ def observation(
     """
     run.require(PROBE_PORTS + (TAPS if taps else ()), "observation for the wrench model")
     if invalid not in ("raise", "nan"):
-        raise ValueError(f"invalid must be 'raise' or 'nan', got {invalid!r}")
+        raise ConfigError("invalid", f"{invalid!r}; use 'raise' or 'nan'")
     flow = _flow(
         calibration, run.matrix(PROBE_PORTS), air_density(run), f"run '{run.name}'", invalid
     )

@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from ..errors import TuskWarning, require
+from ..errors import CalibrationError, DimensionError, RunFormatError, TuskWarning, require
 from ..persist import fingerprint
 from ..progress import Progress
 from ..runs import CONTROLS, Campaign
@@ -89,7 +89,7 @@ def _scaled(o, y, where: str):
     o_s, y_s, q = scale_data(o, y)
     bad = ~np.isfinite(q)
     if bad.any():
-        raise ValueError(
+        raise CalibrationError(
             f"{where}: {int(bad.sum())} of {len(q)} rows have no usable reference speed "
             "max(V0, V1) (not finite or not positive) for the dynamic-pressure scaling; "
             'leave them out or train with scaling "none"'
@@ -195,9 +195,9 @@ def fit_arrays(
     spec = model if isinstance(model, ModelSpec) else model_spec(model)
     config = config or TrainConfig()
     if not runs:
-        raise ValueError("no training runs")
+        raise RunFormatError(None, "no training runs", fix="give runs of role training")
     if min(r.o.shape[1] for r in runs) < spec.n_obs:
-        raise ValueError(f"model '{spec.name}' needs {spec.n_obs} observation columns")
+        raise DimensionError(f"model '{spec.name}' needs {spec.n_obs} observation columns")
     (o, u, y), (oh, uh, yh), stride, names_tr, names_ho = _split(runs, config, seed, spec.n_obs)
     if config.scaling == "dynamic-pressure":
         o, y = _scaled(o, y, "training rows")

@@ -15,6 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from ..controller import ControllerSetup
+from ..errors import ConfigError
 from ..learning.evaluate import speed_key
 from ..progress import Progress
 from ..runs import CONTROLS, WRENCH, Campaign, Run, write_campaign
@@ -64,7 +65,7 @@ def _sources(models: Mapping, rounds: int) -> dict[str, list]:
     for label, source in models.items():
         many = isinstance(source, (list, tuple))
         if many and not source:
-            raise ValueError(f"model '{label}': an empty list of sources")
+            raise ConfigError(f"models.{label}", "an empty list of sources; give at least one")
         out[label] = list(source) if many else [source] * rounds
     return out
 
@@ -108,7 +109,7 @@ def tracking_experiment(
     ``wall_time_s``; and ``runs`` (label -> list) if kept.
     """
     if rounds < 1:
-        raise ValueError(f"rounds must be at least 1, got {rounds}")
+        raise ConfigError("rounds", f"{rounds}; give at least 1")
     start = time.perf_counter()
     controller = controller or ControllerSetup()
     sources = _sources(models, rounds)
