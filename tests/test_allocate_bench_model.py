@@ -54,6 +54,10 @@ def test_bench_uses_the_model_terms_and_checks_backends_against_box(model_and_da
     assert rows["box"]["max_abs_diff_box"] == 0.0 and rows["box"]["failures"] == 0
     # the unconstrained closed form leaves the box on the position-bound third of the problems
     assert rows["closed-form"]["max_bound_violation"] > 1.0
+    # where no bound is active both are the closed form: the distance to it beside the one to box
+    assert report["problems"]["no_bound_active"] > 0
+    assert rows["closed-form"]["max_abs_diff_closed_form"] < 1e-12
+    assert rows["box"]["max_abs_diff_closed_form"] < 1e-9
     assert str(model_path) in json.dumps(report["problems"])
 
 

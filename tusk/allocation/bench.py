@@ -4,8 +4,10 @@ What is timed, per backend: ``backend.solve(qp)``, the stateful solve the :class
 makes every tick (warm start from the previous problem included), on standard-form problems
 built once and shared by all backends; the first call (set-up, compilation) is timed apart.
 Batched throughput is :func:`allocate_batch` on the whole set, for the backends that have a
-batched form. Accuracy: ``max |u - u_box|`` after the same projection the allocator applies, and
-the largest bound violation of the solver's raw output.
+batched form. Accuracy, after the same projection the allocator applies: ``max |u - u_box|``
+over every problem (the exact reference), ``max |u - u_cf|`` over the problems where no bound
+is active at the exact optimum (there the answer is the closed form, the paper's allocation,
+u_cf = H^-1 f), and the largest bound violation of the solver's raw output.
 
 Wall-clock figures (median, p99, batched/s) include what other processes take from the cores;
 ``cpu_us`` (the process's CPU time per solve, a mean) and ``batched_per_cpu_s`` do not, so on a
@@ -41,12 +43,15 @@ class BackendBench:
     max_abs_diff_box: float
     max_bound_violation: float
     failures: int
+    max_abs_diff_closed_form: float = float("nan")  # over the problems with no bound active
     batched_per_cpu_s: float | None = None
     vs_daqp: float | None = None
     error: str | None = None
 
 
-def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> BackendBench:
+def _time_backend(
+    name: str, qps, u_ref, *, options: dict | None = None, closed=None
+) -> BackendBench:
     n = qps[0].n
     try:
         backend = make_backend(name, n, 0, **(options or {}))
@@ -86,8 +91,9 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         cpu = time.process_time() - cpu
         if gc_was_enabled:
             gc.enable()
-    failures, diff, violation = 0, 0.0, 0.0
-    for qp, result, ref in zip(qps, results, u_ref, strict=True):
+    failures, diff, violation, diff_cf = 0, 0.0, 0.0, 0.0
+    closed = closed or {}
+    for i, (qp, result, ref) in enumerate(zip(qps, results, u_ref, strict=True)):
         if isinstance(result, Exception):
             failures += 1
             continue
@@ -98,6 +104,8 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         raw = np.asarray(result.u)
         violation = max(violation, float(np.max(qp.lo - raw)), float(np.max(raw - qp.hi)))
         diff = max(diff, float(np.max(np.abs(sol.u - ref))))
+        if i in closed:
+            diff_cf = max(diff_cf, float(np.max(np.abs(sol.u - closed[i]))))
     us = times * 1e6
     return BackendBench(
         name,
@@ -109,7 +117,19 @@ def _time_backend(name: str, qps, u_ref, *, options: dict | None = None) -> Back
         diff,
         max(violation, 0.0),
         failures,
+        diff_cf if closed else float("nan"),
     )
+
+
+def closed_form_where_free(qps) -> dict[int, np.ndarray]:
+    """Problem index -> the closed form H^-1 f, for the problems where it lies strictly inside
+    the box: there no bound is active at the optimum, and the closed form is the answer."""
+    out = {}
+    for i, qp in enumerate(qps):
+        u_cf = np.linalg.solve(qp.H, qp.f)
+        if np.all(u_cf > qp.lo) and np.all(u_cf < qp.hi):
+            out[i] = u_cf
+    return out
 
 
 def batched_rates(
@@ -144,9 +164,10 @@ def bench_backends(
     qps = problems.qps()
     reference = make_backend("box", qps[0].n)
     u_ref = [reference.solve(qp).u for qp in qps]
+    closed = closed_form_where_free(qps)
     rows: list[BackendBench] = []
     for name in names:
-        row = _time_backend(name, qps, u_ref, options=(options or {}).get(name))
+        row = _time_backend(name, qps, u_ref, options=(options or {}).get(name), closed=closed)
         if row.error is None:
             row.batched_per_s, row.batched_per_cpu_s = batched_rates(name, problems)
         rows.append(row)
@@ -173,6 +194,7 @@ def bench_backends(
             "rate_dps": problems.rate,
             "l0": problems.l0,
             "l1": problems.l1,
+            "no_bound_active": len(closed),
         },
         "machine": {
             "python": platform.python_version(),
@@ -202,6 +224,7 @@ def format_report(report: dict) -> str:
         "batched/s",
         "batched/cpu-s",
         "max|u-u_box|",
+        "max|u-u_cf| free",
         "max viol",
         "fail",
     ]
@@ -212,7 +235,7 @@ def format_report(report: dict) -> str:
 
     for r in report["results"]:
         if r["error"]:
-            rows.append([r["backend"]] + ["-"] * 9 + [f"error: {r['error']}"])
+            rows.append([r["backend"]] + ["-"] * 10 + [f"error: {r['error']}"])
             continue
         rows.append(
             [
@@ -225,6 +248,7 @@ def format_report(report: dict) -> str:
                 rate(r["batched_per_s"]),
                 rate(r["batched_per_cpu_s"]),
                 f"{r['max_abs_diff_box']:.1e}",
+                f"{r.get('max_abs_diff_closed_form', float('nan')):.1e}",
                 f"{r['max_bound_violation']:.1e}",
                 str(r["failures"]),
             ]
@@ -233,7 +257,8 @@ def format_report(report: dict) -> str:
     load = report.get("load_average") or [float("nan")]
     title = (
         f"{p['n']} problems ({p.get('family', 'terms')}, seed {p.get('seed')}, classes "
-        f"{p.get('classes')}); times per stateful solve; load average {load[0]:.1f} on "
+        f"{p.get('classes')}; {p.get('no_bound_active', '?')} with no bound active: the "
+        f"u_cf column); times per stateful solve; load average {load[0]:.1f} on "
         f"{report.get('cpus')} CPUs"
     )
     return title + "\n" + format_table(header, rows)

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import AllocationError
 from .problem import DEFAULT_L0, DEFAULT_L1, AllocationProblem, AllocationQP
+from .servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 
 FAMILY = "tusk-random-1"
 _RHO = 1.2  # air density [kg/m^3]
@@ -64,9 +65,9 @@ class ProblemSet:
     y_des: np.ndarray  # (N, k)
     u_prev: np.ndarray  # (N, n)
     dt: np.ndarray  # (N,)
-    lb: float = -25.0
-    ub: float = 25.0
-    rate: float = 150.0
+    lb: float = -SERVO_LIMIT_DEG
+    ub: float = SERVO_LIMIT_DEG
+    rate: float = SERVO_RATE_DPS
     l0: float = DEFAULT_L0
     l1: float = DEFAULT_L1
     kind: np.ndarray | None = None  # (N,) class names, when known
@@ -115,9 +116,9 @@ def problem_set_from_terms(
     B,
     *,
     seed: int = 0,
-    lb: float = -25.0,
-    ub: float = 25.0,
-    rate: float = 150.0,
+    lb: float = -SERVO_LIMIT_DEG,
+    ub: float = SERVO_LIMIT_DEG,
+    rate: float = SERVO_RATE_DPS,
     l0: float = DEFAULT_L0,
     l1: float = DEFAULT_L1,
     source: str = "terms",
