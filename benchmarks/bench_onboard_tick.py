@@ -161,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=4000)
     p.add_argument("--profile", action="store_true", help="also print a cProfile of compute")
     p.add_argument("--json", type=Path)
+    p.add_argument("--save-frames", type=Path, help="also save the frames (npz: probe, taps)")
     args = p.parse_args(argv)
     controller = (
         ControllerSetup.from_toml(args.controller) if args.controller else ControllerSetup()
@@ -169,6 +170,12 @@ def main(argv: list[str] | None = None) -> int:
     setup_run = read_run(args.setup)
     load_before = os.getloadavg()
     frames = record_frames(model, setup_run, controller, args.rate, args.frames)
+    if args.save_frames:  # for timing another checkout's compute on the same frames
+        np.savez(
+            args.save_frames,
+            probe=np.array([f.probe_pa for f in frames]),
+            taps=np.array([f.tap_pa for f in frames]),
+        )
     compute = make_compute(model, setup_run, controller, args.rate)
     for f in frames[:200]:  # warm caches (the calibration's first calls), as warm_up does
         compute(f)

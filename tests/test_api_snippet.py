@@ -25,7 +25,7 @@ def test_the_api_snippet_runs_verbatim_and_writes_only_into_its_folder(tmp_path,
     assert np.isfinite(ns["rmse"]) and ns["sol"].u.shape == (4,)
     step = ns["step"]
     assert step.u_deg.shape == (4,) and step.status in ("optimal", "saturated")
-    assert len(ns["tracked"]) > 0 and np.isfinite(ns["rmse_before"])
+    assert len(ns["tracked"]) > 0 and np.isfinite(ns["rmse_before"]["aggregate"])
 
 
 def test_readme_shows_the_snippet_once_it_carries_it():

@@ -349,8 +349,9 @@ def test_in_process_replays_skipped_frames_and_late_commands():
     assert timing.off_nominal() == 3
     run = track_in_process(plant, compute.controller, n_samples=5, timing=timing)
     host = run["host_u_la_deg"]
-    # sample 1 skipped: no controller step; sample 2 then has 20 ms of rate (3 deg)
-    np.testing.assert_allclose(host, [1.5, 1.5, 4.5, 6.0, 7.5])
+    # sample 1 skipped: no controller step (logged as trim, what the host sends while the
+    # device is not live); sample 2 then has 20 ms of rate (3 deg)
+    np.testing.assert_allclose(host, [1.5, 0.0, 4.5, 6.0, 7.5])
     applied = [x[0] for x in plant.inputs]
     np.testing.assert_allclose(applied, [0.0, 1.5, 1.5, 4.5, 4.5])  # command 3 came late
 

@@ -22,6 +22,7 @@ Shapes: N samples, ``n_obs`` observation entries (13 with taps, 6 without), 6 wr
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -112,8 +113,8 @@ SPEED_ENTRIES = (0, 3)
 def measured_speed_mps(o) -> float:
     """The measured airspeed [m/s] of an observation: the mean of the two probes' V; NaN when
     the frame has no valid flow (the calibration gave NaN or the speed is not positive)."""
-    o = np.asarray(o, dtype=float)
-    if o.ndim != 1 or o.shape[0] <= max(SPEED_ENTRIES):
-        return float("nan")
-    v = 0.5 * (o[SPEED_ENTRIES[0]] + o[SPEED_ENTRIES[1]])
-    return float(v) if np.isfinite(v) and v > 0.0 else float("nan")
+    try:
+        v = 0.5 * (float(o[SPEED_ENTRIES[0]]) + float(o[SPEED_ENTRIES[1]]))
+    except (IndexError, TypeError, ValueError):  # not an observation with flow (a bad frame)
+        return math.nan
+    return v if 0.0 < v < math.inf else math.nan  # NaN fails the comparison too

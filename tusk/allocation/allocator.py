@@ -138,6 +138,12 @@ class Allocator:
             else (self._w2.shape[0] if self._w2 is not None else self._Q.shape[0])
         )
 
+    def set_squared_weights(self, w2: np.ndarray) -> None:
+        """Set diagonal wrench weights by their squares ``w2`` (k,), unchecked: the per-tick
+        path of the controller's coefficients rule (``w2`` finite, >= 0, shape (k,))."""
+        self._w2, self._Q = w2, None
+        self.k = w2.shape[0]
+
     def reset(self, u_prev=None) -> None:
         """Start over: ``u_prev`` (default ``u_trim``), no warm start, zero counts."""
         self._u_prev = self.u_trim.copy() if u_prev is None else _vector("u_prev", u_prev, self.n)
@@ -156,7 +162,7 @@ class Allocator:
         """
         try:
             obs = np.asarray(o, dtype=float)
-            finite = bool(np.isfinite(obs).all())
+            finite = math.isfinite(obs.sum())  # any NaN or inf makes the sum so
         except (TypeError, ValueError) as exc:
             return self._fail(Status.FALLBACK_INPUT, f"o: {exc}", dt)
         if not finite:
@@ -190,9 +196,11 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
+        qp = self._qp(A, B, y, dt)
+        # a NaN or inf in A, B or y_des reaches H or f (a zero weight keeps it: 0 * NaN is NaN)
+        if not math.isfinite(qp.H.sum() + qp.f.sum()):
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
+        return self._emit(run_backend(self.backend, qp))
 
     # -- internals --------------------------------------------------------------------------
     def _qp(self, A, B, y, dt: float) -> AllocationQP:

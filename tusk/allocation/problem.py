@@ -210,7 +210,7 @@ def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, rid
     ``(l0 + l1) I`` (n, n) precomputed by a caller that builds many (the allocator's tick).
     Returns ``H`` (..., n, n) and ``f`` (..., n), new arrays.
     """
-    Bt = np.swapaxes(B, -1, -2)
+    Bt = B.T if B.ndim == 2 else np.swapaxes(B, -1, -2)
     BtQ = Bt * w2 if w2 is not None else (Bt @ Q if Q is not None else Bt)
     H = BtQ @ B
     H += (l0 + l1) * np.eye(B.shape[-1]) if ridge is None else ridge
@@ -436,6 +436,8 @@ def build_allocation_problem(
 
 def _as_numpy(x) -> np.ndarray:
     """A float array from numpy data or a tensor-like (detached, moved to CPU; no torch import)."""
+    if type(x) is np.ndarray and x.dtype == np.float64:  # the per-tick case: as it is
+        return x
     if hasattr(x, "detach"):
         x = x.detach()
     if hasattr(x, "cpu"):

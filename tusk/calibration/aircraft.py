@@ -245,7 +245,7 @@ class AircraftCalibration:
     def flow_one(self, pressures_pa, rho_kgm3: float) -> np.ndarray:
         """Fast path for one sample: (10,) port pressures [Pa] -> (6,) as :meth:`flow`."""
         self._require_fitted()
-        p = np.asarray(pressures_pa, dtype=float)
+        p = pressures_pa  # a sequence of 10 (the fast path reads it as Python floats)
         q0, a0, b0 = self.probes_[0].predict_one(p[:5])
         q1, a1, b1 = self.probes_[1].predict_one(p[5:10])
         two_over_rho = 2.0 / float(rho_kgm3)

@@ -339,12 +339,13 @@ class ProbeCalibrator:
         to :meth:`predict` to rounding.
         """
         self._require_fitted()
-        p = np.asarray(pressures_pa, dtype=float)
         from .fastpath import nn_predict_one, polynomial_predict_one
 
+        if len(pressures_pa) != 5:
+            raise DimensionError(f"predict_one takes 5 port pressures, got {len(pressures_pa)}")
         if self.method_ == "nn":
-            return nn_predict_one(self, p)
-        return polynomial_predict_one(self, p)
+            return nn_predict_one(self, pressures_pa)
+        return polynomial_predict_one(self, pressures_pa)
 
     # -- persistence ----------------------------------------------------------------------------
     def to_arrays(self) -> tuple[dict[str, np.ndarray], dict]:

@@ -36,6 +36,15 @@ def constants(cal) -> dict:
             "hi": cal.range_[1],
             "stacked": neural.stack_members(cal.params_),
         }
+        st = cache["stacked"]
+        # the skip term folded into one (K, n_out) matrix: skip = monomials @ skip_w, its first
+        # output then times the sign of the c_p input and e (what phi[:, 0] carried)
+        cache["skip_w"] = mask * cache["inv_std"][None, :] * st["w_skip"]
+        cache["w0"], cache["b0"] = st["w0"], st["b0"]
+        cache["hidden"] = st["hidden"]
+        cache["w_out"], cache["b_out"] = st["w_out"], st["b_out"]
+        cache["y_std"], cache["y_mean"] = np.asarray(cal.y_std_), np.asarray(cal.y_mean_)
+        cache["x_shift"] = -np.asarray(cal.x_mean_) * cache["inv_x_std"]
         cal._fast_cache = cache
     return cache
 
@@ -63,21 +72,21 @@ def nn_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
             if cal.out_of_range == "nan":
                 return _NAN3
             u, v = min(max(u, lo[0]), hi[0]), min(max(v, lo[1]), hi[1])
-    phi = (u ** fast["pu"] * v ** fast["pv"])[:, None] * fast["mask"]
+    skip = (u ** fast["pu"] * v ** fast["pv"]) @ fast["skip_w"]  # phi * inv_std * w_skip, summed
     if cal.inputs == "cp+cs":
         cs = p_max / dp
         x = np.array((c1, c2, c3, c4, c5, cs))
-        phi[:, 0] *= -e
+        skip[0] *= -e
         offset = fast["offset0"].copy()
         offset[0] += (cs - c1) * fast["inv_std"][0]
     else:
         x = np.array((c1, c2, c3, c4, c5))
-        phi[:, 0] *= e
+        skip[0] *= e
         offset = fast["offset0"]
-    y = neural.forward_one(
-        fast["stacked"], (x - cal.x_mean_) * fast["inv_x_std"], phi * fast["inv_std"], offset
-    )
-    y = y * cal.y_std_ + cal.y_mean_
+    h = np.tanh((x * fast["inv_x_std"] + fast["x_shift"]) @ fast["w0"] + fast["b0"])
+    for w, b in fast["hidden"]:
+        h = np.tanh(h @ w + b)
+    y = (h @ fast["w_out"] + fast["b_out"] + skip + offset) * fast["y_std"] + fast["y_mean"]
     return float(y[0] * dp), float(y[1]), float(y[2])
 
 

@@ -18,7 +18,8 @@ the MLP near zero. All in float64, full batch, with L-BFGS on the flattened para
 trained as one problem, which keeps the per-call overhead small.
 
 The fitted state is a dict of numpy arrays, so inference needs no torch: :func:`forward`
-evaluates a batch, :func:`forward_one` one sample (the onboard fast path).
+evaluates a batch; :func:`stack_members` gives the members as one network, which
+:func:`tusk.calibration.fastpath.nn_predict_one` (the onboard fast path) runs on one sample.
 """
 
 from __future__ import annotations
@@ -100,16 +101,6 @@ def stack_members(params: dict[str, np.ndarray]) -> dict:
         "w_skip": params["w_skip"].mean(axis=0),
     }
     return stacked
-
-
-def forward_one(stacked: dict, x: np.ndarray, phi: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """Members' mean on one sample (the fast path): ``x`` (n_in,), ``phi`` (K, n_out),
-    ``offset`` (n_out,); ``stacked`` from :func:`stack_members`."""
-    h = np.tanh(x @ stacked["w0"] + stacked["b0"])
-    for w, b in stacked["hidden"]:
-        h = np.tanh(h @ w + b)
-    skip = (phi * stacked["w_skip"]).sum(axis=0)
-    return h @ stacked["w_out"] + stacked["b_out"] + skip + offset
 
 
 def torch_forward(torch, params, x, phi, offset):

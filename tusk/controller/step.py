@@ -11,6 +11,7 @@ table (a run's ``target_*`` columns) held piecewise constant between its samples
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,7 @@ class WrenchTarget:
                 f"target: y_des must be (n, 6) with n = len(t_s) = {len(self.t_s)}, "
                 f"got {self.y_des.shape}"
             )
+        self._times = self.t_s.tolist()
 
     @classmethod
     def from_run(cls, run: Run) -> WrenchTarget:
@@ -52,8 +54,8 @@ class WrenchTarget:
 
     def at(self, t_s: float) -> np.ndarray:
         """y_des at time ``t_s`` [s], shape (6,)."""
-        i = int(np.searchsorted(self.t_s, t_s, side="right")) - 1
-        return self.y_des[min(max(i, 0), len(self.t_s) - 1)]
+        i = bisect.bisect_right(self._times, t_s) - 1  # a Python list: 1 us, not 5 (numpy)
+        return self.y_des[min(max(i, 0), len(self._times) - 1)]
 
 
 @dataclass
@@ -79,6 +81,7 @@ class Reweight:
 
     def __init__(self, w_unit: np.ndarray, *, speed_mps: float, min_speed_mps: float) -> None:
         self.w_unit = np.asarray(w_unit, dtype=float)
+        self.w2_unit = self.w_unit * self.w_unit  # W'W at 1 m/s: the allocator takes squares
         self.min_speed_mps = float(min_speed_mps)
         self.speed_mps = float(speed_mps)  # the speed the current W is for
 
@@ -91,7 +94,8 @@ class Reweight:
         if speed_mps == speed_mps:  # not NaN: re-weight, else keep the last W
             v = max(speed_mps, self.min_speed_mps)
             if v != self.speed_mps:
-                allocator.set_weights(self.w_unit / (v * v))
+                v2 = v * v
+                allocator.set_squared_weights(self.w2_unit / (v2 * v2))
                 self.speed_mps = v
 
 

@@ -108,16 +108,19 @@ def observation_frame(
         the onboard loop does not raise (``tusk.allocation.Allocator.step`` answers a NaN
         observation with a safe command); ``"raise"``: raise :class:`CalibrationError`.
     """
-    p = np.asarray(pressures_pa, dtype=float).reshape(1, -1)
-    if p.shape[1] != len(PROBE_PORTS):
-        raise DimensionError(f"pressures_pa must hold {len(PROBE_PORTS)} values, got {p.shape[1]}")
+    if len(pressures_pa) != len(PROBE_PORTS):
+        raise DimensionError(
+            f"pressures_pa must hold {len(PROBE_PORTS)} values, got {len(pressures_pa)}"
+        )
     one = getattr(calibration, "flow_one", None)  # a calibration's own single-sample path
-    flow = None if one is None else np.asarray(one(p[0], float(rho_kgm3)), dtype=float)
+    # the frame as it comes (a tuple from the wire): the fast path converts only what it uses
+    flow = None if one is None else one(pressures_pa, float(rho_kgm3))
     if (
         flow is None
         or flow.shape != (N_FLOW,)
         or (invalid == "raise" and not np.isfinite(flow).all())
     ):
+        p = np.asarray(pressures_pa, dtype=float).reshape(1, -1)
         flow = _flow(calibration, p, np.array([float(rho_kgm3)]), "onboard frame", invalid)[0]
     if not taps:
         return flow

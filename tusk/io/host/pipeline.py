@@ -54,6 +54,11 @@ EXTRAS = (
     "alloc_saturated",
 )
 _LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
+# where each group of EXTRAS sits in the tick's value array
+_TARGET = slice(3, 9)
+_PRED = slice(9, 15)
+_FLOW = slice(15, 21)
+_VALID, _STATUS, _SATURATED = 21, 22, 23
 
 
 def _status_codes() -> dict[str, float]:
@@ -99,6 +104,7 @@ class OnboardCompute:
         self._was_armed = False
         self._was_live = False
         self._codes = _status_codes()
+        self._values = np.zeros(len(EXTRAS))
 
     def run_t_s(self, seq: int) -> float:
         """Run time of frame ``seq`` [s] (0 before the first run)."""
@@ -149,19 +155,25 @@ class OnboardCompute:
             u, code, saturated = self.trim_deg, -1.0, 0.0
             o, y_des, y_pred = self._idle_terms(frame)
         self._was_live = live
-        flow, valid_o = _finite(np.asarray(o, dtype=float).ravel()[:6], 6)
-        pred, valid_y = _finite(y_pred, 6)
-        target, _ = _finite(y_des, 6)
-        extras = dict(
-            zip(EXTRAS[:3], (t_s, float(max(self.run_index, 0)), self.rho_kgm3), strict=True)
-        )
-        extras.update(zip(TARGETS, target, strict=True))
-        extras.update(zip(PRED_EXTRAS, pred, strict=True))
-        extras.update(zip(FLOW_EXTRAS, flow, strict=True))
-        extras["obs_valid"] = float(valid_o and valid_y)
-        extras["alloc_status"] = code
-        extras["alloc_saturated"] = saturated
-        return u, extras
+        return u, self._extras(t_s, o, y_des, y_pred, code, saturated)
+
+    def _extras(self, t_s, o, y_des, y_pred, code, saturated) -> dict[str, float]:
+        """The tick's log columns, filled in one float array (non-finite values logged as 0)."""
+        v = self._values
+        v[0], v[1], v[2] = t_s, max(self.run_index, 0), self.rho_kgm3
+        v[_TARGET] = y_des
+        v[_PRED] = y_pred
+        o = np.asarray(o, dtype=float).ravel()
+        if o.shape[0] >= 6:
+            v[_FLOW] = o[:6]
+        else:
+            v[_FLOW] = math.nan
+        ok = np.isfinite(v)
+        v[_VALID] = float(ok[_PRED].all() and ok[_FLOW].all())
+        v[_STATUS], v[_SATURATED] = code, saturated
+        if not ok.all():
+            v[~ok] = 0.0
+        return dict(zip(EXTRAS, v.tolist(), strict=True))
 
     def warm_up(self, link, timeout_s: float = 1.0) -> None:
         """Evaluate the calibration and the model once on a frame from ``link`` without
