@@ -110,3 +110,14 @@ def test_tunnel_setups_at_paper_and_other_speeds():
     with pytest.raises(RunFormatError, match="no tracking set-up at stage"):
         campaign_setups(Campaign("c", setups), stages=("I",))
     assert not is_setup(recorded(np.zeros((2, 4)), np.zeros((2, 6))))
+
+
+def test_direction_flips_count_reversals_not_holds():
+    from tusk.tracking.metrics import direction_flips_per_s
+
+    u = np.zeros((11, 4))
+    u[:, 0] = [0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0]  # bang-bang: 9 reversals in 10 ticks
+    u[:, 1] = [0, 1, 2, 2, 2, 3, 4, 5, 6, 7, 8]  # a ramp with holds: none
+    u[:, 2] = [0, 1, 1, 1, 0, 0, 0, 1, 1, 1, 1]  # up, hold, down, hold, up: 2
+    flips = direction_flips_per_s(u, rate_hz=10.0)  # 1 s of moves
+    assert flips == [9.0, 0.0, 2.0, 0.0]

@@ -13,6 +13,8 @@ Per group of runs, over every tick of them:
 - ``saturated_share``: share of ticks with a position or rate bound active (the target out of
   reach within the limits; reported as saturation, never as failure); ``failed_share``: share
   of ``fallback-*`` ticks (the allocator held a safe command).
+- :func:`direction_flips_per_s`: how often each command reverses its direction, per second (a
+  controller banging between rate limits reverses on a third of the ticks).
 """
 
 from __future__ import annotations
@@ -141,3 +143,18 @@ def balance_noise_floor(config=None) -> tuple[np.ndarray, float]:
     bal = TunnelConfig.coerce(config).balance
     sigma = np.asarray(bal.noise_std, dtype=float) if bal.noise else np.zeros(len(WRENCH))
     return sigma, float(np.sqrt(np.mean(sigma**2)))
+
+
+def direction_flips_per_s(u_deg: np.ndarray, rate_hz: float, *, tol_deg: float = 1e-9) -> list:
+    """Reversals of each command's direction per second: (N, 4) commands [deg] at ``rate_hz``.
+
+    A reversal is a tick whose move has the opposite sign of the previous non-zero move (moves
+    under ``tol_deg`` are holds and keep the previous direction).
+    """
+    du = np.diff(np.asarray(u_deg, dtype=float), axis=0)
+    flips = []
+    for col in du.T:
+        moves = np.sign(col[np.abs(col) > tol_deg])
+        flips.append(int(np.count_nonzero(moves[1:] != moves[:-1])))
+    duration_s = max(len(du), 1) / float(rate_hz)
+    return [f / duration_s for f in flips]
