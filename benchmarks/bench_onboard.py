@@ -106,7 +106,7 @@ def bench_rate(
             target = flown.target_for(run) if run is not None else None
             speed = setup_speed_mps(run) if run is not None else None
             compute = OnboardCompute(
-                flown.controller(model, target, speed_mps=speed),
+                flown.controller(model, target, speed_mps=speed, rate_hz=rate_hz),
                 rate_hz=rate_hz,
                 rho_kgm3=RHO_KGM3,
                 trim_deg=dev.trim_deg,

@@ -76,7 +76,7 @@ def record_frames(model, setup_run, controller: ControllerSetup, rate_hz: float,
 def make_compute(model, setup_run, controller: ControllerSetup, rate_hz: float):
     flown = for_device(controller, lower_deg=LIMITS[0], upper_deg=LIMITS[1], trim_deg=(0.0,) * 4)
     target = flown.target_for(setup_run)
-    wc = flown.controller(model, target, speed_mps=setup_speed_mps(setup_run))
+    wc = flown.controller(model, target, speed_mps=setup_speed_mps(setup_run), rate_hz=rate_hz)
     return OnboardCompute(wc, rate_hz=rate_hz, rho_kgm3=RHO_KGM3)
 
 

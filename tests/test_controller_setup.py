@@ -137,8 +137,8 @@ def test_init_writes_the_default_and_show_resolves_it(tmp_path, capsys):
     assert main(["controller", "show", str(out), "--speed", "10", "14"]) == 0
     text = capsys.readouterr().out
     w10, w14 = coefficient_weights(10.0)[0], coefficient_weights(14.0)[0]
-    assert f"at 10 m/s: W = [0, 0, {w10[2]:.4g}" in text
-    assert f"at 14 m/s: W = [0, 0, {w14[2]:.4g}" in text
+    assert f"at 10 m/s, 100 Hz: W = [0, 0, {w10[2]:.4g}" in text
+    assert f"at 14 m/s, 100 Hz: W = [0, 0, {w14[2]:.4g}" in text
     assert 'backend = "box"' in text
 
 
@@ -198,3 +198,21 @@ def test_the_coefficients_rule_weighs_at_the_airspeed_measured_each_tick():
     ctrl.step(0.0, np.r_[0.5, 0, 0, 0.5, 0, 0, np.zeros(4)], None, 1.2, 0.01)
     w3 = coefficient_weights(3.0)[0]
     np.testing.assert_allclose(ctrl.allocator._w2, w3 * w3, rtol=1e-12)
+
+
+def test_the_coefficients_rule_smooths_with_one_time_constant_at_every_rate():
+    from tusk.controller.setup import kappa_at
+
+    assert kappa_at(1.0, 100.0) == pytest.approx(1.0)
+    assert kappa_at(1.0, 400.0) == pytest.approx(0.5**0.25 / (1 - 0.5**0.25))  # 5.285
+    for kappa in (0.5, 1.0, 3.0):
+        r100 = kappa / (1 + kappa)
+        for rate in (50.0, 400.0):
+            k = kappa_at(kappa, rate)
+            tau = -1 / (rate * np.log(k / (1 + k)))
+            assert tau == pytest.approx(-1 / (100.0 * np.log(r100)), rel=1e-12)
+    s = ControllerSetup()
+    _, l0_100, l1_100 = s.weights_at(10.0, 100.0)
+    _, l0_400, l1_400 = s.weights_at(10.0, 400.0)
+    assert l0_400 == l0_100 and l1_400 == pytest.approx(kappa_at(1.0, 400.0) * l1_100)
+    assert s.allocator(None, 10.0, 400.0).l1 == pytest.approx(l1_400)

@@ -209,7 +209,9 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
     flown = for_device(
         setup_file_controller, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
     )
-    controller = flown.controller(model, flown.target_for(setup), speed_mps=setup_speed_mps(setup))
+    controller = flown.controller(
+        model, flown.target_for(setup), speed_mps=setup_speed_mps(setup), rate_hz=RATE_HZ
+    )
     return track_in_process(
         TunnelPlant(tunnel, schedule),
         controller,

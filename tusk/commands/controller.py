@@ -51,6 +51,14 @@ def register(commands) -> None:
         metavar="V",
         help="airspeeds [m/s] to resolve the weights at (default 10)",
     )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=100.0,
+        metavar="HZ",
+        help="control rate [Hz] the weights are for (default 100; the coefficients rule's "
+        "smoothing is a time constant, so l1 grows with the rate)",
+    )
     add_common(p, json_help="also write the resolved set-up as JSON")
     p.set_defaults(func=_show)
 
@@ -164,9 +172,9 @@ def _show(args: argparse.Namespace) -> int:
             from ..errors import ConfigError
 
             raise ConfigError("--speed", f"{v}; give airspeeds > 0 [m/s]")
-        W, l0, l1 = setup.weights_at(v)
+        W, l0, l1 = setup.weights_at(v, args.rate)
         w = "I" if W is None else "[" + ", ".join(f"{x:.4g}" for x in W) + "]"
-        print(f"# at {v:g} m/s: W = {w}, l0 = {l0:.4g}, l1 = {l1:.4g}")
-        resolved[f"{v:g}"] = setup.resolved(v).to_dict()["weights"]
+        print(f"# at {v:g} m/s, {args.rate:g} Hz: W = {w}, l0 = {l0:.4g}, l1 = {l1:.4g}")
+        resolved[f"{v:g}"] = setup.resolved(v, args.rate).to_dict()["weights"]
     emit_json(args, {"setup": setup.to_dict(), "file": str(args.file), "resolved": resolved})
     return 0

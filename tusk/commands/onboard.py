@@ -177,7 +177,7 @@ def onboard(args: argparse.Namespace) -> int:
             flown = for_device(
                 setup, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg, trim_deg=dev.trim_deg
             )
-            controller = flown.controller(model, target, speed_mps=speed)
+            controller = flown.controller(model, target, speed_mps=speed, rate_hz=rate)
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
             log_path = None if args.log is None else next_log_path(args.log, "onboard")
             meta = {**_meta(args, model, flown, dev, rate, rho, how), **target_meta}

@@ -71,6 +71,8 @@ DEFAULT_L0_REL = 1e-3
 # stalled or starting tunnel must not make W, and with it the command, jump)
 MIN_WEIGHT_SPEED_MPS = 3.0
 REFERENCE_SPEED_MPS = 10.0  # the weights before any valid flow was measured (training speed)
+# the control rate the coefficients rule's kappa is stated at (the paper campaign's tracking)
+REFERENCE_TICK_HZ = 100.0
 
 # the TOML file's sections and keys, with what each means (the comments of `controller init`)
 SCHEMA = {
@@ -133,6 +135,22 @@ def _vector(key: str, value, *, n: int, unit: str, allow_inf: bool = False) -> t
             raise ConfigError(key, f"{len(value)} values; give a scalar or {n} values [{unit}]")
         return tuple(_number(key, v, unit=unit, allow_inf=allow_inf) for v in value)
     return (_number(key, value, unit=unit, allow_inf=allow_inf),) * n
+
+
+def kappa_at(kappa: float, rate_hz: float) -> float:
+    """The coefficients rule's kappa at control rate ``rate_hz`` [Hz] for ``kappa`` stated at
+    :data:`REFERENCE_TICK_HZ`: the same smoothing time constant in seconds.
+
+    At the surfaces' mean control power the command keeps r = kappa / (1 + kappa) of its
+    distance to the unsmoothed optimum per tick, a first-order filter of time constant
+    tau = -dt / ln r; the same tau at another rate keeps r' = r^(f_ref / f) per tick, which is
+    kappa' = r' / (1 - r') (kappa 1 at 100 Hz: tau 14.4 ms; kappa' 5.29 at 400 Hz).
+    """
+    f = float(rate_hz)
+    if not (math.isfinite(f) and f > 0):
+        raise ConfigError("rate_hz", f"{rate_hz!r}; the control rate is > 0 [Hz]")
+    r = (kappa / (1.0 + kappa)) ** (REFERENCE_TICK_HZ / f)
+    return r / (1.0 - r)
 
 
 def check_backend(name: str) -> None:
@@ -299,11 +317,16 @@ class ControllerSetup:
         """A copy with ``changes`` (validated again): how per-flag options override a file."""
         return replace(self, **changes)
 
-    def weights_at(self, speed_mps: float | None) -> tuple[np.ndarray | None, float, float]:
-        """(W (6,) or None for identity, l0, l1) at airspeed ``speed_mps`` [m/s].
+    def weights_at(
+        self, speed_mps: float | None, rate_hz: float | None = None
+    ) -> tuple[np.ndarray | None, float, float]:
+        """(W (6,) or None for identity, l0, l1) at airspeed ``speed_mps`` [m/s] and control
+        rate ``rate_hz`` [Hz] (default :data:`REFERENCE_TICK_HZ`).
 
         Rule ``coefficients`` needs a speed: None or NaN (no valid flow) raises; a speed below
-        :data:`MIN_WEIGHT_SPEED_MPS` weighs as at it.
+        :data:`MIN_WEIGHT_SPEED_MPS` weighs as at it. Its ``kappa`` is stated at
+        :data:`REFERENCE_TICK_HZ`: at another rate l1 gives the same smoothing time constant
+        in seconds (:func:`kappa_at`), so 400 Hz onboard smooths as 100 Hz tracking does.
         """
         if self.weights_rule == "fixed":
             return None, self.l0, self.l1
@@ -318,24 +341,29 @@ class ControllerSetup:
         from ..tracking.weights import coefficient_weights
 
         speed = max(float(speed_mps), MIN_WEIGHT_SPEED_MPS)
-        w, l0, l1 = coefficient_weights(speed, kappa=self.kappa, l0_rel=self.l0_rel)
+        kappa = kappa_at(self.kappa, REFERENCE_TICK_HZ if rate_hz is None else rate_hz)
+        w, l0, l1 = coefficient_weights(speed, kappa=kappa, l0_rel=self.l0_rel)
         return w, l0, l1
 
-    def resolved(self, speed_mps: float | None = None) -> ControllerSetup:
+    def resolved(
+        self, speed_mps: float | None = None, rate_hz: float | None = None
+    ) -> ControllerSetup:
         """The set-up with its weights as numbers (rule ``explicit``; W None stays identity
-        for ``fixed``) at airspeed ``speed_mps`` [m/s] (needed by ``coefficients``)."""
+        for ``fixed``) at airspeed ``speed_mps`` [m/s] (needed by ``coefficients``) and
+        control rate ``rate_hz`` [Hz] (default :data:`REFERENCE_TICK_HZ`)."""
         if self.weights_rule != "coefficients":
             return self
-        w, l0, l1 = self.weights_at(speed_mps)
+        w, l0, l1 = self.weights_at(speed_mps, rate_hz)
         return replace(self, weights_rule="explicit", W=tuple(float(x) for x in w), l0=l0, l1=l1)
 
-    def allocator(self, model, speed_mps: float | None = None):
+    def allocator(self, model, speed_mps: float | None = None, rate_hz: float | None = None):
         """The allocator this set-up flies for ``model``: the one-step
         :class:`tusk.allocation.Allocator`, or with ``backend = "mpc"`` the MPC allocator
         (:class:`tusk.allocation.mpc.MpcAllocator`), weighted at ``speed_mps`` [m/s] (rule
         ``coefficients``: default the reference speed, re-weighted each tick by the
-        controller from the measured airspeed)."""
-        W, l0, l1 = self.weights_at(REFERENCE_SPEED_MPS if speed_mps is None else speed_mps)
+        controller from the measured airspeed) for a control rate ``rate_hz`` [Hz]."""
+        speed = REFERENCE_SPEED_MPS if speed_mps is None else speed_mps
+        W, l0, l1 = self.weights_at(speed, rate_hz)
         common = dict(limits=self.limits, weights=W, l0=l0, l1=l1, u_trim=np.array(self.trim_deg))
         if self.backend != MPC_BACKEND:
             from ..allocation import Allocator
@@ -352,17 +380,20 @@ class ControllerSetup:
             ) from None
         return MpcAllocator(model, **common, mpc=self.mpc, servo=self.servo)
 
-    def controller(self, model, target=None, *, speed_mps: float | None = None):
+    def controller(
+        self, model, target=None, *, speed_mps: float | None = None, rate_hz: float | None = None
+    ):
         """The :class:`~tusk.controller.step.WrenchController` this set-up flies with ``model``
         toward ``target``: its allocator (:meth:`allocator`, first weighted at ``speed_mps``),
         the linearization of a model that is not control-affine (``linearize``) and, with rule
-        ``coefficients``, the re-weighting at the airspeed measured each tick."""
+        ``coefficients``, the re-weighting at the airspeed measured each tick; ``rate_hz``: the
+        control rate (the rule's smoothing is a time constant, :meth:`weights_at`)."""
         from .step import LinearizedAtPrevious, Reweight, WrenchController
 
         linearize = self.linearize == "previous" and not model.affine
         shim = LinearizedAtPrevious(model) if linearize else model
         speed = REFERENCE_SPEED_MPS if speed_mps is None else float(speed_mps)
-        allocator = self.allocator(shim, speed)
+        allocator = self.allocator(shim, speed, rate_hz)
         if linearize:
             shim.allocator = allocator
         reweight = None

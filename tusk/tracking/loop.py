@@ -202,7 +202,7 @@ def track_run(
     if isinstance(model, str) and model == ORACLE:
         model = TunnelOracle(tunnel)
     label = label or model.name
-    wrench_controller = controller.controller(model, target, speed_mps=speed)
+    wrench_controller = controller.controller(model, target, speed_mps=speed, rate_hz=rate)
     n = len(slow) - 1
     width = len(COLUMNS)
     extra = len(TARGETS) + len(PRED) + len(ALLOC_U) + len(STATUS_COLUMNS)
@@ -249,7 +249,7 @@ def track_run(
         tracking={
             "model": label,
             "controller": controller.to_dict(),
-            "allocator": controller.resolved(speed).to_dict(),
+            "allocator": controller.resolved(speed, rate).to_dict(),
             "command_filter": None if command_filter is None else type(command_filter).__name__,
             "status_codes": STATUS_CODES,
             "status_counts": wrench_controller.status_counts,
