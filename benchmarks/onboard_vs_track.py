@@ -88,7 +88,7 @@ def errors(run: Run) -> dict:
     }
 
 
-def serve(setup_file: Path, seed: int, config: Path, log: Path, rate: float):
+def serve(setup_file: Path, seed: int, config: Path, log: Path, rate: float, realtime: bool):
     proc = subprocess.Popen(
         [
             *TUSK,
@@ -105,7 +105,8 @@ def serve(setup_file: Path, seed: int, config: Path, log: Path, rate: float):
             str(config),
             "--log",
             str(log),
-        ],
+        ]
+        + (["--realtime"] if realtime else []),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -134,7 +135,7 @@ def one_speed(args, campaign: Campaign, speed: float, work: Path) -> dict:
 
     # 1. the serial path
     load0 = os.getloadavg()
-    proc, port = serve(setup_file, seed, effects, sub / "tunnel", args.rate)
+    proc, port = serve(setup_file, seed, effects, sub / "tunnel", args.rate, args.realtime)
     try:
         onboard = subprocess.run(
             [
@@ -239,7 +240,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speeds", type=float, nargs="+", default=[10.0, 14.0])
     p.add_argument("--rate", type=float, default=400.0)
     p.add_argument("--duration", type=float, default=20.0)
-    p.add_argument("--realtime", action="store_true")
+    p.add_argument(
+        "--realtime", action="store_true", help="SCHED_FIFO for the served tunnel and the loop"
+    )
     p.add_argument("--keep", type=Path, help="keep the logs here (default: a temporary folder)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
