@@ -24,10 +24,10 @@ from .problem import (
     AllocationQP,
     _vector,
     affine_terms_at,
-    frozen_instance,
     qp_terms,
     rate_box,
     rate_step,
+    standard_qp,
     weight_terms,
 )
 from .solution import AllocationSolution, Status
@@ -220,21 +220,8 @@ class Allocator:
 
     def _box_qp(self, H, f, step, A, B, y) -> AllocationQP:
         """The QP with this allocator's position box cut by the rate box of ``step`` [deg]."""
-        lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
-        return frozen_instance(
-            AllocationQP,
-            H=H,
-            f=f,
-            lo=lo,
-            hi=hi,
-            G=self.G,
-            h=self.h,
-            A=A,
-            B=B,
-            y_des=y,
-            u_prev=self._u_prev,
-            recovering=recovering,
-        )
+        box = rate_box(self._u_prev, self.lb, self.ub, step)
+        return standard_qp(H, f, box, self.G, self.h, A, B, y, self._u_prev)
 
     def _fail(self, status: Status, info: str, dt, A=None, B=None, y=None) -> AllocationSolution:
         step = rate_step(

@@ -220,6 +220,26 @@ def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, rid
     return H, f
 
 
+def standard_qp(H, f, box, G, h, A, B, y_des, u_prev) -> AllocationQP:
+    """The :class:`AllocationQP` of H, f and ``box = (lo, hi, recovering)`` (:func:`rate_box`),
+    with what it keeps for reporting; the one assembly the problem and the allocator share."""
+    lo, hi, recovering = box
+    return frozen_instance(
+        AllocationQP,
+        H=H,
+        f=f,
+        lo=lo,
+        hi=hi,
+        G=G,
+        h=h,
+        A=A,
+        B=B,
+        y_des=y_des,
+        u_prev=u_prev,
+        recovering=recovering,
+    )
+
+
 def weight_terms(W) -> tuple[np.ndarray | None, np.ndarray | None]:
     """``(w2, Q)`` of :func:`qp_terms` for wrench weights ``W``: diagonal (k,) -> its squares;
     (k, k) -> ``W'W``; None -> identity (both None)."""
@@ -342,18 +362,8 @@ class AllocationProblem:
             Q=Q,
         )
         lo, hi, recovering = self.box()
-        return AllocationQP(
-            H=H,
-            f=f,
-            lo=lo,
-            hi=hi,
-            G=self.G,
-            h=self.h,
-            A=self.A,
-            B=self.B,
-            y_des=self.y_des,
-            u_prev=self.u_prev,
-            recovering=recovering,
+        return standard_qp(
+            H, f, (lo, hi, recovering), self.G, self.h, self.A, self.B, self.y_des, self.u_prev
         )
 
     def closed_form(self) -> np.ndarray:
