@@ -9,11 +9,13 @@ exit status. A :class:`~tusk.errors.TuskError` ends the command with its message
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
+import warnings
 
 from . import __version__
-from .errors import TuskError
+from .errors import TuskError, TuskWarning
 
 # Command modules, in the order `tusk --help` lists them.
 COMMAND_MODULES: list[str] = [
@@ -74,10 +76,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Every warning as one ``tusk: warning: ...`` line (the category named unless tusk's own)."""
+    name = "" if issubclass(category, TuskWarning) else f"{category.__name__}: "
+    print(f"tusk: warning: {name}{' '.join(str(message).split())}", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def one_line_warnings():
+    """Show warnings as single lines for the duration, every tusk warning each time it occurs.
+
+    Replaces ``warnings.showwarning`` instead of recording and re-emitting, so a warning raised
+    while warnings are shown cannot feed itself (a recorded list re-shown into itself never ends).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", TuskWarning)
+        warnings.showwarning = _show_warning
+        yield
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with one_line_warnings():
+            return int(args.func(args) or 0)
     except TuskError as exc:
         print(f"tusk: error: {exc}", file=sys.stderr)
         return 2

@@ -16,6 +16,16 @@ import numpy as np
 from . import __version__
 from .errors import ModelFileError
 from .runs import CONVENTIONS
+from .textio import parse_json
+
+# What a tusk file may hold: float arrays (float16 would lose the weights' precision; integer
+# bytes are what a relabelled float tensor reads as), every value finite.
+ARRAY_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def _file_error(path, problem: str, fix: str | None = None) -> ModelFileError:
+    return ModelFileError(f"{path}: {problem}" + (f" ({fix})" if fix else ""))
+
 
 _HEADER_KEY = "tusk"
 
@@ -51,10 +61,27 @@ def _read(path: str | Path, *, arrays: bool) -> tuple[dict[str, np.ndarray], dic
         raise ModelFileError(f"{path}: not a tusk safetensors file ({exc})") from exc
     if _HEADER_KEY not in meta:
         raise ModelFileError(f"{path}: safetensors file without a tusk header")
-    try:
-        return data, json.loads(meta[_HEADER_KEY])
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"{path}: unreadable tusk header ({exc})") from exc
+    header = parse_json(meta[_HEADER_KEY], f"{path}: tusk header", _file_error)
+    if not isinstance(header, dict):
+        raise ModelFileError(f"{path}: the tusk header is {type(header).__name__}, not an object")
+    for name, array in data.items():
+        _check_array(path, name, array)
+    return data, header
+
+
+def _check_array(path: Path, name: str, array: np.ndarray) -> None:
+    """Refuse a tensor that is not float32/float64 or holds NaN or inf."""
+    if array.dtype not in ARRAY_DTYPES:
+        raise ModelFileError(
+            f"{path}: tensor '{name}' is {array.dtype}, tusk files hold float32 or float64 "
+            "(the file is damaged or was converted; save it again with tusk)"
+        )
+    bad = int(np.count_nonzero(~np.isfinite(array)))
+    if bad:
+        raise ModelFileError(
+            f"{path}: tensor '{name}' holds {bad} NaN or inf value(s) of {array.size} "
+            "(a diverged fit or a damaged file; fit it again)"
+        )
 
 
 def read_header(path: str | Path) -> dict:

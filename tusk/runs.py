@@ -14,7 +14,9 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +25,7 @@ import numpy as np
 
 from .atmosphere import air_density_kgm3 as _gas_law_density
 from .errors import RunFormatError
+from .textio import read_json, read_text
 
 CONVENTIONS = "tusk-1"
 
@@ -64,6 +67,38 @@ KNOWN_COLUMNS: dict[str, tuple[str, str]] = {
     AIR_TEMP: ("degC", "air temperature"),
     STATIC_PRESSURE: ("Pa", "absolute static pressure"),
 }
+
+# Physical plausibility: the largest magnitude a known column may hold, by unit. A value past it
+# is a unit or scaling mistake (kPa written as Pa twice, a raw ADC count), not a measurement; the
+# run is refused naming the row. Generous on purpose: a small airframe in a tunnel sees loads of
+# tens of N and pressures of a few kPa. Documented in docs/runs.md.
+PLAUSIBLE_LIMITS: dict[str, float] = {
+    "Pa": 1e6,  # ten atmospheres, absolute static included
+    "N": 1e4,
+    "N m": 1e4,
+    "deg": 360.0,
+    "m/s": 1e3,
+    "m": 1e3,
+    "kg/m^3": 100.0,
+    "degC": 1e3,
+}
+# Sidecar and campaign-entry keys tusk reads, with the type each must have.
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "role": (str,),
+    "stage": (str,),
+    "name": (str,),
+    "description": (str,),
+    "tunnel_speed_mps": (int, float),
+    "sample_rate_hz": (int, float),
+    "air_density_kgm3": (int, float),
+    "seed": (int,),
+}
+# A number as a CSV cell: what numpy's reader takes (no digit separators, no hex, ASCII only).
+_NUMBER = re.compile(
+    r"\s*[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*", re.I
+)
+# Longest cell or header field a run may hold (the csv module's own limit).
+MAX_FIELD_CHARS = 131072
 
 ROLES = ("calibration", "training", "validation", "tracking")
 _MODEL_COLUMNS = (TIME, *PROBE_PORTS, *TAPS, *CONTROLS, *WRENCH)
@@ -213,6 +248,7 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
         raise RunFormatError(path, "no data rows", fix="a run needs at least one sample")
     for name in run.data:
         _check_unit_suffix(name, path)
+    check_meta(run.meta, path)
     role = run.meta.get("role")
     if role is not None and role not in ROLES:
         raise RunFormatError(path, f"unknown role {role!r}", fix=f"use one of {', '.join(ROLES)}")
@@ -233,6 +269,7 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
                 row=int(rows[0]),
                 fix="repair or drop those rows; tusk does not interpolate silently",
             )
+    _check_plausible(run)
     dt = np.diff(run.data[TIME])
     if (dt <= 0).any():
         row = int(np.flatnonzero(dt <= 0)[0]) + 2
@@ -246,26 +283,88 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
         )
 
 
+def _check_plausible(run: Run) -> None:
+    """Refuse a known column holding a value past :data:`PLAUSIBLE_LIMITS` for its unit."""
+    for name, values in run.data.items():
+        if name not in KNOWN_COLUMNS:
+            continue
+        unit = KNOWN_COLUMNS[name][0]
+        limit = PLAUSIBLE_LIMITS.get(unit)
+        if limit is None:
+            continue
+        bad = np.abs(values) > limit
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0]) + 1
+            raise RunFormatError(
+                run.path,
+                f"{values[row - 1]:.6g} {unit} is physically implausible (|value| > {limit:g} "
+                f"{unit}; {int(bad.sum())} such value(s))",
+                column=name,
+                row=row,
+                fix=f"check the units and scaling of '{name}'; the limits are "
+                "tusk.runs.PLAUSIBLE_LIMITS, see docs/runs.md",
+            )
+
+
+def check_meta(meta: Mapping, path: Path | None) -> None:
+    """Refuse a known metadata key (:data:`_META_TYPES`) holding a value of the wrong type."""
+    for key, types in _META_TYPES.items():
+        if meta.get(key) is None and key == "role":
+            continue  # no role: a plain run
+        if key not in meta:
+            continue
+        value = meta[key]
+        ok = isinstance(value, types) and not isinstance(value, bool)
+        if ok and isinstance(value, float):
+            ok = math.isfinite(value)
+        if not ok:
+            kind = (
+                "a string" if str in types else "a whole number" if types == (int,) else "a number"
+            )
+            raise RunFormatError(
+                path,
+                f"metadata '{key}' is {_shown(value)}, expected {kind}",
+                fix=f"write '{key}' as {kind} in the sidecar or the campaign entry",
+            )
+
+
+def _shown(value, limit: int = 40) -> str:
+    """``repr(value)`` cut to ``limit`` characters: messages quote a user's cell, not a file."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def sidecar_path(csv_path: str | Path) -> Path:
     """The JSON sidecar of a run file: same folder and stem, ``.json``."""
     return Path(csv_path).with_suffix(".json")
 
 
 def _read_json(path: Path) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            value = json.load(fh)
-    except json.JSONDecodeError as exc:
-        raise RunFormatError(
-            path, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-        ) from exc
+    value = read_json(path, RunFormatError)
     if not isinstance(value, dict):
         raise RunFormatError(path, f"expected a JSON object, got {type(value).__name__}")
     return value
 
 
+def _csv_rows(path: Path, text: str):
+    """csv rows of ``text``; a field over :data:`MAX_FIELD_CHARS` is a :class:`RunFormatError`."""
+    reader = csv.reader(io.StringIO(text))
+    row_no = 0
+    try:
+        for row_no, row in enumerate(reader):
+            yield row_no, row
+    except csv.Error as exc:
+        raise RunFormatError(
+            path,
+            f"cannot be read as CSV ({exc}; a field over {MAX_FIELD_CHARS} characters?)",
+            row=row_no + 1,
+            fix="a run holds short numeric cells; is this the right file?",
+        ) from None
+
+
 def _parse_header(path: Path, text: str) -> list[str]:
-    header = next(csv.reader(io.StringIO(text.partition("\n")[0])), [])
+    first = text.partition("\n")[0]
+    header = next((row for _, row in _csv_rows(path, first)), [])
     header = [h.strip() for h in header]
     if not any(header):
         raise RunFormatError(
@@ -279,7 +378,7 @@ def _parse_header(path: Path, text: str) -> list[str]:
             raise RunFormatError(
                 path,
                 "duplicate column",
-                column=name,
+                column=name[:40],
                 row=0,
                 fix="each column name may appear once",
             )
@@ -289,25 +388,21 @@ def _parse_header(path: Path, text: str) -> list[str]:
 
 def _locate_bad_cell(path: Path, text: str, header: list[str]) -> RunFormatError:
     """Slow path after the fast parser failed: find the first bad cell and describe it."""
-    reader = csv.reader(io.StringIO(text))
-    next(reader)
-    for row_no, row in enumerate(reader, start=1):
-        if not row:
+    for row_no, row in _csv_rows(path, text):
+        if not row or row_no == 0:
             continue
         if len(row) != len(header):
             return RunFormatError(
                 path, f"has {len(row)} fields, the header has {len(header)}", row=row_no
             )
         for name, cell in zip(header, row, strict=True):
-            try:
-                float(cell)
-            except ValueError:
+            if not _NUMBER.fullmatch(cell):
                 return RunFormatError(
                     path,
-                    f"non-numeric value {cell.strip()!r}",
-                    column=name,
+                    f"non-numeric value {_shown(cell.strip())}",
+                    column=name[:40],
                     row=row_no,
-                    fix="every cell must be a number",
+                    fix="every cell must be a plain number; tusk reads no comment rows",
                 )
     return RunFormatError(path, "could not be parsed as numbers")
 
@@ -325,7 +420,7 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
     path = Path(path)
     if not path.is_file():
         raise RunFormatError(path, "file not found")
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, RunFormatError)
     if not text.strip():
         raise RunFormatError(path, "empty file", fix="a run needs a header row and data rows")
     header = _parse_header(path, text)
@@ -333,7 +428,7 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
     if not body.strip():
         raise RunFormatError(path, "no data rows", fix="a run needs at least one sample")
     try:
-        table = np.loadtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2)
+        table = np.loadtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2, comments=None)
     except ValueError:
         raise _locate_bad_cell(path, text, header) from None
     if table.shape[1] != len(header):
@@ -511,19 +606,53 @@ def read_campaign(root: str | Path) -> Campaign:
             fix="convert the data to tusk's axes, signs and units first",
         )
     runs = []
+    seen: dict[Path, int] = {}
     for i, entry in enumerate(entries):
-        if not isinstance(entry, dict) or "file" not in entry:
-            raise RunFormatError(index_path, f"runs[{i}] has no 'file' key")
-        run_path = root / entry["file"]
-        if not run_path.is_file():
+        run_path, resolved = _entry_path(index_path, root, i, entry)
+        if resolved in seen:
             raise RunFormatError(
                 index_path,
-                f"runs[{i}] lists '{entry['file']}', which is not there",
-                fix="add the file or remove the entry",
+                f"runs[{i}] lists '{entry['file']}' again (runs[{seen[resolved]}] lists it too)",
+                fix="list each run once; a run listed twice would count twice",
             )
+        seen[resolved] = i
         runs.append(read_run(run_path, meta={k: v for k, v in entry.items() if k != "file"}))
     meta = {k: v for k, v in index.items() if k not in ("name", "runs")}
     return Campaign(str(index.get("name", root.name)), runs, meta, root)
+
+
+def _entry_path(index_path: Path, root: Path, i: int, entry) -> tuple[Path, Path]:
+    """The file of campaign entry ``i`` (as listed, and resolved), confined to the folder.
+
+    Refused: a missing or non-string ``file``, an absolute path, and a path that leaves the
+    folder by ``..`` or by a symlink. Nothing of the named file is read before this check, so
+    no message can quote a file outside the campaign.
+    """
+    if not isinstance(entry, dict) or "file" not in entry:
+        raise RunFormatError(index_path, f"runs[{i}] has no 'file' key")
+    name = entry["file"]
+    if not isinstance(name, str) or not name.strip():
+        raise RunFormatError(
+            index_path,
+            f"runs[{i}]: 'file' is {_shown(name)}, expected a file name",
+            fix='write {"file": "run.csv", ...} with the path relative to the campaign folder',
+        )
+    fix = "campaign runs live in the campaign folder; copy the file there"
+    if Path(name).is_absolute() or Path(name).drive:
+        raise RunFormatError(index_path, f"runs[{i}]: '{name}' is an absolute path", fix=fix)
+    base = root.resolve()
+    path = (root / name).resolve()
+    if not path.is_relative_to(base):
+        raise RunFormatError(
+            index_path, f"runs[{i}]: '{name}' leads outside the campaign folder", fix=fix
+        )
+    if not path.is_file():
+        raise RunFormatError(
+            index_path,
+            f"runs[{i}] lists '{name}', which is not there",
+            fix="add the file or remove the entry",
+        )
+    return root / name, path
 
 
 def write_campaign(campaign: Campaign, root: str | Path) -> Path:

@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import sys
-import warnings
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -83,23 +80,6 @@ def register(commands) -> None:
     p.set_defaults(func=_evaluate)
 
 
-@contextlib.contextmanager
-def _tusk_warnings():
-    """Show tusk's warnings as one line each on standard error, without source lines."""
-    from ..errors import TuskWarning
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", TuskWarning)
-        try:
-            yield
-        finally:
-            for w in caught:
-                if issubclass(w.category, TuskWarning):
-                    print(f"tusk: warning: {w.message}", file=sys.stderr)
-                else:
-                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-
-
 def _config(args: argparse.Namespace):
     from ..learning.specs import TrainConfig
 
@@ -125,16 +105,15 @@ def _train(args: argparse.Namespace) -> int:
 
     campaign = read_campaign(args.campaign)
     calibration = load_calibration_file(args.calibration) if args.calibration else None
-    with _tusk_warnings():
-        model = fit(
-            campaign,
-            args.model,
-            calibration=calibration,
-            seed=args.seed,
-            config=_config(args),
-            device=args.device,
-            quiet=args.quiet,
-        )
+    model = fit(
+        campaign,
+        args.model,
+        calibration=calibration,
+        seed=args.seed,
+        config=_config(args),
+        device=args.device,
+        quiet=args.quiet,
+    )
     model.save(args.out)
     t = model.info["training"]
     print(
@@ -158,10 +137,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     model = load_model(args.model)
     calibration = load_calibration_file(args.calibration) if args.calibration else None
-    with _tusk_warnings():
-        result = evaluate(
-            model, read_campaign(args.campaign), calibration=calibration, role=args.role
-        )
+    result = evaluate(model, read_campaign(args.campaign), calibration=calibration, role=args.role)
     result["model_file"] = str(args.model)
     rows = []
     for speed, group in result["per_speed"].items():

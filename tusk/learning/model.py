@@ -20,6 +20,7 @@ from ..errors import ConfigError, DimensionError, ModelFileError, TuskWarning
 from ..persist import load_arrays, save_arrays
 from ..runs import CONTROLS, WRENCH, Run
 from .fastpath import FastWrench
+from .filecheck import check_header, check_model_file
 from .observation import FlowCalibration, observation, observation_frame
 from .specs import N_FLOW, N_OBS, N_U, ModelSpec, check_scaling, model_spec
 
@@ -244,7 +245,11 @@ def _load_calibration(arrays: dict, header: dict, source: Path):
     own = {k: v for k, v in header.items() if k not in ("kind", "conventions", "tusk_version")}
     with tempfile.TemporaryDirectory() as tmp:
         path = save_arrays(Path(tmp) / "calibration.safetensors", arrays, own, kind=kind)
-        return loader(path)
+        try:
+            return loader(path)
+        except ModelFileError as exc:  # name the model file, not the temporary copy
+            message = str(exc).replace(str(path), f"{source} (its embedded calibration)")
+            raise ModelFileError(message) from None
 
 
 def load_model(path: str | Path) -> WrenchModel:
@@ -253,7 +258,8 @@ def load_model(path: str | Path) -> WrenchModel:
     Raises
     ------
     ModelFileError
-        Not a tusk wrench model, another conventions version, or an unreadable calibration.
+        Not a tusk wrench model, another conventions version, tensors that do not match the
+        declared architecture (:mod:`tusk.learning.filecheck`), or an unreadable calibration.
     """
     path = Path(path)
     arrays, header = load_arrays(path, kind=MODEL_KIND)
@@ -262,11 +268,13 @@ def load_model(path: str | Path) -> WrenchModel:
             f"{path}: model format {header.get('format_version')!r}, this tusk "
             f"reads {' and '.join(map(str, READ_VERSIONS))}"
         )
+    check_header(path, header)
     try:
         spec = model_spec(header["model"])
         arch = header["architecture"]
         norm = header["normalization"]
         weights = {k: v for k, v in arrays.items() if not k.startswith(_CAL_PREFIX)}
+        check_model_file(path, header, weights, spec.structure, spec.n_obs)
         cal_arrays = {
             k[len(_CAL_PREFIX) :]: v for k, v in arrays.items() if k.startswith(_CAL_PREFIX)
         }
