@@ -16,7 +16,6 @@ import io
 import json
 import math
 import os
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ import numpy as np
 
 from .atmosphere import air_density_kgm3 as _gas_law_density
 from .errors import RunFormatError
-from .textio import read_json, read_text
+from .textio import parse_number, read_json, read_text
 
 CONVENTIONS = "tusk-1"
 
@@ -93,10 +92,6 @@ _META_TYPES: dict[str, tuple[type, ...]] = {
     "air_density_kgm3": (int, float),
     "seed": (int,),
 }
-# A number as a CSV cell: what numpy's reader takes (no digit separators, no hex, ASCII only).
-_NUMBER = re.compile(
-    r"\s*[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*", re.I
-)
 # Longest cell or header field a run may hold (the csv module's own limit).
 MAX_FIELD_CHARS = 131072
 
@@ -396,7 +391,7 @@ def _locate_bad_cell(path: Path, text: str, header: list[str]) -> RunFormatError
                 path, f"has {len(row)} fields, the header has {len(header)}", row=row_no
             )
         for name, cell in zip(header, row, strict=True):
-            if not _NUMBER.fullmatch(cell):
+            if parse_number(cell) is None:
                 return RunFormatError(
                     path,
                     f"non-numeric value {_shown(cell.strip())}",

@@ -66,6 +66,18 @@ def _depth(text: str) -> int:
     return int(np.cumsum(steps).max(initial=0))
 
 
+# A number as a data cell: digits, point, exponent, nan/inf; no digit separators (Python's float
+# reads "1_0" as 10), no hex, ASCII digits only.
+_NUMBER = re.compile(
+    r"\s*[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*", re.I
+)
+
+
+def parse_number(cell: str) -> float | None:
+    """The float of a data cell, or None unless it is a plain decimal number (see above)."""
+    return float(cell) if _NUMBER.fullmatch(cell) else None
+
+
 def _refuse_constant(name: str):
     raise ValueError(f"{name} is not a JSON number")
 

@@ -29,6 +29,9 @@ from .nn_design import INPUTS, POLY_SCALE, nn_design, skip_targets, skip_terms
 
 METHODS = ("nn", "polynomial")
 OUT_OF_RANGE = ("clip", "nan", "extrapolate")
+# The fewest points a fit takes: below it the folds that pick the polynomial degree and stop the
+# network's training hold out a handful of points or none (a 5-point PCF ended in a traceback).
+MIN_CALIBRATION_POINTS = 20
 
 
 @dataclass
@@ -215,6 +218,11 @@ class ProbeCalibrator:
                 f"pressures_pa has {int((~np.isfinite(p)).sum())} non-finite values"
             )
         alpha, beta, q = truth
+        if len(p) < MIN_CALIBRATION_POINTS:
+            raise CalibrationError(
+                f"{len(p)} calibration points; a calibration needs at least "
+                f"{MIN_CALIBRATION_POINTS} (each of its {self.folds} folds holds some out)"
+            )
         if (q <= 0).any():
             raise CalibrationError(f"q_pa must be positive, got min {q.min():g} Pa")
         quiet = self.quiet if quiet is None else quiet

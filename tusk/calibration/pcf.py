@@ -22,7 +22,8 @@ import numpy as np
 
 from ..atmosphere import TORR_PA, air_density_kgm3
 from ..errors import CalibrationError, TuskWarning
-from .features import flow_angles_deg, speed_from_q
+from ..textio import decode_text, parse_number
+from .features import MIN_DP_PA, flow_angles_deg, speed_from_q
 
 COLUMNS = ("Theta", "Phi", "P1", "P2", "P3", "P4", "P5", "P6", "Pt", "Ps", "Ts")
 _REQUIRED_KEYS = ("NHL", "CalPts", "TstPts")
@@ -174,6 +175,13 @@ def _parse_header(path: Path, text_lines: list[str]) -> tuple[dict[str, str], in
             line=where.get("Units"),
             field="Units",
         )
+    if "Mach" in header and parse_number(header["Mach"]) is None:
+        raise PcfFormatError(
+            path,
+            f"Mach={header['Mach'][:40]!r} is not a number",
+            line=where["Mach"],
+            field="Mach",
+        )
     return (
         header,
         _header_int(path, header, where, "CalPts"),
@@ -209,12 +217,11 @@ def _parse_rows(
             )
         values = []
         for name, cell in zip(COLUMNS, cells, strict=True):
-            try:
-                value = float(cell)
-            except ValueError:
+            value = parse_number(cell)
+            if value is None:
                 raise PcfFormatError(
-                    path, f"value {cell!r} is not a number", line=no, field=name
-                ) from None
+                    path, f"value {cell[:40]!r} is not a number", line=no, field=name
+                )
             if not np.isfinite(value):
                 raise PcfFormatError(path, f"value {cell!r} is not finite", line=no, field=name)
             values.append(value)
@@ -236,9 +243,20 @@ def _points(path: Path, table: np.ndarray, lines: np.ndarray) -> ProbePoints:
                 line=int(lines[i]),
                 field=name,
             )
+    pressures_pa = table[:, 2:7] * TORR_PA
+    flat = np.ptp(pressures_pa, axis=1) < MIN_DP_PA
+    if flat.any():
+        i = int(np.flatnonzero(flat)[0])
+        raise PcfFormatError(
+            path,
+            f"ports P1..P5 spread by {np.ptp(pressures_pa[i]):.3g} Pa, under {MIN_DP_PA:g} Pa: "
+            f"the point has no flow angle ({int(flat.sum())} such row(s))",
+            line=int(lines[i]),
+            fix="remove the row or repair its pressures",
+        )
     alpha, beta = flow_angles_deg(col["Theta"], col["Phi"])
     return ProbePoints(
-        pressures_pa=table[:, 2:7] * TORR_PA,
+        pressures_pa=pressures_pa,
         alpha_deg=alpha,
         beta_deg=beta,
         q_pa=col["Pt"] * TORR_PA,
@@ -260,10 +278,7 @@ def read_pcf(path) -> PcfFile:
     path = Path(path)
     if not path.is_file():
         raise PcfFormatError(path, "file not found")
-    try:
-        text_lines = path.read_text(encoding="utf-8", errors="strict").splitlines()
-    except UnicodeDecodeError as exc:
-        raise PcfFormatError(path, f"not a text file ({exc.reason} at byte {exc.start})") from None
+    text_lines = decode_text(path.read_bytes(), path, PcfFormatError).splitlines()
     header, n_cal, n_test, nhl = _parse_header(path, text_lines)
     _check_columns(path, text_lines[nhl - 1], nhl)
     table, lines = _parse_rows(path, text_lines[nhl:], nhl + 1)

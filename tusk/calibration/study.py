@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibrator import ProbeCalibrator
+from .calibrator import MIN_CALIBRATION_POINTS, ProbeCalibrator
 from .metrics import flow_errors
-from .pcf import read_pcf
+from .pcf import PcfFile, PcfFormatError, read_pcf
 
 METRICS = ("alpha_rms_deg", "beta_rms_deg", "q_rms_pct")
 REPORTED = (
@@ -27,11 +27,32 @@ REPORTED = (
 )
 
 
+def read_scorable(path) -> PcfFile:
+    """:func:`read_pcf`, refusing a file with too few calibration points or no test points
+    (the study fits on the one and scores on the other)."""
+    pcf = read_pcf(path)
+    if len(pcf.calibration) < MIN_CALIBRATION_POINTS:
+        raise PcfFormatError(
+            path,
+            f"CalPts={len(pcf.calibration)}: a calibration needs at least "
+            f"{MIN_CALIBRATION_POINTS} points",
+            field="CalPts",
+        )
+    if len(pcf.test) == 0:
+        raise PcfFormatError(
+            path,
+            "no test points (TstPts=0): the study scores each calibration on them",
+            field="TstPts",
+            fix="give a file with test points, or calibrate from tunnel runs",
+        )
+    return pcf
+
+
 def score_pcf(
     path, method: str, *, seed: int = 0, quiet: bool = True, **options
 ) -> tuple[ProbeCalibrator, dict]:
     """Fit ``method`` on one file's calibration points; errors on its test points."""
-    pcf = read_pcf(path)
+    pcf = read_scorable(path)
     cal, test = pcf.calibration, pcf.test
     start = time.perf_counter()
     calibrator = ProbeCalibrator(method, quiet=quiet, **options).fit(
@@ -58,7 +79,7 @@ DEFAULT_VARIANTS = {"nn": ("nn", {}), "polynomial": ("polynomial", {})}
 
 def _file_row(args) -> dict:
     path, variants, seed, keep, out_path = args
-    pcf = read_pcf(path)
+    pcf = read_scorable(path)
     row = {
         "file": Path(path).name,
         "serial": pcf.serial,
