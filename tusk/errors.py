@@ -54,6 +54,26 @@ class RunFormatError(TuskError, ValueError):
         super().__init__(message)
 
 
+class LogWriteError(TuskError, OSError):
+    """A run log could not be written (disk full, file too large, I/O error).
+
+    Attributes
+    ----------
+    path : the log file.
+    cause : the operating system's error.
+    rows_dropped : rows that did not reach the file so far.
+    """
+
+    def __init__(self, path: str | Path, cause: OSError, rows_dropped: int) -> None:
+        self.path = Path(path)
+        self.cause = cause
+        self.rows_dropped = rows_dropped
+        super().__init__(
+            f"{self.path}: cannot write the log ({cause.strerror or cause}); "
+            f"{rows_dropped} row(s) not written, the file ends at its last complete row"
+        )
+
+
 class DimensionError(TuskError, ValueError):
     """An array has the wrong shape."""
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .atmosphere import air_density_kgm3 as _gas_law_density
-from .errors import RunFormatError
+from .errors import LogWriteError, RunFormatError
 from .textio import parse_number, read_json, read_text
 
 CONVENTIONS = "tusk-1"
@@ -489,10 +489,22 @@ def write_run(run: Run, path: str | Path) -> Path:
 
 
 class RunWriter:
-    """Append rows to a run file as they happen (the onboard log), flushed every ``flush_s``.
+    """Append rows to a run file as they happen (the onboard log), flushed every ``flush_rows``.
 
-    What has been flushed is always a valid run: complete lines only, header first. The sidecar
-    is written on open, so the metadata survives a crash.
+    What has been flushed is always a valid run: complete lines only, header first, no row
+    twice. The sidecar is written on open, so the metadata survives a crash. Durability (the
+    policy of docs/onboard.md):
+
+    - A flush takes the pending rows off the queue before it writes them, in one ``os.write``
+      per attempt on the file descriptor, so an interrupt (Ctrl-C, SIGTERM) can never make the
+      next flush write a block again.
+    - The writer knows how many bytes are complete on disk; before each write it compares that
+      with the file's size and cuts back a block that an interrupt or a failed write left
+      partial. SIGKILL leaves at most the rows not yet flushed unwritten.
+    - A write error (disk full, EFBIG, I/O error) cuts the file back to its last complete row
+      and raises :class:`~tusk.errors.LogWriteError` once; the writer is then *failed*: later
+      rows are counted in :attr:`rows_dropped` and not written, and :meth:`close` never raises
+      for the file again.
     """
 
     def __init__(
@@ -509,15 +521,25 @@ class RunWriter:
             raise RunFormatError(self.path, "duplicate column names in the log layout")
         for name in self.columns:
             _check_unit_suffix(name, self.path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if meta:
-            write_json(sidecar_path(self.path), meta)
-        self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        self._fh.write(",".join(self.columns) + "\n")
-        self._fh.flush()
         self._pending: list[str] = []
         self._flush_rows = flush_rows
         self.rows_written = 0
+        self.rows_dropped = 0
+        self.error: OSError | None = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if meta:
+                write_json(sidecar_path(self.path), meta)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise LogWriteError(self.path, exc, 0) from exc
+        self._good_bytes = 0  # bytes of complete lines on disk
+        self._last_block = 0  # size of the block being written (to tell whether it landed)
+        self._write((",".join(self.columns) + "\n").encode("utf-8"))
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
 
     def append(self, values: Sequence[float]) -> None:
         """Queue one row (values in column order); flushes every ``flush_rows`` rows."""
@@ -525,21 +547,68 @@ class RunWriter:
             raise RunFormatError(
                 self.path, f"row has {len(values)} values, layout has {len(self.columns)}"
             )
+        if self.failed:
+            self.rows_dropped += 1
+            return
         self._pending.append(",".join(map(repr, map(float, values))) + "\n")
         if len(self._pending) >= self._flush_rows:
             self.flush()
 
     def flush(self) -> None:
-        if self._pending:
-            self._fh.write("".join(self._pending))
-            self.rows_written += len(self._pending)
-            self._pending.clear()
-        self._fh.flush()
+        """Write the queued rows; :class:`~tusk.errors.LogWriteError` on the first failure."""
+        if not self._pending or self.failed:
+            return
+        block, n_rows = "".join(self._pending).encode("utf-8"), len(self._pending)
+        self._pending = []  # off the queue first: an interrupt below cannot repeat the block
+        self._write(block, n_rows)
+
+    def _write(self, block: bytes, n_rows: int = 0) -> None:
+        self._settle()
+        self._last_block = len(block)
+        try:
+            done = 0
+            while done < len(block):
+                done += os.write(self._fd, block[done:])
+        except OSError as exc:
+            self._fail(exc, n_rows)
+            raise LogWriteError(self.path, exc, self.rows_dropped) from exc
+        self._good_bytes += len(block)
+        self._last_block = 0
+        self.rows_written += n_rows
+
+    def _settle(self) -> None:
+        """Make the file end at a line boundary after an interrupted write."""
+        size = os.fstat(self._fd).st_size
+        if size == self._good_bytes:
+            return
+        if size == self._good_bytes + self._last_block:  # the block landed, the count did not
+            self._good_bytes = size
+        else:
+            os.ftruncate(self._fd, self._good_bytes)
+            os.lseek(self._fd, self._good_bytes, os.SEEK_SET)
+        self._last_block = 0
+
+    def _fail(self, exc: OSError, n_rows: int) -> None:
+        self.error = exc
+        self.rows_dropped += n_rows
+        try:  # cut back to the last complete row: what is on disk stays a readable run
+            os.ftruncate(self._fd, self._good_bytes)
+            os.lseek(self._fd, self._good_bytes, os.SEEK_SET)
+        except OSError:
+            pass
 
     def close(self) -> None:
-        if not self._fh.closed:
+        """Flush and close; raises :class:`~tusk.errors.LogWriteError` only if this flush is
+        the first to fail."""
+        if self._fd is None:
+            return
+        try:
             self.flush()
-            self._fh.close()
+            if not self.failed:
+                self._settle()
+        finally:
+            os.close(self._fd)
+            self._fd = None
 
     def __enter__(self) -> RunWriter:
         return self

@@ -17,6 +17,16 @@ from .. import protocol as P
 from .timesync import ClockSync, Unwrapper
 
 HOST_ID = "tusk-host"
+# The sequence window (docs/protocol.md, "Resynchronisation"): a sensor frame is fresh when its
+# seq is 1..SEQ_WINDOW ahead of the newest accepted one; a frame outside it is dropped, and
+# RESYNC_FRAMES dropped frames in a row with consecutive seqs are a new stream (a device that
+# rebooted without its HELLO reaching us, or a forged frame that jumped the seq) that the link
+# adopts: 8 frames are 20 ms at 400 Hz. A genuine link outage longer than the window costs the
+# same 8 frames.
+SEQ_WINDOW = 256
+RESYNC_FRAMES = 8
+# A resync further ahead than this is a new stream (a reboot), not an outage to count as lost.
+MAX_OUTAGE_FRAMES = 2**20
 
 
 def host_us() -> int:
@@ -34,8 +44,16 @@ class LinkStats:
     sensor_frames : valid sensor frames decoded.
     returned : sensor frames handed to the caller.
     skipped : sensor frames superseded by a newer one in the same read (never returned).
-    stale : sensor frames whose seq was not newer than the last one (dropped).
+    stale : sensor frames dropped because their seq was not in the window ahead of the newest
+        (duplicates, and frames of an old or foreign stream).
+    late : sensor frames that arrived after a newer one, out of order (dropped; they are not
+        counted as lost).
+    resync_dropped : sensor frames dropped while the link resynchronised to a new stream.
+    resyncs : times the link adopted a new seq stream without a HELLO.
     lost : gaps in the sensor seq: frames that never arrived intact.
+
+    Each sensor frame is counted once: sensor_frames = returned + skipped + stale + late +
+    resync_dropped.
     corrupted : packets rejected by the decoder (COBS, CRC, length, version, type, oversize).
     device_errors : error frames received from the device.
     tx_frames, tx_dropped : frames written, and dropped because the device was not reading.
@@ -47,6 +65,9 @@ class LinkStats:
     returned: int = 0
     skipped: int = 0
     stale: int = 0
+    late: int = 0
+    resync_dropped: int = 0
+    resyncs: int = 0
     lost: int = 0
     corrupted: int = 0
     device_errors: int = 0
@@ -96,6 +117,8 @@ class Link(ABC):
         self._unwrap = Unwrapper()
         self._events: list[LinkEvent] = []
         self._last_seq: int | None = None
+        self._missing: set[int] = set()  # seqs counted lost within the window behind _last_seq
+        self._run: list[tuple[int, str]] = []  # dropped frames with consecutive seqs, how counted
         self._sync_id = 0
         self._sync_pending: dict[int, int] = {}
         self._sync_period_us = int(timesync_period_s * 1e6)
@@ -150,7 +173,7 @@ class Link(ABC):
         return self.device is not None
 
     def _forget_device_clock(self) -> None:
-        self._last_seq = None
+        self._forget_seq()
         self._unwrap.reset()
         self.clock.reset()
         self._sync_pending.clear()
@@ -199,7 +222,7 @@ class Link(ABC):
             # the device booted or answered our HELLO: its seq and clock may restart (requests
             # still pending are answered by the device as it is now, so they stay)
             self.device = frame
-            self._last_seq = None
+            self._forget_seq()
             self._unwrap.reset()
             self.clock.reset()
             self._event(
@@ -248,17 +271,77 @@ class Link(ABC):
         """
         return [frame for frame, _ in self._receive(timeout_s)]
 
+    def _forget_seq(self) -> None:
+        self._last_seq = None
+        self._missing.clear()
+        self._run.clear()
+
     def _accept_sensor(self, frame: P.Sensor) -> bool:
-        """Seq bookkeeping: False for a stale or duplicate frame; counts gaps as lost."""
+        """Seq bookkeeping by the sequence window (:data:`SEQ_WINDOW`): True for a fresh frame.
+
+        A gap is counted lost; a frame of the gap that arrives later is moved from lost to late.
+        A run of :data:`RESYNC_FRAMES` dropped frames with consecutive seqs resynchronises.
+        """
         self.stats.sensor_frames += 1
-        if self._last_seq is not None:
-            step = (frame.seq - self._last_seq) % 2**32
-            if step == 0 or step >= 2**31:
-                self.stats.stale += 1
-                return False
+        seq = frame.seq
+        if self._last_seq is None:
+            self._adopt(seq)
+            return True
+        step = (seq - self._last_seq) % 2**32
+        if 1 <= step <= SEQ_WINDOW:
+            for missed in range(self._last_seq + 1, self._last_seq + step):
+                self._missing.add(missed % 2**32)
             self.stats.lost += step - 1
-        self._last_seq = frame.seq
-        return True
+            self._adopt(seq)
+            return True
+        if seq in self._missing:
+            self._missing.discard(seq)
+            self.stats.lost -= 1
+            self.stats.late += 1
+            kind = "late"
+        else:
+            self.stats.stale += 1
+            kind = "stale"
+        if self._run and seq != (self._run[-1][0] + 1) % 2**32:
+            self._run.clear()
+        self._run.append((seq, kind))
+        if len(self._run) >= RESYNC_FRAMES:
+            self._resync()
+        return False
+
+    def _adopt(self, seq: int) -> None:
+        """``seq`` is the newest accepted frame; forget what fell out of the window."""
+        self._last_seq = seq
+        self._run.clear()
+        if len(self._missing) > 2 * SEQ_WINDOW:
+            self._missing = {s for s in self._missing if (seq - s) % 2**32 <= SEQ_WINDOW}
+
+    def _resync(self) -> None:
+        """Adopt the stream of the current run of dropped frames (a device reboot whose HELLO
+        was lost, or a forged frame that put ``_last_seq`` ahead of the real stream)."""
+        seq = self._run[-1][0]
+        for _, kind in self._run:  # those frames were counted stale or late; now they are this
+            if kind == "stale":
+                self.stats.stale -= 1
+            else:
+                self.stats.late -= 1
+        self.stats.resync_dropped += len(self._run)
+        # seqs ahead of the new stream's position were never lost: they are still to come
+        ahead = {s for s in self._missing if 1 <= (s - seq) % 2**32 <= SEQ_WINDOW}
+        self.stats.lost -= len(ahead)
+        old = self._last_seq
+        self._missing -= ahead
+        first = self._run[0][0]
+        gap = (first - old) % 2**32
+        if gap <= MAX_OUTAGE_FRAMES:  # the same stream, ahead: an outage longer than the window
+            self.stats.lost += gap - 1
+        self._adopt(seq)
+        self.stats.resyncs += 1
+        self._unwrap.reset()
+        self.clock.reset()
+        self._event(
+            "seq_resync", f"seq {old} -> {seq} after {RESYNC_FRAMES} frames off the window"
+        )
 
     def read_sensor(self, timeout_s: float) -> P.Sensor:
         """The newest complete sensor frame, waiting up to ``timeout_s`` for one.

@@ -8,8 +8,14 @@ the pipeline goes (calibration -> observation -> model -> Allocator.step, see do
 
 The log is written with :class:`tusk.runs.RunWriter`, flushed about every 0.1 s, so a crash or
 an unplug loses at most that and what was written always reads back with
-:func:`tusk.runs.read_run`. Ctrl-C ends the run cleanly: the device is disarmed, the log
-flushed, and the sidecar gets the loop statistics and events.
+:func:`tusk.runs.read_run`. Ctrl-C or SIGTERM ends the run cleanly at the end of the tick it
+arrives in (a second one interrupts at once): the device is disarmed, the log flushed, and the
+sidecar gets the loop statistics and events. A log write error (disk full) does not stop the
+loop: it is one ``log_error`` event, logging stops, the rows not written are counted
+(``log_rows_dropped``) and the file ends at its last complete row (docs/onboard.md).
+
+A ``compute`` object may offer ``drain_events() -> list[(kind, detail)]``; the loop logs those
+events with its own (the onboard pipeline reports non-finite model outputs this way).
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from __future__ import annotations
 import logging
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -24,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import DimensionError, LinkTimeout, RunFormatError
+from ...errors import DimensionError, LinkTimeout, LogWriteError, RunFormatError
 from ...runs import APPLIED, CONTROLS, PROBE_PORTS, TAPS, RunWriter, sidecar_path, write_json
 from .. import protocol as P
 from .link import Link
@@ -36,6 +44,8 @@ _LINK_COUNTERS = (
     "skipped",
     "lost",
     "stale",
+    "late",
+    "resyncs",
     "corrupted",
     "reconnects",
     "disconnects",
@@ -113,6 +123,8 @@ class LoopStats:
     skipped_frames: int = 0
     lost_frames: int = 0
     stale_frames: int = 0
+    late_frames: int = 0
+    resyncs: int = 0
     corrupted_frames: int = 0
     missed_fraction: float = 0.0
     timeouts: int = 0
@@ -121,6 +133,7 @@ class LoopStats:
     failsafes: int = 0
     tx_dropped: int = 0
     device_errors: int = 0
+    log_rows_dropped: int = 0
     events: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
@@ -232,6 +245,7 @@ class OnboardLoop:
         self._prev_device = None  # (link generation, device time [us]) of the previous tick
         self._device_frames = 0
         self._device_span_us = 0
+        self._stop_requested = False
 
     # events -----------------------------------------------------------------------------------
     def _event(self, kind: str, detail: str, at_us: int | None = None) -> None:
@@ -243,6 +257,10 @@ class OnboardLoop:
     def _collect_link_events(self) -> None:
         for ev in self.link.drain_events():
             self._event(ev.kind, ev.detail, ev.host_us)
+        drain = getattr(self.compute, "drain_events", None)
+        if drain is not None:
+            for kind, detail in drain():
+                self._event(kind, detail)
 
     # one tick ---------------------------------------------------------------------------------
     def _arm_flags(self, frame: P.Sensor) -> int:
@@ -390,14 +408,23 @@ class OnboardLoop:
             self.link.clock.offset_us * 1e-6,
             *extra_values,
         ]
-        if self._writer is None:
-            self._writer = RunWriter(
-                self.log_path,
-                [*BASE_COLUMNS, *self._extra_keys],
-                self.meta,
-                flush_rows=max(1, round(0.1 * self.rate_hz)),
-            )
-        self._writer.append(row)
+        try:
+            if self._writer is None:
+                self._writer = RunWriter(
+                    self.log_path,
+                    [*BASE_COLUMNS, *self._extra_keys],
+                    self.meta,
+                    flush_rows=max(1, round(0.1 * self.rate_hz)),
+                )
+            self._writer.append(row)
+        except LogWriteError as exc:
+            self._log_failed(exc)
+
+    def _log_failed(self, exc: LogWriteError) -> None:
+        """The log's one write error: say it once, keep flying, stop logging."""
+        self._event("log_error", f"{exc}; the loop keeps flying without a log")
+        if self._writer is None:  # it could not even be opened
+            self.log_path = None
 
     # the run ----------------------------------------------------------------------------------
     def run(
@@ -411,18 +438,46 @@ class OnboardLoop:
         :meth:`close` and return the statistics. Exceptions other than KeyboardInterrupt
         propagate after the device was disarmed and the log closed."""
         end_us = None if duration_s is None else self.link.now_us() + int(duration_s * 1e6)
+        restore = self._defer_signals()
         try:
             while (end_us is None or self.link.now_us() < end_us) and (
                 max_ticks is None or self.stats.ticks < max_ticks
             ):
                 if should_stop is not None and should_stop():
                     break
+                if self._stop_requested:
+                    self._event("stop", "interrupted (Ctrl-C or SIGTERM)")
+                    break
                 self.step()
         except KeyboardInterrupt:
-            self._event("stop", "interrupted (Ctrl-C)")
+            self._event("stop", "interrupted twice: stopped at once")
         finally:
-            self.close()
+            try:
+                self.close()
+            finally:
+                restore()
         return self.stats
+
+    def _defer_signals(self) -> Callable[[], None]:
+        """Make the first SIGINT or SIGTERM a stop request seen between ticks (so no write of
+        the log is cut short); a second one raises KeyboardInterrupt. Returns the undo."""
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+
+        def request_stop(signum, frame):
+            if self._stop_requested:
+                raise KeyboardInterrupt
+            self._stop_requested = True
+
+        previous = {
+            sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)
+        }
+
+        def restore() -> None:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+        return restore
 
     def close(self) -> LoopStats:
         """Disarm the device, finish the statistics, flush and close the log (idempotent)."""
@@ -438,10 +493,17 @@ class OnboardLoop:
         self._collect_link_events()
         self._finish_stats()
         if self._writer is not None:
-            self._writer.close()
-            write_json(
-                sidecar_path(self.log_path), {**self.meta, "loop_stats": self.stats.as_dict()}
-            )
+            try:
+                self._writer.close()
+            except LogWriteError as exc:
+                self._log_failed(exc)
+            self.stats.log_rows_dropped = self._writer.rows_dropped
+            try:
+                write_json(
+                    sidecar_path(self.log_path), {**self.meta, "loop_stats": self.stats.as_dict()}
+                )
+            except OSError as exc:
+                log.warning("cannot write the loop statistics to the sidecar: %s", exc)
         return self.stats
 
     def _finish_stats(self) -> None:
@@ -457,6 +519,7 @@ class OnboardLoop:
         n = {k: getattr(ls, k) - self._base[k] for k in _LINK_COUNTERS}
         s.skipped_frames, s.lost_frames = n["skipped"], n["lost"]
         s.stale_frames, s.corrupted_frames = n["stale"], n["corrupted"]
+        s.late_frames, s.resyncs = n["late"], n["resyncs"]
         s.reconnects, s.disconnects = n["reconnects"], n["disconnects"]
         s.tx_dropped, s.device_errors = n["tx_dropped"], n["device_errors"]
         expected = s.ticks + s.skipped_frames + s.lost_frames

@@ -22,6 +22,12 @@ Allocator) for :class:`~tusk.io.host.loop.OnboardLoop`, and adds what a serial l
 Every tick returns the same extras (finite floats, unit suffixes): run time and index, the air
 density used, the target, the predicted wrench, the observation's flow part, allocation status,
 and whether the observation was valid (non-finite values are logged as 0 with ``obs_valid`` 0).
+
+**Non-finite model output.** A live tick whose observation or model terms are not finite gets
+the allocator's ``fallback-nan`` command, the safe command of docs/onboard.md: the previous
+command clamped into the position and rate box (so the surfaces hold still). Each such tick is
+counted (:attr:`OnboardCompute.nonfinite_ticks`); the first of a spell, and every 400th after,
+is a ``model_nonfinite`` event in the loop's log (:meth:`OnboardCompute.drain_events`).
 """
 
 from __future__ import annotations
@@ -99,6 +105,37 @@ class OnboardCompute:
         self._was_armed = False
         self._was_live = False
         self._codes = _status_codes()
+        self.nonfinite_ticks = 0
+        self._nonfinite_spell = 0
+        self._events: list[tuple[str, str]] = []
+
+    def drain_events(self) -> list[tuple[str, str]]:
+        """``(kind, detail)`` events since the last call (the loop logs them)."""
+        events, self._events = self._events, []
+        return events
+
+    def _note_finite(self, frame: P.Sensor, finite: bool, status: str) -> None:
+        if finite:
+            if self._nonfinite_spell:
+                self._events.append(
+                    (
+                        "model_finite",
+                        f"finite again at seq {frame.seq} after {self._nonfinite_spell} tick(s)",
+                    )
+                )
+            self._nonfinite_spell = 0
+            return
+        self.nonfinite_ticks += 1
+        self._nonfinite_spell += 1
+        if self._nonfinite_spell % 400 == 1:
+            self._events.append(
+                (
+                    "model_nonfinite",
+                    f"non-finite observation or model output at seq {frame.seq} "
+                    f"({self.nonfinite_ticks} tick(s) so far, allocation {status}); "
+                    "holding the previous command (the safe command)",
+                )
+            )
 
     def run_t_s(self, seq: int) -> float:
         """Run time of frame ``seq`` [s] (0 before the first run)."""
@@ -142,6 +179,8 @@ class OnboardCompute:
             step = self.controller.step(t_s, frame.probe_pa, frame.tap_pa, self.rho_kgm3, dt_s)
             u, o, y_des, y_pred = step.u_deg, step.o, step.y_des, step.y_pred
             code, saturated = self._codes.get(step.status, -1.0), float(step.saturated)
+            finite = step.status != "fallback-nan" and np.isfinite(y_pred).all()
+            self._note_finite(frame, bool(finite), getattr(step.status, "value", str(step.status)))
             self.live_ticks += 1
             self.last_seq = frame.seq
         else:
