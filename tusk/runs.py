@@ -568,13 +568,17 @@ class RunWriter:
         try:
             done = 0
             while done < len(block):
-                done += os.write(self._fd, block[done:])
+                done += self._write_some(block[done:])
         except OSError as exc:
             self._fail(exc, n_rows)
             raise LogWriteError(self.path, exc, self.rows_dropped) from exc
         self._good_bytes += len(block)
         self._last_block = 0
         self.rows_written += n_rows
+
+    def _write_some(self, data: bytes) -> int:
+        """One ``write`` system call (the unit an interrupt or a full disk can cut)."""
+        return os.write(self._fd, data)
 
     def _settle(self) -> None:
         """Make the file end at a line boundary after an interrupted write."""
