@@ -51,6 +51,10 @@ class Allocator:
     G, h : optional fixed constraints ``G u <= h`` (not on ``box``: use a QP backend).
     n_controls : number of actuators when nothing else gives it (default 4).
     backend_options : options for the backend (e.g. ``{"eps_abs": 1e-8}`` for osqp).
+    time_budget_s : per-solve time budget in [s]: an answer that took longer is replaced by the
+        fallback (status ``fallback-solver``, info "over budget"; see
+        :func:`~tusk.allocation.solve.run_backend`). None (default): no budget, so simulations
+        stay deterministic; the onboard loop sets a fraction of its control period.
 
     The loop side never raises: :meth:`step` and :meth:`step_terms` return a solution whose
     status says what happened, ``fallback-*`` holding the previous command clamped into the
@@ -76,8 +80,13 @@ class Allocator:
         h=None,
         n_controls: int | None = None,
         backend_options: dict | None = None,
+        time_budget_s: float | None = None,
     ) -> None:
         from .backends import make_backend
+
+        if time_budget_s is not None and not (time_budget_s > 0 and math.isfinite(time_budget_s)):
+            raise AllocationError(f"time_budget_s: need a positive number, got {time_budget_s!r}")
+        self.time_budget_s = time_budget_s
 
         lim = ActuatorLimits.coerce(limits)
         n = n_controls or _infer_n(u_trim, lim, G)
@@ -186,7 +195,9 @@ class Allocator:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
         if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: unusable_data says so
+            qp = self._qp(A, B, y, dt)
+        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s))
 
     # -- internals --------------------------------------------------------------------------
     def _qp(self, A, B, y, dt: float) -> AllocationQP:

@@ -13,6 +13,10 @@ from .problem import AllocationProblem, AllocationQP, frozen_instance
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
+# Largest magnitude of the QP data (H, f) handed to a solver. A physical allocation problem has
+# H of order |B|^2 |W|^2 (about 1e-4 to 1e4); data past this is an overflowing model output
+# (B of 1e155 squares to inf), on which proxqp ran 16-50 s and CasADi printed the matrices.
+MAX_QP_MAGNITUDE = 1e100
 
 
 def safe_command(qp: AllocationQP) -> np.ndarray:
@@ -112,8 +116,33 @@ def classify(
     )
 
 
-def run_backend(backend: Backend, qp: AllocationQP) -> AllocationSolution:
-    """Solve ``qp`` with ``backend``; never raises for a solver failure (status says it)."""
+def unusable_data(qp: AllocationQP) -> tuple[Status, str] | None:
+    """Why ``qp`` must not reach a solver (non-finite or overflowing H, f, h or bounds), or
+    None. Checked in microseconds, before a solver can stall or print on such data."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        peak = max(float(np.abs(qp.H).max()), float(np.abs(qp.f).max()))
+        bounds_nan = bool(np.isnan(qp.lo).any() or np.isnan(qp.hi).any())
+        h_nan = qp.h is not None and bool(np.isnan(qp.h).any())
+    if not math.isfinite(peak) or bounds_nan or h_nan:
+        return Status.FALLBACK_NAN, "non-finite QP data (an overflowing A, B or y_des)"
+    if peak > MAX_QP_MAGNITUDE:
+        return Status.FALLBACK_INPUT, f"QP data of magnitude {peak:.3g}, over {MAX_QP_MAGNITUDE:g}"
+    return None
+
+
+def run_backend(
+    backend: Backend, qp: AllocationQP, *, budget_s: float | None = None
+) -> AllocationSolution:
+    """Solve ``qp`` with ``backend``; never raises for a solver failure (status says it).
+
+    Data no solver should see (:func:`unusable_data`) gives a fallback without a solve. With
+    ``budget_s``, an answer that took longer is replaced by the fallback (``fallback-solver``,
+    "over budget"): a solver call cannot be cut short from Python, so the budget decides what
+    a late answer is worth, and the data check and the solvers' own limits bound how late.
+    """
+    bad = unusable_data(qp)
+    if bad is not None:
+        return fallback(qp, bad[0], f"{backend.name}: {bad[1]}", backend.name)
     start = time.perf_counter()
     try:
         result = backend.solve(qp)
@@ -122,7 +151,11 @@ def run_backend(backend: Backend, qp: AllocationQP) -> AllocationSolution:
         return fallback(
             qp, Status.FALLBACK_SOLVER, f"{type(exc).__name__}: {exc}", backend.name, elapsed
         )
-    return classify(qp, result, backend.name, time.perf_counter() - start)
+    elapsed = time.perf_counter() - start
+    if budget_s is not None and elapsed > budget_s:
+        info = f"{backend.name}: over budget ({elapsed * 1e3:.3g} ms > {budget_s * 1e3:.3g} ms)"
+        return fallback(qp, Status.FALLBACK_SOLVER, info, backend.name, elapsed)
+    return classify(qp, result, backend.name, elapsed)
 
 
 _BACKENDS: dict[tuple, Backend] = {}

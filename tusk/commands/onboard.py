@@ -158,7 +158,7 @@ def onboard(args: argparse.Namespace) -> int:
     from ..controller import WrenchController
     from ..errors import ConfigError
     from ..io import OnboardLoop, SerialLink
-    from ..io.host.pipeline import OnboardCompute, device_allocator
+    from ..io.host.pipeline import SOLVE_BUDGET_FRACTION, OnboardCompute, device_allocator
     from ..io.logs.join import next_log_path
 
     if args.balance_log is not None and args.log is None:
@@ -181,6 +181,7 @@ def onboard(args: argparse.Namespace) -> int:
                 rate_dps=args.rate_limit,
                 l0=args.l0,
                 l1=args.l1,
+                time_budget_s=SOLVE_BUDGET_FRACTION / rate,
             )
             controller = WrenchController(model, allocator, target)
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
@@ -211,11 +212,14 @@ def onboard(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     print(stats.summary())
+    if compute.nonfinite_ticks:
+        print(f"non-finite model output on {compute.nonfinite_ticks} tick(s): held the command")
     counts = controller.status_counts
     print("allocation: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     payload = {
         "loop_stats": stats.as_dict(),
         "allocation_status": counts,
+        "nonfinite_model_ticks": compute.nonfinite_ticks,
         "air_density_kgm3": rho,
         "log": None if log_path is None else str(log_path),
     }

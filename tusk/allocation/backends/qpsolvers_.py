@@ -4,7 +4,9 @@ Each solve builds a ``qpsolvers.Problem`` (dense) and calls ``qpsolvers.solve_pr
 previous solution as ``initvals`` for the solvers that use it. The objective is scaled to unit
 curvature first and per-solver defaults tighten tolerances, so answers agree with the exact
 ``box`` solver to 1e-6. proxqp is never warm-started: proxsuite 0.8.0 crashes when warm-started
-with box constraints (shared/REFERENCES.md, "Known solver traps").
+with box constraints (shared/REFERENCES.md, "Known solver traps"). Pinned variables
+(``lo == hi``) are substituted before the solver sees the problem (:mod:`..pinned`): quadprog
+calls the bound pair of a pinned variable inconsistent.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import warnings
 import numpy as np
 
 from ...errors import BackendNotFound, require
+from ..pinned import reduce_pinned
 from ..problem import AllocationQP
 from ..solution import BackendResult
 from .base import Backend, quiet_stdout
@@ -80,27 +83,36 @@ class QpsolversBackend(Backend):
         self._x: np.ndarray | None = None
 
     def solve(self, qp: AllocationQP) -> BackendResult:
+        reduced = reduce_pinned(qp)
+        if reduced is None:
+            return self._solve(qp, self._x)
+        if reduced.qp is None:  # every actuator pinned: nothing to solve
+            return BackendResult(reduced.u_pinned, ok=True, info="all pinned")
+        warm = None if self._x is None else self._x[reduced.free]
+        result = self._solve(reduced.qp, warm, keep=False)
+        return BackendResult(reduced.expand(result.u), ok=result.ok, info=result.info)
+
+    def _solve(self, qp: AllocationQP, warm, *, keep: bool = True) -> BackendResult:
         scale = 1.0 / float(np.max(np.diag(qp.H))) if self.scale_objective else 1.0
         P, q, G = qp.H * scale, qp.f * -scale, qp.G
+        A, b = (None, None) if self._eq[0] is None else (self._eq[0][:, : qp.n], self._eq[1])
         if self._sparse:
             import scipy.sparse as sp
 
             P = sp.csc_matrix(P)
             G = None if G is None else sp.csc_matrix(G)
-            A = None if self._eq[0] is None else sp.csc_matrix(self._eq[0])
-        else:
-            A = self._eq[0]
+            A = None if A is None else sp.csc_matrix(A)
         problem = self._qpsolvers.Problem(
             P,
             q,
             G,
             None if qp.G is None else np.minimum(qp.h, 1e20),
             A,
-            self._eq[1],
+            b,
             lb=np.clip(qp.lo, -_BIG_DEG, _BIG_DEG),
             ub=np.clip(qp.hi, -_BIG_DEG, _BIG_DEG),
         )
-        warm = self._x if self.solver in WARM_START else None
+        warm = warm if self.solver in WARM_START else None
         with warnings.catch_warnings():
             # qpsolvers calls osqp's solve() without raise_error, which osqp 1.x warns about
             warnings.simplefilter("ignore", PendingDeprecationWarning)
@@ -116,7 +128,7 @@ class QpsolversBackend(Backend):
                 )
         x = sol.x
         ok = bool(sol.found) and x is not None
-        if ok:
+        if ok and keep:
             self._x = np.array(x)
         u = np.array(x) if x is not None else np.full(self.n, np.nan)
         return BackendResult(u, ok=ok, info="found" if ok else "not found")

@@ -60,6 +60,9 @@ EXTRAS = (
     "alloc_saturated",
 )
 _LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
+# Per-solve time budget of the onboard allocator as a fraction of the control period: a solve
+# that takes longer gives the fallback command, so the command still leaves within the period.
+SOLVE_BUDGET_FRACTION = 0.5
 
 
 def _status_codes() -> dict[str, float]:
@@ -235,10 +238,12 @@ def device_allocator(
     rate_dps: float | None = None,
     l0: float | None = None,
     l1: float | None = None,
+    time_budget_s: float | None = None,
 ):
     """The :class:`tusk.allocation.Allocator` for a device: its position limits and trim (from
     its HELLO), a rate limit (default the reference servos' 150 deg/s, shared/REFERENCES.md
-    "Servos") and the allocation weights (default the package's ``l0``, ``l1``)."""
+    "Servos"), the allocation weights (default the package's ``l0``, ``l1``) and the per-solve
+    time budget (``tusk onboard`` gives :data:`SOLVE_BUDGET_FRACTION` of the period)."""
     from ...allocation import DEFAULT_L0, DEFAULT_L1, ActuatorLimits, Allocator
 
     rate = ActuatorLimits().rate if rate_dps is None else float(rate_dps)
@@ -254,4 +259,5 @@ def device_allocator(
         l0=DEFAULT_L0 if l0 is None else l0,
         l1=DEFAULT_L1 if l1 is None else l1,
         u_trim=np.asarray(trim_deg, dtype=float),
+        time_budget_s=time_budget_s,
     )
