@@ -431,6 +431,7 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
     if table.shape[1] != len(header):
         raise _locate_bad_cell(path, text, header)
     run_meta = _read_json(sidecar_path(path)) if sidecar_path(path).is_file() else {}
+    check_meta(run_meta, sidecar_path(path))
     for key, value in (meta or {}).items():
         if key in run_meta and run_meta[key] != value:
             raise RunFormatError(
@@ -686,6 +687,7 @@ def read_campaign(root: str | Path) -> Campaign:
                 fix="list each run once; a run listed twice would count twice",
             )
         seen[resolved] = i
+        check_meta(entry, index_path)
         runs.append(read_run(run_path, meta={k: v for k, v in entry.items() if k != "file"}))
     meta = {k: v for k, v in index.items() if k not in ("name", "runs")}
     return Campaign(str(index.get("name", root.name)), runs, meta, root)

@@ -69,7 +69,8 @@ def _depth(text: str) -> int:
 # A number as a data cell: digits, point, exponent, nan/inf; no digit separators (Python's float
 # reads "1_0" as 10), no hex, ASCII digits only.
 _NUMBER = re.compile(
-    r"\s*[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*", re.I
+    r"\s*[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*",
+    re.I | re.A,
 )
 
 
