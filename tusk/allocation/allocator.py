@@ -193,7 +193,9 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
+        with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: NaN, which is the answer
+            total = A.sum() + B.sum() + y.sum()
+        if not math.isfinite(total):  # any NaN or inf makes the sum so
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
         with np.errstate(over="ignore", invalid="ignore"):  # overflow: unusable_data says so
             qp = self._qp(A, B, y, dt)
