@@ -538,9 +538,9 @@ def cases(fx: dict, base: Path):
         )
 
 
-def judge(r: dict, expect_rc: int, check) -> tuple[bool, str]:
+def judge(r: dict, expect_rc: int, check, timeout_s: float = TIMEOUT_S) -> tuple[bool, str]:
     if r["rc"] is None:
-        return False, f"hung (> {TIMEOUT_S:g} s)"
+        return False, f"hung (> {timeout_s:g} s)"
     if "Traceback" in r["stderr"]:
         return False, "traceback: " + r["stderr"].strip().splitlines()[-1][:100]
     if r["rc"] != expect_rc:
@@ -558,6 +558,9 @@ def judge(r: dict, expect_rc: int, check) -> tuple[bool, str]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", type=Path)
+    parser.add_argument(
+        "--timeout", type=float, default=TIMEOUT_S, help="seconds a case may take (default 10)"
+    )
     args = parser.parse_args(argv)
     import tusk
 
@@ -566,8 +569,8 @@ def main(argv=None) -> int:
         base = Path(tmp)
         fx = make_fixtures(base)
         for category, name, argv_, rc, check, patch in cases(fx, base):
-            r = run_tusk(argv_, patch=patch)
-            ok, why = judge(r, rc, check)
+            r = run_tusk(argv_, patch=patch, timeout_s=args.timeout)
+            ok, why = judge(r, rc, check, args.timeout)
             results.append(
                 {
                     "category": category,
