@@ -385,3 +385,52 @@ def test_a_third_party_warning_is_one_line_and_does_not_hang():
     )
     assert p.stdout.strip() == "returned"
     assert p.stderr.strip() == "tusk: warning: RuntimeWarning: a library says so"
+
+
+# -- calibration files ------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def calibration_file(tmp_path_factory):
+    from tusk.calibration import ProbeCalibrator
+    from tusk.calibration.sphere import sphere_pressures_pa
+
+    rng = np.random.default_rng(1)
+    a, b = rng.uniform(-12, 12, 200), rng.uniform(-12, 12, 200)
+    q = rng.uniform(60, 100, 200)
+    p = sphere_pressures_pa(a, b, q, cp_offsets=[0.0, 0.01, -0.01, 0.015, 0.0])
+    cal = ProbeCalibrator("nn", max_steps=8, width=8).fit(p, a, b, q, seed=3)
+    return cal.save(tmp_path_factory.mktemp("cal") / "probe.safetensors")
+
+
+def test_the_intact_calibration_loads(calibration_file):
+    from tusk.calibration import load_calibration
+
+    assert load_calibration(calibration_file).method_ == "nn"
+
+
+def first_nn_weight(tensors) -> str:
+    return next(k for k, (d, s, _) in tensors.items() if k.startswith("nn.") and len(s) == 2)
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["transposed", "NaN", "float16"],
+)
+def test_a_damaged_calibration_file_is_refused(calibration_file, tmp_path, case):
+    from tusk.calibration import load_calibration
+
+    def edit(h, t):
+        name = first_nn_weight(t)
+        d, s, data = t[name]
+        a = np.frombuffer(data, np.float32 if d == "F32" else np.float64).reshape(s).copy()
+        if case == "transposed":
+            t[name] = [d, [s[1], s[0]], a.T.copy().tobytes()]
+        elif case == "NaN":
+            t[name] = [d, s, (a * np.nan).tobytes()]
+        else:
+            t[name] = ["F16", s, a.astype(np.float16).tobytes()]
+        return h, t
+
+    path = rewrite(calibration_file, tmp_path / f"{case}.safetensors", edit)
+    with pytest.raises(ModelFileError) as exc:
+        load_calibration(path)
+    assert path.name in str(exc.value)

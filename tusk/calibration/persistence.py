@@ -52,8 +52,36 @@ def load_calibration(path):
         raise ModelFileError(f"{path}: holds a {kind!r}, not a calibration ({' or '.join(KINDS)})")
     arrays, header = load_arrays(path, kind=kind)
     if kind == PROBE_KIND:
-        return ProbeCalibrator.from_arrays(arrays, header, source=str(path))
-    return AircraftCalibration.from_arrays(arrays, header, source=str(path))
+        cal = ProbeCalibrator.from_arrays(arrays, header, source=str(path))
+    else:
+        cal = AircraftCalibration.from_arrays(arrays, header, source=str(path))
+    _check_evaluates(cal, path)
+    return cal
+
+
+# Port pressures 1..5 of one probe [Pa]: a plausible sample, to run a loaded calibration once.
+_PROBE_SAMPLE_PA = np.array([[100.0, 60.0, 40.0, 45.0, 55.0]])
+
+
+def _check_evaluates(cal, path) -> None:
+    """Refuse a calibration whose tensors do not fit the one its header declares: evaluated
+    once, it must give finite numbers without a shape error (tensors are float and finite
+    already, tusk.persist checked them)."""
+    from .aircraft import AircraftCalibration
+
+    try:
+        if isinstance(cal, AircraftCalibration):
+            out = cal.flow(np.tile(_PROBE_SAMPLE_PA, 2), 1.2)
+        else:
+            est = cal.predict(_PROBE_SAMPLE_PA, on_low_dp="nan")
+            out = np.concatenate([est.alpha_deg, est.beta_deg, est.q_pa])
+    except (ValueError, IndexError, TypeError, KeyError, AttributeError) as exc:
+        raise ModelFileError(
+            f"{path}: the tensors do not fit the calibration the header declares "
+            f"({type(exc).__name__}: {exc}); the file is damaged, fit it again"
+        ) from None
+    if not np.isfinite(out).all():
+        raise ModelFileError(f"{path}: the calibration gives non-finite values on a plain sample")
 
 
 def _scores_to_json(cv: dict) -> dict:

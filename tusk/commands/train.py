@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -82,13 +81,16 @@ def register(commands) -> None:
 
 def _config(args: argparse.Namespace):
     from ..learning.specs import TrainConfig
+    from ..textio import read_json
 
     values = {}
     if args.config is not None:
-        try:
-            values = json.loads(args.config.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ConfigError(str(args.config), f"cannot read training options: {exc}") from exc
+        if not args.config.is_file():
+            raise ConfigError(str(args.config), "training options file not found")
+        values = read_json(
+            args.config,
+            lambda path, problem, fix=None: ConfigError(str(path), problem),
+        )
         if not isinstance(values, dict):
             raise ConfigError(str(args.config), "must hold a JSON object of TrainConfig fields")
     if args.max_epochs is not None:

@@ -17,7 +17,6 @@ quantization, no turbulence).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -371,13 +370,14 @@ class TunnelConfig:
     @classmethod
     def from_file(cls, path: str | Path) -> TunnelConfig:
         """Read a JSON config file (see :meth:`from_dict`)."""
+        from ..textio import read_json
+
         path = Path(path)
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(str(path), "config file not found") from None
-        except json.JSONDecodeError as exc:
-            raise ConfigError(str(path), f"invalid JSON at line {exc.lineno}: {exc.msg}") from exc
+        if not path.is_file():
+            raise ConfigError(str(path), "config file not found")
+        data = read_json(path, _config_file_error)
+        if not isinstance(data, dict):
+            raise ConfigError(str(path), f"expected a JSON object, got {type(data).__name__}")
         return cls.from_dict(data)
 
     @classmethod
@@ -435,3 +435,7 @@ class TunnelConfig:
     def enabled_families(self) -> list[str]:
         """Names of the undeclared-effect families that are on."""
         return [f for f, s in EFFECT_FAMILIES.items() if getattr(self, s).enabled]
+
+
+def _config_file_error(path, problem: str, fix: str | None = None) -> ConfigError:
+    return ConfigError(str(path), problem + (f" ({fix})" if fix else ""))
