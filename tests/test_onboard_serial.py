@@ -74,6 +74,17 @@ def trained(tmp_path_factory):
     return root, model_file, write_run(setup, root / f"{SETUP}.csv")
 
 
+@pytest.fixture(scope="module")
+def controller_file(trained):
+    """One controller file for the serial loop, its in-process replay and tusk.tracking: not the
+    default (slower servos, more smoothing), so that each must really read it."""
+    from tusk.controller import ControllerSetup
+
+    path = trained[0] / "controller.toml"
+    ControllerSetup(rate_dps=120.0, kappa=1.5).to_toml(path)
+    return path
+
+
 def serve(*args: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "tusk.cli", "tunnel", "serve", "--pty", *args],
@@ -95,7 +106,7 @@ def stop(proc: subprocess.Popen) -> str:
 
 
 @pytest.fixture(scope="module")
-def serial_run(trained):
+def serial_run(trained, controller_file):
     """3 s of closed-loop tracking through the pty; the logs and the onboard JSON."""
     root, model_file, setup = trained
     logs = root / "logs"
@@ -119,6 +130,8 @@ def serial_run(trained):
                 str(model_file),
                 "--target",
                 str(setup),
+                "--controller",
+                str(controller_file),
                 "--duration",
                 "3",
                 "--rho",
@@ -179,21 +192,24 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(
 
 
 def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float | None = RHO):
-    from tusk.controller import WrenchController, WrenchTarget
+    """The onboard loop's in-process reference with the controller file of the serial run."""
+    from tusk.controller import ControllerSetup
     from tusk.io.device.tunnel_plant import TunnelPlant, tunnel_from_options
-    from tusk.io.host.pipeline import device_allocator
+    from tusk.io.host.pipeline import for_device
     from tusk.io.logs.inprocess import track_in_process
     from tusk.learning import load_model
+    from tusk.tracking.setups import setup_speed_mps
 
     _, model_file, setup_file = trained
     setup = read_run(setup_file)
     model = load_model(model_file)
     tunnel, schedule, _ = tunnel_from_options(seed=SEED, rate_hz=RATE_HZ, setup=setup)
     limits = ([-25.0] * 4, [25.0] * 4)
-    allocator = device_allocator(
-        model, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
+    setup_file_controller = ControllerSetup.from_toml(trained[0] / "controller.toml")
+    flown = for_device(
+        setup_file_controller, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
     )
-    controller = WrenchController(model, allocator, WrenchTarget.from_run(setup))
+    controller = flown.controller(model, flown.target_for(setup), speed_mps=setup_speed_mps(setup))
     return track_in_process(
         TunnelPlant(tunnel, schedule),
         controller,
@@ -207,6 +223,8 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
 
 @pytest.mark.slow
 def test_serial_path_is_the_in_process_loop_with_the_serial_timing(trained, serial_run):
+    """One controller file, the same commands: the serial loop and its in-process replay (the
+    closed loop of tusk.tracking with the serial run's timing and the wire's rounding)."""
     from tusk.io.logs.inprocess import compare, serial_timing
 
     logs, _ = serial_run
@@ -224,23 +242,24 @@ def tracking_reference(trained):
     run's conventions: the target at each row's own sample, ``host_u_*`` the command computed
     from that sample (the next row's ``u_*_deg``)."""
     tracking = pytest.importorskip("tusk.tracking")
-    from tusk.controller import WrenchTarget
+    from tusk.controller import ControllerSetup
     from tusk.learning import load_model
     from tusk.runs import TIME, Run
 
     _, model_file, setup_file = trained
     setup = read_run(setup_file)
-    run = tracking.track_run(load_model(model_file), setup, seed=SEED)
+    controller = ControllerSetup.from_toml(trained[0] / "controller.toml")
+    run = tracking.track_run(load_model(model_file), setup, seed=SEED, controller=controller)
     data = dict(run.data)
     for c in CONTROLS:
         data[f"host_{c}"] = np.append(run[c][1:], np.nan)
-    target = WrenchTarget.from_run(setup)
+    target = controller.target_for(setup)  # the file's rule: attitude
     data.update(zip(TARGETS, np.array([target.at(t) for t in run[TIME]]).T, strict=True))
     return Run({k: v[:-1] for k, v in data.items()}, dict(run.meta))
 
 
 @pytest.mark.slow
-def test_the_in_process_reference_is_tusk_tracking(trained):
+def test_the_in_process_reference_is_tusk_tracking(trained, controller_file):
     """With the nominal timing and the tunnel's own density, tusk.io.logs.inprocess is the
     closed loop of tusk.tracking (which records 6 decimals)."""
     ref = tracking_reference(trained)

@@ -26,6 +26,7 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.diagnose",
     "tusk.commands.onboard",
     "tusk.commands.track",
+    "tusk.commands.controller",
     "tusk.commands.demo",
 ]
 

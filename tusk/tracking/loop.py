@@ -22,135 +22,123 @@ recorded run.
 
 from __future__ import annotations
 
-import math
 import zlib
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..allocation import DEFAULT_L0, DEFAULT_L1, Allocator, Status
-from ..controller import WrenchController, WrenchTarget
-from ..errors import ConfigError, DimensionError
-from ..runs import CONTROLS, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
+from ..allocation import Status
+from ..controller import ControllerSetup, WrenchTarget
+from ..controller.step import ControlStep
+from ..errors import DimensionError
+from ..runs import CONTROLS, DENSITY, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
 from .oracle import ORACLE, TunnelOracle
 from .setups import schedule, setup_rate_hz, setup_speed_mps
-from .weights import DEFAULT_KAPPA, DEFAULT_L0_REL, WEIGHT_RULES, coefficient_weights
 
 PRED = tuple(f"pred_{c}" for c in WRENCH)
 ALLOC_U = tuple(c.replace("u_", "alloc_", 1) for c in CONTROLS)
 STATUS_COLUMNS = ("alloc_status", "alloc_saturated", "alloc_failed")
 STATUS_CODES = {s.value: i for i, s in enumerate(Status)}
-LINEARIZE = ("previous", "trim")
 
 
-@dataclass(frozen=True)
-class TrackingSettings:
-    """The allocator of the tracking experiment: one set of weights for every model.
+@dataclass
+class Timing:
+    """When the controller acted, per plant sample j of a run (length n each): the timing hook
+    of :func:`closed_loop`.
 
     Attributes
     ----------
-    backend : allocation backend (``box``: exact, the default).
-    weights_rule : ``fixed`` (``weights``, ``l0``, ``l1`` as given; the defaults are the
-        allocation package's, W = I, 1e-4 and 1e-3, as the onboard loop uses) or
-        ``coefficients`` (W, l0, l1 from the airframe at each set-up's speed,
-        :mod:`tusk.tracking.weights`; :meth:`experiment` gives it, and the tracking experiment
-        uses it unless told otherwise).
-    l0, l1 : weights of ||u - u_trim||^2 and ||u - u_prev||^2 [N^2/deg^2] (rule ``fixed``).
-    kappa, l0_rel : rule ``coefficients``: l1 = kappa lambda0, l0 = l0_rel lambda0, lambda0 the
-        surfaces' mean squared control power in coefficients (1: half-way each tick).
-    lb_deg, ub_deg : position limits [deg] (the reference servos: +-25 deg).
-    rate_dps : rate limit [deg/s] (150 deg/s); ``inf`` for none.
-    weights : wrench weights W (6,) or None for identity (rule ``fixed``).
-    u_trim_deg : trim command [deg] (zeros), also the command before the first tick.
-    linearize : where models that are not control-affine (the unstructured ones) are linearized:
-        ``previous`` (at the previous command, a successive linearization) or ``trim``.
+    processed : the controller stepped on sample j (in process: every sample but the last,
+        whose command would act after the run; over serial: the frames the host received live).
+    applied_from : the sample whose command the plant got over sample j; -1: trim.
+    clock_start : the sample at which the controller's run clock starts (0; over serial, the
+        first live frame the host received, later than the plant's run start when the host
+        skipped the run's first frames): sample j is at run time ``(j + 1 - clock_start) / rate``.
     """
 
-    backend: str = "box"
-    l0: float = DEFAULT_L0
-    l1: float = DEFAULT_L1
-    lb_deg: float = -25.0
-    ub_deg: float = 25.0
-    rate_dps: float = 150.0
-    weights: tuple[float, ...] | None = None
-    u_trim_deg: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    linearize: str = "previous"
-    weights_rule: str = "fixed"
-    kappa: float = DEFAULT_KAPPA
-    l0_rel: float = DEFAULT_L0_REL
-
-    def __post_init__(self) -> None:
-        if self.linearize not in LINEARIZE:
-            raise ConfigError("linearize", f"{self.linearize!r}; use one of {LINEARIZE}")
-        if self.weights_rule not in WEIGHT_RULES:
-            raise ConfigError("weights_rule", f"{self.weights_rule!r}; use one of {WEIGHT_RULES}")
-        if not (self.kappa > 0 and self.l0_rel >= 0):
-            raise ConfigError(
-                "kappa, l0_rel",
-                f"need kappa > 0 and l0_rel >= 0, got {self.kappa!r}, {self.l0_rel!r}",
-            )
+    processed: np.ndarray
+    applied_from: np.ndarray
+    clock_start: int = 0
 
     @classmethod
-    def experiment(cls, **changes) -> TrackingSettings:
-        """The tracking experiment's allocator: the ``coefficients`` rule."""
-        return cls(**{"weights_rule": "coefficients", **changes})
+    def nominal(cls, n: int) -> Timing:
+        """Every sample processed, each command applied over the next sample."""
+        return cls(np.ones(n, dtype=bool), np.arange(n) - 1)
 
-    @classmethod
-    def unbounded(cls, **changes) -> TrackingSettings:
-        """No position or rate limit (the allocator's bounds; the servos keep their own)."""
-        return cls(lb_deg=-math.inf, ub_deg=math.inf, rate_dps=math.inf, **changes)
-
-    def resolved(self, speed_mps: float | None) -> TrackingSettings:
-        """The settings with W, l0, l1 as numbers at tunnel speed ``speed_mps`` [m/s] (rule
-        ``coefficients``; needs the speed) or as they are (rule ``fixed``)."""
-        if self.weights_rule == "fixed":
-            return self
-        if speed_mps is None:
-            raise ConfigError(
-                "speed_mps",
-                "the coefficients rule scales W with the tunnel "
-                "speed: call settings.resolved(speed_mps) first",
-            )
-        w, l0, l1 = coefficient_weights(speed_mps, kappa=self.kappa, l0_rel=self.l0_rel)
-        return replace(self, weights=tuple(float(x) for x in w), l0=l0, l1=l1)
-
-    def allocator(self, model, *, speed_mps: float | None = None) -> Allocator:
-        s = self.resolved(speed_mps)
-        limits = {"lb": s.lb_deg, "ub": s.ub_deg, "rate": s.rate_dps}
-        return Allocator(
-            model,
-            backend=s.backend,
-            limits=limits,
-            weights=s.weights,
-            l0=s.l0,
-            l1=s.l1,
-            u_trim=s.u_trim_deg,
+    def off_nominal(self) -> int:
+        """Samples whose timing differs from :meth:`nominal` (skipped frames, late commands)."""
+        nominal = Timing.nominal(len(self.processed))
+        return int(
+            (
+                (self.processed != nominal.processed) | (self.applied_from != nominal.applied_from)
+            ).sum()
         )
 
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        for k in ("lb_deg", "ub_deg", "rate_dps"):  # JSON has no inf
-            d[k] = d[k] if math.isfinite(d[k]) else None
-        return d
+
+@dataclass
+class Tick:
+    """Sample j of a closed loop: what the plant gave and what the controller did with it."""
+
+    row: dict  # the plant's sample (run-format columns)
+    u_applied: np.ndarray  # (4,) the command the plant got over this sample [deg]
+    step: ControlStep | None  # the controller's tick on this sample (None: not processed)
+    u_host: np.ndarray  # (4,) the last command computed, up to this sample [deg]
 
 
-class _LinearizedAtPrevious:
-    """A model whose ``affine_terms`` linearize at the allocator's previous command."""
+def closed_loop(
+    plant,
+    controller,
+    *,
+    n_samples: int,
+    rate_hz: float,
+    trim_deg,
+    timing: Timing | None = None,
+    rho_kgm3: float | None = None,
+    command_filter=None,
+    wire=None,
+):
+    """THE closed loop, tracking's and the onboard loop's in-process reference: yields a
+    :class:`Tick` per plant sample j = 0 .. n_samples - 1.
 
-    def __init__(self, model) -> None:
-        self.model = model
-        self.allocator = None
-
-    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3):
-        return self.model.observation_frame(pressures_pa, taps_pa, rho_kgm3)
-
-    def affine_terms(self, o):
-        return self.model.affine_terms(o, self.allocator.u_prev)
-
-
-def _needs_linearization(model) -> bool:
-    spec = getattr(model, "spec", None)
-    return getattr(spec, "structure", "affine") != "affine"
+    Sample j: the plant steps with the command of sample ``timing.applied_from[j]`` (trim before
+    any), ``plant(u_deg, j) -> row``; where ``timing.processed[j]`` the controller steps on the
+    row's pressures at run time ``(j + 1 - timing.clock_start) / rate_hz`` (the device's sample
+    clock) with ``dt``
+    the time since the last processed sample; its command (through ``command_filter.step``, if
+    given) is what a later sample applies. ``timing`` None is the nominal timing (every sample,
+    each command over the next one). ``rho_kgm3`` None uses the row's own density. ``wire``
+    (``command(u) -> u``, ``frame(p, taps) -> (p, taps)``) rounds what crosses a serial link.
+    The allocator (and the filter) start from trim.
+    """
+    trim = np.asarray(trim_deg, dtype=float)
+    timing = timing or Timing.nominal(n_samples)
+    controller.allocator.reset(trim)
+    if command_filter is not None:
+        command_filter.reset(trim)
+    sent: dict[int, np.ndarray] = {}  # sample -> the command computed from it, as sent
+    ports, taps = list(PROBE_PORTS), list(TAPS)
+    last_j, u_host = None, trim.copy()
+    for j in range(n_samples):
+        u = sent.get(int(timing.applied_from[j]), trim)
+        if wire is not None:
+            u = wire.command(u)
+        row = plant(u, j)
+        step = None
+        if timing.processed[j]:
+            p, tp = [row[c] for c in ports], [row[c] for c in taps]
+            if wire is not None:
+                p, tp = wire.frame(p, tp)
+            dt = 1.0 / rate_hz if last_j is None else (j - last_j) / rate_hz
+            rho = row[DENSITY] if rho_kgm3 is None else rho_kgm3
+            step = controller.step((j + 1 - timing.clock_start) / rate_hz, p, tp, rho, dt)
+            u_host = np.asarray(step.u_deg, dtype=float)
+            sent[j] = (
+                u_host
+                if command_filter is None
+                else np.asarray(command_filter.step(u_host), dtype=float)
+            )
+            last_j = j
+        yield Tick(row, u, step, u_host)
 
 
 def round_seed(setup: Run, round_index: int) -> int:
@@ -164,7 +152,7 @@ def track_run(
     model,
     setup: Run,
     *,
-    settings: TrackingSettings | None = None,
+    controller: ControllerSetup | None = None,
     config=None,
     seed: int = 0,
     target: WrenchTarget | None = None,
@@ -180,14 +168,16 @@ def track_run(
         :class:`tusk.learning.WrenchModel`), or ``"oracle"`` for the tunnel's own quasi-steady
         wrench (:class:`~tusk.tracking.oracle.TunnelOracle`).
     setup : the tracking set-up (schedule and target, see :mod:`tusk.tracking.setups`).
-    settings : the allocator (default :class:`TrackingSettings`: the allocation defaults; the
-        tracking experiment's is :meth:`TrackingSettings.experiment`), resolved at the set-up's
-        speed (the sidecar's ``tracking.allocator`` holds the W, l0, l1 used).
+    controller : the controller set-up (default :class:`~tusk.controller.ControllerSetup`:
+        box, the reference servos, the coefficients rule, the attitude target); its weights
+        follow the airspeed measured each tick, starting at the set-up's speed (the sidecar's
+        ``tracking.allocator`` holds the W, l0, l1 at the set-up's speed).
     config : tunnel config (a :class:`~tusk.tunnel.TunnelConfig`, mapping, preset or path);
         default the set-up's ``effects`` metadata, else ``paper``.
     seed : tunnel seed (noise, turbulence, vortex shedding); see :func:`round_seed`.
-    target : the desired wrench (default the set-up's ``target_*`` columns).
-    command_filter : optional object with ``step(u_deg) -> command`` (and ``reset(u_deg)``)
+    target : the desired wrench (default the controller's target rule on the set-up:
+        :meth:`ControllerSetup.target_for`).
+    command_filter : optional object with ``step(u_deg) -> command`` and ``reset(u_deg)``
         between the allocator and the servos, e.g. :class:`tusk.residuals.LagAwareCommander`.
     label, name : the model's label and the recorded run's name (defaults from both names).
 
@@ -197,57 +187,43 @@ def track_run(
     """
     from ..tunnel import COLUMNS, TunnelConfig, VirtualTunnel
 
-    settings = settings or TrackingSettings()
+    controller = controller or ControllerSetup()
     if config is None:
         config = setup.meta.get("effects")
     cfg = TunnelConfig.coerce(config)
     speed, rate = setup_speed_mps(setup), setup_rate_hz(setup)
-    dt = 1.0 / rate
     slow = schedule(setup)
     if len(slow) < 2:
         raise DimensionError(f"tracking set-up '{setup.name}' needs at least 2 rows")
-    target = target if target is not None else WrenchTarget.from_run(setup)
+    target = target if target is not None else controller.target_for(setup)
     tunnel = VirtualTunnel(cfg, seed=seed, speed_mps=speed, sample_rate_hz=rate)
-    u_trim = np.asarray(settings.u_trim_deg, dtype=float)
-    tunnel.reset(u_deg=u_trim, **_slow_kwargs(slow[0]))
+    u_trim = np.asarray(controller.trim_deg, dtype=float)
+    tunnel.reset(u_deg=u_trim, **_slow_kwargs(slow[0]))  # the set-up's start, servos at trim
     if isinstance(model, str) and model == ORACLE:
         model = TunnelOracle(tunnel)
-    label = label or getattr(model, "name", type(model).__name__)
-    shim = (
-        _LinearizedAtPrevious(model)
-        if (settings.linearize == "previous" and _needs_linearization(model))
-        else model
-    )
-    allocator = settings.allocator(shim, speed_mps=speed)
-    if shim is not model:
-        shim.allocator = allocator
-    controller = WrenchController(shim, allocator, target)
-    if command_filter is not None and hasattr(command_filter, "reset"):
-        command_filter.reset(u_trim)
-
-    sample = tunnel.step(u_trim, **_slow_kwargs(slow[0]))
+    label = label or model.name
+    wrench_controller = controller.controller(model, target, speed_mps=speed)
     n = len(slow) - 1
     width = len(COLUMNS)
     extra = len(TARGETS) + len(PRED) + len(ALLOC_U) + len(STATUS_COLUMNS)
     table = np.empty((n, width + extra))
-    ports, taps = list(PROBE_PORTS), list(TAPS)
     y_pred = np.zeros(len(WRENCH))  # held over fallback ticks, which predict nothing
-    for j in range(n):
-        step = controller.step(
-            sample[TIME],
-            [sample[c] for c in ports],
-            [sample[c] for c in taps],
-            sample["air_density_kgm3"],
-            dt,
-        )
-        command = (
-            step.u_deg
-            if command_filter is None
-            else np.asarray(command_filter.step(step.u_deg), dtype=float)
-        )
-        sample = tunnel.step(command, **_slow_kwargs(slow[j + 1]))
+    # sample 0 is the reset tunnel's first; row j records sample j + 1, the result of tick j
+    nominal = Timing.nominal(n + 1)
+    nominal.processed[n] = False  # the last sample's command would act after the run
+    ticks = closed_loop(
+        lambda u, j: tunnel.step(u, **_slow_kwargs(slow[j])),
+        wrench_controller,
+        n_samples=n + 1,
+        rate_hz=rate,
+        trim_deg=u_trim,
+        timing=nominal,
+        command_filter=command_filter,
+    )
+    step = next(ticks).step
+    for j, tick in enumerate(ticks):
         row = table[j]
-        row[:width] = list(sample.values())
+        row[:width] = list(tick.row.values())
         row[width : width + 6] = step.y_des
         if np.isfinite(step.y_pred).all():
             y_pred = step.y_pred
@@ -256,6 +232,7 @@ def track_run(
         row[width + 16] = STATUS_CODES[step.status]
         row[width + 17] = float(step.saturated)
         row[width + 18] = float(step.status.startswith("fallback-"))
+        step = tick.step
     names = (*COLUMNS, *TARGETS, *PRED, *ALLOC_U, *STATUS_COLUMNS)
     data = {c: np.round(table[:, i], 6) for i, c in enumerate(names)}
     data[TIME] = table[:, 0]
@@ -271,11 +248,11 @@ def track_run(
         effects=cfg.to_dict(),
         tracking={
             "model": label,
-            "settings": settings.to_dict(),
-            "allocator": settings.resolved(speed).to_dict(),
+            "controller": controller.to_dict(),
+            "allocator": controller.resolved(speed).to_dict(),
             "command_filter": None if command_filter is None else type(command_filter).__name__,
             "status_codes": STATUS_CODES,
-            "status_counts": controller.status_counts,
+            "status_counts": wrench_controller.status_counts,
         },
     )
     return Run(data, meta)
