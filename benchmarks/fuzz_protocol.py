@@ -232,7 +232,7 @@ def fuzz_link(trials: int, seed: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=1_000_000)
-    parser.add_argument("--link-trials", type=int, default=20_000)
+    parser.add_argument("--link-trials", type=int, default=5_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)

@@ -15,6 +15,7 @@ import csv
 import io
 import json
 import math
+import numbers
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -89,10 +90,10 @@ _META_TYPES: dict[str, tuple[type, ...]] = {
     "stage": (str,),
     "name": (str,),
     "description": (str,),
-    "tunnel_speed_mps": (int, float),
-    "sample_rate_hz": (int, float),
-    "air_density_kgm3": (int, float),
-    "seed": (int,),
+    "tunnel_speed_mps": (numbers.Real,),  # numpy scalars too: in-memory runs carry them
+    "sample_rate_hz": (numbers.Real,),
+    "air_density_kgm3": (numbers.Real,),
+    "seed": (numbers.Integral,),
 }
 # Longest cell or header field a run may hold (the csv module's own limit).
 MAX_FIELD_CHARS = 131072
@@ -311,12 +312,16 @@ def check_meta(meta: Mapping, path: Path | None) -> None:
         if key not in meta:
             continue
         value = meta[key]
-        ok = isinstance(value, types) and not isinstance(value, bool)
-        if ok and isinstance(value, float):
+        ok = isinstance(value, types) and not isinstance(value, (bool, np.bool_))
+        if ok and isinstance(value, numbers.Real):
             ok = math.isfinite(value)
         if not ok:
             kind = (
-                "a string" if str in types else "a whole number" if types == (int,) else "a number"
+                "a string"
+                if str in types
+                else "a whole number"
+                if types == (numbers.Integral,)
+                else "a number"
             )
             raise RunFormatError(
                 path,
