@@ -307,11 +307,9 @@ def _check_plausible(run: Run) -> None:
 def check_meta(meta: Mapping, path: Path | None) -> None:
     """Refuse a known metadata key (:data:`_META_TYPES`) holding a value of the wrong type."""
     for key, types in _META_TYPES.items():
-        if meta.get(key) is None and key == "role":
-            continue  # no role: a plain run
-        if key not in meta:
-            continue
-        value = meta[key]
+        value = meta.get(key)
+        if value is None:
+            continue  # absent or null: not given (no role: a plain run)
         ok = isinstance(value, types) and not isinstance(value, (bool, np.bool_))
         if ok and isinstance(value, numbers.Real):
             ok = math.isfinite(value)
