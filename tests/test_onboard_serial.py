@@ -142,6 +142,10 @@ def serial_run(trained, controller_file):
                 str(logs / "tunnel"),
                 "--json",
                 str(root / "onboard.json"),
+                # no per-solve budget: a solve late on a loaded machine would fall back, which
+                # the replay (the serial run's frame timing) cannot know
+                "--solve-budget",
+                "0",
             ]
         )
     finally:

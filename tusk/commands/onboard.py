@@ -99,6 +99,14 @@ def register(commands) -> None:
         help="re-arm after a failsafe (default: stay at trim and log it)",
     )
     p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
+    p.add_argument(
+        "--solve-budget",
+        type=float,
+        metavar="FRACTION",
+        help="per-solve time budget as a fraction of the control period: a later answer gives "
+        "the fallback command (default: tusk.io.host.pipeline.SOLVE_BUDGET_FRACTION, half the "
+        "period; 0: no budget, e.g. to compare a run with its in-process replay bit for bit)",
+    )
     add_controller_options(p)
     add_common(p, json_help="also write the loop statistics (and tracking metrics) as JSON")
     p.set_defaults(func=onboard)
@@ -179,8 +187,9 @@ def onboard(args: argparse.Namespace) -> int:
                 setup, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg, trim_deg=dev.trim_deg
             )
             controller = flown.controller(model, target, speed_mps=speed)
-            if isinstance(controller.allocator, Allocator):  # the MPC keeps its own timing
-                controller.allocator.time_budget_s = SOLVE_BUDGET_FRACTION / rate
+            budget = SOLVE_BUDGET_FRACTION if args.solve_budget is None else args.solve_budget
+            if budget > 0 and isinstance(controller.allocator, Allocator):  # MPC: its own timing
+                controller.allocator.time_budget_s = budget / rate
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
             log_path = None if args.log is None else next_log_path(args.log, "onboard")
             meta = {**_meta(args, model, flown, dev, rate, rho, how), **target_meta}
