@@ -14,6 +14,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
+import numbers
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -22,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from .atmosphere import air_density_kgm3 as _gas_law_density
-from .errors import ConfigError, RunFormatError
+from .errors import ConfigError, LogWriteError, RunFormatError
+from .textio import parse_number, read_json, read_text
 
 CONVENTIONS = "tusk-1"
 
@@ -66,6 +69,34 @@ KNOWN_COLUMNS: dict[str, tuple[str, str]] = {
     AIR_TEMP: ("degC", "air temperature"),
     STATIC_PRESSURE: ("Pa", "absolute static pressure"),
 }
+
+# Physical plausibility: the largest magnitude a known column may hold, by unit. A value past it
+# is a unit or scaling mistake (kPa written as Pa twice, a raw ADC count), not a measurement; the
+# run is refused naming the row. Generous on purpose: a small airframe in a tunnel sees loads of
+# tens of N and pressures of a few kPa. Documented in docs/runs.md.
+PLAUSIBLE_LIMITS: dict[str, float] = {
+    "Pa": 1e6,  # ten atmospheres, absolute static included
+    "N": 1e4,
+    "N m": 1e4,
+    "deg": 360.0,
+    "m/s": 1e3,
+    "m": 1e3,
+    "kg/m^3": 100.0,
+    "degC": 1e3,
+}
+# Sidecar and campaign-entry keys tusk reads, with the type each must have.
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "role": (str,),
+    "stage": (str,),
+    "name": (str,),
+    "description": (str,),
+    "tunnel_speed_mps": (numbers.Real,),  # numpy scalars too: in-memory runs carry them
+    "sample_rate_hz": (numbers.Real,),
+    "air_density_kgm3": (numbers.Real,),
+    "seed": (numbers.Integral,),
+}
+# Longest cell or header field a run may hold (the csv module's own limit).
+MAX_FIELD_CHARS = 131072
 
 ROLES = ("calibration", "training", "validation", "tracking")
 _MODEL_COLUMNS = (TIME, *PROBE_PORTS, *TAPS, *CONTROLS, *WRENCH)
@@ -215,6 +246,7 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
         raise RunFormatError(path, "no data rows", fix="a run needs at least one sample")
     for name in run.data:
         _check_unit_suffix(name, path)
+    check_meta(run.meta, path)
     role = run.meta.get("role")
     if role is not None and role not in ROLES:
         raise RunFormatError(path, f"unknown role {role!r}", fix=f"use one of {', '.join(ROLES)}")
@@ -235,6 +267,7 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
                 row=int(rows[0]),
                 fix="repair or drop those rows; tusk does not interpolate silently",
             )
+    _check_plausible(run)
     dt = np.diff(run.data[TIME])
     if (dt <= 0).any():
         row = int(np.flatnonzero(dt <= 0)[0]) + 2
@@ -248,26 +281,90 @@ def validate_run(run: Run, required: Iterable[str] = ()) -> None:
         )
 
 
+def _check_plausible(run: Run) -> None:
+    """Refuse a known column holding a value past :data:`PLAUSIBLE_LIMITS` for its unit."""
+    for name, values in run.data.items():
+        if name not in KNOWN_COLUMNS:
+            continue
+        unit = KNOWN_COLUMNS[name][0]
+        limit = PLAUSIBLE_LIMITS.get(unit)
+        if limit is None:
+            continue
+        bad = np.abs(values) > limit
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0]) + 1
+            raise RunFormatError(
+                run.path,
+                f"{values[row - 1]:.6g} {unit} is physically implausible (|value| > {limit:g} "
+                f"{unit}; {int(bad.sum())} such value(s))",
+                column=name,
+                row=row,
+                fix=f"check the units and scaling of '{name}'; the limits are "
+                "tusk.runs.PLAUSIBLE_LIMITS, see docs/runs.md",
+            )
+
+
+def check_meta(meta: Mapping, path: Path | None) -> None:
+    """Refuse a known metadata key (:data:`_META_TYPES`) holding a value of the wrong type."""
+    for key, types in _META_TYPES.items():
+        value = meta.get(key)
+        if value is None:
+            continue  # absent or null: not given (no role: a plain run)
+        ok = isinstance(value, types) and not isinstance(value, (bool, np.bool_))
+        if ok and isinstance(value, numbers.Real):
+            ok = math.isfinite(value)
+        if not ok:
+            kind = (
+                "a string"
+                if str in types
+                else "a whole number"
+                if types == (numbers.Integral,)
+                else "a number"
+            )
+            raise RunFormatError(
+                path,
+                f"metadata '{key}' is {_shown(value)}, expected {kind}",
+                fix=f"write '{key}' as {kind} in the sidecar or the campaign entry",
+            )
+
+
+def _shown(value, limit: int = 40) -> str:
+    """``repr(value)`` cut to ``limit`` characters: messages quote a user's cell, not a file."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def sidecar_path(csv_path: str | Path) -> Path:
     """The JSON sidecar of a run file: same folder and stem, ``.json``."""
     return Path(csv_path).with_suffix(".json")
 
 
 def _read_json(path: Path) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            value = json.load(fh)
-    except json.JSONDecodeError as exc:
-        raise RunFormatError(
-            path, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-        ) from exc
+    value = read_json(path, RunFormatError)
     if not isinstance(value, dict):
         raise RunFormatError(path, f"expected a JSON object, got {type(value).__name__}")
     return value
 
 
+def _csv_rows(path: Path, text: str):
+    """csv rows of ``text``; a field over :data:`MAX_FIELD_CHARS` is a :class:`RunFormatError`."""
+    reader = csv.reader(io.StringIO(text))
+    row_no = 0
+    try:
+        for row_no, row in enumerate(reader):
+            yield row_no, row
+    except csv.Error as exc:
+        raise RunFormatError(
+            path,
+            f"cannot be read as CSV ({exc}; a field over {MAX_FIELD_CHARS} characters?)",
+            row=row_no + 1,
+            fix="a run holds short numeric cells; is this the right file?",
+        ) from None
+
+
 def _parse_header(path: Path, text: str) -> list[str]:
-    header = next(csv.reader(io.StringIO(text.partition("\n")[0])), [])
+    first = text.partition("\n")[0]
+    header = next((row for _, row in _csv_rows(path, first)), [])
     header = [h.strip() for h in header]
     if not any(header):
         raise RunFormatError(
@@ -281,7 +378,7 @@ def _parse_header(path: Path, text: str) -> list[str]:
             raise RunFormatError(
                 path,
                 "duplicate column",
-                column=name,
+                column=name[:40],
                 row=0,
                 fix="each column name may appear once",
             )
@@ -291,25 +388,21 @@ def _parse_header(path: Path, text: str) -> list[str]:
 
 def _locate_bad_cell(path: Path, text: str, header: list[str]) -> RunFormatError:
     """Slow path after the fast parser failed: find the first bad cell and describe it."""
-    reader = csv.reader(io.StringIO(text))
-    next(reader)
-    for row_no, row in enumerate(reader, start=1):
-        if not row:
+    for row_no, row in _csv_rows(path, text):
+        if not row or row_no == 0:
             continue
         if len(row) != len(header):
             return RunFormatError(
                 path, f"has {len(row)} fields, the header has {len(header)}", row=row_no
             )
         for name, cell in zip(header, row, strict=True):
-            try:
-                float(cell)
-            except ValueError:
+            if parse_number(cell) is None:
                 return RunFormatError(
                     path,
-                    f"non-numeric value {cell.strip()!r}",
-                    column=name,
+                    f"non-numeric value {_shown(cell.strip())}",
+                    column=name[:40],
                     row=row_no,
-                    fix="every cell must be a number",
+                    fix="every cell must be a plain number; tusk reads no comment rows",
                 )
     return RunFormatError(path, "could not be parsed as numbers")
 
@@ -327,7 +420,7 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
     path = Path(path)
     if not path.is_file():
         raise RunFormatError(path, "file not found")
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, RunFormatError)
     if not text.strip():
         raise RunFormatError(path, "empty file", fix="a run needs a header row and data rows")
     header = _parse_header(path, text)
@@ -335,12 +428,13 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
     if not body.strip():
         raise RunFormatError(path, "no data rows", fix="a run needs at least one sample")
     try:
-        table = np.loadtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2)
+        table = np.loadtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2, comments=None)
     except ValueError:
         raise _locate_bad_cell(path, text, header) from None
     if table.shape[1] != len(header):
         raise _locate_bad_cell(path, text, header)
     run_meta = _read_json(sidecar_path(path)) if sidecar_path(path).is_file() else {}
+    check_meta(run_meta, sidecar_path(path))
     for key, value in (meta or {}).items():
         if key in run_meta and run_meta[key] != value:
             raise RunFormatError(
@@ -399,10 +493,22 @@ def write_run(run: Run, path: str | Path) -> Path:
 
 
 class RunWriter:
-    """Append rows to a run file as they happen (the onboard log), flushed every ``flush_s``.
+    """Append rows to a run file as they happen (the onboard log), flushed every ``flush_rows``.
 
-    What has been flushed is always a valid run: complete lines only, header first. The sidecar
-    is written on open, so the metadata survives a crash.
+    What has been flushed is always a valid run: complete lines only, header first, no row
+    twice. The sidecar is written on open, so the metadata survives a crash. Durability (the
+    policy of docs/onboard.md):
+
+    - A flush takes the pending rows off the queue before it writes them, in one ``os.write``
+      per attempt on the file descriptor, so an interrupt (Ctrl-C, SIGTERM) can never make the
+      next flush write a block again.
+    - The writer knows how many bytes are complete on disk; before each write it compares that
+      with the file's size and cuts back a block that an interrupt or a failed write left
+      partial. SIGKILL leaves at most the rows not yet flushed unwritten.
+    - A write error (disk full, EFBIG, I/O error) cuts the file back to its last complete row
+      and raises :class:`~tusk.errors.LogWriteError` once; the writer is then *failed*: later
+      rows are counted in :attr:`rows_dropped` and not written, and :meth:`close` never raises
+      for the file again.
     """
 
     def __init__(
@@ -419,15 +525,25 @@ class RunWriter:
             raise RunFormatError(self.path, "duplicate column names in the log layout")
         for name in self.columns:
             _check_unit_suffix(name, self.path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if meta:
-            write_json(sidecar_path(self.path), meta)
-        self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        self._fh.write(",".join(self.columns) + "\n")
-        self._fh.flush()
         self._pending: list[str] = []
         self._flush_rows = flush_rows
         self.rows_written = 0
+        self.rows_dropped = 0
+        self.error: OSError | None = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if meta:
+                write_json(sidecar_path(self.path), meta)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise LogWriteError(self.path, exc, 0) from exc
+        self._good_bytes = 0  # bytes of complete lines on disk
+        self._last_block = 0  # size of the block being written (to tell whether it landed)
+        self._write((",".join(self.columns) + "\n").encode("utf-8"))
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
 
     def append(self, values: Sequence[float]) -> None:
         """Queue one row (values in column order); flushes every ``flush_rows`` rows."""
@@ -435,21 +551,72 @@ class RunWriter:
             raise RunFormatError(
                 self.path, f"row has {len(values)} values, layout has {len(self.columns)}"
             )
+        if self.failed:
+            self.rows_dropped += 1
+            return
         self._pending.append(",".join(map(repr, map(float, values))) + "\n")
         if len(self._pending) >= self._flush_rows:
             self.flush()
 
     def flush(self) -> None:
-        if self._pending:
-            self._fh.write("".join(self._pending))
-            self.rows_written += len(self._pending)
-            self._pending.clear()
-        self._fh.flush()
+        """Write the queued rows; :class:`~tusk.errors.LogWriteError` on the first failure."""
+        if not self._pending or self.failed:
+            return
+        block, n_rows = "".join(self._pending).encode("utf-8"), len(self._pending)
+        self._pending = []  # off the queue first: an interrupt below cannot repeat the block
+        self._write(block, n_rows)
+
+    def _write(self, block: bytes, n_rows: int = 0) -> None:
+        self._settle()
+        self._last_block = len(block)
+        try:
+            done = 0
+            while done < len(block):
+                done += self._write_some(block[done:])
+        except OSError as exc:
+            self._fail(exc, n_rows)
+            raise LogWriteError(self.path, exc, self.rows_dropped) from exc
+        self._good_bytes += len(block)
+        self._last_block = 0
+        self.rows_written += n_rows
+
+    def _write_some(self, data: bytes) -> int:
+        """One ``write`` system call (the unit an interrupt or a full disk can cut)."""
+        return os.write(self._fd, data)
+
+    def _settle(self) -> None:
+        """Make the file end at a line boundary after an interrupted write."""
+        size = os.fstat(self._fd).st_size
+        if size == self._good_bytes:
+            return
+        if size == self._good_bytes + self._last_block:  # the block landed, the count did not
+            self._good_bytes = size
+        else:
+            os.ftruncate(self._fd, self._good_bytes)
+            os.lseek(self._fd, self._good_bytes, os.SEEK_SET)
+        self._last_block = 0
+
+    def _fail(self, exc: OSError, n_rows: int) -> None:
+        self.error = exc
+        self.rows_dropped += n_rows
+        try:  # cut back to the last complete row: what is on disk stays a readable run
+            os.ftruncate(self._fd, self._good_bytes)
+            os.lseek(self._fd, self._good_bytes, os.SEEK_SET)
+        except OSError:
+            pass
 
     def close(self) -> None:
-        if not self._fh.closed:
+        """Flush and close; raises :class:`~tusk.errors.LogWriteError` only if this flush is
+        the first to fail."""
+        if self._fd is None:
+            return
+        try:
             self.flush()
-            self._fh.close()
+            if not self.failed:
+                self._settle()
+        finally:
+            os.close(self._fd)
+            self._fd = None
 
     def __enter__(self) -> RunWriter:
         return self
@@ -513,19 +680,54 @@ def read_campaign(root: str | Path) -> Campaign:
             fix="convert the data to tusk's axes, signs and units first",
         )
     runs = []
+    seen: dict[Path, int] = {}
     for i, entry in enumerate(entries):
-        if not isinstance(entry, dict) or "file" not in entry:
-            raise RunFormatError(index_path, f"runs[{i}] has no 'file' key")
-        run_path = root / entry["file"]
-        if not run_path.is_file():
+        run_path, resolved = _entry_path(index_path, root, i, entry)
+        if resolved in seen:
             raise RunFormatError(
                 index_path,
-                f"runs[{i}] lists '{entry['file']}', which is not there",
-                fix="add the file or remove the entry",
+                f"runs[{i}] lists '{entry['file']}' again (runs[{seen[resolved]}] lists it too)",
+                fix="list each run once; a run listed twice would count twice",
             )
+        seen[resolved] = i
+        check_meta(entry, index_path)
         runs.append(read_run(run_path, meta={k: v for k, v in entry.items() if k != "file"}))
     meta = {k: v for k, v in index.items() if k not in ("name", "runs")}
     return Campaign(str(index.get("name", root.name)), runs, meta, root)
+
+
+def _entry_path(index_path: Path, root: Path, i: int, entry) -> tuple[Path, Path]:
+    """The file of campaign entry ``i`` (as listed, and resolved), confined to the folder.
+
+    Refused: a missing or non-string ``file``, an absolute path, and a path that leaves the
+    folder by ``..`` or by a symlink. Nothing of the named file is read before this check, so
+    no message can quote a file outside the campaign.
+    """
+    if not isinstance(entry, dict) or "file" not in entry:
+        raise RunFormatError(index_path, f"runs[{i}] has no 'file' key")
+    name = entry["file"]
+    if not isinstance(name, str) or not name.strip():
+        raise RunFormatError(
+            index_path,
+            f"runs[{i}]: 'file' is {_shown(name)}, expected a file name",
+            fix='write {"file": "run.csv", ...} with the path relative to the campaign folder',
+        )
+    fix = "campaign runs live in the campaign folder; copy the file there"
+    if Path(name).is_absolute() or Path(name).drive:
+        raise RunFormatError(index_path, f"runs[{i}]: '{name}' is an absolute path", fix=fix)
+    base = root.resolve()
+    path = (root / name).resolve()
+    if not path.is_relative_to(base):
+        raise RunFormatError(
+            index_path, f"runs[{i}]: '{name}' leads outside the campaign folder", fix=fix
+        )
+    if not path.is_file():
+        raise RunFormatError(
+            index_path,
+            f"runs[{i}] lists '{name}', which is not there",
+            fix="add the file or remove the entry",
+        )
+    return root / name, path
 
 
 def write_campaign(campaign: Campaign, root: str | Path) -> Path:

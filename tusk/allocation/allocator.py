@@ -53,6 +53,10 @@ class Allocator:
     G, h : optional fixed constraints ``G u <= h`` (not on ``box``: use a QP backend).
     n_controls : number of actuators when nothing else gives it (default 4).
     backend_options : options for the backend (e.g. ``{"eps_abs": 1e-8}`` for osqp).
+    time_budget_s : per-solve time budget in [s]: an answer that took longer is replaced by the
+        fallback (status ``fallback-solver``, info "over budget"; see
+        :func:`~tusk.allocation.solve.run_backend`). None (default): no budget, so simulations
+        stay deterministic; the onboard loop sets a fraction of its control period.
 
     The loop side never raises: :meth:`step` and :meth:`step_terms` return a solution whose
     status says what happened, ``fallback-*`` holding the previous command clamped into the
@@ -78,8 +82,13 @@ class Allocator:
         h=None,
         n_controls: int | None = None,
         backend_options: dict | None = None,
+        time_budget_s: float | None = None,
     ) -> None:
         from .backends import make_backend
+
+        if time_budget_s is not None and not (time_budget_s > 0 and math.isfinite(time_budget_s)):
+            raise AllocationError(f"time_budget_s: need a positive number, got {time_budget_s!r}")
+        self.time_budget_s = time_budget_s
 
         lim = ActuatorLimits.coerce(limits)
         n = n_controls or _infer_n(u_trim, lim, G)
@@ -196,11 +205,13 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        qp = self._qp(A, B, y, dt)
-        # a NaN or inf in A, B or y_des reaches H or f (a zero weight keeps it: 0 * NaN is NaN)
-        if not math.isfinite(qp.H.sum() + qp.f.sum()):
+        with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: NaN, which is the answer
+            total = A.sum() + B.sum() + y.sum()
+        if not math.isfinite(total):  # any NaN or inf makes the sum so
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        return self._emit(run_backend(self.backend, qp))
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: unusable_data says so
+            qp = self._qp(A, B, y, dt)
+        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s))
 
     # -- internals --------------------------------------------------------------------------
     def _qp(self, A, B, y, dt: float) -> AllocationQP:

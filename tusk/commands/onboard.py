@@ -99,6 +99,14 @@ def register(commands) -> None:
         help="re-arm after a failsafe (default: stay at trim and log it)",
     )
     p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO (Linux)")
+    p.add_argument(
+        "--solve-budget",
+        type=float,
+        metavar="FRACTION",
+        help="per-solve time budget as a fraction of the control period: a later answer gives "
+        "the fallback command (default: tusk.io.host.pipeline.SOLVE_BUDGET_FRACTION, half the "
+        "period; 0: no budget, e.g. to compare a run with its in-process replay bit for bit)",
+    )
     add_controller_options(p)
     add_common(p, json_help="also write the loop statistics (and tracking metrics) as JSON")
     p.set_defaults(func=onboard)
@@ -157,9 +165,10 @@ def _target(args: argparse.Namespace, controller):
 
 
 def onboard(args: argparse.Namespace) -> int:
+    from ..allocation import Allocator
     from ..errors import ConfigError
     from ..io import OnboardLoop, SerialLink
-    from ..io.host.pipeline import OnboardCompute, for_device
+    from ..io.host.pipeline import SOLVE_BUDGET_FRACTION, OnboardCompute, for_device
     from ..io.logs.join import next_log_path
 
     if args.balance_log is not None and args.log is None:
@@ -178,6 +187,9 @@ def onboard(args: argparse.Namespace) -> int:
                 setup, lower_deg=dev.lower_deg, upper_deg=dev.upper_deg, trim_deg=dev.trim_deg
             )
             controller = flown.controller(model, target, speed_mps=speed, rate_hz=rate)
+            budget = SOLVE_BUDGET_FRACTION if args.solve_budget is None else args.solve_budget
+            if budget > 0 and isinstance(controller.allocator, Allocator):  # MPC: its own timing
+                controller.allocator.time_budget_s = budget / rate
             compute = OnboardCompute(controller, rate_hz=rate, rho_kgm3=rho, trim_deg=dev.trim_deg)
             log_path = None if args.log is None else next_log_path(args.log, "onboard")
             meta = {**_meta(args, model, flown, dev, rate, rho, how), **target_meta}
@@ -207,11 +219,14 @@ def onboard(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     print(stats.summary())
+    if compute.nonfinite_ticks:
+        print(f"non-finite model output on {compute.nonfinite_ticks} tick(s): held the command")
     counts = controller.status_counts
     print("allocation: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     payload = {
         "loop_stats": stats.as_dict(),
         "allocation_status": counts,
+        "nonfinite_model_ticks": compute.nonfinite_ticks,
         "air_density_kgm3": rho,
         "log": None if log_path is None else str(log_path),
     }
