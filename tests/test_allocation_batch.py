@@ -40,7 +40,7 @@ def test_batched_kernel_handles_cycling_problems_exactly():
     u, state = solve_box_batch(H, f, lo, hi, max_iter=2)  # force the fallbacks
     for i in range(0, len(f), 97):
         ui, si, _ = solve_box_qp(H[i].tolist(), f[i].tolist(), lo[i].tolist(), hi[i].tolist())
-        assert np.max(np.abs(u[i] - ui)) < 1e-12 and state[i].tolist() == si
+        assert np.max(np.abs(u[i] - ui)) < 1e-12 and state[i].tolist() == si.tolist()
 
 
 def test_enumeration_path_is_exact(monkeypatch):

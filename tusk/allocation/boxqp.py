@@ -1,32 +1,49 @@
-"""Exact solver for small box-constrained QPs, in plain Python floats.
+"""Exact solver for small box-constrained QPs: a dual active-set method, compiled or in Python.
 
 Solves ``min 1/2 u'Hu - f'u`` subject to ``lo <= u <= hi`` for a symmetric positive definite
-``H`` of a few variables (tusk: 4). For such sizes numpy's per-call overhead (about 1 us per
-operation) dominates the arithmetic, so the work here is unrolled float code on lists.
+``H`` of a few to a few tens of variables (tusk: 4; PX4 sizes for 16). :func:`solve_box_qp` runs
+the compiled kernel (:mod:`tusk.allocation.boxqp_kernel`, numba) where it is installed, else the
+same steps here in Python floats and one or two LAPACK calls.
 
-Method: a primal-dual active-set iteration (Hintermueller, Ito & Kunisch, SIAM J. Optim. 13(3),
-2003; the semismooth Newton method for the KKT system ``u = clip(u - D g, lo, hi)`` with
-``g = Hu - f`` and ``D = diag(1/H_ii)``). Each iteration fixes the active variables at their bounds
-and solves the free ones exactly (an unrolled LDL' factorization of ``H_FF``). When the active set
-repeats, the KKT conditions hold: free variables are within their bounds and the gradient of each
-bound variable points out of the box. The unconstrained optimum comes first (done if it is in
-the box); the iteration then starts from the bounds it violates, or from the caller's warm-start
-state (the previous solution's active set) when that contains all of them, as it does for the
-slowly varying problems of a control loop. Because it can cycle on
-matrices that are not M-matrices, a repeated state or an iteration cap switches to enumerating
-all ``3^n`` active sets with the same KKT test, so the result is always the exact optimum of the
-strictly convex problem, to rounding, and deterministic.
+Method: Goldfarb & Idnani's dual active-set method (Math. Programming 27, 1983; what quadprog
+does) specialized to bounds. With ``M = H^{-1}`` and the unconstrained optimum ``u0 = M f``, the
+optimum with the bounds of a working set ``T`` held at their values ``c_T`` is
+``u = u0 + M_{:,T} nu`` with ``M_TT nu = c_T - u0_T``, and ``nu = (H u - f)_T`` are the
+multipliers, which must point out of the box (``>= 0`` at a lower bound, ``<= 0`` at an upper).
+The unconstrained optimum comes first (done if it is in the box). The working set starts from
+the bounds it violates, or from the caller's warm start (the previous solution's active set)
+when that holds all of them, as it does for the slowly varying problems of a control loop; a
+start whose multipliers have the wrong sign loses its worst bound until none has (the empty
+set qualifies). Then the most violated bound is added, and a bound whose multiplier would change
+sign on the way leaves first (a partial step). Every full step raises the dual objective, so no
+working set repeats and the method ends, with cost growing with the number of bounds that
+change, not with ``3^n``. The answer is the direct solve on the final set: exact to rounding
+and deterministic. Bounds are linearly independent, so the steps never degenerate; a variable
+with ``lo == hi`` is held there (FIXED).
 
 States: ``FREE = 0``, ``LOWER = -1``, ``UPPER = 1``, ``FIXED = 2`` (``lo == hi``).
 """
 
 from __future__ import annotations
 
-from itertools import product
+import math
 from operator import mul
 
-FREE, LOWER, UPPER, FIXED = 0, -1, 1, 2
-_TAU = 1e-13  # relative tie tolerance on bounds: exact solves land within rounding of this
+import numpy as np
+from scipy.linalg import lapack
+
+from . import boxqp_kernel as kernel
+from .boxqp_kernel import FIXED, FREE, LOWER, TAU, UPPER
+
+__all__ = ["FIXED", "FREE", "LOWER", "UPPER", "solve_box_qp", "solve_spd", "compiled"]
+
+_UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
+_EYE: dict[int, np.ndarray] = {}
+
+
+def compiled() -> bool:
+    """True when the compiled kernel (numba) is installed and in use."""
+    return kernel.AVAILABLE
 
 
 def solve_spd(M: list[list[float]], b: list[float]) -> list[float]:
@@ -110,6 +127,65 @@ def _solve_general(M, b):
     for i in range(k - 1, -1, -1):
         x[i] -= sum(L[p][i] * x[p] for p in range(i + 1, k))
     return x
+
+
+def solve_box_qp(
+    H, f, lo, hi, state=None, *, max_iter: int | None = None, path: str | None = None
+):
+    """Exact minimizer of ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``.
+
+    Parameters
+    ----------
+    H : symmetric positive definite (n, n), an array or nested lists.
+    f, lo, hi : (n,); bounds may be infinite, ``lo <= hi``.
+    state : warm start, the ``state`` returned by a previous call (or None).
+    max_iter : equality solves before giving up (default ``10 n + 10``; the method ends long
+        before on any problem seen).
+    path : ``"compiled"`` or ``"python"`` to force one (default: compiled where installed).
+
+    Returns
+    -------
+    u : (n,) array, the optimum, with bound variables exactly at their bounds.
+    state : (n,) int8 array, per variable FREE, LOWER, UPPER or FIXED.
+    iterations : equality solves done (1: the unconstrained optimum was inside).
+
+    Raises
+    ------
+    ValueError
+        when ``H`` is not positive definite or the iteration cap is reached.
+    """
+    H = np.ascontiguousarray(H, dtype=float)
+    f = np.ascontiguousarray(f, dtype=float)
+    lo = np.ascontiguousarray(lo, dtype=float)
+    hi = np.ascontiguousarray(hi, dtype=float)
+    n = f.shape[0]
+    cap = -1 if max_iter is None else int(max_iter)
+    if path is None:
+        path = "compiled" if kernel.AVAILABLE else "python"
+    if path == "compiled":
+        if not kernel.AVAILABLE:
+            raise ValueError("path 'compiled': numba is not installed (tusk-control[fast])")
+        if state is None or len(state) != n:
+            out = np.zeros(n, np.int8)
+        else:
+            out = np.array(state, dtype=np.int8)
+        u = np.empty(n)
+        count = kernel.solve_capped(H, f, lo, hi, out, u, cap)
+    elif path == "python":
+        small = None
+        if n <= _UNROLLED and cap < 0:
+            small = _solve_small(H.tolist(), f.tolist(), lo.tolist(), hi.tolist(), state)
+        if small is None:
+            u, out, count = _solve_python(H, f, lo, hi, state, cap)
+        else:
+            u, out, count = np.array(small[0]), np.array(small[1], dtype=np.int8), small[2]
+    else:
+        raise ValueError(f"path: {path!r}, expected 'compiled' or 'python'")
+    if count == -1:
+        raise ValueError("H is not positive definite")
+    if count == -2:
+        raise ValueError("box QP: iteration cap reached (ill-conditioned H?)")
+    return u, out, count
 
 
 _SPLITS: dict[tuple[int, ...], tuple[tuple[int, ...], tuple[int, ...]]] = {}
@@ -198,48 +274,11 @@ def _next_state(H, f, lo, hi, tau, u, state):
     return new
 
 
-def _violation(H, f, lo, hi, tau, u, state) -> float:
-    """How far ``(u, state)`` is from KKT, in [deg] (0 when every condition holds within tau)."""
-    worst = 0.0
-    for i, s in enumerate(state):
-        if s == FREE:
-            e = max(lo[i] - u[i], u[i] - hi[i])
-        elif s == FIXED:
-            continue
-        else:
-            Hi = H[i]
-            step = (sum(map(mul, Hi, u)) - f[i]) / Hi[i]
-            e = -step if s == LOWER else step
-        if e - tau > worst:
-            worst = e - tau
-    return worst
-
-
-def solve_box_qp(
-    H: list[list[float]],
-    f: list[float],
-    lo: list[float],
-    hi: list[float],
-    state: list[int] | None = None,
-    *,
-    max_iter: int | None = None,
-) -> tuple[list[float], list[int], int]:
-    """Exact minimizer of ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``.
-
-    Parameters
-    ----------
-    H : symmetric positive definite (n, n), as nested lists of floats.
-    f, lo, hi : (n,) lists; bounds may be infinite, ``lo <= hi``.
-    state : warm start, the ``state`` returned by a previous call (or None).
-    max_iter : active-set iterations after the first solve, before enumeration (default
-        ``2 n + 2``).
-
-    Returns
-    -------
-    u : the optimum, with bound variables exactly at their bounds.
-    state : per variable FREE, LOWER, UPPER or FIXED.
-    iterations : reduced solves done (enumeration counts each candidate).
-    """
+def _solve_small(H, f, lo, hi, state):
+    """Up to 4 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
+    Kunisch, SIAM J. Optim. 13(3), 2003) on unrolled solves, about twice as fast there as the
+    dual method in floats; on the rare problem where it cycles (about 1 in 30,000 of the
+    benchmark family; H is not an M-matrix) the dual method takes over."""
     n = len(f)
     u = solve_spd(H, f)  # the unconstrained optimum first: often inside, and it guides the rest
     for i in range(n):
@@ -265,11 +304,11 @@ def solve_box_qp(
             scale = x
         elif -x > scale:
             scale = -x
-    tau = _TAU * scale
-    if state and len(state) == n:
+    tau = TAU * scale
+    if state is not None and len(state) == n:
         # The previous active set is the better start when it contains every bound the
         # unconstrained optimum violates (slowly varying problems); else start from those.
-        warm = list(state)
+        warm = state.tolist() if isinstance(state, np.ndarray) else list(state)
         for i in range(n):
             s = start[i]
             if s == FIXED:
@@ -281,7 +320,7 @@ def solve_box_qp(
         else:
             start = warm
     state = start
-    cap = 2 * n + 2 if max_iter is None else max_iter
+    cap = 2 * n + 2
     seen = set()
     for it in range(2, cap + 2):
         u = _point(H, f, lo, hi, state)
@@ -298,46 +337,166 @@ def solve_box_qp(
             break
         seen.add(key)
         state = new
-    u, state, count = _enumerate(H, f, lo, hi, tau)
-    return u, state, cap + 1 + count
+    return None
 
 
-def _enumerate(H, f, lo, hi, tau):
-    """Try every active set (fewest bounds first); return the KKT point (least violation)."""
-    n = len(f)
-    choices = []
+def _solve_python(H, f, lo, hi, warm, cap):
+    """:func:`kernel.solve_one`, step for step, in Python floats; ``M`` from LAPACK."""
+    n = f.shape[0]
+    fl, lol, hil = f.tolist(), lo.tolist(), hi.tolist()
+    if n <= _UNROLLED:
+        Hl = H.tolist()
+        u0 = solve_spd(Hl, fl)
+        c_fac = None
+    else:
+        c_fac, x, info = lapack.dposv(H, f, lower=1)
+        if info != 0:
+            return None, None, -1
+        u0 = x.tolist()
+    scale = 1.0
+    outside = False
     for i in range(n):
-        if lo[i] == hi[i]:
-            choices.append((FIXED,))
-        else:
-            options = [FREE]
-            if lo[i] > -1e300:
-                options.append(LOWER)
-            if hi[i] < 1e300:
-                options.append(UPPER)
-            choices.append(tuple(options))
-    candidates = sorted(product(*choices), key=lambda s: sum(x in (LOWER, UPPER) for x in s))
-    best = None
+        x, a, b = u0[i], lol[i], hil[i]
+        if a == b:
+            outside = True
+            x = a
+        elif x < a:
+            outside = True
+            x = a
+        elif x > b:
+            outside = True
+            x = b
+        if x > scale:
+            scale = x
+        elif -x > scale:
+            scale = -x
+    if not outside:
+        return np.array(u0), np.zeros(n, np.int8), 1
+    if not math.isfinite(sum(u0)):
+        return None, None, -1
+    tau = TAU * scale
+    eye = _EYE.get(n)
+    if eye is None:
+        eye = _EYE[n] = np.eye(n)
+    if c_fac is None:
+        c_fac, Mnp, info = lapack.dposv(H, eye, lower=1)
+        if info != 0:
+            return None, None, -1
+    else:
+        Mnp, info = lapack.dpotrs(c_fac, eye, lower=1)
+    M = Mnp.T.tolist()  # rows of M' = columns of M, as the kernel reads them
+    # |H_ij| <= max_i H_ii for a positive definite H: the gradient's scale without n^2 work
+    hmax = max(H.diagonal().tolist())
+    tau_g = TAU * max(max(map(abs, fl)), hmax * scale)
+    side = [FREE] * n
+    use_warm = warm is not None and len(warm) == n
+    for i in range(n):
+        if lol[i] == hil[i]:
+            side[i] = FIXED
+        elif u0[i] < lol[i] or u0[i] > hil[i]:
+            s = LOWER if u0[i] < lol[i] else UPPER
+            side[i] = s
+            if use_warm and warm[i] != s:
+                use_warm = False
+    if use_warm:
+        for i in range(n):
+            if side[i] != FIXED:
+                w = int(warm[i])
+                if (w == LOWER and lol[i] > -np.inf) or (w == UPPER and hil[i] < np.inf):
+                    side[i] = w
+                else:
+                    side[i] = FREE
+    T = [i for i in range(n) if side[i] != FREE]
+    c = [hil[i] if side[i] == UPPER else lol[i] for i in T]
     count = 0
-    for cand in candidates:
+    # drop phase: until every multiplier has its sign
+    while True:
+        nu, u = _solve_set(M, u0, c, T)
         count += 1
-        state = list(cand)
-        u = _point(H, f, lo, hi, state)
-        v = _violation(H, f, lo, hi, tau, u, state)
-        if best is None or v < best[0]:
-            best = (v, u, state)
-        if v <= 0.0:
+        lam = [_signed(side[i], g) for i, g in zip(T, nu, strict=True)]
+        worst, k = -tau_g, -1
+        for a, g in enumerate(lam):
+            if g < worst:
+                worst, k = g, a
+        if k < 0:
             break
-    _, u, state = best
-    return _clip(u, lo, hi), state, count
+        side[T[k]] = FREE
+        del T[k], c[k]
+    # dual phase
+    p = -1
+    cap = 10 * n + 10 if cap < 0 else cap
+    while True:
+        if p < 0:
+            worst = tau
+            for i in range(n):
+                if side[i] == FREE:
+                    x = u[i]
+                    if lol[i] - x > worst:
+                        worst, p = lol[i] - x, i
+                    elif x - hil[i] > worst:
+                        worst, p = x - hil[i], i
+            if p < 0:
+                break
+            T.append(p)
+            if u[p] < lol[p]:
+                side[p] = LOWER
+                c.append(lol[p])
+            else:
+                side[p] = UPPER
+                c.append(hil[p])
+            lam.append(0.0)
+        if count >= cap:
+            return None, None, -2
+        nu, u_end = _solve_set(M, u0, c, T)
+        count += 1
+        g_end = [_signed(side[i], g) for i, g in zip(T, nu, strict=True)]
+        step, k = 1.0, -1
+        for a in range(len(T) - 1):
+            if side[T[a]] == FIXED:
+                continue
+            g = g_end[a]
+            if g < -tau_g and lam[a] - g > 0.0:
+                r = lam[a] / (lam[a] - g)
+                if r < step:
+                    step, k = r, a
+        if k < 0:  # full step: p joins the working set
+            u, lam, p = u_end, g_end, -1
+        else:  # partial step: bound T[k] leaves; p is still on its way
+            u = [x + step * (y - x) for x, y in zip(u, u_end, strict=True)]
+            lam = [x + step * (y - x) for x, y in zip(lam, g_end, strict=True)]
+            side[T[k]] = FREE
+            del T[k], c[k], lam[k]
+    out = np.array(side, dtype=np.int8)
+    for i in range(n):
+        s = side[i]
+        if s == LOWER or s == FIXED:
+            u[i] = lol[i]
+        elif s == UPPER:
+            u[i] = hil[i]
+        elif u[i] < lol[i]:
+            u[i] = lol[i]
+        elif u[i] > hil[i]:
+            u[i] = hil[i]
+    return np.array(u), out, count
 
 
-def _clip(u, lo, hi):
-    out = list(u)
-    for i in range(len(u)):
-        x = u[i]
-        if x < lo[i]:
-            out[i] = lo[i]
-        elif x > hi[i]:
-            out[i] = hi[i]
-    return out
+def _signed(side: int, g: float) -> float:
+    """The multiplier with the sign that must be >= 0 at the optimum (0 for FIXED)."""
+    return g if side == LOWER else (-g if side == UPPER else 0.0)
+
+
+def _solve_set(M, u0, c, T):
+    """``(nu, u)``: the equality solution with ``u_T = c`` (see the module doc)."""
+    t = len(T)
+    if t == 0:
+        return [], list(u0)
+    cols = [M[i] for i in T]
+    rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]
+    if t == 1:
+        nu = [rhs[0] / cols[0][T[0]]]
+    else:
+        nu = solve_spd([[col[j] for j in T] for col in cols], rhs)
+    u = list(u0)
+    for col, g in zip(cols, nu, strict=True):
+        u = [x + g * y for x, y in zip(u, col, strict=True)]
+    return nu, u

@@ -1,0 +1,299 @@
+"""The compiled box-QP kernel: :mod:`tusk.allocation.boxqp`'s method in numba, one and many.
+
+Optional: with numba installed (``pip install 'tusk-control[fast]'``) :data:`AVAILABLE` is True
+and :func:`solve_one` / :func:`solve_many` run the dual active-set method of
+:mod:`tusk.allocation.boxqp` compiled (the same steps, the same tolerances, so the same answers to
+rounding); without numba, :mod:`tusk.allocation.boxqp` runs it in Python floats and numpy.
+Compiled code is cached on disk (``cache=True``), so only the first import after an install
+compiles (a few seconds). ``TUSK_NO_NUMBA=1`` switches the kernel off (tests of the fallback).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+FREE, LOWER, UPPER, FIXED = 0, -1, 1, 2
+TAU = 1e-13  # relative tie tolerance on bounds (primal) and multipliers (dual)
+
+try:  # pragma: no cover - depends on the environment
+    if os.environ.get("TUSK_NO_NUMBA"):
+        raise ImportError("TUSK_NO_NUMBA is set")
+    import numba
+
+    AVAILABLE = True
+except ImportError:  # the numpy path of boxqp is used
+    numba = None
+    AVAILABLE = False
+
+
+def _njit(fn):
+    return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
+
+
+@_njit
+def _cholesky(A, L, n):
+    """Lower ``L`` with ``L L' = A[:n, :n]``; False when ``A`` is not positive definite."""
+    for j in range(n):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / d
+    return True
+
+
+@_njit
+def _cho_solve(L, b, x, n):
+    """``x`` with ``L L' x = b`` (first ``n`` entries)."""
+    for i in range(n):
+        s = b[i]
+        for p in range(i):
+            s -= L[i, p] * x[p]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for p in range(i + 1, n):
+            s -= L[p, i] * x[p]
+        x[i] = s / L[i, i]
+
+
+@_njit
+def _solve_set(M, u0, c, T, t, n, Lt, rhs, nu, u):
+    """Equality solution on the working set ``T[:t]`` (values ``c``): ``nu`` and ``u``.
+
+    ``nu = M_TT^{-1} (c_T - u0_T)`` are the gradients ``(H u - f)_T`` and
+    ``u = u0 + M_{:,T} nu``; ``M = H^{-1}``. False if ``M_TT`` is not positive definite.
+    """
+    for a in range(t):
+        ia = T[a]
+        rhs[a] = c[a] - u0[ia]
+        for b in range(t):
+            Lt[a, b] = M[ia, T[b]]
+    if not _cholesky(Lt, Lt, t):
+        return False
+    _cho_solve(Lt, rhs, nu, t)
+    for i in range(n):
+        s = u0[i]
+        for a in range(t):
+            s += M[i, T[a]] * nu[a]
+        u[i] = s
+    return True
+
+
+@_njit
+def solve_capped(H, f, lo, hi, state, u, cap):
+    """Minimize ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``; writes ``u`` and ``state``.
+
+    ``state`` (int8, n) holds the warm start on entry (the previous state; all FREE for none)
+    and the solution's state on exit. ``cap``: equality solves before giving up (< 0: the
+    default ``10 n + 10``). Returns the number of equality solves, or -1 when ``H`` is not
+    positive definite, -2 at the cap (numerical trouble: ``u`` is not to be used).
+    See :mod:`tusk.allocation.boxqp` for the method.
+    """
+    n = f.shape[0]
+    L = np.empty((n, n))
+    if not _cholesky(H, L, n):
+        return -1
+    u0 = np.empty(n)
+    _cho_solve(L, f, u0, n)
+    scale = 1.0
+    outside = False
+    for i in range(n):
+        x = u0[i]
+        if lo[i] == hi[i]:
+            outside = True
+            x = lo[i]
+        elif x < lo[i]:
+            outside = True
+            x = lo[i]
+        elif x > hi[i]:
+            outside = True
+            x = hi[i]
+        if abs(x) > scale:
+            scale = abs(x)
+    if not outside:
+        for i in range(n):
+            u[i] = u0[i]
+            state[i] = FREE
+        return 1
+    tau = TAU * scale
+    # M = H^{-1}, and the multipliers' tolerance from the gradient's size
+    M = np.empty((n, n))
+    e = np.zeros(n)
+    col = np.empty(n)
+    hmax = 0.0
+    for j in range(n):
+        e[j] = 1.0
+        _cho_solve(L, e, col, n)
+        e[j] = 0.0
+        for i in range(n):
+            M[i, j] = col[i]
+        if H[j, j] > hmax:  # |H_ij| <= max_i H_ii for a positive definite H
+            hmax = H[j, j]
+    fmax = 0.0
+    for i in range(n):
+        if abs(f[i]) > fmax:
+            fmax = abs(f[i])
+    tau_g = TAU * max(fmax, hmax * scale)
+    # the start: fixed variables, then the warm state if it holds every bound u0 violates
+    side = np.zeros(n, np.int8)
+    use_warm = True
+    for i in range(n):
+        if lo[i] == hi[i]:
+            side[i] = FIXED
+        elif u0[i] < lo[i] or u0[i] > hi[i]:
+            s = LOWER if u0[i] < lo[i] else UPPER
+            side[i] = s
+            if state[i] != s:
+                use_warm = False
+    if use_warm:
+        for i in range(n):
+            if side[i] != FIXED:
+                w = state[i]
+                if (w == LOWER and lo[i] > -np.inf) or (w == UPPER and hi[i] < np.inf):
+                    side[i] = w
+                else:
+                    side[i] = FREE
+    T = np.empty(n + 1, np.int64)
+    c = np.empty(n + 1)
+    lam = np.empty(n + 1)
+    t = 0
+    for i in range(n):
+        if side[i] != FREE:
+            T[t] = i
+            c[t] = hi[i] if side[i] == UPPER else lo[i]
+            t += 1
+    Lt = np.empty((n, n))
+    rhs = np.empty(n)
+    nu = np.empty(n)
+    u_end = np.empty(n)
+    count = 0
+    # drop phase: until every multiplier has its sign (the empty set always has)
+    while True:
+        if not _solve_set(M, u0, c, T, t, n, Lt, rhs, nu, u):
+            return -2
+        count += 1
+        worst = -tau_g
+        k = -1
+        for a in range(t):
+            s = side[T[a]]
+            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            lam[a] = g
+            if g < worst:
+                worst = g
+                k = a
+        if k < 0:
+            break
+        side[T[k]] = FREE
+        for a in range(k, t - 1):
+            T[a] = T[a + 1]
+            c[a] = c[a + 1]
+        t -= 1
+    # dual phase (Goldfarb-Idnani on bounds): add the most violated bound, dropping any
+    # multiplier that would change sign on the way; the dual objective rises at every full step
+    p = -1
+    if cap < 0:
+        cap = 10 * n + 10
+    while True:
+        if p < 0:
+            worst = tau
+            for i in range(n):
+                if side[i] == FREE:
+                    if lo[i] - u[i] > worst:
+                        worst = lo[i] - u[i]
+                        p = i
+                    elif u[i] - hi[i] > worst:
+                        worst = u[i] - hi[i]
+                        p = i
+            if p < 0:
+                break
+            T[t] = p
+            if u[p] < lo[p]:
+                side[p] = LOWER
+                c[t] = lo[p]
+            else:
+                side[p] = UPPER
+                c[t] = hi[p]
+            lam[t] = 0.0
+        if count >= cap:
+            return -2
+        if not _solve_set(M, u0, c, T, t + 1, n, Lt, rhs, nu, u_end):
+            return -2
+        count += 1
+        step = 1.0
+        k = -1
+        for a in range(t):
+            s = side[T[a]]
+            if s == FIXED:
+                continue
+            g = nu[a] if s == LOWER else -nu[a]
+            if g < -tau_g and lam[a] - g > 0.0:
+                r = lam[a] / (lam[a] - g)
+                if r < step:
+                    step = r
+                    k = a
+        if k < 0:  # full step: p joins the working set
+            for i in range(n):
+                u[i] = u_end[i]
+            t += 1
+            for a in range(t):
+                s = side[T[a]]
+                lam[a] = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            p = -1
+        else:  # partial step: bound T[k] leaves; p is still on its way
+            for i in range(n):
+                u[i] += step * (u_end[i] - u[i])
+            for a in range(t + 1):
+                s = side[T[a]]
+                g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+                lam[a] += step * (g - lam[a])
+            side[T[k]] = FREE
+            for a in range(k, t):
+                T[a] = T[a + 1]
+                c[a] = c[a + 1]
+                lam[a] = lam[a + 1]
+            t -= 1
+    for i in range(n):
+        s = side[i]
+        state[i] = s
+        if s == LOWER or (s == FIXED):
+            u[i] = lo[i]
+        elif s == UPPER:
+            u[i] = hi[i]
+        elif u[i] < lo[i]:
+            u[i] = lo[i]
+        elif u[i] > hi[i]:
+            u[i] = hi[i]
+    return count
+
+
+@_njit
+def solve_one(H, f, lo, hi, state, u):
+    """:func:`solve_capped` with the default cap (fewer arguments: numba's call costs per one)."""
+    return solve_capped(H, f, lo, hi, state, u, -1)
+
+
+@_njit
+def solve_many(H, f, lo, hi, u, state):
+    """:func:`solve_one` for each of N problems (H (N, n, n), the rest (N, n)), each cold.
+
+    Returns the number of problems that failed (-1 or -2 from :func:`solve_capped`); their
+    rows of ``state`` hold 3.
+    """
+    N = f.shape[0]
+    bad = 0
+    for k in range(N):
+        state[k, :] = FREE
+        if solve_capped(H[k], f[k], lo[k], hi[k], state[k], u[k], -1) < 0:
+            bad += 1
+            state[k, :] = 3
+    return bad
