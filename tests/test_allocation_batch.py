@@ -43,13 +43,10 @@ def test_batched_kernel_handles_cycling_problems_exactly():
         assert np.max(np.abs(u[i] - ui)) < 1e-12 and state[i].tolist() == si.tolist()
 
 
-def test_enumeration_path_is_exact(monkeypatch):
-    from tusk.allocation import batch as batch_module
-
+def test_one_by_one_fallback_is_exact():
     H, f, lo, hi = random_box_qps(300, seed=4)
     ref, _ = solve_box_batch(H, f, lo, hi)
-    monkeypatch.setattr(batch_module, "SCALAR_FALLBACK", -1)
-    u, _ = solve_box_batch(H, f, lo, hi, max_iter=0)  # every problem enumerated
+    u, _ = solve_box_batch(H, f, lo, hi, max_iter=0)  # every problem by the dual method
     assert np.max(np.abs(u - ref)) < 1e-12
 
 

@@ -6,25 +6,25 @@ unconverged problem's reduced system with one LDL' factorization unrolled over t
 dimension, and problems leave the working set as soon as their active set repeats (which means
 the KKT conditions hold). The iteration can cycle on a few problems (about 1 in 30,000 of the
 benchmark family); those still unconverged after ``2 n + 2`` iterations are solved one by one by
-the plain-float solver, or, when there are many, by enumerating all ``3^n`` active sets,
-vectorized too. Work is done in chunks to stay in cache.
+:func:`~tusk.allocation.boxqp.solve_box_qp` (the dual method, which always ends). Where the
+compiled kernel is installed (numba), it solves every problem instead, one after the other.
+Work is done in chunks to stay in cache.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import product
 
 import numpy as np
 
 from ..errors import AllocationError
+from . import boxqp_kernel
 from .boxqp import FIXED, FREE, LOWER, UPPER, solve_box_qp
 from .problem import DEFAULT_L0, DEFAULT_L1, rate_box, rate_step, weight_gram
 from .solution import Status
 
 _TAU = 1e-13
 CHUNK = 16384
-SCALAR_FALLBACK = 64  # unconverged problems per chunk solved one by one (enumeration inside)
 BATCH_BACKENDS = ("box", "closed-form", "closed-form-clip")
 
 
@@ -86,13 +86,6 @@ def _next_state(H, f, lo, hi, tau, u, state, diag):
     return new, step
 
 
-def _violation(u, state, step, lo, hi, tau):
-    e = np.where(state == FREE, np.maximum(lo - u, u - hi), 0.0)
-    e = np.where(state == LOWER, -step, e)
-    e = np.where(state == UPPER, step, e)
-    return np.max(e - tau, axis=0)
-
-
 def solve_box_batch(
     H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, max_iter: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -109,6 +102,9 @@ def solve_box_batch(
     state : (N, n) int8, per variable FREE 0, LOWER -1, UPPER 1, FIXED 2.
     """
     N, n = f.shape
+    if boxqp_kernel.AVAILABLE and max_iter is None:
+        ut, st = _solve_compiled(H.transpose(1, 2, 0), f.T, lo.T, hi.T)
+        return ut.T, st.T
     u = np.empty((N, n))
     state = np.empty((N, n), dtype=np.int8)
     for s in range(0, N, CHUNK):
@@ -126,6 +122,8 @@ def solve_box_batch(
 
 def _solve_lanes(H, f, lo, hi, max_iter):
     """The active-set iteration on lanes: H (n, n, N), f, lo, hi (n, N)."""
+    if boxqp_kernel.AVAILABLE and max_iter is None:
+        return _solve_compiled(H, f, lo, hi)
     n, N = f.shape
     state = np.where(lo == hi, FIXED, FREE).astype(np.int8)
     # the unconstrained optimum first (fixed variables aside)
@@ -156,39 +154,28 @@ def _solve_lanes(H, f, lo, hi, max_iter):
             tau, diag, state = tau[keep], diag.take(keep, 1), new.take(keep, 1)
         else:
             state = new
-    if len(work) <= SCALAR_FALLBACK:  # a few cycling problems: the plain-float solver
-        for col, i in enumerate(work):
-            ui, si, _ = solve_box_qp(
-                H[:, :, col].tolist(), f[:, col].tolist(), lo[:, col].tolist(), hi[:, col].tolist()
-            )
-            out_u[:, i], out_s[:, i] = ui, si
-        return out_u, out_s
-    ue, se = _enumerate(H, f, lo, hi, tau)
-    out_u[:, work], out_s[:, work] = ue, se
+    for col, i in enumerate(work):  # a few cycling problems: the dual method, one by one
+        ui, si, _ = solve_box_qp(H[:, :, col], f[:, col], lo[:, col], hi[:, col], path="python")
+        out_u[:, i], out_s[:, i] = ui, si
     return out_u, out_s
 
 
-def _enumerate(H, f, lo, hi, tau):
-    """Every active set for the remaining problems; keep each one's least violating point."""
+def _solve_compiled(H, f, lo, hi):
+    """Every lane by the compiled kernel (problem axis first there); same layout out."""
     n, N = f.shape
-    best_v = np.full(N, np.inf)
-    best_u = np.zeros((n, N))
-    best_s = np.zeros((n, N), dtype=np.int8)
-    fixed = lo == hi
-    for pattern in sorted(
-        product((FREE, LOWER, UPPER), repeat=n), key=lambda p: sum(x != FREE for x in p)
-    ):
-        state = np.where(fixed, FIXED, np.array(pattern, dtype=np.int8)[:, None])
-        ok = ~np.any(
-            ((state == LOWER) & ~np.isfinite(lo)) | ((state == UPPER) & ~np.isfinite(hi)), axis=0
-        )
-        u = _point(H, f, lo, hi, state)
-        _, step = _next_state(H, f, lo, hi, tau, u, state, np.einsum("iin->in", H))
-        v = np.where(ok, _violation(u, state, step, lo, hi, tau), np.inf)
-        better = v < best_v
-        best_v = np.where(better, v, best_v)
-        best_u[:, better], best_s[:, better] = u[:, better], state[:, better]
-    return np.minimum(np.maximum(best_u, lo), hi), best_s
+    u = np.empty((N, n))
+    state = np.empty((N, n), dtype=np.int8)
+    bad = boxqp_kernel.solve_many(
+        np.ascontiguousarray(H.transpose(2, 0, 1)),
+        np.ascontiguousarray(f.T),
+        np.ascontiguousarray(lo.T),
+        np.ascontiguousarray(hi.T),
+        u,
+        state,
+    )
+    if bad:
+        raise AllocationError(f"box: {bad} problems with H not positive definite")
+    return u.T, state.T
 
 
 @dataclass(frozen=True, eq=False)

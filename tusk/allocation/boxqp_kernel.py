@@ -67,12 +67,21 @@ def _cho_solve(L, b, x, n):
 
 
 @_njit
-def _solve_set(M, u0, c, T, t, n, Lt, rhs, nu, u):
+def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
     """Equality solution on the working set ``T[:t]`` (values ``c``): ``nu`` and ``u``.
 
     ``nu = M_TT^{-1} (c_T - u0_T)`` are the gradients ``(H u - f)_T`` and
-    ``u = u0 + M_{:,T} nu``; ``M = H^{-1}``. False if ``M_TT`` is not positive definite.
+    ``u = u0 + M_{:,T} nu``; ``M = H^{-1}``, whose columns are computed from ``L`` the first
+    time a bound of theirs enters (``have``): the cost grows with the bounds, not with n^3.
+    False if ``M_TT`` is not positive definite.
     """
+    for a in range(t):
+        j = T[a]
+        if not have[j]:
+            e[:] = 0.0
+            e[j] = 1.0
+            _cho_solve(L, e, M[:, j], n)
+            have[j] = 1
     for a in range(t):
         ia = T[a]
         rhs[a] = c[a] - u0[ia]
@@ -100,10 +109,31 @@ def solve_capped(H, f, lo, hi, state, u, cap):
     See :mod:`tusk.allocation.boxqp` for the method.
     """
     n = f.shape[0]
-    L = np.empty((n, n))
+    work = np.empty((3 * n + 7, n + 1))
+    iwork = np.empty(3 * n + 1, np.int64)
+    return _solve(H, f, lo, hi, state, u, cap, work, iwork)
+
+
+@_njit
+def _solve(H, f, lo, hi, state, u, cap, work, iwork):
+    """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 7, >= n + 1) floats,
+    ``iwork`` (>= 3n + 1) int64 (numba allocates slowly: one workspace serves a batch)."""
+    n = f.shape[0]
+    L = work[0:n, 0:n]
+    M = work[n : 2 * n, 0:n]
+    Lt = work[2 * n : 3 * n, 0:n]
+    u0 = work[3 * n, 0:n]
+    e = work[3 * n + 1, 0:n]
+    c = work[3 * n + 2, :]
+    lam = work[3 * n + 3, :]
+    rhs = work[3 * n + 4, 0:n]
+    nu = work[3 * n + 5, 0:n]
+    u_end = work[3 * n + 6, 0:n]
+    side = iwork[0:n]
+    have = iwork[n : 2 * n]
+    T = iwork[2 * n : 3 * n + 1]
     if not _cholesky(H, L, n):
         return -1
-    u0 = np.empty(n)
     _cho_solve(L, f, u0, n)
     scale = 1.0
     outside = False
@@ -126,28 +156,20 @@ def solve_capped(H, f, lo, hi, state, u, cap):
             state[i] = FREE
         return 1
     tau = TAU * scale
-    # M = H^{-1}, and the multipliers' tolerance from the gradient's size
-    M = np.empty((n, n))
-    e = np.zeros(n)
-    col = np.empty(n)
+    # the multipliers' tolerance from the gradient's size
     hmax = 0.0
-    for j in range(n):
-        e[j] = 1.0
-        _cho_solve(L, e, col, n)
-        e[j] = 0.0
-        for i in range(n):
-            M[i, j] = col[i]
-        if H[j, j] > hmax:  # |H_ij| <= max_i H_ii for a positive definite H
-            hmax = H[j, j]
     fmax = 0.0
     for i in range(n):
+        if H[i, i] > hmax:  # |H_ij| <= max_i H_ii for a positive definite H
+            hmax = H[i, i]
         if abs(f[i]) > fmax:
             fmax = abs(f[i])
+        have[i] = 0
     tau_g = TAU * max(fmax, hmax * scale)
     # the start: fixed variables, then the warm state if it holds every bound u0 violates
-    side = np.zeros(n, np.int8)
     use_warm = True
     for i in range(n):
+        side[i] = FREE
         if lo[i] == hi[i]:
             side[i] = FIXED
         elif u0[i] < lo[i] or u0[i] > hi[i]:
@@ -163,23 +185,16 @@ def solve_capped(H, f, lo, hi, state, u, cap):
                     side[i] = w
                 else:
                     side[i] = FREE
-    T = np.empty(n + 1, np.int64)
-    c = np.empty(n + 1)
-    lam = np.empty(n + 1)
     t = 0
     for i in range(n):
         if side[i] != FREE:
             T[t] = i
             c[t] = hi[i] if side[i] == UPPER else lo[i]
             t += 1
-    Lt = np.empty((n, n))
-    rhs = np.empty(n)
-    nu = np.empty(n)
-    u_end = np.empty(n)
     count = 0
     # drop phase: until every multiplier has its sign (the empty set always has)
     while True:
-        if not _solve_set(M, u0, c, T, t, n, Lt, rhs, nu, u):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
             return -2
         count += 1
         worst = -tau_g
@@ -226,7 +241,7 @@ def solve_capped(H, f, lo, hi, state, u, cap):
             lam[t] = 0.0
         if count >= cap:
             return -2
-        if not _solve_set(M, u0, c, T, t + 1, n, Lt, rhs, nu, u_end):
+        if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, rhs, nu, u_end):
             return -2
         count += 1
         step = 1.0
@@ -289,11 +304,13 @@ def solve_many(H, f, lo, hi, u, state):
     Returns the number of problems that failed (-1 or -2 from :func:`solve_capped`); their
     rows of ``state`` hold 3.
     """
-    N = f.shape[0]
+    N, n = f.shape
+    work = np.empty((3 * n + 7, n + 1))
+    iwork = np.empty(3 * n + 1, np.int64)
     bad = 0
     for k in range(N):
         state[k, :] = FREE
-        if solve_capped(H[k], f[k], lo[k], hi[k], state[k], u[k], -1) < 0:
+        if _solve(H[k], f[k], lo[k], hi[k], state[k], u[k], -1, work, iwork) < 0:
             bad += 1
             state[k, :] = 3
     return bad

@@ -305,11 +305,17 @@ class AllocationProblem:
 
     @cached_property
     def _standard_form(self) -> AllocationQP:
-        BtQ = self.B.T @ weight_gram(self.W)
-        H = BtQ @ self.B + (self.l0 + self.l1) * np.eye(self.n)
-        f = BtQ @ (self.y_des - self.A) + self.l1 * self.u_prev + self.l0 * self.u_trim
+        # diagonal weights scale B's rows (no k x k product); frozen_instance skips __init__:
+        # the one-shot solve_allocation pays this on every new problem
+        BtQ = self.B.T * (self.W * self.W) if self.W.ndim == 1 else self.B.T @ weight_gram(self.W)
+        H = BtQ @ self.B
+        H.flat[:: self.n + 1] += self.l0 + self.l1
+        f = BtQ @ (self.y_des - self.A)
+        f += self.l1 * self.u_prev
+        f += self.l0 * self.u_trim
         lo, hi, recovering = self.box()
-        return AllocationQP(
+        return frozen_instance(
+            AllocationQP,
             H=H,
             f=f,
             lo=lo,

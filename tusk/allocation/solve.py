@@ -130,7 +130,7 @@ _BACKENDS: dict[tuple, Backend] = {}
 
 def _backend_for(name: str, n: int, m: int, options: dict) -> Backend:
     """A cached backend per (name, shape, options): CasADi and cvxpy build once per shape."""
-    key = (name, n, m, repr(sorted(options.items())))
+    key = (name, n, m, repr(sorted(options.items())) if options else "")
     if key not in _BACKENDS:
         _BACKENDS[key] = make_backend(name, n, m, **options)
     return _BACKENDS[key]
