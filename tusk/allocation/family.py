@@ -190,3 +190,60 @@ def random_family(n_problems: int, *, seed: int = 0) -> ProblemSet:
     ps = problem_set_from_terms(A, B, seed=seed + 1, source=FAMILY)
     ps.meta.update({"n_problems": n_problems, "seed": seed})
     return ps
+
+
+SIZED_FAMILY = "tusk-sized-1"
+
+
+def sized_family(
+    n_problems: int, *, n: int = 8, k: int = 6, seed: int = 0, degenerate: bool = False
+) -> ProblemSet:
+    """``tusk-sized-1``: the ``tusk-random-1`` recipe with ``n`` surfaces and ``k`` wrench rows.
+
+    The surfaces cycle through the reference airframe's four kinds (left and right flaperon,
+    elevator, rudder), each column scaled by a uniform 0.5-1.5 (split surfaces: n = 8 has two of
+    each, nearly collinear); ``k = 6`` keeps every wrench row, ``k = 3`` the moments only (the
+    classical moment allocation; B'B then has rank 3 < n). Targets and classes (a third each
+    inside / rate / position) as in :func:`problem_set_from_terms`.
+
+    ``degenerate`` adds, each to about a quarter of the problems: a dead surface (zero column),
+    an exact duplicate of another column (rank-deficient B), and an empty rate box (a surface's
+    ``u_prev`` beyond its limit by more than a rate step, pinned by the policy: ``lo == hi``).
+    """
+    if n_problems < 1 or n < 1 or k not in (3, 6):
+        raise AllocationError(f"sized_family: n_problems {n_problems}, n {n}, k {k} (k: 3 or 6)")
+    rng = np.random.default_rng(seed)
+    V = rng.uniform(7.0, 14.0, n_problems)
+    q = 0.5 * _RHO * V**2
+    kinds = np.arange(n) % 4
+    base = np.stack([airframe_B(qi)[:, kinds] for qi in q])
+    base *= rng.uniform(0.5, 1.5, (n_problems, 1, n))
+    scale = np.abs(base).max(axis=(1, 2), keepdims=True)
+    B = base * (1.0 + 0.2 * rng.normal(size=base.shape)) + 0.02 * scale * rng.normal(
+        size=base.shape
+    )
+    alpha = np.radians(rng.uniform(-5.0, 10.0, n_problems))
+    A = np.zeros((n_problems, 6))
+    A[:, 0] = -q * _S * (0.0434 + 0.0815 * (0.1086 + 4.58 * alpha - 0.23) ** 2)
+    A[:, 2] = -q * _S * (0.1086 + 4.58 * alpha)
+    A[:, 4] = q * _S * _C * (-0.0278 - 0.723 * alpha)
+    rows = slice(0, 6) if k == 6 else slice(3, 6)
+    A, B = A[:, rows], np.ascontiguousarray(B[:, rows, :])
+    picks = rng.integers(0, n, (3, n_problems))
+    hit = rng.random((3, n_problems)) < 0.25
+    if degenerate:
+        idx = np.flatnonzero(hit[0])
+        B[idx, :, picks[0, idx]] = 0.0  # dead surface
+        if n > 1:
+            idx = np.flatnonzero(hit[1])
+            other = (picks[1, idx] + 1 + rng.integers(0, n - 1, len(idx))) % n
+            B[idx, :, picks[1, idx]] = B[idx, :, other]  # duplicate column
+    ps = problem_set_from_terms(A, B, seed=seed + 1, source=SIZED_FAMILY)
+    if degenerate:  # empty rate boxes: u_prev beyond the limit by more than a rate step
+        idx = np.flatnonzero(hit[2])
+        step = ps.rate * ps.dt[idx]
+        side = rng.choice([-1.0, 1.0], len(idx))
+        ps.u_prev[idx, picks[2, idx]] = side * (ps.ub + step + rng.uniform(0.5, 10.0, len(idx)))
+    ps.meta.update({"n_problems": n_problems, "seed": seed, "n": n, "k": k})
+    ps.meta["degenerate"] = degenerate
+    return ps
