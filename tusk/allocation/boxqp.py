@@ -35,7 +35,16 @@ from scipy.linalg import lapack
 from . import boxqp_kernel as kernel
 from .boxqp_kernel import FIXED, FREE, LOWER, TAU, UPPER
 
-__all__ = ["FIXED", "FREE", "LOWER", "UPPER", "solve_box_qp", "solve_spd", "compiled"]
+__all__ = [
+    "FIXED",
+    "FREE",
+    "LOWER",
+    "UPPER",
+    "compiled",
+    "solve_box_qp",
+    "solve_spd",
+    "unconstrained_optimum",
+]
 
 _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
 _EYE: dict[int, np.ndarray] = {}
@@ -61,7 +70,10 @@ def solve_spd(M: list[list[float]], b: list[float]) -> list[float]:
         return [b[0] / M[0][0]]
     if k == 0:
         return []
-    return _solve_general(M, b)
+    _, x, info = lapack.dposv(np.array(M), np.array(b), lower=1)
+    if info != 0:
+        raise ValueError("M is not positive definite")
+    return x.tolist()
 
 
 def _solve3(M, b):
@@ -110,22 +122,14 @@ def _solve4(M, b):
     return [x0, x1, x2, x3]
 
 
-def _solve_general(M, b):
-    k = len(b)
-    L = [[0.0] * k for _ in range(k)]
-    d = [0.0] * k
-    for j in range(k):
-        Lj = L[j]
-        d[j] = M[j][j] - sum(Lj[p] * Lj[p] * d[p] for p in range(j))
-        for i in range(j + 1, k):
-            Li = L[i]
-            Li[j] = (M[i][j] - sum(Li[p] * Lj[p] * d[p] for p in range(j))) / d[j]
-    y = list(b)
-    for i in range(k):
-        y[i] -= sum(L[i][p] * y[p] for p in range(i))
-    x = [y[i] / d[i] for i in range(k)]
-    for i in range(k - 1, -1, -1):
-        x[i] -= sum(L[p][i] * x[p] for p in range(i + 1, k))
+def unconstrained_optimum(H: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``H^{-1} f`` for a symmetric positive definite ``H``: unrolled floats up to 4 variables,
+    LAPACK (``dposv``) beyond."""
+    if f.shape[0] <= _UNROLLED:
+        return np.array(solve_spd(H.tolist(), f.tolist()))
+    _, x, info = lapack.dposv(H, f, lower=1)
+    if info != 0:
+        raise ValueError("H is not positive definite")
     return x
 
 
@@ -385,6 +389,7 @@ def _solve_python(H, f, lo, hi, warm, cap):
     else:
         Mnp, info = lapack.dpotrs(c_fac, eye, lower=1)
     M = Mnp.T.tolist()  # rows of M' = columns of M, as the kernel reads them
+    big = (Mnp, np.array(u0)) if n > _UNROLLED else ()
     # |H_ij| <= max_i H_ii for a positive definite H: the gradient's scale without n^2 work
     hmax = max(H.diagonal().tolist())
     tau_g = TAU * max(max(map(abs, fl)), hmax * scale)
@@ -409,9 +414,31 @@ def _solve_python(H, f, lo, hi, warm, cap):
     T = [i for i in range(n) if side[i] != FREE]
     c = [hil[i] if side[i] == UPPER else lol[i] for i in T]
     count = 0
+    # primal-dual phase: leave and join all at once; capped, as it may cycle
+    for _ in range(kernel.PRIMAL_DUAL_STEPS):
+        nu, u = _solve_set(M, u0, c, T, *big)
+        count += 1
+        changed = False
+        for i, g in zip(T, nu, strict=True):
+            if _signed(side[i], g) < -tau_g:
+                side[i] = FREE
+                changed = True
+        bound = set(T)
+        for i in range(n):
+            if side[i] == FREE and i not in bound:
+                if u[i] < lol[i] - tau:
+                    side[i] = LOWER
+                    changed = True
+                elif u[i] > hil[i] + tau:
+                    side[i] = UPPER
+                    changed = True
+        if not changed:
+            return _finish(side, u, lol, hil, count)
+        T = [i for i in range(n) if side[i] != FREE]
+        c = [hil[i] if side[i] == UPPER else lol[i] for i in T]
     # drop phase: until every multiplier has its sign
     while True:
-        nu, u = _solve_set(M, u0, c, T)
+        nu, u = _solve_set(M, u0, c, T, *big)
         count += 1
         lam = [_signed(side[i], g) for i, g in zip(T, nu, strict=True)]
         worst, k = -tau_g, -1
@@ -447,7 +474,7 @@ def _solve_python(H, f, lo, hi, warm, cap):
             lam.append(0.0)
         if count >= cap:
             return None, None, -2
-        nu, u_end = _solve_set(M, u0, c, T)
+        nu, u_end = _solve_set(M, u0, c, T, *big)
         count += 1
         g_end = [_signed(side[i], g) for i, g in zip(T, nu, strict=True)]
         step, k = 1.0, -1
@@ -466,18 +493,21 @@ def _solve_python(H, f, lo, hi, warm, cap):
             lam = [x + step * (y - x) for x, y in zip(lam, g_end, strict=True)]
             side[T[k]] = FREE
             del T[k], c[k], lam[k]
-    out = np.array(side, dtype=np.int8)
-    for i in range(n):
-        s = side[i]
+    return _finish(side, u, lol, hil, count)
+
+
+def _finish(side, u, lo, hi, count):
+    """``(u, state, count)``: bound variables exactly at their bounds, free ones clipped."""
+    for i, s in enumerate(side):
         if s == LOWER or s == FIXED:
-            u[i] = lol[i]
+            u[i] = lo[i]
         elif s == UPPER:
-            u[i] = hil[i]
-        elif u[i] < lol[i]:
-            u[i] = lol[i]
-        elif u[i] > hil[i]:
-            u[i] = hil[i]
-    return np.array(u), out, count
+            u[i] = hi[i]
+        elif u[i] < lo[i]:
+            u[i] = lo[i]
+        elif u[i] > hi[i]:
+            u[i] = hi[i]
+    return np.array(u), np.array(side, dtype=np.int8), count
 
 
 def _signed(side: int, g: float) -> float:
@@ -485,11 +515,21 @@ def _signed(side: int, g: float) -> float:
     return g if side == LOWER else (-g if side == UPPER else 0.0)
 
 
-def _solve_set(M, u0, c, T):
-    """``(nu, u)``: the equality solution with ``u_T = c`` (see the module doc)."""
+def _solve_set(M, u0, c, T, Mnp=None, u0np=None):
+    """``(nu, u)``: the equality solution with ``u_T = c`` (see the module doc).
+
+    In floats for small sets; with ``Mnp``, ``u0np`` (the arrays) in numpy and LAPACK for larger
+    ones, where Python's per-flop cost exceeds numpy's per-call cost.
+    """
     t = len(T)
     if t == 0:
         return [], list(u0)
+    if Mnp is not None and t > 2:
+        rhs = np.array(c)
+        rhs -= u0np[T]
+        _, nu, info = lapack.dposv(Mnp[np.ix_(T, T)], rhs, lower=1)
+        u = u0np + Mnp[:, T] @ nu
+        return nu.tolist(), u.tolist()
     cols = [M[i] for i in T]
     rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]
     if t == 1:

@@ -16,6 +16,7 @@ import numpy as np
 
 FREE, LOWER, UPPER, FIXED = 0, -1, 1, 2
 TAU = 1e-13  # relative tie tolerance on bounds (primal) and multipliers (dual)
+PRIMAL_DUAL_STEPS = 6  # solves of the primal-dual phase before the dual method takes over
 
 try:  # pragma: no cover - depends on the environment
     if os.environ.get("TUSK_NO_NUMBA"):
@@ -192,6 +193,38 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
             c[t] = hi[i] if side[i] == UPPER else lo[i]
             t += 1
     count = 0
+    # primal-dual phase (Hintermueller, Ito & Kunisch 2003, here on the range-space solve):
+    # bounds with wrong-signed multipliers leave and violated ones join, all at once; a set that
+    # does not change is optimal. Fast (a few solves at any n) but it may cycle, so it is capped
+    # and the dual method below, which always ends, takes over from where it stopped.
+    for _ in range(PRIMAL_DUAL_STEPS):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
+            return -2
+        count += 1
+        changed = False
+        for a in range(t):
+            i = T[a]
+            s = side[i]
+            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            if g < -tau_g:
+                side[i] = FREE
+                changed = True
+        for i in range(n):
+            if side[i] == FREE and not _in(T, t, i):
+                if u[i] < lo[i] - tau:
+                    side[i] = LOWER
+                    changed = True
+                elif u[i] > hi[i] + tau:
+                    side[i] = UPPER
+                    changed = True
+        if not changed:
+            return _finish(side, u, lo, hi, state, n, count)
+        t = 0
+        for i in range(n):
+            if side[i] != FREE:
+                T[t] = i
+                c[t] = hi[i] if side[i] == UPPER else lo[i]
+                t += 1
     # drop phase: until every multiplier has its sign (the empty set always has)
     while True:
         if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
@@ -277,10 +310,24 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
                 c[a] = c[a + 1]
                 lam[a] = lam[a + 1]
             t -= 1
+    return _finish(side, u, lo, hi, state, n, count)
+
+
+@_njit
+def _in(T, t, i):
+    for a in range(t):
+        if T[a] == i:
+            return True
+    return False
+
+
+@_njit
+def _finish(side, u, lo, hi, state, n, count):
+    """The state out; bound variables exactly at their bounds, free ones clipped (rounding)."""
     for i in range(n):
         s = side[i]
         state[i] = s
-        if s == LOWER or (s == FIXED):
+        if s == LOWER or s == FIXED:
             u[i] = lo[i]
         elif s == UPPER:
             u[i] = hi[i]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..boxqp import solve_spd
+from ..boxqp import unconstrained_optimum
 from ..problem import AllocationQP
 from ..solution import ACTIVE_RTOL, BackendResult, Status
 from .base import Backend, reject_options
@@ -27,7 +27,7 @@ class ClosedFormBackend(Backend):
         super().__init__(n, m)
 
     def solve(self, qp: AllocationQP) -> BackendResult:
-        u = np.array(solve_spd(qp.H.tolist(), qp.f.tolist()))
+        u = unconstrained_optimum(qp.H, qp.f)
         tol = ACTIVE_RTOL * (1.0 + np.abs(u))
         inside = bool(np.all(u >= qp.lo - tol) and np.all(u <= qp.hi + tol))
         if inside and qp.m:
@@ -45,7 +45,7 @@ class ClosedFormClipBackend(ClosedFormBackend):
     supports_G = False
 
     def solve(self, qp: AllocationQP) -> BackendResult:
-        u = np.array(solve_spd(qp.H.tolist(), qp.f.tolist()))
+        u = unconstrained_optimum(qp.H, qp.f)
         clipped = np.minimum(np.maximum(u, qp.lo), qp.hi)
         changed = bool(np.any(clipped != u))
         return BackendResult(
