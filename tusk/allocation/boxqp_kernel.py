@@ -33,42 +33,53 @@ def _njit(fn):
     return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
 
 
-@_njit
-def _cholesky(A, L, n):
-    """Lower ``L`` with ``L L' = A[:n, :n]``; False when ``A`` is not positive definite."""
+def _inline(fn):
+    """A helper compiled into its callers: a call passing arrays costs reference counting that
+    is most of the time of a 4-variable solve."""
+    return numba.njit(cache=True, nogil=True, inline="always")(fn) if AVAILABLE else fn
+
+
+@_inline
+def _factor(A, L, d, n):
+    """LDL' of ``A[:n, :n]`` (A may be L): unit lower ``L`` below the diagonal, ``1/d`` on it,
+    ``d`` in ``d``; False when ``A`` is not positive definite. No square roots, and one division
+    per column, which is most of the cost at these sizes."""
     for j in range(n):
         s = A[j, j]
         for p in range(j):
-            s -= L[j, p] * L[j, p]
+            s -= L[j, p] * L[j, p] * d[p]
         if not s > 0.0:
             return False
-        d = np.sqrt(s)
-        L[j, j] = d
+        d[j] = s
+        r = 1.0 / s
         for i in range(j + 1, n):
             s = A[i, j]
             for p in range(j):
-                s -= L[i, p] * L[j, p]
-            L[i, j] = s / d
+                s -= L[i, p] * L[j, p] * d[p]
+            L[i, j] = s * r
+        L[j, j] = r
     return True
 
 
-@_njit
-def _cho_solve(L, b, x, n):
-    """``x`` with ``L L' x = b`` (first ``n`` entries)."""
+@_inline
+def _factor_solve(L, b, x, n):
+    """``x`` with ``L D L' x = b`` for the factor of :func:`_factor` (first ``n`` entries)."""
     for i in range(n):
         s = b[i]
         for p in range(i):
             s -= L[i, p] * x[p]
-        x[i] = s / L[i, i]
+        x[i] = s
+    for i in range(n):
+        x[i] *= L[i, i]
     for i in range(n - 1, -1, -1):
         s = x[i]
         for p in range(i + 1, n):
             s -= L[p, i] * x[p]
-        x[i] = s / L[i, i]
+        x[i] = s
 
 
-@_njit
-def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
+@_inline
+def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
     """Equality solution on the working set ``T[:t]`` (values ``c``): ``nu`` and ``u``.
 
     ``nu = M_TT^{-1} (c_T - u0_T)`` are the gradients ``(H u - f)_T`` and
@@ -81,16 +92,16 @@ def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
         if not have[j]:
             e[:] = 0.0
             e[j] = 1.0
-            _cho_solve(L, e, M[:, j], n)
+            _factor_solve(L, e, M[:, j], n)
             have[j] = 1
     for a in range(t):
         ia = T[a]
         rhs[a] = c[a] - u0[ia]
         for b in range(t):
             Lt[a, b] = M[ia, T[b]]
-    if not _cholesky(Lt, Lt, t):
+    if not _factor(Lt, Lt, dt, t):
         return False
-    _cho_solve(Lt, rhs, nu, t)
+    _factor_solve(Lt, rhs, nu, t)
     for i in range(n):
         s = u0[i]
         for a in range(t):
@@ -110,14 +121,14 @@ def solve_capped(H, f, lo, hi, state, u, cap):
     See :mod:`tusk.allocation.boxqp` for the method.
     """
     n = f.shape[0]
-    work = np.empty((3 * n + 7, n + 1))
+    work = np.empty((3 * n + 9, n + 1))
     iwork = np.empty(3 * n + 1, np.int64)
     return _solve(H, f, lo, hi, state, u, cap, work, iwork)
 
 
-@_njit
+@_inline
 def _solve(H, f, lo, hi, state, u, cap, work, iwork):
-    """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 7, >= n + 1) floats,
+    """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 9, >= n + 1) floats,
     ``iwork`` (>= 3n + 1) int64 (numba allocates slowly: one workspace serves a batch)."""
     n = f.shape[0]
     L = work[0:n, 0:n]
@@ -130,12 +141,14 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     rhs = work[3 * n + 4, 0:n]
     nu = work[3 * n + 5, 0:n]
     u_end = work[3 * n + 6, 0:n]
+    dH = work[3 * n + 7, 0:n]
+    dt = work[3 * n + 8, 0:n]
     side = iwork[0:n]
     have = iwork[n : 2 * n]
     T = iwork[2 * n : 3 * n + 1]
-    if not _cholesky(H, L, n):
+    if not _factor(H, L, dH, n):
         return -1
-    _cho_solve(L, f, u0, n)
+    _factor_solve(L, f, u0, n)
     scale = 1.0
     outside = False
     for i in range(n):
@@ -198,7 +211,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     # does not change is optimal. Fast (a few solves at any n) but it may cycle, so it is capped
     # and the dual method below, which always ends, takes over from where it stopped.
     for _ in range(PRIMAL_DUAL_STEPS):
-        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
             return -2
         count += 1
         changed = False
@@ -227,7 +240,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
                 t += 1
     # drop phase: until every multiplier has its sign (the empty set always has)
     while True:
-        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, rhs, nu, u):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
             return -2
         count += 1
         worst = -tau_g
@@ -274,7 +287,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
             lam[t] = 0.0
         if count >= cap:
             return -2
-        if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, rhs, nu, u_end):
+        if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, dt, rhs, nu, u_end):
             return -2
         count += 1
         step = 1.0
@@ -313,7 +326,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     return _finish(side, u, lo, hi, state, n, count)
 
 
-@_njit
+@_inline
 def _in(T, t, i):
     for a in range(t):
         if T[a] == i:
@@ -321,7 +334,7 @@ def _in(T, t, i):
     return False
 
 
-@_njit
+@_inline
 def _finish(side, u, lo, hi, state, n, count):
     """The state out; bound variables exactly at their bounds, free ones clipped (rounding)."""
     for i in range(n):
@@ -352,7 +365,7 @@ def solve_many(H, f, lo, hi, u, state):
     rows of ``state`` hold 3.
     """
     N, n = f.shape
-    work = np.empty((3 * n + 7, n + 1))
+    work = np.empty((3 * n + 9, n + 1))
     iwork = np.empty(3 * n + 1, np.int64)
     bad = 0
     for k in range(N):
