@@ -32,7 +32,7 @@ def _stack(qps, name):
     return np.stack([getattr(q, name) for q in qps])
 
 
-def study(m: int, n: int, problems: int, seed: int = 10) -> dict:
+def study(m: int, n: int, problems: int, seed: int = 10, python: bool = True) -> dict:
     qps = []
     for degenerate in (False, True):
         qps += sized_family(problems // 2, n=n, k=m, seed=seed, degenerate=degenerate).qps()
@@ -56,8 +56,9 @@ def study(m: int, n: int, problems: int, seed: int = 10) -> dict:
         out["compiled_failures"] = int(bad)
         paths["compiled cold"] = u
         paths["compiled warm"] = _sequence(make_backend("box", n, path="compiled"), qps)
-    paths["python warm"], solves = _sequence(make_backend("box", n, path="python"), qps, True)
-    out["max_solves_python"] = int(solves)
+    if python:
+        paths["python warm"], solves = _sequence(make_backend("box", n, path="python"), qps, True)
+        out["max_solves_python"] = int(solves)
     scale = np.maximum(1.0, np.abs(u_ref).max(axis=1))
     for name, u in paths.items():
         g = np.einsum("nij,nj->ni", H, u) - f
@@ -67,7 +68,7 @@ def study(m: int, n: int, problems: int, seed: int = 10) -> dict:
             "max_rel_diff_reference": float(np.max(np.abs(u - u_ref).max(axis=1) / scale)),
             "max_natural_residual": float(natural),
         }
-    if boxqp_kernel.AVAILABLE:
+    if boxqp_kernel.AVAILABLE and python:
         out["max_diff_compiled_python"] = float(
             np.max(np.abs(paths["compiled warm"] - paths["python warm"]))
         )
@@ -88,11 +89,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--problems", type=int, default=100_000)
     parser.add_argument("--json", type=str)
+    parser.add_argument("--no-python", action="store_true", help="the compiled path only")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     rows = []
     for m, n in SIZES:
-        row = study(m, n, args.problems)
+        row = study(m, n, args.problems, python=not args.no_python)
         rows.append(row)
         paths = [k for k in row if isinstance(row[k], dict)]
         print(
@@ -104,7 +106,7 @@ def main(argv: list[str] | None = None) -> dict:
                 for p in paths
             )
             + f"; compiled-python {row.get('max_diff_compiled_python', float('nan')):.1e}"
-            + f"; most solves {row['max_solves_python']}"
+            + f"; most solves {row.get('max_solves_python', '-')}"
             + f"; reference by daqp {row['reference_by_daqp']}",
             flush=True,
         )
