@@ -104,6 +104,7 @@ def batches(size: int) -> dict:
 
     allocate_batch(**{k: v[:8] if isinstance(v, np.ndarray) else v for k, v in kwargs.items()})
     if boxqp_kernel.AVAILABLE:
+        boxqp_kernel.load()
         out["allocate_batch box (compiled)"] = best(lambda: allocate_batch(**kwargs))
         qps = ps.qps()
         H = np.stack([q.H for q in qps])

@@ -52,6 +52,7 @@ def study(m: int, n: int, problems: int, seed: int = 10, python: bool = True) ->
     if boxqp_kernel.AVAILABLE:
         u = np.empty_like(f)
         state = np.zeros(f.shape, np.int8)
+        boxqp_kernel.load()
         bad = boxqp_kernel.solve_many(H, f, lo, hi, u, state)
         out["compiled_failures"] = int(bad)
         paths["compiled cold"] = u

@@ -147,6 +147,7 @@ def test_solve_many_flags_a_bad_problem_and_solves_the_rest():
     H, f, lo, hi = (np.stack([getattr(q, a) for q in qps]) for a in ("H", "f", "lo", "hi"))
     H[2] = -H[2]
     u, state = np.empty_like(f), np.zeros(f.shape, np.int8)
+    boxqp_kernel.load()
     assert boxqp_kernel.solve_many(H, f, lo, hi, u, state) == 1
     assert state[2].tolist() == [3] * 4
     for i in (0, 1, 3, 4, 5):

@@ -165,6 +165,7 @@ def _solve_compiled(H, f, lo, hi):
     n, N = f.shape
     u = np.empty((N, n))
     state = np.empty((N, n), dtype=np.int8)
+    boxqp_kernel.load()
     bad = boxqp_kernel.solve_many(
         np.ascontiguousarray(H.transpose(2, 0, 1)),
         np.ascontiguousarray(f.T),

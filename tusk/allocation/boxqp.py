@@ -174,6 +174,7 @@ def solve_box_qp(
         else:
             out = np.array(state, dtype=np.int8)
         u = np.empty(n)
+        kernel.load()
         count = kernel.solve_capped(H, f, lo, hi, out, u, cap)
     elif path == "python":
         small = None

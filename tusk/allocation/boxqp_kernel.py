@@ -1,16 +1,20 @@
 """The compiled box-QP kernel: :mod:`tusk.allocation.boxqp`'s method in numba, one and many.
 
-Optional: with numba installed (``pip install 'tusk-control[fast]'``) :data:`AVAILABLE` is True
-and :func:`solve_one` / :func:`solve_many` run the dual active-set method of
-:mod:`tusk.allocation.boxqp` compiled (the same steps, the same tolerances, so the same answers to
-rounding); without numba, :mod:`tusk.allocation.boxqp` runs it in Python floats and numpy.
-Compiled code is cached on disk (``cache=True``), so only the first import after an install
-compiles (a few seconds). ``TUSK_NO_NUMBA=1`` switches the kernel off (tests of the fallback).
+Optional: with numba installed (``pip install 'tusk-control[fast]'``) :data:`AVAILABLE` is True,
+and after :func:`load` the functions :func:`solve_one`, :func:`solve_capped` and
+:func:`solve_many` of this module are compiled and run the method of :mod:`tusk.allocation.boxqp`
+(the same steps and tolerances, so the same answers to rounding). numba is imported by
+:func:`load`, not with this module, so ``import tusk.allocation`` stays numpy-only; compiled code
+is cached on disk (``cache=True``): the first :func:`load` after an install compiles (20-60 s),
+later ones in a new process load it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel
+off (the tests of the fallback use it). Without numba these are plain Python functions,
+correct but slow; :mod:`tusk.allocation.boxqp` then uses its own Python path.
 """
 
 from __future__ import annotations
 
 import os
+from importlib.util import find_spec
 
 import numpy as np
 
@@ -18,28 +22,41 @@ FREE, LOWER, UPPER, FIXED = 0, -1, 1, 2
 TAU = 1e-13  # relative tie tolerance on bounds (primal) and multipliers (dual)
 PRIMAL_DUAL_STEPS = 6  # solves of the primal-dual phase before the dual method takes over
 
-try:  # pragma: no cover - depends on the environment
-    if os.environ.get("TUSK_NO_NUMBA"):
-        raise ImportError("TUSK_NO_NUMBA is set")
+AVAILABLE = not os.environ.get("TUSK_NO_NUMBA") and find_spec("numba") is not None
+# Compiled by load(), in this order (callees first); "inline": compiled into the callers, as a
+# call passing arrays costs reference counting that is most of the time of a 4-variable solve.
+_COMPILE = {
+    "_factor": "inline",
+    "_factor_solve": "inline",
+    "_solve_set": "inline",
+    "_in": "inline",
+    "_finish": "inline",
+    "_solve": "call",
+    "solve_capped": "call",
+    "solve_one": "call",
+    "solve_many": "call",
+}
+_loaded = False
+
+
+def load() -> None:
+    """Import numba and compile (or load from the cache) the kernel; does nothing the second
+    time. Call it before using the solve functions of this module (the box backend does so at
+    construction, so a control loop never pays it on a tick)."""
+    global _loaded
+    if _loaded:
+        return
+    if not AVAILABLE:
+        raise ImportError("numba is not installed (pip install 'tusk-control[fast]')")
     import numba
 
-    AVAILABLE = True
-except ImportError:  # the numpy path of boxqp is used
-    numba = None
-    AVAILABLE = False
+    names = globals()
+    for name, how in _COMPILE.items():
+        extra = {"inline": "always"} if how == "inline" else {}
+        names[name] = numba.njit(cache=True, nogil=True, **extra)(names[name])
+    _loaded = True
 
 
-def _njit(fn):
-    return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
-
-
-def _inline(fn):
-    """A helper compiled into its callers: a call passing arrays costs reference counting that
-    is most of the time of a 4-variable solve."""
-    return numba.njit(cache=True, nogil=True, inline="always")(fn) if AVAILABLE else fn
-
-
-@_inline
 def _factor(A, L, d, n):
     """LDL' of ``A[:n, :n]`` (A may be L): unit lower ``L`` below the diagonal, ``1/d`` on it,
     ``d`` in ``d``; False when ``A`` is not positive definite. No square roots, and one division
@@ -61,7 +78,6 @@ def _factor(A, L, d, n):
     return True
 
 
-@_inline
 def _factor_solve(L, b, x, n):
     """``x`` with ``L D L' x = b`` for the factor of :func:`_factor` (first ``n`` entries)."""
     for i in range(n):
@@ -78,7 +94,6 @@ def _factor_solve(L, b, x, n):
         x[i] = s
 
 
-@_inline
 def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
     """Equality solution on the working set ``T[:t]`` (values ``c``): ``nu`` and ``u``.
 
@@ -110,7 +125,6 @@ def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
     return True
 
 
-@_njit
 def solve_capped(H, f, lo, hi, state, u, cap):
     """Minimize ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``; writes ``u`` and ``state``.
 
@@ -126,7 +140,6 @@ def solve_capped(H, f, lo, hi, state, u, cap):
     return _solve(H, f, lo, hi, state, u, cap, work, iwork)
 
 
-@_inline
 def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 9, >= n + 1) floats,
     ``iwork`` (>= 3n + 1) int64 (numba allocates slowly: one workspace serves a batch)."""
@@ -326,7 +339,6 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     return _finish(side, u, lo, hi, state, n, count)
 
 
-@_inline
 def _in(T, t, i):
     for a in range(t):
         if T[a] == i:
@@ -334,7 +346,6 @@ def _in(T, t, i):
     return False
 
 
-@_inline
 def _finish(side, u, lo, hi, state, n, count):
     """The state out; bound variables exactly at their bounds, free ones clipped (rounding)."""
     for i in range(n):
@@ -351,13 +362,11 @@ def _finish(side, u, lo, hi, state, n, count):
     return count
 
 
-@_njit
 def solve_one(H, f, lo, hi, state, u):
     """:func:`solve_capped` with the default cap (fewer arguments: numba's call costs per one)."""
     return solve_capped(H, f, lo, hi, state, u, -1)
 
 
-@_njit
 def solve_many(H, f, lo, hi, u, state):
     """:func:`solve_one` for each of N problems (H (N, n, n), the rest (N, n)), each cold.
 

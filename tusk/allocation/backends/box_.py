@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import AllocationError
+from .. import boxqp_kernel
 from ..boxqp import compiled, solve_box_qp
-from ..boxqp_kernel import solve_one
 from ..problem import AllocationQP
 from ..solution import BackendResult
 from .base import Backend, reject_options
@@ -56,12 +56,18 @@ class BoxBackend(Backend):
         # the kernel's own entry point when nothing is to be checked or converted (the hot path)
         self._direct = path == "compiled" and max_iter is None
         self._state = np.zeros(n, np.int8)
+        if self._direct:  # compile or load the kernel now, not on the loop's first tick
+            boxqp_kernel.load()
+            self._solve_one = boxqp_kernel.solve_one
+            self._solve_one(
+                np.eye(1), np.zeros(1), -np.ones(1), np.ones(1), np.zeros(1, np.int8), np.empty(1)
+            )
 
     def solve(self, qp: AllocationQP) -> BackendResult:
         if self._direct:
             state = self._state.copy()
             u = np.empty(self.n)
-            count = solve_one(qp.H, qp.f, qp.lo, qp.hi, state, u)
+            count = self._solve_one(qp.H, qp.f, qp.lo, qp.hi, state, u)
             if count < 0:
                 raise ValueError(
                     "H is not positive definite" if count == -1 else "iteration cap reached"
