@@ -40,16 +40,13 @@ def test_batched_kernel_handles_cycling_problems_exactly():
     u, state = solve_box_batch(H, f, lo, hi, max_iter=2)  # force the fallbacks
     for i in range(0, len(f), 97):
         ui, si, _ = solve_box_qp(H[i].tolist(), f[i].tolist(), lo[i].tolist(), hi[i].tolist())
-        assert np.max(np.abs(u[i] - ui)) < 1e-12 and state[i].tolist() == si
+        assert np.max(np.abs(u[i] - ui)) < 1e-12 and state[i].tolist() == si.tolist()
 
 
-def test_enumeration_path_is_exact(monkeypatch):
-    from tusk.allocation import batch as batch_module
-
+def test_one_by_one_fallback_is_exact():
     H, f, lo, hi = random_box_qps(300, seed=4)
     ref, _ = solve_box_batch(H, f, lo, hi)
-    monkeypatch.setattr(batch_module, "SCALAR_FALLBACK", -1)
-    u, _ = solve_box_batch(H, f, lo, hi, max_iter=0)  # every problem enumerated
+    u, _ = solve_box_batch(H, f, lo, hi, max_iter=0)  # every problem by the dual method
     assert np.max(np.abs(u - ref)) < 1e-12
 
 

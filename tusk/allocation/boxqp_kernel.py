@@ -1,0 +1,385 @@
+"""The compiled box-QP kernel: :mod:`tusk.allocation.boxqp`'s method in numba, one and many.
+
+Optional: with numba installed (``pip install 'tusk-control[fast]'``) :data:`AVAILABLE` is True,
+and after :func:`load` the functions :func:`solve_one`, :func:`solve_capped` and
+:func:`solve_many` of this module are compiled and run the method of :mod:`tusk.allocation.boxqp`
+(the same steps and tolerances, so the same answers to rounding). numba is imported by
+:func:`load`, not with this module, so ``import tusk.allocation`` stays numpy-only; compiled code
+is cached on disk (``cache=True``): the first :func:`load` after an install compiles (20-60 s),
+later ones in a new process load it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel
+off (the tests of the fallback use it). Without numba these are plain Python functions,
+correct but slow; :mod:`tusk.allocation.boxqp` then uses its own Python path.
+"""
+
+from __future__ import annotations
+
+import os
+from importlib.util import find_spec
+
+import numpy as np
+
+FREE, LOWER, UPPER, FIXED = 0, -1, 1, 2
+TAU = 1e-13  # relative tie tolerance on bounds (primal) and multipliers (dual)
+PRIMAL_DUAL_STEPS = 6  # solves of the primal-dual phase before the dual method takes over
+
+AVAILABLE = not os.environ.get("TUSK_NO_NUMBA") and find_spec("numba") is not None
+# Compiled by load(), in this order (callees first); "inline": compiled into the callers, as a
+# call passing arrays costs reference counting that is most of the time of a 4-variable solve.
+_COMPILE = {
+    "_factor": "inline",
+    "_factor_solve": "inline",
+    "_solve_set": "inline",
+    "_in": "inline",
+    "_finish": "inline",
+    "_solve": "call",
+    "solve_capped": "call",
+    "solve_one": "call",
+    "solve_many": "call",
+}
+_loaded = False
+
+
+def load() -> None:
+    """Import numba and compile (or load from the cache) the kernel; does nothing the second
+    time. Call it before using the solve functions of this module (the box backend does so at
+    construction, so a control loop never pays it on a tick)."""
+    global _loaded
+    if _loaded:
+        return
+    if not AVAILABLE:
+        raise ImportError("numba is not installed (pip install 'tusk-control[fast]')")
+    import numba
+
+    names = globals()
+    for name, how in _COMPILE.items():
+        extra = {"inline": "always"} if how == "inline" else {}
+        names[name] = numba.njit(cache=True, nogil=True, **extra)(names[name])
+    _loaded = True
+
+
+def _factor(A, L, d, n):
+    """LDL' of ``A[:n, :n]`` (A may be L): unit lower ``L`` below the diagonal, ``1/d`` on it,
+    ``d`` in ``d``; False when ``A`` is not positive definite. No square roots, and one division
+    per column, which is most of the cost at these sizes."""
+    for j in range(n):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p] * d[p]
+        if not s > 0.0:
+            return False
+        d[j] = s
+        r = 1.0 / s
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p] * d[p]
+            L[i, j] = s * r
+        L[j, j] = r
+    return True
+
+
+def _factor_solve(L, b, x, n):
+    """``x`` with ``L D L' x = b`` for the factor of :func:`_factor` (first ``n`` entries)."""
+    for i in range(n):
+        s = b[i]
+        for p in range(i):
+            s -= L[i, p] * x[p]
+        x[i] = s
+    for i in range(n):
+        x[i] *= L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for p in range(i + 1, n):
+            s -= L[p, i] * x[p]
+        x[i] = s
+
+
+def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
+    """Equality solution on the working set ``T[:t]`` (values ``c``): ``nu`` and ``u``.
+
+    ``nu = M_TT^{-1} (c_T - u0_T)`` are the gradients ``(H u - f)_T`` and
+    ``u = u0 + M_{:,T} nu``; ``M = H^{-1}``, whose columns are computed from ``L`` the first
+    time a bound of theirs enters (``have``): the cost grows with the bounds, not with n^3.
+    False if ``M_TT`` is not positive definite.
+    """
+    for a in range(t):
+        j = T[a]
+        if not have[j]:
+            e[:] = 0.0
+            e[j] = 1.0
+            _factor_solve(L, e, M[:, j], n)
+            have[j] = 1
+    for a in range(t):
+        ia = T[a]
+        rhs[a] = c[a] - u0[ia]
+        for b in range(t):
+            Lt[a, b] = M[ia, T[b]]
+    if not _factor(Lt, Lt, dt, t):
+        return False
+    _factor_solve(Lt, rhs, nu, t)
+    for i in range(n):
+        s = u0[i]
+        for a in range(t):
+            s += M[i, T[a]] * nu[a]
+        u[i] = s
+    return True
+
+
+def solve_capped(H, f, lo, hi, state, u, cap):
+    """Minimize ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``; writes ``u`` and ``state``.
+
+    ``state`` (int8, n) holds the warm start on entry (the previous state; all FREE for none)
+    and the solution's state on exit. ``cap``: equality solves before giving up (< 0: the
+    default ``10 n + 10``). Returns the number of equality solves, or -1 when ``H`` is not
+    positive definite, -2 at the cap (numerical trouble: ``u`` is not to be used).
+    See :mod:`tusk.allocation.boxqp` for the method.
+    """
+    n = f.shape[0]
+    work = np.empty((3 * n + 9, n + 1))
+    iwork = np.empty(3 * n + 1, np.int64)
+    return _solve(H, f, lo, hi, state, u, cap, work, iwork)
+
+
+def _solve(H, f, lo, hi, state, u, cap, work, iwork):
+    """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 9, >= n + 1) floats,
+    ``iwork`` (>= 3n + 1) int64 (numba allocates slowly: one workspace serves a batch)."""
+    n = f.shape[0]
+    L = work[0:n, 0:n]
+    M = work[n : 2 * n, 0:n]
+    Lt = work[2 * n : 3 * n, 0:n]
+    u0 = work[3 * n, 0:n]
+    e = work[3 * n + 1, 0:n]
+    c = work[3 * n + 2, :]
+    lam = work[3 * n + 3, :]
+    rhs = work[3 * n + 4, 0:n]
+    nu = work[3 * n + 5, 0:n]
+    u_end = work[3 * n + 6, 0:n]
+    dH = work[3 * n + 7, 0:n]
+    dt = work[3 * n + 8, 0:n]
+    side = iwork[0:n]
+    have = iwork[n : 2 * n]
+    T = iwork[2 * n : 3 * n + 1]
+    if not _factor(H, L, dH, n):
+        return -1
+    _factor_solve(L, f, u0, n)
+    scale = 1.0
+    outside = False
+    for i in range(n):
+        x = u0[i]
+        if lo[i] == hi[i]:
+            outside = True
+            x = lo[i]
+        elif x < lo[i]:
+            outside = True
+            x = lo[i]
+        elif x > hi[i]:
+            outside = True
+            x = hi[i]
+        if abs(x) > scale:
+            scale = abs(x)
+    if not outside:
+        for i in range(n):
+            u[i] = u0[i]
+            state[i] = FREE
+        return 1
+    tau = TAU * scale
+    # the multipliers' tolerance from the gradient's size
+    hmax = 0.0
+    fmax = 0.0
+    for i in range(n):
+        if H[i, i] > hmax:  # |H_ij| <= max_i H_ii for a positive definite H
+            hmax = H[i, i]
+        if abs(f[i]) > fmax:
+            fmax = abs(f[i])
+        have[i] = 0
+    tau_g = TAU * max(fmax, hmax * scale)
+    # the start: fixed variables, then the warm state if it holds every bound u0 violates
+    use_warm = True
+    for i in range(n):
+        side[i] = FREE
+        if lo[i] == hi[i]:
+            side[i] = FIXED
+        elif u0[i] < lo[i] or u0[i] > hi[i]:
+            s = LOWER if u0[i] < lo[i] else UPPER
+            side[i] = s
+            if state[i] != s:
+                use_warm = False
+    if use_warm:
+        for i in range(n):
+            if side[i] != FIXED:
+                w = state[i]
+                if (w == LOWER and lo[i] > -np.inf) or (w == UPPER and hi[i] < np.inf):
+                    side[i] = w
+                else:
+                    side[i] = FREE
+    t = 0
+    for i in range(n):
+        if side[i] != FREE:
+            T[t] = i
+            c[t] = hi[i] if side[i] == UPPER else lo[i]
+            t += 1
+    count = 0
+    # primal-dual phase (Hintermueller, Ito & Kunisch 2003, here on the range-space solve):
+    # bounds with wrong-signed multipliers leave and violated ones join, all at once; a set that
+    # does not change is optimal. Fast (a few solves at any n) but it may cycle, so it is capped
+    # and the dual method below, which always ends, takes over from where it stopped.
+    for _ in range(PRIMAL_DUAL_STEPS):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
+            return -2
+        count += 1
+        changed = False
+        for a in range(t):
+            i = T[a]
+            s = side[i]
+            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            if g < -tau_g:
+                side[i] = FREE
+                changed = True
+        for i in range(n):
+            if side[i] == FREE and not _in(T, t, i):
+                if u[i] < lo[i] - tau:
+                    side[i] = LOWER
+                    changed = True
+                elif u[i] > hi[i] + tau:
+                    side[i] = UPPER
+                    changed = True
+        if not changed:
+            return _finish(side, u, lo, hi, state, n, count)
+        t = 0
+        for i in range(n):
+            if side[i] != FREE:
+                T[t] = i
+                c[t] = hi[i] if side[i] == UPPER else lo[i]
+                t += 1
+    # drop phase: until every multiplier has its sign (the empty set always has)
+    while True:
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
+            return -2
+        count += 1
+        worst = -tau_g
+        k = -1
+        for a in range(t):
+            s = side[T[a]]
+            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            lam[a] = g
+            if g < worst:
+                worst = g
+                k = a
+        if k < 0:
+            break
+        side[T[k]] = FREE
+        for a in range(k, t - 1):
+            T[a] = T[a + 1]
+            c[a] = c[a + 1]
+        t -= 1
+    # dual phase (Goldfarb-Idnani on bounds): add the most violated bound, dropping any
+    # multiplier that would change sign on the way; the dual objective rises at every full step
+    p = -1
+    if cap < 0:
+        cap = 10 * n + 10
+    while True:
+        if p < 0:
+            worst = tau
+            for i in range(n):
+                if side[i] == FREE:
+                    if lo[i] - u[i] > worst:
+                        worst = lo[i] - u[i]
+                        p = i
+                    elif u[i] - hi[i] > worst:
+                        worst = u[i] - hi[i]
+                        p = i
+            if p < 0:
+                break
+            T[t] = p
+            if u[p] < lo[p]:
+                side[p] = LOWER
+                c[t] = lo[p]
+            else:
+                side[p] = UPPER
+                c[t] = hi[p]
+            lam[t] = 0.0
+        if count >= cap:
+            return -2
+        if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, dt, rhs, nu, u_end):
+            return -2
+        count += 1
+        step = 1.0
+        k = -1
+        for a in range(t):
+            s = side[T[a]]
+            if s == FIXED:
+                continue
+            g = nu[a] if s == LOWER else -nu[a]
+            if g < -tau_g and lam[a] - g > 0.0:
+                r = lam[a] / (lam[a] - g)
+                if r < step:
+                    step = r
+                    k = a
+        if k < 0:  # full step: p joins the working set
+            for i in range(n):
+                u[i] = u_end[i]
+            t += 1
+            for a in range(t):
+                s = side[T[a]]
+                lam[a] = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            p = -1
+        else:  # partial step: bound T[k] leaves; p is still on its way
+            for i in range(n):
+                u[i] += step * (u_end[i] - u[i])
+            for a in range(t + 1):
+                s = side[T[a]]
+                g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+                lam[a] += step * (g - lam[a])
+            side[T[k]] = FREE
+            for a in range(k, t):
+                T[a] = T[a + 1]
+                c[a] = c[a + 1]
+                lam[a] = lam[a + 1]
+            t -= 1
+    return _finish(side, u, lo, hi, state, n, count)
+
+
+def _in(T, t, i):
+    for a in range(t):
+        if T[a] == i:
+            return True
+    return False
+
+
+def _finish(side, u, lo, hi, state, n, count):
+    """The state out; bound variables exactly at their bounds, free ones clipped (rounding)."""
+    for i in range(n):
+        s = side[i]
+        state[i] = s
+        if s == LOWER or s == FIXED:
+            u[i] = lo[i]
+        elif s == UPPER:
+            u[i] = hi[i]
+        elif u[i] < lo[i]:
+            u[i] = lo[i]
+        elif u[i] > hi[i]:
+            u[i] = hi[i]
+    return count
+
+
+def solve_one(H, f, lo, hi, state, u):
+    """:func:`solve_capped` with the default cap (fewer arguments: numba's call costs per one)."""
+    return solve_capped(H, f, lo, hi, state, u, -1)
+
+
+def solve_many(H, f, lo, hi, u, state):
+    """:func:`solve_one` for each of N problems (H (N, n, n), the rest (N, n)), each cold.
+
+    Returns the number of problems that failed (-1 or -2 from :func:`solve_capped`); their
+    rows of ``state`` hold 3.
+    """
+    N, n = f.shape
+    work = np.empty((3 * n + 9, n + 1))
+    iwork = np.empty(3 * n + 1, np.int64)
+    bad = 0
+    for k in range(N):
+        state[k, :] = FREE
+        if _solve(H[k], f[k], lo[k], hi[k], state[k], u[k], -1, work, iwork) < 0:
+            bad += 1
+            state[k, :] = 3
+    return bad
