@@ -25,6 +25,9 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.onboard",
     "tusk.commands.track",
     "tusk.commands.demo",
+    "tusk.commands.import_",
+    "tusk.commands.export",
+    "tusk.commands.plot",
 ]
 
 DESCRIPTION = """\

@@ -137,3 +137,60 @@ def require(package: str, extra: str, purpose: str):
         return importlib.import_module(package)
     except ImportError as exc:
         raise MissingOptionalDependency(package, extra, purpose) from exc
+
+
+class ImportMapError(TuskError, ValueError):
+    """An import map (TOML) has an unknown key, a bad value or an unknown unit.
+
+    Attributes
+    ----------
+    path : the map file (or None for an in-memory map).
+    key : dotted path of the offending entry, e.g. ``"columns.Fz_n.unit"``.
+    problem : what is wrong, in words.
+    fix : how to repair it.
+    """
+
+    def __init__(
+        self, path: str | Path | None, key: str, problem: str, *, fix: str | None = None
+    ) -> None:
+        self.path = None if path is None else Path(path)
+        self.key = key
+        self.problem = problem
+        self.fix = fix
+        where = f"{self.path}" if self.path is not None else "<import map>"
+        message = f"{where}: '{key}': {problem}"
+        if fix:
+            message += f" ({fix})"
+        super().__init__(message)
+
+
+class SourceError(TuskError, ValueError):
+    """A log file to import is unreadable, corrupt, or lacks what the map names.
+
+    Attributes
+    ----------
+    path : the log file.
+    where : the topic, field or column at fault, if any.
+    problem : what is wrong, in words.
+    fix : how to repair it.
+    """
+
+    def __init__(
+        self,
+        path: str | Path | None,
+        problem: str,
+        *,
+        where: str | None = None,
+        fix: str | None = None,
+    ) -> None:
+        self.path = None if path is None else Path(path)
+        self.where = where
+        self.problem = problem
+        self.fix = fix
+        message = f"{self.path}" if self.path is not None else "<source>"
+        if where:
+            message += f", {where}"
+        message += f": {problem}"
+        if fix:
+            message += f" ({fix})"
+        super().__init__(message)
