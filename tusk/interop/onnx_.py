@@ -1,16 +1,18 @@
 """The wrench network as an ONNX graph: o -> (A(o), B(o)), for onnxruntime or TensorRT on a
 Jetson.
 
-The graph is built with the onnx helper API from the folded weights of the numpy fast path
-(:class:`tusk.learning.fastpath.FastWrench`: the observation normalization is in the first layer,
-the output normalization in the heads), so it computes what the fast path computes, inside one
-graph and with nothing documented beside it to apply by hand:
+The graph is built with the onnx helper API from the model's numpy weights, the same ones the
+numpy fast path (:class:`tusk.learning.fastpath.FastWrench`) evaluates, so it computes what the
+fast path computes, inside one graph and with nothing to apply by hand beside it:
 
 1. dynamic-pressure scaling (models with ``scaling = "dynamic-pressure"``):
    ``V_r = max(V0, V1)`` (NaN unless finite and positive), ``o~ = o / d`` with
    ``d = [V_r, 1, 1, V_r, 1, 1, V_r^2 ... V_r^2]``;
-2. the tanh layers;
-3. the heads: affine models read A (6) and B (6 x 4) off one output layer; unstructured models
+2. the normalization ``(o~ - o_mean) / o_scale`` and the tanh layers (the first layer's
+   normalization stays explicit, not folded into its bias as on the fast path: see
+   :func:`_trunk`);
+3. the heads, with the output normalization folded in (``y_mean + y_scale W``, B over
+   ``u_scale``): affine models read A (6) and B (6 x 4) off one output layer; unstructured models
    give the linearization at ``u0`` by the same forward-mode chain as the fast path
    (``J_1 = diag(1 - h_1^2) W_1u``, ``J_l = diag(1 - h_l^2) W_l J_{l-1}``, ``B = W_out J``,
    ``A = F(o, u0) - B u0``);
@@ -93,10 +95,19 @@ def _scale(g: _Graph, o: str, n_obs: int) -> tuple[str, str]:
     return g.op("Div", o, den, base="o_scaled"), q
 
 
-def _trunk(g: _Graph, x: str, fast, b1) -> list[str]:
+def _trunk(g: _Graph, x: str, model, u_bias=None) -> list[str]:
+    """The tanh layers. The first normalizes explicitly, ``(o - o_mean) / o_scale`` before the
+    raw weights: the fast path's folded bias ``b - W o_mean / o_scale`` cancels digits when
+    ``|o_mean| >> o_scale`` (a V / V_r column near 1), harmless in float64, not in float32."""
+    fast, n_obs = model.fast, model.fast.n_obs
+    W1 = np.asarray(model.weights["hidden.0.weight"], dtype=float)[:, :n_obs]
+    b1 = np.asarray(model.weights["hidden.0.bias"], dtype=float)
+    if u_bias is not None:
+        b1 = b1 + u_bias
+    x = g.op("Div", g.op("Sub", x, g.const(model.norm["o_mean"])), g.const(model.norm["o_scale"]))
     hs = []
-    for i, WT in enumerate(fast.WT):
-        b = b1 if i == 0 else fast.b[i]
+    for i in range(len(fast.WT)):
+        WT, b = (W1.T, b1) if i == 0 else (fast.WT[i], fast.b[i])
         x = g.op("Tanh", g.op("Add", g.op("MatMul", x, g.const(WT)), g.const(b)), base=f"h{i}")
         hs.append(x)
     return hs
@@ -116,7 +127,7 @@ def build_graph(model, *, dtype="float32"):
     if fast.scaled:
         x, q = _scale(g, "o", n_obs)
     if fast.structure == "affine":
-        h = _trunk(g, x, fast, fast.b1)[-1]
+        h = _trunk(g, x, model)[-1]
         out = g.op("Add", g.op("MatMul", h, g.const(fast.W_outT)), g.const(fast.b_out))
         if q is not None:
             out = g.op("Mul", out, q)
@@ -131,7 +142,7 @@ def build_graph(model, *, dtype="float32"):
             base="B_",
         )
     else:
-        hs = _trunk(g, x, fast, fast.b1 + fast.W1u @ fast.u0)  # the first layer at u0
+        hs = _trunk(g, x, model, fast.W1u @ fast.u0)  # the first layer at u0
         one = g.const(1.0)
         jt = None
         for i, h in enumerate(hs):

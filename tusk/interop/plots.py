@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissingOptionalDependency, RunFormatError
-from ..runs import CONTROLS, TARGETS, TIME, WRENCH, Run
+from ..runs import CONTROLS, KNOWN_COLUMNS, TARGETS, TIME, WRENCH, Run
 
 GROUPS = ("wrench", "commands", "flow", "timing", "other")
 APPLIED = tuple(c.replace("u_", "applied_") for c in CONTROLS)
@@ -68,6 +68,7 @@ _UNITS = {
     "us": "us",
     "c": "degC",
 }
+_BOOKKEEPING = ("true_", "host_", "tunnel_", "alloc_", "pred_", "target_", "applied_", "o_")
 _NAMES = ("left flaperon", "right flaperon", "elevator", "rudder")
 
 
@@ -96,20 +97,29 @@ def limits_of(run: Run, given=None) -> Limits:
         return Limits(four(lo), four(hi), four(rate), "given")
     m = run.meta
     rate = m.get("rate_dps", m.get("rate_limit_dps"))
-    if "lower_deg" in m or "upper_deg" in m or rate is not None:
+    position = "lower_deg" in m or "upper_deg" in m
+    if position or rate is not None:
+        parts = [
+            "position " + ("from the sidecar" if position else "of the reference servos"),
+            "rate " + ("from the sidecar" if rate is not None else "of the reference servos"),
+        ]
         return Limits(
             four(m.get("lower_deg", ref.lb)),
             four(m.get("upper_deg", ref.ub)),
             four(ref.rate if rate is None else rate),
-            "the run's sidecar",
+            ", ".join(parts),
         )
     return Limits(four(ref.lb), four(ref.ub), four(ref.rate), "reference servos (assumed)")
 
 
 def _tick_dt(run: Run) -> np.ndarray:
-    """Time between ticks [s], on the device's clock where the log has it."""
-    clock = next((c for c in ("device_t_s", "sample_t_s") if c in run), TIME)
-    dt = np.diff(run[clock])
+    """Time between ticks [s] as the allocator saw it: the device's frame counter over its rate
+    in an onboard log (``seq`` and ``sample_rate_hz``), else the differences of ``t_s``."""
+    rate = run.meta.get("sample_rate_hz")
+    if "seq" in run and rate:
+        dt = np.diff(run["seq"]) / float(rate)
+    else:
+        dt = np.diff(run[TIME])
     good = dt > 0
     return np.where(good, dt, np.median(dt[good]) if good.any() else 1.0)
 
@@ -147,7 +157,7 @@ def _unit(col: str) -> str:
 def _pick(run: Run, channels) -> tuple[list[str], list[str]]:
     """(groups, extra columns) to draw, from ``channels`` (groups or column names) or all."""
     if not channels:
-        return [g for g in GROUPS if g != "other"] + ["other"], []
+        return list(GROUPS), []
     groups = [c for c in channels if c in GROUPS]
     cols = [c for c in channels if c not in GROUPS]
     for c in cols:
@@ -162,8 +172,14 @@ def _pick(run: Run, channels) -> tuple[list[str], list[str]]:
 
 
 def _other_columns(run: Run) -> list[str]:
-    known = set(CONTROLS + APPLIED + WRENCH + TARGETS + PREDICTED + FLOW + TIMING)
-    return [c for c in run.columns if c not in known | _SKIP | _COUNTERS and "_" in c]
+    """A user's own channels (an imported log's airspeed, rates, accelerations): not the run
+    format's known columns (pressures, rig, tunnel), the groups, the counters, nor the tunnel's
+    and the loop's bookkeeping (``true_*``, ``host_*``, ``tunnel_*``, ``alloc_*``)."""
+    drawn = set(CONTROLS + APPLIED + WRENCH + TARGETS + PREDICTED + FLOW + TIMING)
+    skip = drawn | _SKIP | _COUNTERS | set(KNOWN_COLUMNS)
+    return [
+        c for c in run.columns if c not in skip and "_" in c and not c.startswith(_BOOKKEEPING)
+    ]
 
 
 def _panels(run: Run, groups, cols) -> list[tuple]:
@@ -224,8 +240,7 @@ def _draw_actuator(axes, run, t, i, limits: Limits, stats) -> None:
         )
     ax.set_ylabel(f"{col} [deg]")
     ax.set_title(
-        f"{_NAMES[i]}: limits {limits.lower_deg[i]:g} / {limits.upper_deg[i]:g} deg "
-        f"({limits.source})",
+        f"{_NAMES[i]}: limits {limits.lower_deg[i]:g} / {limits.upper_deg[i]:g} deg",
         loc="left",
         fontsize=9,
     )
@@ -235,10 +250,10 @@ def _draw_actuator(axes, run, t, i, limits: Limits, stats) -> None:
     if np.isfinite(r):
         for y in (-r, r):
             ax_rate.axhline(y, color="k", ls="--", lw=0.8)
+        ax_rate.set_ylim(-1.6 * r, 1.6 * r)  # a jump after a hold would dwarf the bounds
     if s["at_rate"].any():
-        ax_rate.plot(
-            t[s["at_rate"]], rate[s["at_rate"]], ".", color="C1", ms=3, label="at the rate bound"
-        )
+        shown = np.clip(rate[s["at_rate"]], -1.5 * r, 1.5 * r)
+        ax_rate.plot(t[s["at_rate"]], shown, ".", color="C1", ms=3, label="at the rate bound")
     ax_rate.set_ylabel("[deg/s]")
     ax_rate.set_title(
         f"rate: {100 * s['rate_bound_share']:.0f} % of ticks at +-{r:g} deg/s, "
@@ -287,6 +302,7 @@ def plot_run(run: Run, path: str | Path, *, channels=None, limits=None, title=No
     fig = plt.figure(figsize=(12, 2.1 * len(panels) + 0.6))
     grid = fig.add_gridspec(len(panels), 2, width_ratios=(3, 2))
     first = None
+    first_actuator = next((p for k, p in panels if k == "actuator"), None)
     for row, (kind, payload) in enumerate(panels):
         if kind == "actuator":
             axes = (
@@ -299,13 +315,18 @@ def plot_run(run: Run, path: str | Path, *, channels=None, limits=None, title=No
             draw = {"wrench": _draw_wrench, "lines": _draw_lines, "timing": _draw_timing}[kind]
             draw(axes[0], run, t, *(payload if isinstance(payload, tuple) else (payload,)))
         first = first or axes[0]
+        legend = kind != "actuator" or payload == first_actuator  # the same entries in each
         for ax in axes:
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, loc="upper right", ncol=3)
+            if legend:
+                ax.legend(fontsize=7, loc="best", ncol=3, framealpha=0.6)
         if row == len(panels) - 1:
             for ax in axes:
                 ax.set_xlabel("t [s]")
-    fig.suptitle(title or f"run {run.name}" + (f" ({run.role})" if run.role else ""))
+    head = title or f"run {run.name}" + (f" ({run.role})" if run.role else "")
+    if any(k == "actuator" for k, _ in panels):
+        head += f"\nactuator limits: {lim.source}"
+    fig.suptitle(head)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -26,6 +26,7 @@ import numpy as np
 from ..errors import SourceError
 
 METHODS = ("linear", "nearest", "zoh")
+TIME_TOLERANCE_S = 1e-9  # bag times are integer nanoseconds; closer than this is the same time
 
 
 @dataclass(frozen=True)
@@ -111,8 +112,8 @@ def sample(series: Series, t_s: np.ndarray, method: str) -> np.ndarray:
     t, v = series.t_s, series.values
     if method == "linear":
         return np.interp(t_s, t, v)
-    if method == "zoh":
-        i = np.searchsorted(t, t_s, side="right") - 1
+    if method == "zoh":  # a sample within 1 ns of the time counts as at it (float rounding)
+        i = np.searchsorted(t, t_s + TIME_TOLERANCE_S, side="right") - 1
         return v[np.clip(i, 0, len(t) - 1)]
     if method == "nearest":
         i = np.clip(np.searchsorted(t, t_s), 1, max(len(t) - 1, 1))

@@ -9,6 +9,7 @@ MCAP; needs rosbags), :mod:`tusk.interop.ulog_` (PX4 ULog; needs pyulog).
 
 from __future__ import annotations
 
+import difflib
 import importlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -123,11 +124,14 @@ def open_source(path: str | Path, fmt: str | None = None) -> LogSource:
 
 
 def missing(path: Path, what: str, name: str, channel: Channel, have: Sequence[str]):
-    """The error for a map naming a ``what`` (topic, field, column) that the file lacks."""
-    shown = ", ".join(list(have)[:12]) + (f" and {len(have) - 12} more" if len(have) > 12 else "")
+    """The error for a map naming a ``what`` (topic, field, column) that the file lacks: it
+    suggests the closest names and lists what the file has."""
+    have = list(have)
+    close = difflib.get_close_matches(name, have, n=3, cutoff=0.5)
+    hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
+    shown = ", ".join(have[:12]) + (f" and {len(have) - 12} more" if len(have) > 12 else "")
     return SourceError(
         path,
         f"{what} '{name}' (mapped to '{channel.name}') is not in the file",
-        where=f"{what} '{name}'",
-        fix=f"the file has: {shown or 'nothing'}; see `tusk import --inspect {path}`",
+        fix=f"{hint}the file has: {shown or 'nothing'}; see `tusk import --inspect {path}`",
     )
