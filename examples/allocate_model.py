@@ -1,0 +1,53 @@
+# /// script
+# requires-python = ">=3.10"
+# dependencies = ["tusk-control[torch,osqp,cvxpy,qpsolvers,casadi]"]
+# ///
+"""Allocate with a trained model through every installed backend.
+
+A trained model gives A(o), B(o) at an observation of a validation run; a desired wrench that
+asks for more lift and a roll, beyond what the position and rate limits allow in one tick, is
+allocated by every installed backend. Every QP backend must agree with tusk's exact `box`
+solver; the paper's closed form ignores the bounds.
+
+python examples/allocate_model.py [--model affine_sym.safetensors --data campaign/] [--quick]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from common import campaign_and_model, parse, parser
+
+from tusk.allocation import Allocator, available_backends
+
+LIMITS = {"lb": -25.0, "ub": 25.0, "rate": 150.0}  # the reference servos [deg], [deg/s]
+DT_S = 0.01
+
+
+def main(argv=None) -> dict:
+    args = parse(parser(__doc__.split("\n\n")[0]), argv)
+    campaign, model = campaign_and_model(args)
+    run = campaign.by_role("validation")[0]
+    valid = model.observation(run, invalid="nan")
+    valid = valid[np.isfinite(valid).all(axis=1)]
+    o = valid[len(valid) // 2]  # one observation mid-run
+    A, B = model.affine_terms(o)
+    y_des = A + B @ np.array([8.0, 8.0, -4.0, 2.0])  # +lift, roll right, pitch: a 2-tick reach
+    print(f"{model.name} on {run.name}: V0 = {o[0]:.2f} m/s, alpha0 = {o[1]:.2f} deg")
+    results = {}
+    for name in available_backends():
+        alloc = Allocator(model, backend=name, limits=LIMITS)
+        sol = alloc.step(o, y_des, dt=DT_S)
+        results[name] = sol.u
+        print(f"  {name:22s} u = {np.round(sol.u, 3)} deg  {sol.status}")
+    box = results["box"]
+    for name, u in results.items():
+        if name.startswith("closed-form"):
+            continue  # the paper's closed form solves the unbounded problem
+        gap = float(np.max(np.abs(u - box)))
+        assert gap < 1e-4, f"{name} differs from box by {gap:.2e} deg"
+    print(f"every QP backend within 1e-4 deg of box ({len(results)} backends)")
+    return results
+
+
+if __name__ == "__main__":
+    main()
