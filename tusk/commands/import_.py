@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ..interop import import_logs, read_map
-    from ..interop.importer import ImportWarning
+    from ..interop.sources import LogImportWarning
 
     imap = read_map(args.map)
     if args.format:
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tunnel_speed is not None:
         meta["tunnel_speed_mps"] = args.tunnel_speed
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ImportWarning)
+        warnings.simplefilter("always", LogImportWarning)
         results = import_logs(args.files, imap, args.out, meta=meta)
     for result in results:
         _print_result(result)

@@ -16,15 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ImportMapError, RunFormatError, SourceError, TuskWarning
+from ..errors import ImportMapError, RunFormatError, SourceError
 from ..runs import TIME, Campaign, Run, validate_run, write_campaign
 from .mapping import ImportMap
 from .resample import ChannelReport, Series, overlap, report, sample, uniform_clock
-from .sources import Stream, detect_format, open_source
-
-
-class ImportWarning(TuskWarning):
-    """An imported channel is sparse or has a gap larger than the run's clock step."""
+from .sources import LogImportWarning, Stream, detect_format, open_source
 
 
 @dataclass
@@ -160,7 +156,7 @@ def _warn_sparse(reports: list[ChannelReport], clock: dict, t: np.ndarray) -> No
             warnings.warn(
                 f"'{r.name}' ({r.source}) has a gap of {r.largest_gap_s:.3g} s at "
                 f"{r.gap_at_s:.6g} s; its values there are {r.method}-resampled across it",
-                ImportWarning,
+                LogImportWarning,
                 stacklevel=3,
             )
 

@@ -18,9 +18,13 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import SourceError
+from ..errors import SourceError, TuskWarning
 from .mapping import FORMATS, Channel, ImportMap
 from .resample import Series
+
+
+class LogImportWarning(TuskWarning):
+    """A log imports, but not cleanly: a channel with a large gap, a corrupt stretch skipped."""
 
 
 @dataclass(frozen=True)

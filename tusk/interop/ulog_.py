@@ -10,6 +10,7 @@ actuator outputs are PWM pulse widths in microseconds (or normalized values on n
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import numpy as np
 from ..errors import SourceError, require
 from .mapping import Channel, ImportMap
 from .resample import Series, clean
-from .sources import Stream, missing, stream_of
+from .sources import LogImportWarning, Stream, missing, stream_of
 
 
 def _label(name: str, instance: int) -> str:
@@ -42,7 +43,18 @@ class ULogSource:
                 fix="is it a complete .ulg from the vehicle's SD card?",
             ) from exc
         if not ulog.data_list and topics is None:
-            raise SourceError(self.path, "the ULog holds no logged topics")
+            raise SourceError(
+                self.path,
+                "the ULog holds no logged topics",
+                fix="is it complete? a log cut off in its header or definitions holds no data",
+            )
+        if ulog.file_corruption:
+            warnings.warn(
+                f"{self.path}: pyulog found corrupt data in the log and skipped it; "
+                "what it could read is imported",
+                LogImportWarning,
+                stacklevel=3,
+            )
         return ulog
 
     def streams(self, time_column: str | None = None) -> list[Stream]:
