@@ -193,6 +193,24 @@ def test_cli_imports_a_csv_into_a_campaign(tmp_path, capsys):
     assert len(read_campaign(tmp_path / "out").runs[0]) == 100
 
 
+def test_per_file_metadata_and_several_files_make_one_campaign(tmp_path, capsys):
+    for name in ("lab_001", "lab_002"):
+        _daq_csv(tmp_path / f"{name}.csv")
+    (tmp_path / "m.toml").write_text(
+        '[source]\ntime_column = "time"\ntime_unit = "ms"\n[resample]\nrate_hz = 100\n'
+        "[run]\ntunnel_speed_mps = 10\n[runs.lab_002]\ntunnel_speed_mps = 14\n"
+        '[columns]\nFz_n = { column = "Fz_up_lbf", unit = "lbf", sign = -1 }\n'
+    )
+    files = [tmp_path / "lab_001.csv", tmp_path / "lab_002.csv"]
+    status, _, _ = _cli(
+        capsys, "import", *files, "--map", tmp_path / "m.toml", "--out", tmp_path / "c"
+    )
+    runs = read_campaign(tmp_path / "c").runs
+    assert status == 0 and [r.name for r in runs] == ["lab_001", "lab_002"]
+    assert [r.meta["tunnel_speed_mps"] for r in runs] == [10, 14]
+    assert runs[0].meta["import"]["channels"]["Fz_n"]["rate_hz"] == pytest.approx(1000)
+
+
 @pytest.mark.parametrize("kind", ["bag", "ulg", "mcap"])
 def test_cli_a_corrupt_log_exits_2_with_one_line(tmp_path, capsys, kind):
     pytest.importorskip("rosbags" if kind != "ulg" else "pyulog")
@@ -318,6 +336,16 @@ def test_a_truncated_ulog_is_a_clear_error(px4_log, tmp_path):
         assert "cut.ulg" in str(exc)
     else:  # pyulog reads what is there: then what is missing must be named
         pytest.fail(f"a log cut at 5000 bytes imported: {len(result.run)} samples")
+
+
+def test_the_imported_px4_log_is_plotted(px4_log, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    status, _, _ = _cli(
+        capsys, "import", px4_log, "--map", EXAMPLES / "px4_ulog.toml", "--out", tmp_path / "f"
+    )
+    assert status == 0
+    status, out, _ = _cli(capsys, "plot", tmp_path / "f", "--out", tmp_path / "fig.png")
+    assert status == 0 and (tmp_path / "fig.png").is_file() and "u_el_deg" in out
 
 
 def test_inspect_lists_the_px4_topics(px4_log, capsys):
