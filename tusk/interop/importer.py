@@ -55,14 +55,6 @@ def inspect(path: str | Path, fmt: str | None = None) -> list[Stream]:
     return open_source(path, fmt).streams()
 
 
-def _in_span(series: Series, start: float, end: float) -> Series:
-    """The samples that bracket [start, end] (those that the clock's values come from)."""
-    t = series.t_s
-    i = max(int(np.searchsorted(t, start, side="right")) - 1, 0)
-    j = min(int(np.searchsorted(t, end, side="left")) + 1, len(t))
-    return Series(t[i:j], series.values[i:j])
-
-
 def _clock(imap: ImportMap, series: dict[str, Series], start: float, end: float, path):
     if imap.rate_hz is not None:
         return uniform_clock(start, end, imap.rate_hz), {
@@ -104,11 +96,7 @@ def import_log(
     reports, data = [], {TIME: t_run}
     for ch in sourced:
         s = raw[ch.name]
-        full = report(ch.name, ch.source, s, ch.method)
-        span = report(ch.name, ch.source, _in_span(s, start, end), ch.method)
-        rep = ChannelReport(
-            **{**full.as_dict(), "largest_gap_s": span.largest_gap_s, "gap_at_s": span.gap_at_s}
-        )
+        rep = report(ch.name, ch.source, s, ch.method, span=(start, end))
         if imap.max_gap_s is not None and rep.largest_gap_s > imap.max_gap_s:
             raise SourceError(
                 path,

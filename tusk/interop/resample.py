@@ -47,8 +47,8 @@ class ChannelReport:
     rate_hz: float
     start_s: float
     end_s: float
-    largest_gap_s: float
-    gap_at_s: float
+    largest_gap_s: float  # between the samples the run's clock reads
+    gap_at_s: float  # where that gap starts
     method: str
 
     def as_dict(self) -> dict:
@@ -64,17 +64,20 @@ def clean(t_s: np.ndarray, values: np.ndarray) -> Series:
     return Series(t_s[order], values[order])
 
 
-def report(name: str, source: str, series: Series, method: str) -> ChannelReport:
-    """The channel's rate, span and largest gap."""
+def report(
+    name: str, source: str, series: Series, method: str, *, span: tuple[float, float]
+) -> ChannelReport:
+    """The channel's samples, rate (median spacing) and span, and its largest gap between the
+    samples that the clock's ``span`` [s] reads (a gap outside the run does not matter)."""
     t = series.t_s
     dt = np.diff(t)
-    if len(dt):
-        pos = dt[dt > 0]
-        rate = 1.0 / float(np.median(pos)) if len(pos) else float("inf")
-        i = int(np.argmax(dt))
-        gap, at = float(dt[i]), float(t[i])
-    else:
-        rate, gap, at = float("nan"), 0.0, float(t[0]) if len(t) else float("nan")
+    pos = dt[dt > 0]
+    rate = 1.0 / float(np.median(pos)) if len(pos) else float("nan")
+    i = max(int(np.searchsorted(t, span[0], side="right")) - 1, 0)
+    j = min(int(np.searchsorted(t, span[1], side="left")) + 1, len(t))
+    inside = np.diff(t[i:j])
+    k = int(np.argmax(inside)) if len(inside) else 0
+    gap, at = (float(inside[k]), float(t[i + k])) if len(inside) else (0.0, float(t[i]))
     return ChannelReport(name, source, len(t), rate, float(t[0]), float(t[-1]), gap, at, method)
 
 
