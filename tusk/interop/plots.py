@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import MissingOptionalDependency, RunFormatError
 from ..runs import CONTROLS, KNOWN_COLUMNS, TARGETS, TIME, WRENCH, Run
+from .units import tusk_unit
 
 GROUPS = ("wrench", "commands", "flow", "timing", "other")
 APPLIED = tuple(c.replace("u_", "applied_") for c in CONTROLS)
@@ -53,20 +54,6 @@ _COUNTERS = {
     "alloc_saturated",
     "clock_offset_s",
     "age_s",
-}
-_UNITS = {
-    "n": "N",
-    "nm": "N m",
-    "deg": "deg",
-    "mps": "m/s",
-    "pa": "Pa",
-    "dps": "deg/s",
-    "dps2": "deg/s^2",
-    "mps2": "m/s^2",
-    "kgm3": "kg/m^3",
-    "s": "s",
-    "us": "us",
-    "c": "degC",
 }
 _BOOKKEEPING = ("true_", "host_", "tunnel_", "alloc_", "pred_", "target_", "applied_", "o_")
 _NAMES = ("left flaperon", "right flaperon", "elevator", "rudder")
@@ -151,7 +138,8 @@ def chatter(run: Run, limits: Limits) -> dict[str, dict]:
 
 
 def _unit(col: str) -> str:
-    return _UNITS.get(col.rpartition("_")[2].lower(), "")
+    """The column's unit for the axis label: tusk's, else its bare suffix (``_us``)."""
+    return tusk_unit(col) or (col.rpartition("_")[2] if "_" in col else "")
 
 
 def _pick(run: Run, channels) -> tuple[list[str], list[str]]:
