@@ -21,9 +21,8 @@ from pathlib import Path
 from common import campaign_and_model, parse, parser
 
 from tusk.controller import WrenchController, WrenchTarget
-from tusk.io import DeviceEmulator, OnboardLoop, SerialLink
+from tusk.io import DeviceEmulator, OnboardLoop, SafetyConfig, SerialLink
 from tusk.io.pipeline import OnboardCompute, device_allocator
-from tusk.io.safety import SafetyConfig
 from tusk.io.tunnel_plant import TunnelPlant, tunnel_from_options
 from tusk.runs import read_run
 

@@ -139,8 +139,9 @@ def require(package: str, extra: str, purpose: str):
         raise MissingOptionalDependency(package, extra, purpose) from exc
 
 
-class ImportMapError(TuskError, ValueError):
-    """An import map (TOML) has an unknown key, a bad value or an unknown unit.
+class ImportMapError(ConfigError):
+    """An import map (TOML) has an unknown key, a bad value or an unknown unit (a
+    :class:`ConfigError` of a map file: ``except ConfigError`` catches it too).
 
     Attributes
     ----------
@@ -161,7 +162,7 @@ class ImportMapError(TuskError, ValueError):
         message = f"{where}: '{key}': {problem}"
         if fix:
             message += f" ({fix})"
-        super().__init__(message)
+        Exception.__init__(self, message)  # ConfigError's own message has no file or fix
 
 
 class SourceError(TuskError, ValueError):
