@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BENCH) benchmarks/bench_learning.py --campaign paper --json bench-out/learning.json
 	$(BENCH) benchmarks/bench_tracking.py --json bench-out/tracking.json
 	$(BENCH) benchmarks/bench_io.py --json bench-out/io.json
+	$(BENCH) benchmarks/bench_onnx.py --json bench-out/onnx.json
 
 # The long studies behind README's accuracy tables (tens of minutes each on two cores).
 study: $(STAMP)
