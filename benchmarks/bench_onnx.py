@@ -21,8 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from tusk.commands.export import synthetic_observations, validation_observations
-from tusk.interop.onnx_ import build_graph, compare, session
+from tusk.interop.onnx_ import (
+    build_graph,
+    compare,
+    session,
+    synthetic_observations,
+    validation_observations,
+)
 
 
 def _random_model():

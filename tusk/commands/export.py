@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from . import add_common, emit_json
 
 EPILOG = """\
@@ -49,32 +47,14 @@ def register(commands) -> None:
     p.set_defaults(func=run)
 
 
-def synthetic_observations(n_obs: int, n: int, seed: int = 0) -> np.ndarray:
-    """Observations like the tunnel's: probe speeds 6-15 m/s, angles of a few degrees, taps of
-    the order of the dynamic pressure [Pa]."""
-    rng = np.random.default_rng(seed)
-    v0 = rng.uniform(6.0, 15.0, n)
-    v1 = v0 * (1 + 0.05 * rng.normal(size=n))
-    angles = rng.normal(0.0, 5.0, size=(n, 4))
-    taps = 0.6 * v0[:, None] ** 2 * rng.normal(0.0, 0.5, size=(n, 7))
-    return np.column_stack([v0, angles[:, :2], v1, angles[:, 2:], taps])[:, :n_obs]
-
-
-def validation_observations(model, data: Path, n: int) -> np.ndarray:
-    """Up to ``n`` finite observations of ``data``'s validation runs, evenly spaced."""
-    from ..runs import read_runs
-
-    campaign = read_runs(data)
-    runs = campaign.by_role("validation") or campaign.runs
-    o = np.concatenate([model.observation(r, invalid="nan") for r in runs])
-    o = o[np.isfinite(o).all(axis=1)]
-    if len(o) > n:
-        o = o[np.linspace(0, len(o) - 1, n).astype(int)]
-    return o
-
-
 def run(args: argparse.Namespace) -> int:
-    from ..interop.onnx_ import compare, export_onnx, session
+    from ..interop.onnx_ import (
+        compare,
+        export_onnx,
+        session,
+        synthetic_observations,
+        validation_observations,
+    )
     from ..learning import load_model
 
     model = load_model(args.model)

@@ -244,3 +244,27 @@ def compare(model, sess, o: np.ndarray) -> dict:
         out[f"{key}_max_rel"] = diff / scale if scale > 0 else diff
         out[f"{key}_nan_agree"] = bool(np.array_equal(np.isnan(got), np.isnan(ref)))
     return out
+
+
+def synthetic_observations(n_obs: int, n: int, seed: int = 0) -> np.ndarray:
+    """Observations like the tunnel's: probe speeds 6-15 m/s, angles of a few degrees, taps of
+    the order of the dynamic pressure [Pa]."""
+    rng = np.random.default_rng(seed)
+    v0 = rng.uniform(6.0, 15.0, n)
+    v1 = v0 * (1 + 0.05 * rng.normal(size=n))
+    angles = rng.normal(0.0, 5.0, size=(n, 4))
+    taps = 0.6 * v0[:, None] ** 2 * rng.normal(0.0, 0.5, size=(n, 7))
+    return np.column_stack([v0, angles[:, :2], v1, angles[:, 2:], taps])[:, :n_obs]
+
+
+def validation_observations(model, data: Path, n: int) -> np.ndarray:
+    """Up to ``n`` finite observations of ``data``'s validation runs, evenly spaced."""
+    from ..runs import read_runs
+
+    campaign = read_runs(data)
+    runs = campaign.by_role("validation") or campaign.runs
+    o = np.concatenate([model.observation(r, invalid="nan") for r in runs])
+    o = o[np.isfinite(o).all(axis=1)]
+    if len(o) > n:
+        o = o[np.linspace(0, len(o) - 1, n).astype(int)]
+    return o
