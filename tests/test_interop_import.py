@@ -211,6 +211,32 @@ def test_per_file_metadata_and_several_files_make_one_campaign(tmp_path, capsys)
     assert runs[0].meta["import"]["channels"]["Fz_n"]["rate_hz"] == pytest.approx(1000)
 
 
+@pytest.mark.parametrize(
+    "columns, words",
+    [
+        (
+            'Fz_n = { column = "Fz_up_lbf", unit = "stone" }',
+            ["m.toml", "columns.Fz_n.unit", "stone"],
+        ),
+        ('Fz_n = { column = "Fz" }', ["daq.csv", "column 'Fz'", "Fz_up_lbf", "--inspect"]),
+        ('Fz_n = "Fz_up_lbf"\nFx_n = "late"', ["daq.csv", "no overlap", "'Fx_n'", "'Fz_n'"]),
+    ],
+)
+def test_cli_bad_input_exits_2_naming_file_where_and_fix(tmp_path, capsys, columns, words):
+    csv = tmp_path / "daq.csv"
+    rows = [f"{t},{1.0 if t < 500 else ''},{1.0 if t >= 600 else ''}" for t in range(1000)]
+    csv.write_text("time,Fz_up_lbf,late\n" + "\n".join(rows) + "\n")  # 'late' starts after
+    (tmp_path / "m.toml").write_text(
+        '[source]\ntime_column = "time"\ntime_unit = "ms"\n[resample]\nrate_hz = 100\n'
+        f"[columns]\n{columns}\n"
+    )
+    status, _, err = _cli(
+        capsys, "import", csv, "--map", tmp_path / "m.toml", "--out", tmp_path / "o"
+    )
+    assert status == 2 and err.startswith("tusk: error: ") and err.count("\n") == 1
+    assert all(w in err for w in words), err
+
+
 @pytest.mark.parametrize("kind", ["bag", "ulg", "mcap"])
 def test_cli_a_corrupt_log_exits_2_with_one_line(tmp_path, capsys, kind):
     pytest.importorskip("rosbags" if kind != "ulg" else "pyulog")
