@@ -191,6 +191,11 @@ def test_cli_imports_a_csv_into_a_campaign(tmp_path, capsys):
     )
     assert status == 0 and "1000" in out and "Fz_up_lbf" in out
     assert len(read_campaign(tmp_path / "out").runs[0]) == 100
+    streams = {
+        s.name: s for s in inspect(tmp_path / "daq.csv", imap=read_map(tmp_path / "daq.toml"))
+    }
+    assert streams["p_inh2o"].rate_hz == pytest.approx(100) and streams["servo_pwm"].samples == 50
+    assert "per row" in inspect(tmp_path / "daq.csv")[0].kind  # no t_s column, no map
 
 
 def test_per_file_metadata_and_several_files_make_one_campaign(tmp_path, capsys):

@@ -37,7 +37,8 @@ def register(commands) -> None:
     p.add_argument(
         "--inspect",
         action="store_true",
-        help="list what each FILE holds (columns, or topics with fields, rates, durations)",
+        help="list what each FILE holds (columns, or topics with fields, rates, durations); "
+        "with --map, a table's rates are on the map's time column",
     )
     p.add_argument(
         "--format",
@@ -55,11 +56,12 @@ def register(commands) -> None:
 
 
 def _inspect(args) -> int:
-    from ..interop import inspect
+    from ..interop import inspect, read_map
 
+    imap = read_map(args.map) if args.map is not None else None  # its time column, for tables
     payload = {}
     for path in args.files:
-        streams = inspect(path, args.format)
+        streams = inspect(path, args.format, imap)
         print(f"{path}: {len(streams)} {'streams' if len(streams) != 1 else 'stream'}")
         rows = [
             [s.name, s.kind, s.samples, s.rate_hz, s.duration_s, len(s.fields)] for s in streams

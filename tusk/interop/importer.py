@@ -50,9 +50,12 @@ class ImportResult:
         }
 
 
-def inspect(path: str | Path, fmt: str | None = None) -> list[Stream]:
-    """What ``path`` holds: its columns, or its topics with fields, rates and durations."""
-    return open_source(path, fmt).streams()
+def inspect(
+    path: str | Path, fmt: str | None = None, imap: ImportMap | None = None
+) -> list[Stream]:
+    """What ``path`` holds: its columns, or its topics with fields, rates and durations (a
+    table's rates on the time column of ``imap`` when given)."""
+    return open_source(path, fmt or (imap.format if imap else None)).streams(imap)
 
 
 def _clock(imap: ImportMap, series: dict[str, Series], start: float, end: float, path):

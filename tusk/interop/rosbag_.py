@@ -123,7 +123,7 @@ class BagSource:
         except Exception as exc:
             raise self._corrupt(exc) from exc
 
-    def streams(self, time_column: str | None = None) -> list[Stream]:
+    def streams(self, imap: ImportMap | None = None) -> list[Stream]:
         reader = self._reader()
         self._open(reader)
         try:

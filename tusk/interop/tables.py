@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SourceError, require
+from ..runs import TIME
 from .mapping import Channel, ImportMap
 from .resample import Series, clean
 from .sources import Stream, missing, stream_of
@@ -25,13 +26,18 @@ class _Table:
     path: Path
     columns: dict[str, np.ndarray]
 
-    def streams(self, time_column: str | None = None) -> list[Stream]:
-        t = self.columns.get(time_column) if time_column else None
+    def streams(self, imap: ImportMap | None = None) -> list[Stream]:
+        """Each column with its rate on the time column: the map's, else ``t_s`` if there,
+        else the row number (then the rate is per row and the kind says so)."""
+        name = imap.time_column if imap is not None else TIME
+        factor = imap.time_factor if imap is not None else 1.0
+        t = self.columns[name] * factor if name in self.columns else None
+        kind = "column" if t is not None else "column (rate per row: no time column)"
         out = []
-        for name, values in self.columns.items():
+        for col, values in self.columns.items():
             finite = np.isfinite(values)
             times = t[finite] if t is not None else np.flatnonzero(finite).astype(float)
-            out.append(stream_of(name, "column", (), times))
+            out.append(stream_of(col, kind, (), times))
         return out
 
     def read(self, channels: Sequence[Channel], imap: ImportMap) -> dict[str, Series]:

@@ -57,7 +57,7 @@ class ULogSource:
             )
         return ulog
 
-    def streams(self, time_column: str | None = None) -> list[Stream]:
+    def streams(self, imap: ImportMap | None = None) -> list[Stream]:
         ulog = self._load()
         t0 = ulog.start_timestamp
         out = []
