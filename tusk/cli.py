@@ -28,6 +28,9 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.track",
     "tusk.commands.controller",
     "tusk.commands.demo",
+    "tusk.commands.import_",
+    "tusk.commands.export",
+    "tusk.commands.plot",
 ]
 
 DESCRIPTION = """\
