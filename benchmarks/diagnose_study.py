@@ -28,7 +28,6 @@ import dataclasses
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tusk.commands.executor_options import add_executor_options, executor_from_args  # noqa: E402
 from tusk.residuals import Settings, before_after, diagnose  # noqa: E402
 
 TUNNEL_FAMILIES = (
@@ -375,6 +375,7 @@ def main(argv=None) -> int:
         "40 s, validation runs of 20 s; default) or in full",
     )
     ap.add_argument("--jobs", type=int, default=1)
+    add_executor_options(ap)
     ap.add_argument("--out", type=Path, default=Path("study-out"))
     args = ap.parse_args(argv)
     effects = (
@@ -402,11 +403,8 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.plant == "tunnel":
         _calibration(Path(cache))
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            cases = list(pool.map(_run, jobs))
-    else:
-        cases = [_run(j) for j in jobs]
+    with executor_from_args(args, args.jobs) as pool:
+        cases = list(pool.map(_run, jobs))
     (args.out / "results.json").write_text(json.dumps(cases, indent=1, default=float))
     text = table(cases)
     (args.out / "table.md").write_text(text + "\n")

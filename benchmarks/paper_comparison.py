@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tusk.commands.executor_options import add_executor_options, executor_from_args
 from tusk.learning import MODEL_NAMES, RunArrays, default_calibration
 from tusk.learning.comparison import (
     ABLATION_MODELS,
@@ -94,7 +95,15 @@ def multispeed_training(campaign: Campaign, seed: int) -> Campaign:
 
 
 def diagnostics(
-    campaign, calibration, *, seeds, jobs, quiet, campaign_seed, ablation=ABLATION_MODELS
+    campaign,
+    calibration,
+    *,
+    seeds,
+    jobs,
+    quiet,
+    campaign_seed,
+    ablation=ABLATION_MODELS,
+    executor=None,
 ) -> dict:
     """The three one-change experiments of the module docstring."""
     train_runs, val_runs = campaign.by_role("training"), campaign.by_role("validation")
@@ -102,7 +111,14 @@ def diagnostics(
         campaign_arrays(campaign, calibration, role=role, taps=True, purpose="diagnostics")
         for role in ("training", "validation")
     )
-    kw = dict(seeds=seeds, models=DIAGNOSTIC_MODELS, jobs=jobs, quiet=quiet, ablation=ablation)
+    kw = dict(
+        seeds=seeds,
+        models=DIAGNOSTIC_MODELS,
+        jobs=jobs,
+        quiet=quiet,
+        ablation=ablation,
+        executor=executor,
+    )
     out = {}
     stage("diagnostic: applied deflections instead of commands", quiet=quiet)
     out["applied"] = compare_arrays(
@@ -205,7 +221,13 @@ def main(argv=None) -> int:
         "--no-ablation", action="store_true", help="no dimensional (scaling none) ablation"
     )
     parser.add_argument("--quiet", action="store_true")
+    add_executor_options(parser)
     args = parser.parse_args(argv)
+    with executor_from_args(args, args.jobs) as pool:
+        return _main(args, pool)
+
+
+def _main(args, pool) -> int:
     t0 = time.perf_counter()
     if args.campaign is not None:
         from tusk.runs import read_campaign
@@ -216,7 +238,9 @@ def main(argv=None) -> int:
         from tusk.tunnel import simulate_campaign
 
         stage("simulating the paper campaign", quiet=args.quiet)
-        campaign = simulate_campaign("paper", seed=args.campaign_seed, quiet=args.quiet, workers=2)
+        campaign = simulate_campaign(
+            "paper", seed=args.campaign_seed, quiet=args.quiet, executor=pool
+        )
     t_campaign = time.perf_counter() - t0
     stage("calibrating the probes", quiet=args.quiet)
     calibration = default_calibration(campaign, seed=0, quiet=args.quiet)
@@ -228,6 +252,7 @@ def main(argv=None) -> int:
         models=args.models,
         calibration=calibration,
         jobs=args.jobs,
+        executor=pool,
         quiet=args.quiet,
         model_dir=args.out / "models" if args.save_models else None,
         ablation=() if args.no_ablation else ABLATION_MODELS,
@@ -241,6 +266,7 @@ def main(argv=None) -> int:
             calibration,
             seeds=args.seeds,
             jobs=args.jobs,
+            executor=pool,
             quiet=args.quiet,
             campaign_seed=args.campaign_seed,
             ablation=() if args.no_ablation else ABLATION_MODELS,

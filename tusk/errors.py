@@ -137,3 +137,7 @@ def require(package: str, extra: str, purpose: str):
         return importlib.import_module(package)
     except ImportError as exc:
         raise MissingOptionalDependency(package, extra, purpose) from exc
+
+
+class ExecutorError(TuskError, RuntimeError):
+    """The executor cannot run tasks: a Ray cluster unreachable, refused, or missing tusk."""

@@ -111,6 +111,7 @@ def pcf_study(
     keep: str | None = None,
     out_paths: dict | None = None,
     progress=None,
+    executor=None,
 ) -> dict:
     """Run the study on PCF files ``paths``.
 
@@ -123,6 +124,7 @@ def pcf_study(
     keep : label of a variant whose test-point estimates each row keeps (``row["_estimate"]``,
         arrays, for figures) and whose calibration is saved to ``out_paths[path]`` when given.
     progress : a :class:`tusk.progress.Progress` (or None), advanced once per file.
+    executor : a :class:`tusk.executor.Executor` to run the files on instead (left open).
 
     Returns
     -------
@@ -132,18 +134,11 @@ def pcf_study(
     out_paths = {str(k): v for k, v in (out_paths or {}).items()}
     tasks = [(str(p), variants, seed, keep, out_paths.get(str(p))) for p in paths]
     rows = []
-    if jobs > 1 and len(tasks) > 1:
-        import multiprocessing as mp
+    from ..executor import using
 
-        # spawn: a forked torch can deadlock on its thread pools
-        with mp.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:
-            for row in pool.imap(_file_row, tasks):
-                rows.append(row)
-                if progress is not None:
-                    progress.update(1, row["file"])
-    else:
-        for task in tasks:
-            rows.append(_file_row(task))
+    with using(executor, min(jobs, max(1, len(tasks)))) as pool:
+        for row in pool.map(_file_row, tasks):
+            rows.append(row)
             if progress is not None:
-                progress.update(1, rows[-1]["file"])
+                progress.update(1, row["file"])
     return {"files": rows, "summary": summarize(rows, list(variants))}

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from . import add_common, emit_json, format_table
+from .executor_options import add_executor_options, executor_from_args
 
 DESCRIPTION = """\
 Calibrate five-hole probes and print the error table.
@@ -112,6 +113,7 @@ def register(commands) -> None:
         metavar="F",
         help="campaigns: share of grid attitudes held out for evaluation (default 0.2)",
     )
+    add_executor_options(p)
     add_common(p)
     p.set_defaults(func=run)
 
@@ -154,15 +156,16 @@ def _run_pcf(args, paths: list[Path]) -> int:
     out_paths = {p: _pcf_out_path(args, p, len(paths)) for p in paths} if args.out else None
     keep = args.method if (args.out is not None or args.figures is not None) else None
     with Progress(len(paths), "pcf files", quiet=args.quiet) as bar:
-        result = pcf_study(
-            paths,
-            variants=variants,
-            seed=args.seed,
-            jobs=args.jobs,
-            keep=keep,
-            out_paths=out_paths,
-            progress=bar,
-        )
+        with executor_from_args(args, min(args.jobs, len(paths))) as executor:
+            result = pcf_study(
+                paths,
+                variants=variants,
+                seed=args.seed,
+                executor=executor,
+                keep=keep,
+                out_paths=out_paths,
+                progress=bar,
+            )
     rows = [([r["file"], f"{r['mach']:g}", m], r[m]) for r in result["files"] for m in labels]
     print(error_table(rows, ["file", "Mach", "method"]))
     for r in result["files"]:

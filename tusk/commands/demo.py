@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from . import add_common, emit_json
+from .executor_options import add_executor_options, executor_from_args
 
 EPILOG = """\
 Generates the paper campaign in the virtual tunnel, calibrates the probes, trains the five
@@ -61,6 +62,7 @@ def register(commands) -> None:
         help="allocator weights rule: coefficients (default, docs/tracking.md) or "
         "fixed (W = I, l0 1e-4, l1 1e-3: the allocation defaults)",
     )
+    add_executor_options(p)
     add_common(p, json_help="also write results.json to this path")
     p.set_defaults(func=_demo)
 
@@ -76,7 +78,8 @@ def _demo(args: argparse.Namespace) -> int:
         target=args.target,
         weights=args.weights,
     )
-    results = run_demo(args.out, plan=plan, quiet=args.quiet)
+    with executor_from_args(args, plan.workers) as executor:
+        results = run_demo(args.out, plan=plan, quiet=args.quiet, executor=executor)
     for c in results["claims"]:
         print(f"{c['verdict']:>24}  {c['claim']}: {c['tunnel']}")
     print(

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from . import add_common, emit_json, format_table
+from .executor_options import add_executor_options, executor_from_args
 
 EPILOG = """\
 Every tick the tunnel's probes and taps go through the model's calibration to the observation,
@@ -120,6 +121,7 @@ def register(commands) -> None:
         metavar="DIR",
         help="write every closed-loop run there as a campaign (role tracking)",
     )
+    add_executor_options(p)
     add_common(p)
     p.set_defaults(func=_track)
 
@@ -185,17 +187,18 @@ def _track(args: argparse.Namespace) -> int:
             )
         target = WrenchTarget.from_run(read_run(args.target))
     setups = _setups(args)
-    result = tracking_experiment(
-        sources,
-        setups,
-        rounds=args.seeds,
-        settings=settings,
-        config=args.config,
-        target=target,
-        workers=args.workers,
-        keep_runs=args.record is not None,
-        quiet=args.quiet,
-    )
+    with executor_from_args(args, args.workers) as executor:
+        result = tracking_experiment(
+            sources,
+            setups,
+            rounds=args.seeds,
+            settings=settings,
+            config=args.config,
+            target=target,
+            executor=executor,
+            keep_runs=args.record is not None,
+            quiet=args.quiet,
+        )
     if args.record is not None:
         write_tracking_runs(result.pop("runs"), args.record)
         print(f"wrote {args.record}")

@@ -7,11 +7,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
 from . import add_common, emit_json, format_table
+from .executor_options import add_executor_options, executor_from_args
 
 GROUP_HELP = (
     "the virtual wind tunnel: `simulate` generates campaigns (probe calibration, "
@@ -69,6 +69,7 @@ def register(commands) -> None:
         default=None,
         help="processes to use; the data do not depend on it (default: up to 2)",
     )
+    add_executor_options(p)
     add_common(p, json_help="also write a summary (runs, sizes, timing) as JSON")
     p.set_defaults(func=simulate)
     _register_serve(commands)
@@ -80,14 +81,15 @@ def simulate(args: argparse.Namespace) -> int:
 
     config = TunnelConfig.coerce(args.config)
     start = time.perf_counter()
-    campaign = simulate_campaign(
-        args.campaign,
-        seed=args.seed,
-        config=config,
-        quick=args.quick,
-        quiet=args.quiet,
-        workers=args.workers if args.workers is not None else min(2, os.cpu_count() or 1),
-    )
+    with executor_from_args(args, args.workers) as executor:
+        campaign = simulate_campaign(
+            args.campaign,
+            seed=args.seed,
+            config=config,
+            quick=args.quick,
+            quiet=args.quiet,
+            executor=executor,
+        )
     generated = time.perf_counter() - start
     write_campaign(campaign, args.out)
     total = time.perf_counter() - start

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from ..executor import using
 from ..progress import Progress
 from ..runs import WRENCH, Campaign
 from .banalysis import b_analysis
@@ -45,16 +45,6 @@ def _fit_one(args):
     train_runs, name, seed, config, device = args
     model = fit_arrays(train_runs, name, config=config, seed=seed, device=device, quiet=True)
     return (name, seed, config.scaling), model
-
-
-def _pool_context():
-    """Fork on Linux while torch is not loaded here (fast, no main-module guard needed);
-    otherwise spawn, which needs the calling script to guard its entry point."""
-    import multiprocessing
-    import sys
-
-    fork_ok = sys.platform.startswith("linux") and "torch" not in sys.modules
-    return multiprocessing.get_context("fork" if fork_ok else "spawn")
 
 
 def _stats(values) -> dict:
@@ -161,6 +151,7 @@ def paper_comparison(
     model_dir: str | Path | None = None,
     quiet: bool = False,
     ablation=ABLATION_MODELS,
+    executor=None,
 ) -> dict:
     """Train every model for every seed on ``campaign`` and gather the paper's comparisons.
 
@@ -182,6 +173,8 @@ def paper_comparison(
     ablation : models trained again in the dimensional parameterization (scaling ``"none"``),
         same seeds (those of them in ``models``); ``()`` for none. Skipped when
         ``config.scaling`` is already ``"none"``.
+    executor : a :class:`tusk.executor.Executor` to run the fits on instead of ``jobs``
+        processes (left open).
 
     Returns
     -------
@@ -211,6 +204,7 @@ def paper_comparison(
         calibration=calibration,
         quiet=quiet,
         ablation=ablation,
+        executor=executor,
     )
     result["campaign"] = campaign.name
     result["calibration"] = type(calibration).__name__
@@ -218,17 +212,11 @@ def paper_comparison(
     return result
 
 
-def _fit_all(tasks: list, jobs: int, quiet: bool) -> dict:
+def _fit_all(tasks: list, jobs: int, quiet: bool, executor=None) -> dict:
     fitted = {}
     with Progress(len(tasks), "paper comparison: fits", quiet=quiet) as bar:
-        if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context()) as pool:
-                for key, model in pool.map(_fit_one, tasks):
-                    fitted[key] = model
-                    bar.update(1, "{} seed {} ({})".format(*key))
-        else:
-            for task in tasks:
-                key, model = _fit_one(task)
+        with using(executor, jobs) as pool:
+            for key, model in pool.map(_fit_one, tasks):
                 fitted[key] = model
                 bar.update(1, "{} seed {} ({})".format(*key))
     return fitted
@@ -277,6 +265,7 @@ def compare_arrays(
     calibration=None,
     quiet: bool = False,
     ablation=ABLATION_MODELS,
+    executor=None,
 ) -> dict:
     """:func:`paper_comparison` on runs already turned into arrays (13 observation columns),
     for experiments that change the data (other observations, other training runs)."""
@@ -285,7 +274,7 @@ def compare_arrays(
     abl_config = dataclasses.replace(config, scaling=ABLATION_SCALING)
     tasks = [(train, n, s, config, device) for n in models for s in seeds]
     tasks += [(train, n, s, abl_config, device) for n in ablation for s in seeds]
-    fitted = _fit_all(tasks, jobs, quiet)
+    fitted = _fit_all(tasks, jobs, quiet, executor)
     results = _model_results(fitted, models, seeds, config.scaling, val, calibration, model_dir)
     abl = None
     if ablation:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import ConfigError
+from ..executor import using
 from ..progress import stage
 from ..runs import write_campaign, write_json
 
@@ -130,8 +131,12 @@ def _load() -> list[float]:
         return []
 
 
-def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
-    """Run the demo into folder ``out``; returns what ``results.json`` holds."""
+def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False, executor=None) -> dict:
+    """Run the demo into folder ``out``; returns what ``results.json`` holds.
+
+    ``executor``: a :class:`tusk.executor.Executor` for the campaign, the fits and the tracking
+    rounds (left open); default a local pool of ``plan.workers`` processes. The results do not
+    depend on it (``results["executor"]`` records it)."""
     from ..calibration import calibrate_campaign, evaluate_campaign
     from ..calibration.figures import plot_campaign_evaluation
     from ..learning import MODEL_NAMES, campaign_arrays
@@ -153,11 +158,11 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     stages = Stages(7, quiet)
     load_start = _load()
-    with warnings.catch_warnings(record=True) as caught:
+    with using(executor, plan.workers) as pool, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         stages.begin("generate the paper campaign in the virtual tunnel")
         campaign = simulate_campaign(
-            "paper", seed=plan.campaign_seed, quick=plan.quick, quiet=quiet, workers=plan.workers
+            "paper", seed=plan.campaign_seed, quick=plan.quick, quiet=quiet, executor=pool
         )
         write_campaign(campaign, out / "campaign")
         stages.end()
@@ -182,7 +187,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             seeds=tuple(range(plan.seeds)),
             models=MODEL_NAMES,
             config=plan.train_config(),
-            jobs=plan.workers,
+            executor=pool,
             model_dir=out / "models",
             calibration=calibration,
             quiet=quiet,
@@ -206,7 +211,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             sources,
             setups,
             rounds=plan.seeds,
-            workers=plan.workers,
+            executor=pool,
             settings=plan.tracking_settings(),
             keep_runs=lambda label, r, run: r == 0,
             quiet=quiet,
@@ -253,6 +258,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
                 if issubclass(w.category, UserWarning)
             }
         ),
+        executor=pool.describe(),
         timing_s={**stages.times_s, "total": stages.elapsed_s},
         load_average={"start": load_start, "end": _load()},
         cpu_count=os.cpu_count(),

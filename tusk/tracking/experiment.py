@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from ..executor import using
 from ..learning.evaluate import speed_key
 from ..progress import Progress
 from ..runs import CONTROLS, WRENCH, Campaign, Run, write_campaign
@@ -77,6 +77,7 @@ def tracking_experiment(
     config=None,
     target=None,
     workers: int = 1,
+    executor=None,
     keep_runs=False,
     quiet: bool = False,
 ) -> dict:
@@ -94,6 +95,7 @@ def tracking_experiment(
     config : tunnel config for every run (default each set-up's own ``effects``).
     target : a :class:`~tusk.controller.WrenchTarget` replacing every set-up's own target.
     workers : processes (1: in this one).
+    executor : a :class:`tusk.executor.Executor` to run the rounds on instead (left open).
     keep_runs : keep the recorded runs in the result's ``"runs"`` (not JSON): True, or a
         predicate ``(label, round, run) -> bool``.
     quiet : no progress display.
@@ -120,16 +122,8 @@ def tracking_experiment(
     recorded: dict[tuple[str, int], list[Run]] = {}
     keep = keep_runs if callable(keep_runs) else (lambda *_: bool(keep_runs))
     with Progress(len(jobs), "tracking", quiet=quiet) as bar:
-        if workers > 1:
-            from ..learning.comparison import _pool_context
-
-            with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
-                for label, r, run in pool.map(_job, jobs):
-                    recorded.setdefault((label, r), []).append(run)
-                    bar.update(1, run.name)
-        else:
-            for job in jobs:
-                label, r, run = _job(job)
+        with using(executor, workers) as pool:
+            for label, r, run in pool.map(_job, jobs):
                 recorded.setdefault((label, r), []).append(run)
                 bar.update(1, run.name)
     result = {"models": {}, "runs": {}}

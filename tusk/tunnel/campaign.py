@@ -258,6 +258,7 @@ def simulate_campaign(
     quick: bool = False,
     quiet: bool = False,
     workers: int = 1,
+    executor=None,
 ) -> runs.Campaign:
     """Generate a campaign in the virtual tunnel.
 
@@ -269,6 +270,7 @@ def simulate_campaign(
     quick : the small version (fewer, shorter runs) for tests and ``tusk demo --quick``.
     quiet : no progress display.
     workers : processes to use (1: in this process); the result does not depend on it.
+    executor : a :class:`tusk.executor.Executor` to run the runs on instead (left open).
     """
     if name not in CAMPAIGNS:
         raise ConfigError(
@@ -278,18 +280,13 @@ def simulate_campaign(
     specs = CAMPAIGNS[name](quick=quick)
     done: list[runs.Run] = []
     with Progress(len(specs), f"tunnel {name}", quiet=quiet) as progress:
-        if workers > 1:
-            from concurrent.futures import ProcessPoolExecutor
+        from ..executor import using
 
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                jobs = [(s, cfg.to_dict(), seed) for s in specs]
-                for run in pool.map(_worker, jobs):
-                    done.append(run)
-                    progress.update(1, run.name)
-        else:
-            for spec in specs:
-                done.append(simulate_run(spec, cfg, seed))
-                progress.update(1, spec.name)
+        with using(executor, workers) as pool:
+            jobs = [(s, cfg.to_dict(), seed) for s in specs]
+            for run in pool.map(_worker, jobs):
+                done.append(run)
+                progress.update(1, run.name)
     meta = {
         "generator": "tusk.tunnel",
         "seed": int(seed),
