@@ -25,6 +25,7 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.onboard",
     "tusk.commands.track",
     "tusk.commands.demo",
+    "tusk.commands.sweep",
 ]
 
 DESCRIPTION = """\
