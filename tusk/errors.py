@@ -13,6 +13,18 @@ from pathlib import Path
 class TuskError(Exception):
     """Base class of every error raised by tusk."""
 
+    def __reduce__(self):
+        # Rebuilt from its message and attributes, not by calling __init__ again (whose
+        # arguments differ per class): an error raised in a worker process crosses back whole.
+        return (_rebuild_error, (type(self), self.args, self.__dict__))
+
+
+def _rebuild_error(cls, args, state):
+    error = cls.__new__(cls, *args)
+    error.args = args
+    error.__dict__.update(state)
+    return error
+
 
 class TuskWarning(UserWarning):
     """Base class of every warning issued by tusk."""
