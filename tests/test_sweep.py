@@ -95,7 +95,9 @@ def test_a_cell_is_known_by_its_inputs(tmp_path):
 
 
 def _numbers(result):
-    return [(c["axes"], c["numbers"]) for c in result["cells"]], result["groups"]
+    """The cells' and the groups' numbers (not their training times)."""
+    groups = [{k: v for k, v in g.items() if k != "train_time_s"} for g in result["groups"]]
+    return [(c["axes"], c["numbers"]) for c in result["cells"]], groups
 
 
 @pytest.fixture(scope="module")
@@ -138,4 +140,4 @@ def test_sweep_on_ray_gives_the_local_numbers(tiny_sweep, tmp_path, monkeypatch)
         on_ray = run_sweep(spec, tmp_path, executor=ray, quiet=True)
     assert on_ray["executor"]["executor"] == "ray" and on_ray["computed"] == 4
     assert _numbers(on_ray) == _numbers(local)
-    assert json.loads((tmp_path / "sweep.json").read_text())["groups"] == local["groups"]
+    assert _numbers(json.loads((tmp_path / "sweep.json").read_text())) == _numbers(local)

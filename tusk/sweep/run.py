@@ -49,12 +49,10 @@ def _prepare(spec: SweepSpec, tunnel: str, out: Path, executor, quiet: bool):
         executor=executor,
     )
     cal_path = folder / "calibration.safetensors"
-    if cal_path.is_file():
-        calibration = load_calibration(cal_path)
-    else:
-        calibration = calibrate_campaign(campaign, seed=0, quiet=quiet)
+    if not cal_path.is_file():
         folder.mkdir(parents=True, exist_ok=True)
-        calibration.save(cal_path)
+        calibrate_campaign(campaign, seed=0, quiet=quiet).save(cal_path)
+    calibration = load_calibration(cal_path)  # as a rerun reads it (the file keeps float32)
     train, val = (
         campaign_arrays(campaign, calibration, role=role, taps=True, purpose="tusk sweep")
         for role in ("training", "validation")
