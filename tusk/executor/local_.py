@@ -19,6 +19,19 @@ def pool_context():
     return multiprocessing.get_context("fork" if fork_ok else "spawn")
 
 
+def one_thread_per_worker() -> None:
+    """A worker's BLAS and OpenMP on one thread, as Ray gives its one-CPU tasks: ``workers``
+    processes then use ``workers`` cores. With two BLAS threads per worker on two shared cores
+    the threads spin waiting for one another (see :mod:`tusk.residuals.threads`)."""
+    import os
+
+    from ..residuals.threads import single_blas_thread
+
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"  # libraries loaded later in the worker (torch, scipy's BLAS)
+    single_blas_thread().__enter__()  # those loaded already; for the worker's whole life
+
+
 class LocalExecutor(Executor):
     """``workers`` processes; the pool starts at the first parallel call and is kept until
     :meth:`close`, so the stages of one command share it."""
@@ -36,7 +49,11 @@ class LocalExecutor(Executor):
                 yield i, fn(task)
             return
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=pool_context())
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=pool_context(),
+                initializer=one_thread_per_worker,
+            )
         pending = {self._pool.submit(fn, task): i for i, task in enumerate(tasks)}
         try:
             while pending:
