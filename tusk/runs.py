@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .atmosphere import air_density_kgm3 as _gas_law_density
-from .errors import RunFormatError
+from .errors import ConfigError, RunFormatError
 
 CONVENTIONS = "tusk-1"
 
@@ -30,6 +30,8 @@ TIME = "t_s"
 PROBE_PORTS = tuple(f"probe{p}_p{i}_pa" for p in (0, 1) for i in range(1, 6))
 TAPS = tuple(f"ps{i}_pa" for i in range(7))
 CONTROLS = ("u_la_deg", "u_ra_deg", "u_el_deg", "u_ru_deg")
+# the deflections the servos reached (a plant that models them reports these beside the command)
+APPLIED = ("applied_la_deg", "applied_ra_deg", "applied_el_deg", "applied_ru_deg")
 WRENCH = ("Fx_n", "Fy_n", "Fz_n", "Tx_nm", "Ty_nm", "Tz_nm")
 TARGETS = tuple(f"target_{c}" for c in WRENCH)
 TUNNEL_SPEED = "tunnel_speed_mps"
@@ -43,7 +45,7 @@ STATIC_PRESSURE = "static_pa"  # absolute static pressure, unlike the probe and 
 def probe_ports(probe: int) -> tuple[str, ...]:
     """Column names of the five ports of ``probe`` (0: right wing tip, 1: left)."""
     if probe not in (0, 1):
-        raise ValueError(f"probe must be 0 (right) or 1 (left), got {probe!r}")
+        raise ConfigError("probe", f"{probe!r}; give 0 (right wing tip) or 1 (left)")
     return PROBE_PORTS[5 * probe : 5 * probe + 5]
 
 
@@ -477,7 +479,7 @@ class Campaign:
         """Runs whose role is one of ``roles``, in campaign order."""
         unknown = set(roles) - set(ROLES)
         if unknown:
-            raise ValueError(f"unknown role(s) {sorted(unknown)}; roles are {ROLES}")
+            raise ConfigError("role", f"unknown role(s) {sorted(unknown)}; roles are {ROLES}")
         return [r for r in self.runs if r.role in roles]
 
     def __len__(self) -> int:

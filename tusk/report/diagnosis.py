@@ -5,38 +5,18 @@ The demo records Affine Sym (seed 0) tracking the 10 m/s set-ups in the campaign
 the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: delay, lag,
 deadband and backlash multiplied, the rate limit divided), an effect its training data did not
 have. ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config,
-seed, settings)`` finds the residual, names the effect, adds it, reports the errors before and
-after, and flies the set-ups again with the lag-aware command. Where :mod:`tusk.residuals`
-does not offer it (an older build), the section says so; if it raises, the rest of the report
-is still written and the section names the error.
+seed, controller)`` finds the residual, names the effect, adds it, reports the errors before and
+after, and flies the set-ups again with the lag-aware command. If it raises, the rest of the
+report is still written and the section names the error.
 """
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-PROVIDER = ("tusk.residuals.closing", "diagnosis_section")
 SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
 DIAGNOSIS_SPEED_MPS = 10.0  # in distribution: the residual is the servo's, not extrapolation
 DIAGNOSIS_ROUND = 100  # tunnel seeds apart from the tracking rounds'
-
-PENDING = (
-    "*Not available in this build:* `tusk.residuals.closing.diagnosis_section` is missing, so "
-    "this section (a recorded tracking run with servo lag, its residual, the diagnosis, the "
-    "effect added, the errors before and after, and a lag-aware command) is left out. "
-    "`tusk diagnose DIR/models/affine-sym_seed0.safetensors DIR/tracking_runs` diagnoses the "
-    "demo's own tracking runs.\n"
-)
-
-
-def _provider():
-    module_name, attr = PROVIDER
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError:
-        return None
-    return getattr(module, attr, None)
 
 
 def servo_truth(config) -> dict:
@@ -54,44 +34,38 @@ def servo_truth(config) -> dict:
 
 
 def _demote(markdown: str) -> str:
-    """The provider's headings one level down, under the report's own section heading."""
+    """The diagnosis report's headings one level down, under the report's own section heading."""
     return "\n".join(
         "#" + line if line.startswith("## ") else line for line in markdown.splitlines()
     )
 
 
-def _allocator_text(settings) -> str:
-    if settings.weights_rule == "coefficients":
+def _allocator_text(controller) -> str:
+    if controller.weights_rule == "coefficients":
         return "the tracking experiment's allocator (the coefficients rule)"
-    w = "I" if settings.weights is None else str(list(settings.weights))
+    w = "I" if controller.W is None else str(list(controller.W))
     return (
-        f"the allocation defaults as `tusk onboard` flies them (W = {w}, l0 {settings.l0:g}, "
-        f"l1 {settings.l1:g})"
+        f"the allocation defaults, the `fixed` weights rule (W = {w}, l0 {controller.l0:g}, "
+        f"l1 {controller.l1:g})"
     )
 
 
 def diagnosis_section(
-    *, out: Path, setups: list, model_file, seed: int = 0, settings=None
+    *, out: Path, setups: list, model_file, seed: int = 0, controller=None
 ) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
-    ``settings``: the allocator the slow-servo runs are flown with. Default
-    :class:`tusk.tracking.TrackingSettings` (the allocation defaults W = I, l0 1e-4, l1 1e-3),
-    which is what ``tusk onboard`` flies unless told otherwise: the section stands for a user's
-    recorded onboard runs. (The tracking experiment's ``coefficients`` rule smooths the commands
+    ``controller``: the controller set-up the slow-servo runs are flown with. Default the
+    ``fixed`` weights rule (W = I, l0 1e-4, l1 1e-3) on the set-ups' targets as given: a user's
+    runs recorded with the allocation defaults. (The ``coefficients`` rule smooths the commands
     to a time constant of about 1.4 ticks; with it, the surfaces move too little near the servo
     bandwidth for the lag to carry a material share of the residual: 2.5 %, under the 10 %
     rule, in the demo's setting.)"""
-    provider = _provider()
-    if provider is None:
-        return {
-            "markdown": PENDING,
-            "figures": [],
-            "results": {"status": "pending", "provider": ".".join(PROVIDER)},
-        }
+    from ..controller import ControllerSetup
     from ..learning import load_model
+    from ..residuals.closing import diagnosis_section as section_of
     from ..runs import Campaign, write_campaign
-    from ..tracking import TrackingSettings, round_seed, track_run
+    from ..tracking import round_seed, track_run
     from ..tracking.setups import select_setups
     from ..tunnel import TunnelConfig
 
@@ -100,7 +74,7 @@ def diagnosis_section(
         {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS}
     )
     truth = servo_truth(config)
-    settings = settings or TrackingSettings()
+    controller = controller or ControllerSetup(weights_rule="fixed", target_rule="setup")
     try:
         model = load_model(model_file)
         recorded = [
@@ -109,21 +83,21 @@ def diagnosis_section(
                 s,
                 config=config,
                 seed=round_seed(s, DIAGNOSIS_ROUND),
-                settings=settings,
+                controller=controller,
                 label="affine-sym",
                 name=f"{s.name}_slow_servos",
             )
             for s in chosen
         ]
         write_campaign(Campaign("slow-servos", recorded), out / "diagnosis_runs")
-        section = provider(
+        section = section_of(
             model,
             recorded,
             out / "diagnosis",
             setups=chosen,
             config=config,
             seed=seed,
-            settings=settings,
+            controller=controller,
         )
     except Exception as exc:  # noqa: BLE001 - one section must not cost the whole report
         message = f"{type(exc).__name__}: {exc}"
@@ -138,7 +112,7 @@ def diagnosis_section(
         f"tunnel with servos {SLOW_SERVOS:g} times slower than in its training data (the truth: "
         f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
         f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
-        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)}; the "
+        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(controller)}; the "
         "recorded runs are in `diagnosis_runs/`."
     )
     links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)

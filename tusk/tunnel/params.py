@@ -1,6 +1,6 @@
 """Physical parameters of the virtual tunnel, each with its source.
 
-Sources (see ../shared/REFERENCES.md):
+Sources (docs/references.md):
 
 [UMN]   University of Minnesota UAV lab, ``UASLab/OpenFlight``,
         ``Simulation/Libraries/UltraStick25e_config.m`` and ``UASLab/OpenFlightSim``
@@ -26,6 +26,14 @@ Numbers marked *tuned* are set so that the tunnel's own finite-difference deriva
 from __future__ import annotations
 
 import numpy as np
+
+from ..allocation.servo import (  # noqa: F401 - re-exported: the reference servos, defined once
+    SERVO_BACKLASH_DEG,
+    SERVO_DELAY_S,
+    SERVO_LAG_S,
+    SERVO_LIMIT_DEG,
+    SERVO_RATE_DPS,
+)
 
 DEG = np.pi / 180.0
 
@@ -164,7 +172,7 @@ PROBE_TAU_S = ((0.004, 0.006, 0.009, 0.012, 0.016), (0.005, 0.007, 0.011, 0.014,
 TAP_TAU_S = (0.004, 0.005, 0.006, 0.004, 0.005, 0.006, 0.004)
 TUBING_DELAY_S = 0.0009
 
-# ---------------------------------------------------------------- wing taps (DESIGN.md)
+# ---------------------------------------------------------------- wing taps (the paper's layout)
 # (span y [m], chord x/c, surface +1 upper / -1 lower): ps0-ps3 near the tip, ps4-ps6 mid-span.
 TAPS = (
     (0.50, 0.05, 1),
@@ -180,11 +188,8 @@ TAPS = (
 THICKNESS_CP = {0.05: -0.391, 0.50: -0.260, 0.90: 0.049}
 
 # ---------------------------------------------------------------- servos [UMN], [Hobby]
-SERVO_LIMIT_DEG = 25.0
-SERVO_DELAY_S = 0.020
-SERVO_LAG_S = 0.030
-SERVO_RATE_DPS = 150.0
-SERVO_BACKLASH_DEG = 1.0  # UMN hysteresis
+# SERVO_LIMIT_DEG, SERVO_DELAY_S, SERVO_LAG_S, SERVO_RATE_DPS, SERVO_BACKLASH_DEG: the
+# reference servos, defined once in tusk.allocation.servo (imported above)
 SERVO_DEADBAND_DEG = 0.2
 
 # ---------------------------------------------------------------- sensors and balance

@@ -2,7 +2,7 @@
 
 For unit tests of code above the link (the onboard loop's bookkeeping, logging, statistics):
 deterministic and instant. It exercises the real codec and device logic but no operating-system
-I/O; the link itself is tested over real pseudo-terminals (STYLE.md section 8).
+I/O; the link itself is tested over real pseudo-terminals (tests/test_io_pty.py).
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .device import PlantPort, StandInPlant
-from .devicecore import DeviceCore
+from ..device.core import DeviceCore
+from ..device.emulator import PlantPort, StandInPlant
+from ..device.safety import SafetyConfig
 from .link import Link
-from .safety import SafetyConfig
 
 
 class MockLink(Link):
