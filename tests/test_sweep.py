@@ -141,3 +141,40 @@ def test_sweep_on_ray_gives_the_local_numbers(tiny_sweep, tmp_path, monkeypatch)
     assert on_ray["executor"]["executor"] == "ray" and on_ray["computed"] == 4
     assert _numbers(on_ray) == _numbers(local)
     assert _numbers(json.loads((tmp_path / "sweep.json").read_text())) == _numbers(local)
+
+
+def _controllers(tmp_path):
+    """Two controller set-up files: the default, and the fixed weights rule."""
+
+    from tusk.controller import ControllerSetup
+
+    ControllerSetup().to_toml(tmp_path / "coefficients.toml")
+    ControllerSetup(weights_rule="fixed").to_toml(tmp_path / "fixed.toml")
+    return "[sweep]\ntrack = true\n[grid]\ncontroller = ['coefficients.toml', 'fixed.toml']\n"
+
+
+def test_a_controller_set_up_is_part_of_the_cell(tmp_path, capsys):
+    spec = load_spec(_spec(tmp_path, _controllers(tmp_path)))
+    assert spec.swept == ["controller"]
+    a, b = (cell_key(spec, c) for c in spec.cells)
+    assert a != b
+    with (tmp_path / "fixed.toml").open("a") as f:
+        f.write("# a comment changes no command\n")
+    assert cell_key(load_spec(spec.path), spec.cells[1]) == b
+    text = (tmp_path / "fixed.toml").read_text().replace('rule = "fixed"', 'rule = "fixd"')
+    (tmp_path / "fixed.toml").write_text(text)
+    assert main(["sweep", str(spec.path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "fixed.toml" in err and "fixd" in err
+
+
+@pytest.mark.slow
+def test_each_cell_tracks_with_its_controller_set_up(tmp_path):
+    text = _controllers(tmp_path).replace("track = true", "track = true\ntrack_s = 2.0")
+    text += "[training.default]\nmax_epochs = 2\npatience = 2\n"
+    result = run_sweep(load_spec(_spec(tmp_path, text)), tmp_path / "out", workers=2, quiet=True)
+    coefficients, fixed = (c["numbers"] for c in result["cells"])
+    assert coefficients["val_rmse_10"] == fixed["val_rmse_10"]  # the same model
+    assert coefficients["track_rmse"] != fixed["track_rmse"]  # flown by another allocator
+    weights = [c["inputs"]["track"]["controller"]["weights"]["rule"] for c in result["cells"]]
+    assert weights == ["coefficients", "fixed"]

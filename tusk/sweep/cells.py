@@ -16,25 +16,6 @@ IN_DISTRIBUTION_MPS = 10.0
 SHIFTED_MPS = 14.0
 
 
-def tracking_settings(controller: str | None):
-    """The tracking allocator: the experiment's default, or a controller set-up file."""
-    from ..tracking import TrackingSettings
-
-    if controller is None:
-        return TrackingSettings.experiment()
-    try:
-        from ..controller.setup import ControllerSetup
-    except ImportError:
-        from ..errors import ConfigError
-
-        raise ConfigError(
-            "controller",
-            f"{controller}: controller set-up files need tusk.controller.setup "
-            "(ControllerSetup), which this tusk does not have yet",
-        ) from None
-    return ControllerSetup.from_toml(controller)
-
-
 def _evaluation_numbers(evaluation: dict) -> dict:
     """The numbers the sweep's table shows from :func:`tusk.learning.evaluate_arrays`."""
     per_speed = evaluation["per_speed"]
@@ -58,11 +39,31 @@ def _tracking_numbers(result: dict) -> dict:
     }
 
 
+def _track(model, setups, *, controller: str | None, track_s: float | None) -> dict:
+    """Round 0 of the tracking experiment with the cell's controller set-up and its target."""
+    from ..controller import WrenchTarget
+    from ..runs import read_run
+    from ..tracking import tracking_experiment, truncated, with_target
+    from .spec import controller_setup
+
+    setup = controller_setup(controller)
+    target = None
+    if setup.target_rule == "file":
+        target = WrenchTarget.from_run(read_run(setup.target_path()))
+    else:  # before truncating: the program is relative to the set-up's mean attitude
+        setups = with_target(setups, setup.target_rule)
+    setups = [truncated(s, track_s) for s in setups]
+    return tracking_experiment(
+        {"model": model}, setups, rounds=1, controller=setup, target=target, quiet=True
+    )
+
+
 def run_cell(task) -> dict:
     """Train ``model`` with ``training`` and ``seed``; evaluate; track when set-ups are given.
 
     ``task``: (model name, TrainConfig dict, seed, train arrays, validation arrays, calibration
-    arrays, calibration header, tracking set-ups or None, tracking options). Returns the
+    arrays, calibration header, tracking set-ups or None, ``{"controller": file or None,
+    "track_s": seconds or None}``). Returns the
     cell's numbers, its training time and epochs, and ``model_bytes`` (the model file).
     """
     from ..calibration.aircraft import AircraftCalibration
@@ -76,16 +77,7 @@ def run_cell(task) -> dict:
     model.calibration = AircraftCalibration.from_arrays(cal_arrays, cal_header)
     numbers = _evaluation_numbers(evaluate_arrays(model, val))
     if setups is not None:
-        from ..tracking import tracking_experiment
-
-        result = tracking_experiment(
-            {"model": model},
-            setups,
-            rounds=1,
-            settings=tracking_settings(track["controller"]),
-            quiet=True,
-        )
-        numbers.update(_tracking_numbers(result))
+        numbers.update(_tracking_numbers(_track(model, setups, **track)))
     with tempfile.TemporaryDirectory() as tmp:
         path = model.save(Path(tmp) / "model.safetensors")
         model_bytes = path.read_bytes()

@@ -36,7 +36,7 @@ def _prepare(spec: SweepSpec, tunnel: str, out: Path, executor, quiet: bool):
     """Campaign (in parallel on the executor), calibration (cached on disk), arrays, set-ups."""
     from ..calibration import calibrate_campaign, load_calibration
     from ..learning import campaign_arrays
-    from ..tracking import campaign_setups, truncated, with_target
+    from ..tracking import campaign_setups
     from ..tunnel import simulate_campaign
 
     folder = out / "data" / digest(spec.data_inputs(tunnel))
@@ -57,18 +57,14 @@ def _prepare(spec: SweepSpec, tunnel: str, out: Path, executor, quiet: bool):
         campaign_arrays(campaign, calibration, role=role, taps=True, purpose="tusk sweep")
         for role in ("training", "validation")
     )
-    setups = None
-    if spec.track:
-        setups = [
-            truncated(s, spec.track_s) for s in with_target(campaign_setups(campaign), spec.target)
-        ]
+    setups = campaign_setups(campaign) if spec.track else None  # each cell targets its own
     cal_arrays, cal_header = calibration.to_arrays()
     return train, val, cal_arrays, cal_header, setups
 
 
 def _task(spec: SweepSpec, cell: Cell, data) -> tuple:
     train, val, cal_arrays, cal_header, setups = data
-    track = {"controller": cell.controller} if spec.track else None
+    track = {"controller": cell.controller, "track_s": spec.track_s} if spec.track else None
     return (
         cell.model,
         spec.training[cell.training].to_dict(),

@@ -8,14 +8,13 @@
     campaign_seed = 0
     track = false             # also track each cell's model in the virtual tunnel
     track_s = 10.0            # track the first S seconds of each set-up (default all)
-    target = "attitude"       # tracking target: attitude | setup
 
     [grid]                    # every combination of these lists is a cell
     model = ["affine-sym"]    # model names (tusk train --model)
     training = ["default", "short"]   # names of [training.NAME] tables ("default": TrainConfig())
     seed = [0, 1, 2]          # training seeds: the table gives mean and spread over them
     tunnel = ["paper"]        # tunnel presets or config JSON files (paths relative to the spec)
-    controller = ["box.toml"] # controller set-up files (tusk.controller.ControllerSetup), track
+    controller = ["box.toml"] # controller set-up files (tusk controller init); with track
 
     [training.short]          # TrainConfig fields (tusk.learning.TrainConfig)
     max_epochs = 30
@@ -25,7 +24,7 @@
     seed = 7
 
 A cell's inputs (each axis's value resolved: the whole training config, the whole tunnel config,
-the controller file's bytes) are its identity: :func:`cell_key` hashes them, so a rerun finds
+the whole controller set-up) are its identity: :func:`cell_key` hashes them, so a rerun finds
 the cells already done whatever their order in the spec.
 """
 
@@ -47,7 +46,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 AXES = ("model", "training", "tunnel", "controller", "seed")
 DEFAULTS = {"model": "affine-sym", "training": "default", "tunnel": "paper", "controller": None}
-SWEEP_KEYS = ("campaign", "quick", "campaign_seed", "track", "track_s", "target")
+SWEEP_KEYS = ("campaign", "quick", "campaign_seed", "track", "track_s")
 TABLES = ("sweep", "grid", "cell", "training")
 DEFAULT_TRAINING = "default"
 
@@ -78,7 +77,6 @@ class SweepSpec:
     campaign_seed: int = 0
     track: bool = False
     track_s: float | None = None
-    target: str = "attitude"
 
     @property
     def swept(self) -> list[str]:
@@ -108,14 +106,23 @@ class SweepSpec:
             "track": None,
         }
         if self.track:
+            controller = controller_setup(cell.controller)
+            target_file = None
+            if controller.target_rule == "file":
+                target_file = hashlib.sha256(controller.target_path().read_bytes()).hexdigest()
             inputs["track"] = {
                 "track_s": self.track_s,
-                "target": self.target,
-                "controller": None
-                if cell.controller is None
-                else hashlib.sha256(Path(cell.controller).read_bytes()).hexdigest(),
+                "controller": controller.to_dict(),
+                "target_file": target_file,
             }
         return inputs
+
+
+def controller_setup(path: str | None):
+    """The cell's controller set-up: its file, or the default :class:`ControllerSetup`."""
+    from ..controller import ControllerSetup
+
+    return ControllerSetup() if path is None else ControllerSetup.from_toml(path)
 
 
 def digest(inputs: dict) -> str:
@@ -176,7 +183,6 @@ def load_spec(path) -> SweepSpec:
 
 
 def _sweep_options(path: Path, head: dict) -> dict:
-    from ..tracking import TARGET_MODES
     from ..tunnel.campaign import CAMPAIGNS
 
     out = {
@@ -185,7 +191,6 @@ def _sweep_options(path: Path, head: dict) -> dict:
         "campaign_seed": head.get("campaign_seed", 0),
         "track": head.get("track", False),
         "track_s": head.get("track_s"),
-        "target": head.get("target", "attitude"),
     }
     if out["campaign"] not in CAMPAIGNS:
         raise _fail(path, "sweep.campaign", f"unknown campaign; campaigns are {list(CAMPAIGNS)}")
@@ -198,8 +203,6 @@ def _sweep_options(path: Path, head: dict) -> dict:
         isinstance(out["track_s"], (int, float)) and out["track_s"] > 0
     ):
         raise _fail(path, "sweep.track_s", f"must be a positive number, got {out['track_s']!r}")
-    if out["target"] not in TARGET_MODES:
-        raise _fail(path, "sweep.target", f"must be one of {TARGET_MODES}")
     return out
 
 
@@ -284,4 +287,5 @@ def _checked(path: Path, cell: Cell, training: dict, track: bool) -> Cell:
             )
         if not Path(cell.controller).is_file():
             raise _fail(path, "controller", f"{cell.controller}: no such controller set-up file")
+        controller_setup(cell.controller)  # its own errors name its file, key and fix
     return cell
