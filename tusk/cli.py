@@ -31,6 +31,7 @@ COMMAND_MODULES: list[str] = [
     "tusk.commands.import_",
     "tusk.commands.export",
     "tusk.commands.plot",
+    "tusk.commands.sweep",
 ]
 
 DESCRIPTION = """\

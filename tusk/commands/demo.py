@@ -8,6 +8,7 @@ from pathlib import Path
 
 from . import add_common, emit_json
 from .controller import add_controller_options, controller_from_args
+from .executor_options import add_executor_options, executor_from_args
 
 EPILOG = """\
 Generates the paper campaign in the virtual tunnel, calibrates the probes, trains the five
@@ -56,6 +57,7 @@ def register(commands) -> None:
         "columns: the trim at the run's mean attitude)",
     )
     add_controller_options(p)
+    add_executor_options(p)
     add_common(p, json_help="also write results.json to this path")
     p.set_defaults(func=_demo)
 
@@ -70,7 +72,8 @@ def _demo(args: argparse.Namespace) -> int:
         campaign_seed=args.seed,
         controller=controller_from_args(args, target=args.target),
     )
-    results = run_demo(args.out, plan=plan, quiet=args.quiet)
+    with executor_from_args(args, plan.workers) as executor:
+        results = run_demo(args.out, plan=plan, quiet=args.quiet, executor=executor)
     for c in results["claims"]:
         print(f"{c['verdict']:>24}  {c['claim']}: {c['tunnel']}")
     print(

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..errors import ConfigError
 from . import add_common, emit_json, format_table
 from .controller import add_controller_options, controller_from_args
+from .executor_options import add_executor_options, executor_from_args
 
 EPILOG = """\
 Every tick the tunnel's probes and taps go through the model's calibration to the observation,
@@ -97,6 +98,7 @@ def register(commands) -> None:
         metavar="DIR",
         help="write every closed-loop run there as a campaign (role tracking)",
     )
+    add_executor_options(p)
     add_controller_options(p)
     add_common(p)
     p.set_defaults(func=_track)
@@ -136,17 +138,18 @@ def _track(args: argparse.Namespace) -> int:
     if controller.target_rule == "file":
         target = WrenchTarget.from_run(read_run(controller.target_path()))
     setups = _setups(args, controller)
-    result = tracking_experiment(
-        sources,
-        setups,
-        rounds=args.seeds,
-        controller=controller,
-        config=args.config,
-        target=target,
-        workers=args.workers,
-        keep_runs=args.record is not None,
-        quiet=args.quiet,
-    )
+    with executor_from_args(args, args.workers) as executor:
+        result = tracking_experiment(
+            sources,
+            setups,
+            rounds=args.seeds,
+            controller=controller,
+            config=args.config,
+            target=target,
+            executor=executor,
+            keep_runs=args.record is not None,
+            quiet=args.quiet,
+        )
     if args.record is not None:
         write_tracking_runs(result.pop("runs"), args.record)
         print(f"wrote {args.record}")
