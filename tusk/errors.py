@@ -137,3 +137,20 @@ def require(package: str, extra: str, purpose: str):
         return importlib.import_module(package)
     except ImportError as exc:
         raise MissingOptionalDependency(package, extra, purpose) from exc
+
+
+class MemoryLimitExceeded(TuskError, MemoryError):
+    """A job needs more memory than the user allows (``--max-memory``) or than is free.
+
+    Attributes
+    ----------
+    need_bytes : the estimate that exceeded the limit (None when an allocation failed).
+    limit_bytes : the limit (None: the machine's memory).
+    """
+
+    def __init__(
+        self, message: str, *, need_bytes: float | None, limit_bytes: float | None
+    ) -> None:
+        self.need_bytes = need_bytes
+        self.limit_bytes = limit_bytes
+        super().__init__(message)

@@ -1,7 +1,8 @@
 """Progress display for long work, on standard error.
 
 On a terminal it redraws one line at most every 0.2 s; elsewhere (CI logs, pipes) it prints a line
-at each tenth of the way, so logs stay short. ``quiet=True`` silences it.
+at each tenth of the way, so logs stay short. Every line after the first step says about how long
+is left, at the mean rate so far. ``quiet=True`` silences it.
 """
 
 from __future__ import annotations
@@ -46,7 +47,18 @@ class Progress:
         elapsed = now - self._start
         pct = 100.0 * self.done / self.total
         text = f"{self.label}: {self.done}/{self.total} ({pct:3.0f} %) {elapsed:6.1f} s"
+        left = self.time_left_s(now)
+        if left is not None:
+            text += f", {format_duration(left)} left"
         return f"{text}  {self.detail}" if self.detail else text
+
+    def time_left_s(self, now: float | None = None) -> float | None:
+        """Estimated time to finish [s], at the mean rate so far (None before the first step
+        and once done)."""
+        if not 0 < self.done < self.total:
+            return None
+        now = time.monotonic() if now is None else now
+        return (now - self._start) * (self.total - self.done) / self.done
 
     def close(self) -> None:
         if not self.quiet and self._tty:
@@ -58,6 +70,15 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def format_duration(seconds: float) -> str:
+    """``"about 45 s"``, ``"about 3 min"``, ``"about 1.2 h"``."""
+    if seconds < 90:
+        return f"about {seconds:.0f} s"
+    if seconds < 5400:
+        return f"about {seconds / 60:.0f} min"
+    return f"about {seconds / 3600:.1f} h"
 
 
 def stage(message: str, *, quiet: bool = False) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import runs_io
 from .atmosphere import air_density_kgm3 as _gas_law_density
 from .errors import RunFormatError
 
@@ -325,19 +326,13 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
     path = Path(path)
     if not path.is_file():
         raise RunFormatError(path, "file not found")
-    text = path.read_text(encoding="utf-8")
-    if not text.strip():
-        raise RunFormatError(path, "empty file", fix="a run needs a header row and data rows")
-    header = _parse_header(path, text)
-    body = text.partition("\n")[2]
-    if not body.strip():
-        raise RunFormatError(path, "no data rows", fix="a run needs at least one sample")
-    try:
-        table = np.loadtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2)
-    except ValueError:
-        raise _locate_bad_cell(path, text, header) from None
-    if table.shape[1] != len(header):
-        raise _locate_bad_cell(path, text, header)
+    if runs_io.is_parquet(path):
+        header, columns = runs_io.read_parquet(path)
+        line = io.StringIO()
+        csv.writer(line).writerow(header)
+        _parse_header(path, line.getvalue())  # the same rules for the column names
+    else:
+        header, columns = _read_csv(path)
     run_meta = _read_json(sidecar_path(path)) if sidecar_path(path).is_file() else {}
     for key, value in (meta or {}).items():
         if key in run_meta and run_meta[key] != value:
@@ -348,11 +343,25 @@ def read_run(path: str | Path, *, required: Iterable[str] = (), meta: dict | Non
                 fix="make the two agree",
             )
         run_meta[key] = value
-    run = Run(
-        {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(header)}, run_meta, path
-    )
+    run = Run(dict(zip(header, columns, strict=True)), run_meta, path)
     validate_run(run, required)
     return run
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[np.ndarray]]:
+    """Header and float64 columns of a CSV run; the text is read whole only to describe a bad
+    cell (:mod:`tusk.runs_io` parses the rows)."""
+    text = runs_io.read_head(path)
+    if not text.strip():
+        raise RunFormatError(path, "empty file", fix="a run needs a header row and data rows")
+    header = _parse_header(path, text)
+    body = text.partition("\n")[2]
+    if not body.strip():
+        raise RunFormatError(path, "no data rows", fix="a run needs at least one sample")
+    try:
+        return header, runs_io.read_csv_columns(path, len(header))
+    except ValueError:
+        raise _locate_bad_cell(path, path.read_text(encoding="utf-8"), header) from None
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -384,12 +393,16 @@ def format_rows(table: np.ndarray) -> str:
 
 
 def write_run(run: Run, path: str | Path) -> Path:
-    """Write ``run`` as CSV (lossless: shortest round-trip floats) plus its sidecar JSON."""
+    """Write ``run`` as CSV (lossless: shortest round-trip floats), or Parquet for a
+    ``.parquet`` path (lossless float64), plus its sidecar JSON."""
     path = Path(path)
     validate_run(run)
     path.parent.mkdir(parents=True, exist_ok=True)
-    table = np.column_stack(list(run.data.values()))
-    _atomic_write_text(path, ",".join(run.data) + "\n" + format_rows(table))
+    if runs_io.is_parquet(path):
+        runs_io.write_parquet(path, run.data)
+    else:
+        table = np.column_stack(list(run.data.values()))
+        _atomic_write_text(path, ",".join(run.data) + "\n" + format_rows(table))
     meta = {k: v for k, v in run.meta.items() if k != "name"}
     if meta:
         write_json(sidecar_path(path), meta)
@@ -526,8 +539,11 @@ def read_campaign(root: str | Path) -> Campaign:
     return Campaign(str(index.get("name", root.name)), runs, meta, root)
 
 
-def write_campaign(campaign: Campaign, root: str | Path) -> Path:
-    """Write every run of ``campaign`` as ``<name>.csv`` (+ sidecar) and ``campaign.json``."""
+def write_campaign(campaign: Campaign, root: str | Path, *, run_format: str = "csv") -> Path:
+    """Write every run of ``campaign`` as ``<name>.csv`` (``run_format="parquet"``:
+    ``<name>.parquet``, see :mod:`tusk.runs_io`) plus sidecar, and ``campaign.json``."""
+    if run_format not in ("csv", "parquet"):
+        raise ValueError(f"run_format must be 'csv' or 'parquet', got {run_format!r}")
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     names = [r.name for r in campaign.runs]
@@ -535,8 +551,8 @@ def write_campaign(campaign: Campaign, root: str | Path) -> Path:
         raise RunFormatError(root, "two runs share a name; run names become file names")
     entries = []
     for run in campaign.runs:
-        write_run(run, root / f"{run.name}.csv")
-        entry = {"file": f"{run.name}.csv"}
+        write_run(run, root / f"{run.name}.{run_format}")
+        entry = {"file": f"{run.name}.{run_format}"}
         entry.update(
             {k: run.meta[k] for k in ("role", "tunnel_speed_mps", "stage") if k in run.meta}
         )

@@ -77,6 +77,12 @@ def register(commands) -> None:
         help="comma list of reference columns (rig_alpha_deg, rig_beta_deg, "
         "tunnel_speed_mps) to test as unused channels too",
     )
+    p.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="memory the diagnosis may use (e.g. 8G): a campaign that needs more is refused "
+        "with what to do, before and while it runs, never an out-of-memory kill",
+    )
     add_common(p)
     p.set_defaults(func=_diagnose)
 
@@ -115,6 +121,20 @@ def _model(args, campaign):
 
 
 def _diagnose(args: argparse.Namespace) -> int:
+    """The diagnosis within ``--max-memory``: checked from the files' size before reading,
+    and a hard cap while it runs (tusk.memory)."""
+    from .. import memory
+
+    limit = memory.parse_size(args.max_memory) if args.max_memory else None
+    files = memory.campaign_files(args.data[0] if len(args.data) == 1 else args.data)
+    need = memory.BASE_BYTES + 8 * memory.file_cells(files)
+    memory.check_estimate(need, limit, f"reading {len(files)} run files", memory.DIAGNOSE_FIX)
+    with memory.MemoryCap(limit, "tusk diagnose", memory.DIAGNOSE_FIX):
+        return _diagnose_within(args, limit)
+
+
+def _diagnose_within(args: argparse.Namespace, limit: float | None) -> int:
+    from ..memory import diagnosis_cache_mb
     from ..residuals import Settings, augmented_model, before_after, diagnose
     from ..residuals.report import summary, to_json
     from ..runs import read_runs
@@ -123,12 +143,14 @@ def _diagnose(args: argparse.Namespace) -> int:
     campaign = read_runs(source)
     model, trained_on, model_name = _model(args, campaign)
     runs = _select(campaign, [r for r in args.roles.split(",") if r], trained_on)
+    campaign.runs = list(runs)  # the other runs' data are not needed again: free them
     settings = Settings(
         alpha=args.alpha,
         min_share=args.min_share,
         n_null=args.n_null,
         max_effects=args.max_effects,
         seed=args.seed,
+        cache_mb=diagnosis_cache_mb(sum(len(r) for r in runs), limit),
     )
 
     def split(text: str) -> tuple[str, ...]:

@@ -41,6 +41,7 @@ examples:
   tusk tunnel simulate --campaign paper --out data/paper
   tusk tunnel simulate --campaign paper --out data/quick --quick --seed 3
   tusk tunnel simulate --campaign paper --out data/lag --config lag.json --json summary.json
+  tusk tunnel simulate --campaign paper --out data/lab --length-scale 30
 """
 
 
@@ -64,6 +65,22 @@ def register(commands) -> None:
     )
     p.add_argument("--quick", action="store_true", help="the small version of the campaign")
     p.add_argument(
+        "--format",
+        choices=("csv", "parquet"),
+        default="csv",
+        dest="run_format",
+        help="run file format (parquet: much faster to write and read at lab scale; needs "
+        "the parquet extra)",
+    )
+    p.add_argument(
+        "--length-scale",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="every run K times longer, same design (lab-scale data: 30 is about 4 million "
+        "samples; default 1)",
+    )
+    p.add_argument(
         "--workers",
         type=int,
         default=None,
@@ -85,11 +102,12 @@ def simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         config=config,
         quick=args.quick,
+        length_scale=args.length_scale,
         quiet=args.quiet,
         workers=args.workers if args.workers is not None else min(2, os.cpu_count() or 1),
     )
     generated = time.perf_counter() - start
-    write_campaign(campaign, args.out)
+    write_campaign(campaign, args.out, run_format=args.run_format)
     total = time.perf_counter() - start
     rows = [
         [r.name, r.role, r.meta.get("tunnel_speed_mps"), r.meta.get("stage", ""), len(r)]
@@ -110,6 +128,7 @@ def simulate(args: argparse.Namespace) -> int:
             "out": str(args.out),
             "seed": args.seed,
             "quick": args.quick,
+            "length_scale": args.length_scale,
             "config": config.to_dict(),
             "samples": samples,
             "generate_s": generated,

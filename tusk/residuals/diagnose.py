@@ -66,6 +66,7 @@ class Settings:
     channel_floor: float = 0.05
     analysis_rate_hz: float = 100.0
     min_line_db: float = 10.0
+    cache_mb: float = 512.0  # features kept between steps; past it rebuilt (same values)
 
     def check(self) -> None:
         unknown = set(self.families) - set(FAMILIES)
@@ -225,6 +226,7 @@ def _diagnose(
         s.ridge,
         tuple(exclude_columns),
         tuple(include_columns),
+        cache_bytes=s.cache_mb * 1e6,
     )
     if s.nuisance:
         ctx.nuisance = Nuisance(data, analysis, weight=ctx.weight)
@@ -268,6 +270,7 @@ def _diagnose(
                     _drop(best, remaining, ctx)
                 else:
                     chosen = candidate
+            _release_fits(found, chosen)
             if chosen is None:
                 break
             effects.append(chosen)
@@ -322,6 +325,14 @@ def _raises_error(ctx: Context, effects: list[Effect], candidate: Effect) -> str
         f"{f.p_value:.3g}) but adding it raises the held-out RMSE from {before:.4g} to "
         f"{after:.4g}: not claimed"
     )
+
+
+def _release_fits(found: dict[str, Finding], chosen: Effect | None) -> None:
+    """Free the out-of-fold fits (N x 6 each) of the step's findings that were not selected:
+    only a selected effect's fit is used again, and on a long campaign they add up."""
+    for f in found.values():
+        if chosen is None or f is not chosen.finding:
+            f.fitted = None
 
 
 def _drop(f: Finding, remaining: list[str], ctx: Context) -> None:

@@ -174,6 +174,15 @@ def make_design(
     return Design(np.array(bounds), fold, seg_run)
 
 
+ROWS_PER_BLOCK = 32768  # rows per block of the nuisance basis: about 24 MB of float64 at a time
+
+
+def row_blocks(n: int, rows: int = ROWS_PER_BLOCK):
+    """``(lo, hi)`` bounds of consecutive blocks of at most ``rows`` of ``n`` rows."""
+    for lo in range(0, n, rows):
+        yield lo, min(lo + rows, n)
+
+
 class Nuisance:
     """What the base model's own inputs can explain: removed from residual and features alike.
 
@@ -183,6 +192,11 @@ class Nuisance:
     so that an imperfect base model is not mistaken for a missing effect, and a logged column
     that only repeats what o already says (a tunnel speed next to the probe airspeed) explains
     nothing new.
+
+    Memory: the basis is built block by block of rows, twice (its Gram matrix, then the
+    orthonormal basis), and only the orthonormal basis is kept, in float32 (the features it is
+    removed from are float32 already): about 4 bytes per sample and basis column, never the
+    float64 basis of the whole campaign.
     """
 
     def __init__(
@@ -200,38 +214,41 @@ class Nuisance:
         _, sv, vt = np.linalg.svd(o[:: max(1, len(o) // 20000)], full_matrices=False)
         keep = sv > 1e-6 * sv[0] if len(sv) else np.array([], bool)
         z = o @ vt[keep][:max_components].T
+        del o
         z = z / (z.std(axis=0) + 1e-12)
         u = data.u[analysis.idx]
         u = (u - u.mean(axis=0)) / (u.std(axis=0) + 1e-12)
-        runs_ = np.zeros((len(o), data.n_runs))
-        for i in range(data.n_runs):
-            runs_[analysis.bounds[i] : analysis.bounds[i + 1], i] = 1.0
-        lead = z[:, :4]
-        k = lead.shape[1]
-        quad = [lead[:, i] * lead[:, j] for i in range(k) for j in range(i, k)]
-        quad += [z[:, i] ** 2 for i in range(4, z.shape[1])]
-        blocks = [runs_, z, np.column_stack(quad) if quad else np.empty((len(o), 0))]
-        one_z = np.hstack([np.ones((len(o), 1)), z])
-        blocks += [u[:, j : j + 1] * one_z for j in range(u.shape[1])]
-        basis = np.hstack(blocks)
-        if weight is not None:  # the same weighted least squares as the tests
-            basis = basis * weight[:, None]
-        # orthonormal basis from the Gram matrix's eigenvectors (cheaper than a QR of the tall
-        # matrix; directions with no variance are dropped)
-        scale = np.sqrt(np.sum(basis**2, axis=0)) + 1e-300
-        basis = basis / scale
-        lam, vec = np.linalg.eigh(basis.T @ basis)
+        run_of = np.repeat(np.arange(data.n_runs), np.diff(analysis.bounds))
+        parts = (z, u, run_of, weight, data.n_runs)
+        n = len(z)
+        # pass 1: Gram matrix of the (weighted) basis; orthonormal directions from its
+        # eigenvectors (cheaper than a QR of the tall matrix; directions with no variance are
+        # dropped)
+        gram = None
+        for lo, hi in row_blocks(n):
+            b = _basis_rows(parts, lo, hi)
+            gram = b.T @ b if gram is None else gram + b.T @ b
+        scale = np.sqrt(np.diag(gram)) + 1e-300
+        lam, vec = np.linalg.eigh(gram / scale[:, None] / scale[None, :])
         keep = lam > 1e-10 * lam.max()
-        self.q = np.ascontiguousarray(basis @ (vec[:, keep] / np.sqrt(lam[keep])))
-        # float32 copies for removing the basis from features: twice as fast, and the
-        # statistics need nowhere near float64 accuracy in the features
-        self._q32 = self.q.astype(np.float32)
-        self._qt32 = np.ascontiguousarray(self._q32.T)
+        to_q = vec[:, keep] / np.sqrt(lam[keep]) / scale[:, None]
+        # pass 2: the orthonormal basis, float32 (removing it from features at twice the
+        # speed; the statistics need nowhere near float64 accuracy in the features)
+        self._q32 = np.empty((n, to_q.shape[1]), np.float32)
+        for lo, hi in row_blocks(n):
+            self._q32[lo:hi] = _basis_rows(parts, lo, hi) @ to_q
         self._qr = None
 
     @property
     def size(self) -> int:
-        return self.q.shape[1]
+        return self._q32.shape[1]
+
+    def _project(self, flat: np.ndarray) -> np.ndarray:
+        """Q' x (q, m) of (N, m) rows, in float32 as the basis, block by block."""
+        out = np.zeros((self.size, flat.shape[1]), np.float32)
+        for lo, hi in row_blocks(len(flat)):
+            out += self._q32[lo:hi].T @ flat[lo:hi].astype(np.float32)
+        return out
 
     def moments(self, x: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gram (C, k, k) and cross (C, k) of ``x`` with ``r`` after removing the basis from
@@ -239,10 +256,13 @@ class Nuisance:
         common = x.ndim == 2
         x3 = x[:, None, :] if common else x
         n, c, k = x3.shape[0], r.shape[1], x3.shape[2]
-        p = (self._qt32 @ x3.reshape(n, -1).astype(np.float32)).astype(float)
+        p = self._project(x3.reshape(n, -1)).astype(float)
         p = p.reshape(-1, x3.shape[1], k)
         if self._qr is None or self._qr[0] is not r:  # the same residual over a refinement
-            self._qr = (r, self.q.T @ r)
+            qr = np.zeros((self.size, r.shape[1]))
+            for lo, hi in row_blocks(len(r)):
+                qr += self._q32[lo:hi].T.astype(float) @ r[lo:hi]
+            self._qr = (r, qr)
         qr = self._qr[1]  # (q, C)
         g = np.einsum("nck,ncl->ckl", x3, x3) - np.einsum("qck,qcl->ckl", p, p)
         if common:
@@ -252,8 +272,32 @@ class Nuisance:
             h = np.einsum("nck,nc->ck", x3, r) - np.einsum("qck,qc->ck", p, qr)
         return g, h
 
-    def remove(self, x: np.ndarray) -> np.ndarray:
-        """``x`` minus its least-squares fit on the basis; (N, ...) in, same shape out."""
+    def remove(self, x: np.ndarray, *, dtype=float) -> np.ndarray:
+        """``x`` minus its least-squares fit on the basis; (N, ...) in, same shape out, as
+        ``dtype`` (float32 for features that are kept), block by block of rows."""
         flat = x.reshape(len(x), -1)
-        f32 = flat.astype(np.float32)
-        return (flat - self._q32 @ (self._qt32 @ f32)).reshape(x.shape)
+        p = self._project(flat)
+        out = np.empty(flat.shape, dtype)
+        for lo, hi in row_blocks(len(flat)):
+            out[lo:hi] = flat[lo:hi] - self._q32[lo:hi] @ p
+        return out.reshape(x.shape)
+
+
+def _basis_rows(parts, lo: int, hi: int) -> np.ndarray:
+    """Rows ``lo:hi`` of the nuisance basis (float64), weighted (see :class:`Nuisance`)."""
+    z_all, u_all, run_of, weight, n_runs = parts
+    z, u = z_all[lo:hi], u_all[lo:hi]
+    n = hi - lo
+    runs_ = np.zeros((n, n_runs))
+    runs_[np.arange(n), run_of[lo:hi]] = 1.0
+    lead = z[:, :4]
+    k = lead.shape[1]
+    quad = [lead[:, i] * lead[:, j] for i in range(k) for j in range(i, k)]
+    quad += [z[:, i] ** 2 for i in range(4, z.shape[1])]
+    blocks = [runs_, z, np.column_stack(quad) if quad else np.empty((n, 0))]
+    one_z = np.hstack([np.ones((n, 1)), z])
+    blocks += [u[:, j : j + 1] * one_z for j in range(u.shape[1])]
+    basis = np.hstack(blocks)
+    if weight is not None:  # the same weighted least squares as the tests
+        basis *= weight[lo:hi, None]
+    return basis

@@ -64,12 +64,19 @@ class RunSpec:
     meta: dict = field(default_factory=dict)
 
 
-def paper_specs(*, quick: bool = False) -> list[RunSpec]:
-    """The runs of the ``paper`` campaign (``quick``: the same design, fewer and shorter)."""
+def paper_specs(*, quick: bool = False, length_scale: float = 1.0) -> list[RunSpec]:
+    """The runs of the ``paper`` campaign (``quick``: the same design, fewer and shorter).
+
+    ``length_scale`` K makes every run K times longer (a calibration point is held K times
+    longer, the settling time stays): lab-scale data of the same design, 30 is about 4 million
+    samples.
+    """
+    if not length_scale > 0:
+        raise ConfigError("length_scale", f"must be > 0, got {length_scale!r}")
     specs: list[RunSpec] = []
 
     def add(name, role, speed, kind, duration, **meta):
-        specs.append(RunSpec(name, role, speed, kind, duration, len(specs), meta))
+        specs.append(RunSpec(name, role, speed, kind, duration * length_scale, len(specs), meta))
 
     hold = 1.0 if quick else 2.0
     for v in (8, 10, 12):
@@ -81,7 +88,7 @@ def paper_specs(*, quick: bool = False) -> list[RunSpec]:
                 "calibration",
                 hold * 25,
                 gust=gust,
-                hold_s=hold,
+                hold_s=hold * length_scale,
                 settle_s=0.5 if quick else 0.7,
                 description=f"probe calibration grid at {v} m/s, "
                 f"vane {'moving' if gust else 'parked'}",
@@ -258,6 +265,7 @@ def simulate_campaign(
     quick: bool = False,
     quiet: bool = False,
     workers: int = 1,
+    length_scale: float = 1.0,
 ) -> runs.Campaign:
     """Generate a campaign in the virtual tunnel.
 
@@ -269,13 +277,14 @@ def simulate_campaign(
     quick : the small version (fewer, shorter runs) for tests and ``tusk demo --quick``.
     quiet : no progress display.
     workers : processes to use (1: in this process); the result does not depend on it.
+    length_scale : every run this many times longer (see :func:`paper_specs`).
     """
     if name not in CAMPAIGNS:
         raise ConfigError(
             "campaign", f"unknown campaign {name!r}; campaigns are {', '.join(CAMPAIGNS)}"
         )
     cfg = TunnelConfig.coerce(config)
-    specs = CAMPAIGNS[name](quick=quick)
+    specs = CAMPAIGNS[name](quick=quick, length_scale=length_scale)
     done: list[runs.Run] = []
     with Progress(len(specs), f"tunnel {name}", quiet=quiet) as progress:
         if workers > 1:
@@ -294,6 +303,7 @@ def simulate_campaign(
         "generator": "tusk.tunnel",
         "seed": int(seed),
         "quick": bool(quick),
+        **({"length_scale": float(length_scale)} if length_scale != 1 else {}),
         "sample_rate_hz": SAMPLE_RATE_HZ,
         "effects": cfg.to_dict(),
     }

@@ -118,8 +118,16 @@ class _Features:
     def one(self, model: ActuatorModel) -> np.ndarray:
         return self.of([model])[0]
 
-    def gains(self, models: list[ActuatorModel], r: np.ndarray, *, chunk: int = 128) -> np.ndarray:
+    def chunk(self) -> int:
+        """Models to simulate at once: what fits the context's feature budget (applied
+        deflections of every run and the features of every model of the chunk)."""
+        n_max = max(len(v.t) for v in self.ctx.views)
+        per_model = 8 * (4 * n_max * len(self.ctx.views) + 3 * 6 * len(self.ctx.rs))
+        return self.ctx.feature_budget(per_model)
+
+    def gains(self, models: list[ActuatorModel], r: np.ndarray) -> np.ndarray:
         """In-sample gain of each model's features (for the estimate, not the test)."""
+        chunk = self.chunk()
         out = []
         for i in range(0, len(models), chunk):
             out += [self.ctx.gain(x, r, shared=False) for x in self.of(models[i : i + chunk])]
@@ -235,15 +243,22 @@ def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ActuatorModel) -
 def test(ctx: Context, r: np.ndarray) -> Finding:
     pts = grid()
     feats = _Features(ctx)
-    cache = ctx.cache.setdefault(FAMILY, {})
     loop_idx = [i for i, m in enumerate(pts) if np.isfinite(m.rate_dps) or m.backlash_deg > 0]
 
+    pending: dict[int, np.ndarray] = {}  # simulated in the current chunk, not kept
+
     def make(g: int) -> np.ndarray:
-        if g in loop_idx:  # sequential servo stages: simulated once per diagnosis
-            if not cache:
-                made = feats.of([pts[i] for i in loop_idx])
-                cache.update(zip(loop_idx, (x.astype(np.float32) for x in made), strict=True))
-            return np.asarray(cache[g], dtype=float)
+        if g in loop_idx:  # sequential servo stages: simulated a chunk of models at a time
+            key = (FAMILY, g)
+            if key not in ctx.cache and g not in pending:
+                todo = [i for i in loop_idx[loop_idx.index(g) :] if (FAMILY, i) not in ctx.cache]
+                todo = todo[: feats.chunk()]
+                for i, x in zip(todo, feats.of([pts[i] for i in todo]), strict=True):
+                    x = ctx.keep((FAMILY, i), x.astype(np.float32))  # while the budget lasts
+                    if (FAMILY, i) not in ctx.cache:
+                        pending[i] = x
+            x = ctx.cache[key] if key in ctx.cache else pending.pop(g)
+            return np.asarray(x, dtype=float)
         return feats.one(pts[g])
 
     res = ctx.shift_test(make, len(pts), r, shared=False)

@@ -120,6 +120,10 @@ class Context:
     include_columns: tuple[str, ...] = ()
     views: list[RunView] = field(default_factory=list)
     cache: dict = field(default_factory=dict)
+    # bytes of features kept between selection steps (:meth:`keep`); past it they are rebuilt
+    # when needed (the same values, more time): what bounds the memory of a long campaign
+    cache_bytes: float = 512e6
+    cached_bytes: int = 0
 
     def __post_init__(self) -> None:
         if not self.views:
@@ -165,9 +169,10 @@ class Context:
         residual is."""
         pairs = zip(self.views, self.analysis.strides, strict=True)
         x = np.concatenate([per_run(v)[::k] for v, k in pairs], axis=0)
-        if not weighted:
-            return x
-        return x * self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
+        if weighted:  # in place: x is a fresh array, and the features can be large
+            x = x if x.dtype == float else x.astype(float)
+            x *= self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
+        return x
 
     @property
     def sample_period_s(self) -> float:
@@ -186,15 +191,31 @@ class Context:
         """Per-channel features in wrench units divided by the residual scale (as r is)."""
         return x / self.data.scale[:, None] if x.ndim == 3 else x
 
-    def remove(self, x: np.ndarray) -> np.ndarray:
-        return self.nuisance.remove(x) if self.nuisance is not None else x
+    def remove(self, x: np.ndarray, *, dtype=float) -> np.ndarray:
+        if self.nuisance is not None:
+            return self.nuisance.remove(x, dtype=dtype)
+        return x.astype(dtype, copy=False)
 
     def perp(self, key, build: Callable[[], np.ndarray]) -> np.ndarray:
-        """Features with the nuisance basis removed, built once per diagnosis and kept (the
-        features do not change between selection steps, only the residual does)."""
-        if key not in self.cache:
-            self.cache[key] = self.remove(build()).astype(np.float32)
-        return self.cache[key]
+        """Features with the nuisance basis removed (float32), built once per diagnosis and
+        kept within :attr:`cache_bytes` (the features do not change between selection steps,
+        only the residual does); past the budget they are built again when asked for."""
+        if key in self.cache:
+            return self.cache[key]
+        return self.keep(key, self.remove(build(), dtype=np.float32))
+
+    def keep(self, key, value: np.ndarray) -> np.ndarray:
+        """Store ``value`` under ``key`` in :attr:`cache` if it fits in what is left of
+        :attr:`cache_bytes`; return it either way."""
+        if self.cached_bytes + value.nbytes <= self.cache_bytes:
+            self.cache[key] = value
+            self.cached_bytes += value.nbytes
+        return value
+
+    def feature_budget(self, bytes_per_item: float, *, most: int = 128) -> int:
+        """How many feature sets of ``bytes_per_item`` to build at once: as many as fit in an
+        eighth of :attr:`cache_bytes` (at least one, at most ``most``)."""
+        return int(np.clip(self.cache_bytes / 8 // max(bytes_per_item, 1), 1, most))
 
     def shift_test(
         self,
@@ -236,7 +257,7 @@ class Context:
         self, x: np.ndarray, r: np.ndarray, *, shared: bool = False, perp: bool = False
     ) -> np.ndarray:
         """Out-of-fold fit of features ``x`` (nuisance removed unless ``perp``) to ``r``."""
-        x = np.asarray(x if perp else self.remove(x), dtype=float)
+        x = np.asarray(x) if perp else self.remove(x)  # float32 features are not copied
         return out_of_fold(x, r, self.design, shared=shared, ridge=self.ridge)
 
 
@@ -254,7 +275,8 @@ class Finding:
     p_value : from the family's null (grid search or peak picking included).
     null : the null statistics.
     parameters : the estimate, JSON-ready, in physical units.
-    fitted : (N, 6) the out-of-fold fitted term in standardized residual units.
+    fitted : (N, 6) the out-of-fold fitted term in standardized residual units (None once
+        its selection step is over, unless the finding was selected).
     term : what the augmentation needs to rebuild the term (family-specific, JSON-ready).
     scan : descriptors for the report (e.g. the delay scan).
     refine : when set, improves ``parameters``, ``term`` and ``fitted`` in place; the

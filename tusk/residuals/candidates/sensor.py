@@ -79,7 +79,9 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
                 for v, k in zip(ctx.views, ctx.analysis.strides, strict=True)
             ]
         )
-        return ctx.standardized(x) * ctx.weight[:, None, None]
+        x /= ctx.data.scale[:, None]  # standardized (as r is) and weighted, in place
+        x *= ctx.weight[:, None, None]
+        return x
 
     def make(g: int) -> np.ndarray:
         return ctx.perp((FAMILY, g), lambda: build(g))
@@ -87,7 +89,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     res = ctx.shift_test(make, len(terms), r, shared=True, perp=True)
     term = terms[res.best]
     x = make(res.best)
-    lags = fit_coefficients(np.asarray(x, float), r, shared=True, ridge=ctx.ridge)
+    lags = fit_coefficients(x, r, shared=True, ridge=ctx.ridge)
     per_port = dict(zip(cols, (float(v) for v in lags), strict=True))
     groups = {}
     for name, members in (
@@ -111,6 +113,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     finding = Finding.of_shift(
         FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, shared=True, perp=True), term
     )
+    _release_sensitivities(ctx, cols)
     if params["lag_s"] <= 0:
         # a tube delays the pressure, it cannot lead the flow: a negative lag says the wrench
         # lags the pressures (unsteady lift, the balance's own dynamics, a shifted stream)
@@ -119,3 +122,18 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
             " ms): the wrench lags the pressures, not the pressures the flow"
         )
     return finding
+
+
+def _release_sensitivities(ctx: Context, cols: list[str]) -> None:
+    """Keep the runs' sensitivities for the next selection step only if they fit in the
+    context's feature budget (they are 8 bytes x 6 x columns per sample); else free them."""
+    keys = [("sensitivity", tuple(cols), int(k)) for k in ctx.analysis.strides]
+    if (FAMILY, "sensitivity kept") in ctx.cache:
+        return
+    size = sum(v._cache[k].nbytes for v, k in zip(ctx.views, keys, strict=True) if k in v._cache)
+    if ctx.cached_bytes + size <= ctx.cache_bytes:
+        ctx.cached_bytes += size
+        ctx.cache[(FAMILY, "sensitivity kept")] = True
+        return
+    for v, k in zip(ctx.views, keys, strict=True):
+        v._cache.pop(k, None)

@@ -74,7 +74,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     res = ctx.shift_test(make, len(terms), r, perp=True)
     term = terms[res.best]
     x = make(res.best)
-    coef = fit_coefficients(np.asarray(x, float), r, ridge=ctx.ridge) * ctx.data.scale[:, None]
+    coef = fit_coefficients(x, r, ridge=ctx.ridge) * ctx.data.scale[:, None]
     params = {
         "column": term["column"],
         "columns_tested": cols,

@@ -96,6 +96,9 @@ def _gram(x: np.ndarray) -> np.ndarray:
     return np.matmul(xt.transpose(0, 2, 1), xt)
 
 
+FFT_BLOCK_BYTES = 64e6  # working memory of one block of feature columns' correlations
+
+
 def tables(
     x: np.ndarray,
     r: np.ndarray,
@@ -110,15 +113,22 @@ def tables(
 
     Parameters
     ----------
-    x : (N, k) common or (N, C, k) per-channel features.
+    x : (N, k) common or (N, C, k) per-channel features (float32 or float64).
     r : (N, C) residual (standardized).
     shifts : (M + 1, S) from :func:`draw_shifts`.
     shared : coefficients shared by the channels (needs per-channel features).
     project : optional map removing a nuisance basis from the features (applied before
         scaling), e.g. :meth:`Nuisance.remove`.
     r_fft : optional cached conjugate FFTs of ``r`` per segment (:func:`residual_ffts`).
+
+    Memory: the features are taken to float64 and scaled one segment at a time, and the
+    correlations at every shift are computed for a block of feature columns at a time (only
+    the M + 1 shifts drawn are kept), so the working memory is that of one segment, never a
+    float64 copy of the whole feature matrix or of its correlations.
     """
-    x = np.asarray(x, dtype=float)
+    x = np.asarray(x)
+    if x.dtype not in (np.float32, np.float64):
+        x = x.astype(float)
     common = x.ndim == 2
     if x.shape[0] != r.shape[0] or (not common and x.shape[1] != r.shape[1]):
         raise DimensionError(f"features of shape {x.shape} do not match residual {r.shape}")
@@ -127,8 +137,7 @@ def tables(
     if project is not None:
         x = project(x)
     axes = (0,) if common else (0, 1)
-    scale = np.sqrt(np.mean(x**2, axis=axes)) + 1e-300
-    x = x / scale
+    scale = np.sqrt(_sum_squares(x, axes) / (x.size / x.shape[-1])) + 1e-300
     n_ch, k = r.shape[1], x.shape[-1]
     n_seg = design.n_segments
     r_fft = r_fft if r_fft is not None else residual_ffts(r, design)
@@ -137,20 +146,33 @@ def tables(
     cross0 = np.empty((n_seg, n_ch, k))
     for s in range(n_seg):
         sl = design.segment(s)
-        xs, rs = x[sl], r[sl]
+        xs, rs = x[sl].astype(float) / scale, r[sl]
         n = len(rs)
         fr = r_fft[s]  # (nf, C)
-        fx = np.fft.rfft(xs, axis=0)
         if common:
             gram[s] = xs.T @ xs
             cross0[s] = rs.T @ xs
-            corr = np.fft.irfft(fx[:, None, :] * fr[:, :, None], n, axis=0)  # (n, C, k)
         else:
             gram[s] = _gram(xs)
             cross0[s] = np.einsum("nck,nc->ck", xs, rs)
-            corr = np.fft.irfft(fx * fr[:, :, None], n, axis=0)
-        cross[s] = corr[shifts[:, s] % n]
+        cols = max(1, int(FFT_BLOCK_BYTES // (n * n_ch * 8 * 3)))
+        for a in range(0, k, cols):
+            b = min(a + cols, k)
+            fx = np.fft.rfft(xs[..., a:b], axis=0)
+            if common:
+                corr = np.fft.irfft(fx[:, None, :] * fr[:, :, None], n, axis=0)  # (n, C, kb)
+            else:
+                corr = np.fft.irfft(fx * fr[:, :, None], n, axis=0)
+            cross[s, :, :, a:b] = corr[shifts[:, s] % n]
     return Tables(gram, cross, cross0, shared, scale)
+
+
+def _sum_squares(x: np.ndarray, axes: tuple[int, ...], rows: int = 32768) -> np.ndarray:
+    """Sum of squares of ``x`` over ``axes`` in float64, a block of rows at a time."""
+    total = 0.0
+    for lo in range(0, len(x), rows):
+        total = total + np.sum(np.square(x[lo : lo + rows], dtype=float), axis=axes)
+    return total
 
 
 def residual_ffts(r: np.ndarray, design: Design) -> list[np.ndarray]:
@@ -313,21 +335,46 @@ def fit_coefficients(
 ) -> np.ndarray:
     """Ridge coefficients of features ``x`` for residual ``r`` on the rows in ``mask``.
 
-    Returns (C, k) (per-channel) or (k,) (shared), in the units of ``x``.
+    Returns (C, k) (per-channel) or (k,) (shared), in the units of ``x``. ``x`` may be float32;
+    the moments are summed in float64 a block of rows at a time (no copy of ``x``).
     """
-    if mask is not None:
-        x, r = x[mask], r[mask]
+    rows = np.arange(len(x)) if mask is None else np.flatnonzero(mask)
+    blocks = [rows[i : i + _ROWS] for i in range(0, len(rows), _ROWS)]
+    return _fit_moments(_moments(x, r, blocks), x.ndim == 2, r.shape[1], shared, ridge)
+
+
+_ROWS = 32768  # rows of features taken to float64 at a time
+
+
+def _moments(x: np.ndarray, r: np.ndarray, blocks) -> tuple:
+    """Sums over the rows in ``blocks`` (index arrays or slices) of the squares (k,), Gram
+    (C or 1, k, k) and cross (C, k) of unscaled features with ``r``, and the row count."""
     common = x.ndim == 2
     axes = (0,) if common else (0, 1)
-    scale = np.sqrt(np.mean(x**2, axis=axes)) + 1e-300
-    xs = x / scale
-    k = xs.shape[-1]
+    ss, g, h, n = 0.0, 0.0, 0.0, 0
+    for rows in blocks:
+        xb, rb = np.asarray(x[rows], dtype=float), r[rows]
+        ss = ss + np.sum(xb**2, axis=axes)
+        if common:
+            g = g + (xb.T @ xb)[None]
+            h = h + (xb.T @ rb).T
+        else:
+            g = g + _gram(xb)
+            h = h + np.einsum("nck,nc->ck", xb, rb)
+        n += xb.size // xb.shape[-1]
+    return ss, g, h, n
+
+
+def _fit_moments(m: tuple, common: bool, n_ch: int, shared: bool, ridge: float) -> np.ndarray:
+    """:func:`fit_coefficients` from :func:`_moments`: the columns scaled to unit mean square
+    on the fitting rows, ridge relative to the Gram matrix's trace."""
+    ss, g, h, n = m
+    scale = np.sqrt(ss / n) + 1e-300
+    g = g / scale[:, None] / scale[None, :]
+    h = h / scale
+    k = len(scale)
     if common:
-        g = np.broadcast_to(xs.T @ xs, (r.shape[1], k, k))
-        h = (xs.T @ r).T  # (C, k)
-    else:
-        g = _gram(xs)
-        h = np.einsum("nck,nc->ck", xs, r)
+        g = np.broadcast_to(g, (n_ch, k, k))
     if shared:
         g, h = g.sum(axis=0, keepdims=True), h.sum(axis=0, keepdims=True)
     lam = ridge * np.trace(g, axis1=1, axis2=2) / k + 1e-12
@@ -368,13 +415,29 @@ def in_sample_gain(
 def out_of_fold(
     x: np.ndarray, r: np.ndarray, design: Design, *, shared: bool = False, ridge: float = 1e-3
 ) -> np.ndarray:
-    """(N, C) prediction of ``r`` from ``x``, each fold predicted by a fit on the others."""
+    """(N, C) prediction of ``r`` from ``x``, each fold predicted by a fit on the others.
+
+    The moments of every segment are summed once (a block of rows at a time, ``x`` float32 or
+    float64, never copied whole); a fold's fit is the sum over the other folds' segments.
+    """
+    common = x.ndim == 2
+    per_seg = []
+    for s in range(design.n_segments):
+        sl = design.segment(s)
+        per_seg.append(_moments(x, r, _slices(sl.start, sl.stop)))
     out = np.zeros_like(r)
     for f in range(design.n_folds):
-        mask = design.fold_mask(f)
-        beta = fit_coefficients(x, r, ~mask, shared=shared, ridge=ridge)
-        out[mask] = apply_coefficients(x[mask], beta)
+        fit = [m for m, fold in zip(per_seg, design.fold, strict=True) if fold != f]
+        m = tuple(sum(parts) for parts in zip(*fit, strict=True))
+        beta = _fit_moments(m, common, r.shape[1], shared, ridge)
+        for s in np.flatnonzero(design.fold == f):
+            for rows in _slices(int(design.bounds[s]), int(design.bounds[s + 1])):
+                out[rows] = apply_coefficients(np.asarray(x[rows], dtype=float), beta)
     return out
+
+
+def _slices(lo: int, hi: int, rows: int = _ROWS) -> list[slice]:
+    return [slice(a, min(a + rows, hi)) for a in range(lo, hi, rows)]
 
 
 def stack_features(parts: Sequence[np.ndarray]) -> np.ndarray:
