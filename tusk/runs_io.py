@@ -23,6 +23,7 @@ from .errors import MissingOptionalDependency, RunFormatError
 
 PARQUET_SUFFIXES = (".parquet", ".pq")
 _HEAD_BYTES = 65536
+_CSV_BLOCK_BYTES = 1 << 20  # per parsing thread; a column's buffers are then ~100 kB+
 
 
 def is_parquet(path: str | Path) -> bool:
@@ -71,7 +72,9 @@ def read_csv_columns(path: Path, n_columns: int) -> list[np.ndarray]:
     try:
         table = pa.csv.read_csv(
             path,
-            read_options=pa.csv.ReadOptions(skip_rows=1, column_names=names),
+            read_options=pa.csv.ReadOptions(
+                skip_rows=1, column_names=names, block_size=_CSV_BLOCK_BYTES
+            ),
             convert_options=pa.csv.ConvertOptions(
                 column_types=dict.fromkeys(names, pa.float64()),
                 null_values=[],
@@ -83,12 +86,19 @@ def read_csv_columns(path: Path, n_columns: int) -> list[np.ndarray]:
         raise ValueError(str(exc)) from None
     if table.num_rows == 0:
         raise ValueError("no data rows")
-    return _arrow_columns(table)
+    held = [table]
+    del table
+    return _arrow_columns(held)
 
 
-def _arrow_columns(table) -> list[np.ndarray]:
-    """Float64 numpy columns of an Arrow table, each its own writable array, the table's
-    buffers released column by column (peak: the table plus one column)."""
+def _arrow_columns(held: list) -> list[np.ndarray]:
+    """Float64 numpy columns of the Arrow table in ``held`` (taken out of it, so that no
+    other reference keeps it), each its own writable array, the table's buffers released
+    column by column (peak: the table plus one column)."""
+    import pyarrow as pa
+
+    table = held.pop()
+    pool = pa.default_memory_pool()
     out = []
     while table.num_columns:
         col = table.column(0)
@@ -98,6 +108,7 @@ def _arrow_columns(table) -> list[np.ndarray]:
         chunks = [c.to_numpy(zero_copy_only=False) for c in col.chunks]
         out.append(np.concatenate(chunks) if len(chunks) != 1 else chunks[0].copy())
         del col, chunks
+        pool.release_unused()
     return out
 
 
@@ -107,7 +118,7 @@ def read_parquet(path: Path) -> tuple[list[str], list[np.ndarray]]:
     import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(path)
+        table = pq.ParquetFile(path, memory_map=False).read(use_threads=True)
     except (pa.ArrowInvalid, OSError) as exc:
         raise RunFormatError(
             path, f"cannot be read as Parquet ({exc})", fix="is this the right file?"
@@ -122,8 +133,9 @@ def read_parquet(path: Path) -> tuple[list[str], list[np.ndarray]]:
                 column=field.name,
                 fix="every column of a run is numeric (float or integer)",
             )
-    table = table.cast(pa.schema([(n, pa.float64()) for n in names]))
-    return names, _arrow_columns(table)
+    held = [table.cast(pa.schema([(n, pa.float64()) for n in names]))]
+    del table
+    return names, _arrow_columns(held)
 
 
 def write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:

@@ -1,0 +1,232 @@
+"""Lab-scale data (issue 18): the bounded-memory diagnosis gives what the cached one gives, the
+block-wise statistics equal their whole-matrix definitions, the columnar run reader equals the
+reference parser, and a campaign too large for --max-memory is refused with what to do."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from tusk import runs, runs_io
+from tusk.cli import main
+from tusk.errors import ConfigError, MemoryLimitExceeded, RunFormatError
+from tusk.memory import MemoryCap, check_estimate, parse_size
+from tusk.progress import Progress
+from tusk.residuals import LinearAffineModel, Settings, diagnose
+from tusk.residuals.residual import Nuisance, analysis_grid, compute_residuals
+from tusk.residuals.selection.nulltest import Design, fit_coefficients, out_of_fold
+from tusk.tunnel.campaign import paper_specs
+
+from .independent_plant import effect, simulate_campaign
+
+
+@pytest.fixture(scope="module")
+def lagged():
+    camp = simulate_campaign(effect("actuator-dynamics", 1.0, seed=3), seed=3, duration_s=12.0)
+    return LinearAffineModel().fit(camp.by_role("training")), camp.by_role("validation")
+
+
+def _summary(d):
+    return [
+        {
+            name: (f.share, f.p_value, f.p_channel, repr(f.parameters), f.unresolved)
+            for name, f in step.items()
+        }
+        for step in d.steps
+    ]
+
+
+def test_no_feature_cache_gives_the_same_diagnosis(lagged):
+    """Past the feature budget the features are rebuilt, not approximated: with no cache at all
+    the verdict, every share, p-value and estimate of every step are those of the cached run."""
+    model, val = lagged
+    kept = diagnose(model, val, settings=Settings(max_effects=2, n_null=120, families=FAM))
+    rebuilt = diagnose(
+        model, val, settings=Settings(max_effects=2, n_null=120, families=FAM, cache_mb=0)
+    )
+    assert kept.verdict == rebuilt.verdict == "actuator-dynamics"
+    assert rebuilt.context.cache_bytes == 0 and rebuilt.context.cached_bytes == 0
+    assert kept.context.cached_bytes > 0
+    assert _summary(kept) == _summary(rebuilt)
+    # only the selected effects keep their out-of-fold fits
+    for step in rebuilt.steps:
+        for f in step.values():
+            assert (f.fitted is not None) == any(f is e.finding for e in rebuilt.effects)
+
+
+FAM = ("measurement-delay", "actuator-dynamics", "sensor-dynamics")
+
+
+def test_nuisance_removal_is_the_least_squares_residual(lagged):
+    """The block-wise, float32 basis removes what a least-squares fit on the whole float64
+    basis would (to float32 accuracy)."""
+    model, val = lagged
+    data = compute_residuals(model, val)
+    analysis = analysis_grid(data)
+    w = np.linspace(0.5, 1.5, len(analysis.idx))
+    nuis = Nuisance(data, analysis, weight=w)
+    x = np.random.default_rng(0).normal(size=(len(analysis.idx), 3))
+    q = nuis._q32.astype(float)
+    assert np.allclose(q.T @ q, np.eye(nuis.size), atol=2e-4)
+    # the basis spans the run intercepts (times the weights)
+    run_of = np.repeat(np.arange(data.n_runs), np.diff(analysis.bounds))
+    ind = (run_of[:, None] == np.arange(data.n_runs)[None]) * w[:, None]
+    assert np.abs(nuis.remove(ind)).max() < 1e-4 * np.abs(ind).max()
+    coef, *_ = np.linalg.lstsq(q, x, rcond=None)
+    assert np.allclose(nuis.remove(x), x - q @ coef, atol=1e-4)
+    assert nuis.remove(x, dtype=np.float32).dtype == np.float32
+
+
+def test_block_moments_equal_the_whole_matrix_fit():
+    """fit_coefficients and out_of_fold sum moments a block of rows at a time: the same ridge
+    fit as one on the whole (float64) matrix, for float32 features too."""
+    rng = np.random.default_rng(1)
+    n = 70_000  # more than one block of rows
+    x = rng.normal(size=(n, 6, 2)) * [1.0, 30.0]
+    r = x @ np.array([0.5, -0.01]) + rng.normal(size=(n, 6))
+    beta = fit_coefficients(x, r)
+    xs = x / np.sqrt(np.mean(x**2, axis=(0, 1)))
+    g, h = np.einsum("nck,ncl->ckl", xs, xs), np.einsum("nck,nc->ck", xs, r)
+    lam = 1e-3 * np.trace(g, axis1=1, axis2=2) / 2 + 1e-12
+    ref = np.linalg.solve(g + lam[:, None, None] * np.eye(2), h[..., None])[..., 0]
+    assert np.allclose(beta, ref / np.sqrt(np.mean(x**2, axis=(0, 1))), rtol=1e-9)
+    d = Design(np.array([0, 20_000, 45_000, n]), np.array([0, 1, 0]), np.arange(3))
+    oof = out_of_fold(x.astype(np.float32), r, d)
+    for f in (0, 1):
+        mask = d.fold_mask(f)
+        b = fit_coefficients(x.astype(np.float32)[~mask], r[~mask])
+        assert np.allclose(oof[mask], np.einsum("nck,ck->nc", x[mask], b), atol=1e-4)
+
+
+def _write_csv(path, header, rows):
+    path.write_text(header + "\n" + "".join(r + "\n" for r in rows), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(params=["pyarrow", "numpy"])
+def backend(request, monkeypatch):
+    if request.param == "numpy":
+        monkeypatch.setattr(runs_io, "_pyarrow", lambda: None)
+    else:
+        pytest.importorskip("pyarrow")
+    return request.param
+
+
+def test_both_csv_readers_equal_the_reference_parser(tmp_path, backend):
+    rng = np.random.default_rng(2)
+    table = np.column_stack([np.arange(1, 2001) * 0.01, rng.normal(size=(2000, 3)) * 1e3])
+    text = ",".join(["t_s", "Fx_n", "ps0_pa", "motor_rpm"]) + "\n" + runs.format_rows(table)
+    path = tmp_path / "run.csv"
+    path.write_text(text.replace("\n", "\r\n", 5), encoding="utf-8")
+    run = runs.read_run(path)
+    ref = np.loadtxt(io.StringIO(text.partition("\n")[2]), delimiter=",")
+    assert run.columns == ["t_s", "Fx_n", "ps0_pa", "motor_rpm"]
+    for i, c in enumerate(run.columns):
+        assert np.array_equal(run[c], ref[:, i]) and run[c].flags.writeable
+
+
+@pytest.mark.parametrize(
+    "rows, message",
+    [
+        (["0.1,1", "0.2,x"], "non-numeric value 'x'"),
+        (["0.1,1", "0.2,"], "non-numeric value ''"),
+        (["0.1,1", "0.2,1,3"], "has 3 fields, the header has 2"),
+        (["0.1,1", "0.2,nan"], "values are NaN or inf"),
+    ],
+)
+def test_bad_cells_have_the_same_message_with_either_reader(tmp_path, backend, rows, message):
+    path = _write_csv(tmp_path / "bad.csv", "t_s,Fx_n", rows)
+    with pytest.raises(RunFormatError, match=message) as err:
+        runs.read_run(path)
+    assert err.value.row == 2
+
+
+def test_empty_and_header_only_files(tmp_path, backend):
+    with pytest.raises(RunFormatError, match="empty file"):
+        runs.read_run(_write_csv(tmp_path / "a.csv", "", ["", ""]))
+    with pytest.raises(RunFormatError, match="no data rows"):
+        runs.read_run(_write_csv(tmp_path / "b.csv", "t_s,Fx_n", ["", "  "]))
+
+
+def test_parquet_runs_round_trip_and_are_validated(tmp_path):
+    pytest.importorskip("pyarrow")
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    t = np.arange(1, 501) * 0.002
+    run = runs.Run({"t_s": t, "Fz_n": np.sin(t) / 3}, {"stage": "I"})
+    camp = runs.Campaign("p", [runs.Run(dict(run.data), {**run.meta, "name": "v0"})], {})
+    root = runs.write_campaign(camp, tmp_path / "camp", run_format="parquet")
+    back = runs.read_campaign(root).runs[0]
+    assert back.path.suffix == ".parquet" and back.meta["stage"] == "I"
+    assert np.array_equal(back["Fz_n"], run["Fz_n"]) and np.array_equal(back["t_s"], t)
+    pq.write_table(pa.table({"t_s": t, "note": ["x"] * len(t)}), tmp_path / "s.parquet")
+    with pytest.raises(RunFormatError, match="not a number") as err:
+        runs.read_run(tmp_path / "s.parquet")
+    assert err.value.column == "note"
+    bad = pa.table({"t_s": pa.array(list(t[:-1]) + [None]), "Fz_n": t})
+    pq.write_table(bad, tmp_path / "n.parquet")
+    with pytest.raises(RunFormatError, match="NaN or inf"):
+        runs.read_run(tmp_path / "n.parquet")
+    (tmp_path / "x.parquet").write_text("not parquet")
+    with pytest.raises(RunFormatError, match="cannot be read as Parquet"):
+        runs.read_run(tmp_path / "x.parquet")
+
+
+def test_estimated_cells_from_the_file_size(tmp_path):
+    table = np.random.default_rng(3).normal(size=(5000, 8))
+    path = tmp_path / "r.csv"
+    path.write_text(",".join(f"c{i}_n" for i in range(8)) + "\n" + runs.format_rows(table))
+    assert 0.8 * table.size < runs_io.estimated_cells(path) < 1.25 * table.size
+
+
+def test_sizes_and_limits():
+    assert parse_size("8G") == 8e9 and parse_size("512M") == 512e6
+    assert parse_size("1.5GiB") == int(1.5 * 2**30) and parse_size("300mb") == 300e6
+    with pytest.raises(ConfigError, match="cannot read"):
+        parse_size("lots")
+    with pytest.raises(ConfigError, match="under 64 MB"):
+        parse_size("1k")
+    with pytest.raises(MemoryLimitExceeded, match="about 3.00 GB, more than --max-memory 2.00"):
+        check_estimate(3e9, 2e9, "diagnosing", "do less")
+    check_estimate(3e9, None, "diagnosing", "do less")
+
+
+def test_an_allocation_past_the_cap_is_an_error_with_advice():
+    with pytest.raises(MemoryLimitExceeded, match="ran out of memory.*--max-memory.*do less"):
+        with MemoryCap(parse_size("512M"), "the step", "do less"):
+            np.ones(int(2e9 // 8) * 4)  # 8 GB: far past the cap
+    np.ones(int(1e9 // 8))  # the cap is given back on leaving
+
+
+def test_diagnose_refuses_a_campaign_larger_than_max_memory(tmp_path, capsys):
+    camp = simulate_campaign(effect("none", 0.0), seed=0, n_train=2, n_diag=2, duration_s=4.0)
+    root = runs.write_campaign(camp, tmp_path / "c")
+    assert main(["diagnose", "linear", str(root), "--max-memory", "100M", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("tusk: error: reading 4 run files needs about")
+    assert "more than --max-memory 0.10 GB; raise --max-memory" in err[0]
+
+
+def test_progress_says_how_long_is_left():
+    out = io.StringIO()
+    bar = Progress(4, "job", stream=out)
+    assert bar.time_left_s() is None
+    bar._start -= 10.0  # 10 s for the first step
+    bar.update(1)
+    assert 29.0 < bar.time_left_s() < 32.0
+    assert "about 30 s left" in out.getvalue()
+
+
+def test_length_scale_makes_every_run_longer():
+    base, long = paper_specs(), paper_specs(length_scale=4.0)
+    assert [s.name for s in base] == [s.name for s in long]
+    for a, b in zip(base, long, strict=True):
+        assert b.duration_s == pytest.approx(4 * a.duration_s)
+        if a.kind == "calibration":
+            assert b.meta["hold_s"] == 4 * a.meta["hold_s"]
+            assert b.meta["settle_s"] == a.meta["settle_s"]
+    with pytest.raises(ConfigError, match="length_scale"):
+        paper_specs(length_scale=0)
