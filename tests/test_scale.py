@@ -228,5 +228,9 @@ def test_length_scale_makes_every_run_longer():
         if a.kind == "calibration":
             assert b.meta["hold_s"] == 4 * a.meta["hold_s"]
             assert b.meta["settle_s"] == a.meta["settle_s"]
+    short = paper_specs(length_scale=0.25)  # the calibration grid is never shortened
+    for a, b in zip(base, short, strict=True):
+        k = 1.0 if a.kind == "calibration" else 0.25
+        assert b.duration_s == pytest.approx(k * a.duration_s)
     with pytest.raises(ConfigError, match="length_scale"):
         paper_specs(length_scale=0)

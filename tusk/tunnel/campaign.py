@@ -68,15 +68,18 @@ def paper_specs(*, quick: bool = False, length_scale: float = 1.0) -> list[RunSp
     """The runs of the ``paper`` campaign (``quick``: the same design, fewer and shorter).
 
     ``length_scale`` K makes every run K times longer (a calibration point is held K times
-    longer, the settling time stays): lab-scale data of the same design, 30 is about 4 million
+    longer, the settling time stays; below 1 the calibration grid keeps its length, so that
+    every point still settles): lab-scale data of the same design, 30 is about 4 million
     samples.
     """
     if not length_scale > 0:
         raise ConfigError("length_scale", f"must be > 0, got {length_scale!r}")
     specs: list[RunSpec] = []
+    cal_scale = max(length_scale, 1.0)
 
     def add(name, role, speed, kind, duration, **meta):
-        specs.append(RunSpec(name, role, speed, kind, duration * length_scale, len(specs), meta))
+        k = cal_scale if kind == "calibration" else length_scale
+        specs.append(RunSpec(name, role, speed, kind, duration * k, len(specs), meta))
 
     hold = 1.0 if quick else 2.0
     for v in (8, 10, 12):
@@ -88,7 +91,7 @@ def paper_specs(*, quick: bool = False, length_scale: float = 1.0) -> list[RunSp
                 "calibration",
                 hold * 25,
                 gust=gust,
-                hold_s=hold * length_scale,
+                hold_s=hold * cal_scale,
                 settle_s=0.5 if quick else 0.7,
                 description=f"probe calibration grid at {v} m/s, "
                 f"vane {'moving' if gust else 'parked'}",

@@ -102,18 +102,20 @@ class _Features:
         per_run = applied_runs(views, models, strides)
         thin = [(v.b[::k], v.u[::k]) for v, k in zip(views, strides, strict=True)]
         w = self.ctx.weight[:, None, None]
-        return [
-            self.ctx.standardized(
-                np.concatenate(
-                    [
-                        np.einsum("ncj,nj->nc", b, per_run[i][g] - u)[:, :, None]
-                        for i, (b, u) in enumerate(thin)
-                    ]
-                )
+        out = []
+        for g in range(len(models)):
+            x = np.concatenate(
+                [
+                    np.einsum("ncj,nj->nc", b, per_run[i][g] - u)[:, :, None]
+                    for i, (b, u) in enumerate(thin)
+                ]
             )
-            * w
-            for g in range(len(models))
-        ]
+            x = self.ctx.standardized(x, in_place=True)
+            x *= w
+            out.append(x)
+            for i in range(len(thin)):  # the applied deflections are not needed again
+                per_run[i][g] = None
+        return out
 
     def one(self, model: ActuatorModel) -> np.ndarray:
         return self.of([model])[0]
@@ -122,7 +124,7 @@ class _Features:
         """Models to simulate at once: what fits the context's feature budget (applied
         deflections of every run and the features of every model of the chunk)."""
         n_max = max(len(v.t) for v in self.ctx.views)
-        per_model = 8 * (4 * n_max * len(self.ctx.views) + 3 * 6 * len(self.ctx.rs))
+        per_model = 8 * (4 * n_max * len(self.ctx.views) + 6 * len(self.ctx.rs))
         return self.ctx.feature_budget(per_model)
 
     def gains(self, models: list[ActuatorModel], r: np.ndarray) -> np.ndarray:

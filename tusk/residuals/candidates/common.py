@@ -187,9 +187,15 @@ class Context:
         """Full-rate samples (N, ...) to the analysis samples."""
         return x[self.analysis.idx]
 
-    def standardized(self, x: np.ndarray) -> np.ndarray:
-        """Per-channel features in wrench units divided by the residual scale (as r is)."""
-        return x / self.data.scale[:, None] if x.ndim == 3 else x
+    def standardized(self, x: np.ndarray, *, in_place: bool = False) -> np.ndarray:
+        """Per-channel features in wrench units divided by the residual scale (as r is);
+        ``in_place`` for a fresh float array (a long campaign's features are large)."""
+        if x.ndim != 3:
+            return x
+        if in_place:
+            x /= self.data.scale[:, None]
+            return x
+        return x / self.data.scale[:, None]
 
     def remove(self, x: np.ndarray, *, dtype=float) -> np.ndarray:
         if self.nuisance is not None:
@@ -213,9 +219,9 @@ class Context:
         return value
 
     def feature_budget(self, bytes_per_item: float, *, most: int = 128) -> int:
-        """How many feature sets of ``bytes_per_item`` to build at once: as many as fit in an
-        eighth of :attr:`cache_bytes` (at least one, at most ``most``)."""
-        return int(np.clip(self.cache_bytes / 8 // max(bytes_per_item, 1), 1, most))
+        """How many feature sets of ``bytes_per_item`` to build at once: as many as fit in a
+        quarter of :attr:`cache_bytes` (at least one, at most ``most``)."""
+        return int(np.clip(self.cache_bytes / 4 // max(bytes_per_item, 1), 1, most))
 
     def shift_test(
         self,

@@ -137,7 +137,8 @@ def test(ctx: Context, r: np.ndarray, *, grid=GRID_S) -> Finding:
     def make(g: int) -> np.ndarray:
         d = float(grid[g])
         return ctx.perp(
-            (FAMILY, d), lambda: ctx.standardized(ctx.concat(lambda v: features(v, d)))
+            (FAMILY, d),
+            lambda: ctx.standardized(ctx.concat(lambda v: features(v, d)), in_place=True),
         )
 
     res = ctx.shift_test(make, len(grid), r, perp=True)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...runs import WRENCH
-from ..selection.nulltest import fit_coefficients
+from ..selection.nulltest import fit_coefficients, sum_squares
 from .common import MODEL_TERM, Context, Finding, RunView, smooth
 
 FAMILY = "control-nonlinearity"
@@ -105,7 +105,7 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
         basis = [u, u * np.abs(u) / U_REF_DEG, u**3 / U_REF_DEG**2, u**2 / U_REF_DEG]
         return np.concatenate([view.b * k[:, None, :] for k in basis], axis=2)
 
-    x = ctx.standardized(ctx.concat(per_run))
+    x = ctx.standardized(ctx.concat(per_run), in_place=True)
     coef = fit_coefficients(x, ctx.rs, shared=True, ridge=ctx.ridge).reshape(4, 4)
     e, a, b, c = coef
     out = {}
@@ -141,15 +141,18 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     def make(g: int) -> np.ndarray:
         return ctx.perp(
             (FAMILY, g),
-            lambda: ctx.standardized(ctx.concat(lambda v: term_features(v, terms[g])[0])),
+            lambda: ctx.standardized(
+                ctx.concat(lambda v: term_features(v, terms[g])[0]), in_place=True
+            ),
         )
 
     res = ctx.shift_test(make, len(terms), r, perp=True)
     term = terms[res.best]
-    x = np.asarray(make(res.best), float)
+    x = make(res.best)  # float32, taken to float64 a block of rows at a time
     coef = fit_coefficients(x, r, ridge=ctx.ridge)  # (6, k)
     axes = (0,) if term["kind"] == "q-poly" else (0, 1)
-    size = np.sqrt(np.mean(x**2, axis=axes)) * np.abs(coef).sum(axis=0)
+    rms = np.sqrt(sum_squares(x, axes) / (x.size / x.shape[-1]))
+    size = rms * np.abs(coef).sum(axis=0)
     names = term_names(term)
     top = [names[i] for i in np.argsort(size)[::-1][:3]]
     eff = _effectiveness(ctx, r)

@@ -137,7 +137,7 @@ def tables(
     if project is not None:
         x = project(x)
     axes = (0,) if common else (0, 1)
-    scale = np.sqrt(_sum_squares(x, axes) / (x.size / x.shape[-1])) + 1e-300
+    scale = np.sqrt(sum_squares(x, axes) / (x.size / x.shape[-1])) + 1e-300
     n_ch, k = r.shape[1], x.shape[-1]
     n_seg = design.n_segments
     r_fft = r_fft if r_fft is not None else residual_ffts(r, design)
@@ -167,7 +167,7 @@ def tables(
     return Tables(gram, cross, cross0, shared, scale)
 
 
-def _sum_squares(x: np.ndarray, axes: tuple[int, ...], rows: int = 32768) -> np.ndarray:
+def sum_squares(x: np.ndarray, axes: tuple[int, ...], rows: int = 32768) -> np.ndarray:
     """Sum of squares of ``x`` over ``axes`` in float64, a block of rows at a time."""
     total = 0.0
     for lo in range(0, len(x), rows):
