@@ -210,6 +210,16 @@ def test_diagnose_refuses_a_campaign_larger_than_max_memory(tmp_path, capsys):
     assert "more than --max-memory 0.10 GB; raise --max-memory" in err[0]
 
 
+def test_a_run_larger_than_max_memory_alone_is_refused_before_reading(tmp_path, capsys):
+    header = ",".join(["t_s", *(f"x{i}_n" for i in range(40))])
+    path = tmp_path / "long.csv"
+    # 200,000 rows x 41 numbers: 66 MB as float64 (never read: refused from the file's size)
+    path.write_text(header + "\n" + (",".join(["0"] * 41) + "\n") * 200_000)
+    assert main(["diagnose", "linear", str(path), "--max-memory", "400M", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "the run long.csv (about" in err and "a run is read whole, not in chunks" in err
+
+
 def test_progress_says_how_long_is_left():
     out = io.StringIO()
     bar = Progress(4, "job", stream=out)

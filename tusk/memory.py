@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import re
 import resource
-from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import ConfigError, MemoryLimitExceeded
@@ -51,13 +50,6 @@ def parse_size(text: str) -> int:
 
 def format_size(size: float) -> str:
     return f"{size / GB:.2f} GB"
-
-
-def file_cells(paths: Iterable[Path]) -> int:
-    """About how many numeric cells the run files hold (from their sizes, not parsed)."""
-    from .runs_io import estimated_cells
-
-    return sum(estimated_cells(p) for p in paths)
 
 
 def campaign_files(source: Path | list[Path]) -> list[Path]:
@@ -149,3 +141,24 @@ def diagnosis_cache_mb(n_samples: int, limit: float | None, *, most_mb: float = 
     if limit is None:
         return most_mb
     return float(min(max((limit - need) / 2e6, 32.0), most_mb))
+
+
+def check_reading(files: list[Path], limit: float | None) -> None:
+    """Refuse, before reading, run files that will not fit in ``limit``: one run alone (a run
+    is read whole, column by column, never in pieces), or all of them."""
+    from .runs_io import estimated_cells
+
+    if limit is None or not files:
+        return
+    cells = {p: estimated_cells(p) for p in files}
+    total = sum(cells.values())
+    big = max(files, key=cells.get)
+    if 2 * cells[big] >= total:  # one run is most of it: say that run is too large
+        check_estimate(
+            BASE_BYTES + 8 * cells[big],
+            limit,
+            f"the run {big.name} (about {cells[big]:,} numbers) alone",
+            "a run is read whole, not in chunks: split it into shorter runs (rows in time "
+            "order, each file with the same header and sidecar), or raise --max-memory",
+        )
+    check_estimate(BASE_BYTES + 8 * total, limit, f"reading {len(files)} run files", DIAGNOSE_FIX)

@@ -24,6 +24,7 @@ import numpy as np
 from . import runs_io
 from .atmosphere import air_density_kgm3 as _gas_law_density
 from .errors import RunFormatError
+from .progress import Progress
 
 CONVENTIONS = "tusk-1"
 
@@ -500,8 +501,9 @@ class Campaign:
 CAMPAIGN_FILE = "campaign.json"
 
 
-def read_campaign(root: str | Path) -> Campaign:
-    """Read a campaign folder: ``campaign.json`` plus every run it lists, each validated."""
+def read_campaign(root: str | Path, *, quiet: bool = True) -> Campaign:
+    """Read a campaign folder: ``campaign.json`` plus every run it lists, each validated
+    (``quiet=False``: a progress line per run, with the time left)."""
     root = Path(root)
     index_path = root / CAMPAIGN_FILE
     if not index_path.is_file():
@@ -524,6 +526,7 @@ def read_campaign(root: str | Path) -> Campaign:
             fix="convert the data to tusk's axes, signs and units first",
         )
     runs = []
+    bar = Progress(len(entries), f"reading {root.name}", quiet=quiet)
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict) or "file" not in entry:
             raise RunFormatError(index_path, f"runs[{i}] has no 'file' key")
@@ -535,6 +538,8 @@ def read_campaign(root: str | Path) -> Campaign:
                 fix="add the file or remove the entry",
             )
         runs.append(read_run(run_path, meta={k: v for k, v in entry.items() if k != "file"}))
+        bar.update(1, runs[-1].name)
+    bar.close()
     meta = {k: v for k, v in index.items() if k not in ("name", "runs")}
     return Campaign(str(index.get("name", root.name)), runs, meta, root)
 
@@ -562,10 +567,10 @@ def write_campaign(campaign: Campaign, root: str | Path, *, run_format: str = "c
     return root
 
 
-def read_runs(source: str | Path | Sequence[str | Path]) -> Campaign:
+def read_runs(source: str | Path | Sequence[str | Path], *, quiet: bool = True) -> Campaign:
     """Read a campaign folder, or one or more run files as an ad-hoc campaign."""
     if isinstance(source, (str, Path)) and Path(source).is_dir():
-        return read_campaign(source)
+        return read_campaign(source, quiet=quiet)
     paths = [Path(source)] if isinstance(source, (str, Path)) else [Path(p) for p in source]
     if not paths:
         raise RunFormatError(None, "no runs given")

@@ -127,8 +127,7 @@ def _diagnose(args: argparse.Namespace) -> int:
 
     limit = memory.parse_size(args.max_memory) if args.max_memory else None
     files = memory.campaign_files(args.data[0] if len(args.data) == 1 else args.data)
-    need = memory.BASE_BYTES + 8 * memory.file_cells(files)
-    memory.check_estimate(need, limit, f"reading {len(files)} run files", memory.DIAGNOSE_FIX)
+    memory.check_reading(files, limit)
     with memory.MemoryCap(limit, "tusk diagnose", memory.DIAGNOSE_FIX):
         return _diagnose_within(args, limit)
 
@@ -140,7 +139,7 @@ def _diagnose_within(args: argparse.Namespace, limit: float | None) -> int:
     from ..runs import read_runs
 
     source = args.data[0] if len(args.data) == 1 else args.data
-    campaign = read_runs(source)
+    campaign = read_runs(source, quiet=args.quiet)
     model, trained_on, model_name = _model(args, campaign)
     runs = _select(campaign, [r for r in args.roles.split(",") if r], trained_on)
     campaign.runs = list(runs)  # the other runs' data are not needed again: free them
