@@ -134,13 +134,14 @@ def test_both_csv_readers_equal_the_reference_parser(tmp_path, backend):
         (["0.1,1", "0.2,"], "non-numeric value ''"),
         (["0.1,1", "0.2,1,3"], "has 3 fields, the header has 2"),
         (["0.1,1", "0.2,nan"], "values are NaN or inf"),
+        (["0.1,1", '0.2,"1"'], "could not be parsed as numbers"),  # no quoted numbers (as 0.x)
     ],
 )
 def test_bad_cells_have_the_same_message_with_either_reader(tmp_path, backend, rows, message):
     path = _write_csv(tmp_path / "bad.csv", "t_s,Fx_n", rows)
     with pytest.raises(RunFormatError, match=message) as err:
         runs.read_run(path)
-    assert err.value.row == 2
+    assert err.value.row == (None if "parsed" in message else 2)
 
 
 def test_empty_and_header_only_files(tmp_path, backend):

@@ -75,6 +75,7 @@ def read_csv_columns(path: Path, n_columns: int) -> list[np.ndarray]:
             read_options=pa.csv.ReadOptions(
                 skip_rows=1, column_names=names, block_size=_CSV_BLOCK_BYTES
             ),
+            parse_options=pa.csv.ParseOptions(quote_char=False),  # as numpy: no quoting
             convert_options=pa.csv.ConvertOptions(
                 column_types=dict.fromkeys(names, pa.float64()),
                 null_values=[],
