@@ -13,9 +13,14 @@ do, never with the kernel's out-of-memory kill:
 
 from __future__ import annotations
 
+import os
 import re
-import resource
 from pathlib import Path
+
+try:
+    import resource
+except ImportError:  # not on Windows: only the estimate guards there
+    resource = None
 
 from .errors import ConfigError, MemoryLimitExceeded
 
@@ -91,7 +96,7 @@ class MemoryCap:
         self._old = None
 
     def __enter__(self) -> MemoryCap:
-        if self.limit is not None and hasattr(resource, "RLIMIT_DATA"):
+        if self.limit is not None and hasattr(resource, "RLIMIT_DATA"):  # (None: Windows)
             self._old = resource.getrlimit(resource.RLIMIT_DATA)
             hard = self._old[1]
             cap = int(self.limit + CAP_SLACK_BYTES)
@@ -119,10 +124,10 @@ def current_rss_bytes() -> float:
     """Resident memory of this process now [bytes] (the peak where /proc is not there)."""
     try:
         with open("/proc/self/statm") as fh:
-            import os
-
             return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
+    except (OSError, ValueError, IndexError, AttributeError):
+        if resource is None:
+            return 0.0
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
 
 
