@@ -146,15 +146,17 @@ def figure(results: list[dict], path: Path) -> None:
     rows = sorted((r for r in results if "samples" in r), key=lambda r: r["samples"])
     fig, (ax_m, ax_t) = plt.subplots(1, 2, figsize=(11, 4.2))
     n = [r["samples"] / 1e6 for r in rows]
-    for step, mark in zip(STEPS, "osd^", strict=True):
+    for i, (step, mark) in enumerate(zip(STEPS, "osd^", strict=True)):
+        color = f"C{i}"
         pts = [(x, r[step]) for x, r in zip(n, rows, strict=True) if step in r]
         pts = [(x, s) for x, s in pts if s["rc"] == 0]
         if not pts:
             continue
         xs = [x for x, _ in pts]
-        ax_m.plot(xs, [s["peak_rss_bytes"] / 1e9 for _, s in pts], marker=mark, label=step)
-        ax_t.plot(xs, [s["wall_s"] for _, s in pts], marker=mark, label=f"{step} (wall)")
-        ax_t.plot(xs, [s["cpu_s"] for _, s in pts], marker=mark, ls=":", alpha=0.6)
+        peaks = [s["peak_rss_bytes"] / 1e9 for _, s in pts]
+        ax_m.plot(xs, peaks, marker=mark, color=color, label=step)
+        ax_t.plot(xs, [s["wall_s"] for _, s in pts], marker=mark, color=color, label=step)
+        ax_t.plot(xs, [s["cpu_s"] for _, s in pts], marker=mark, color=color, ls=":")
     ax_m.plot(n, [r["memory_target_bytes"] / 1e9 for r in rows], "k--", label="target")
     ax_m.set(xlabel="campaign samples [millions]", ylabel="peak resident memory [GB]")
     ax_m.set_title("peak memory (target: 0.5 GB + 2 x the campaign's float64 arrays)", fontsize=9)
@@ -164,7 +166,8 @@ def figure(results: list[dict], path: Path) -> None:
         ref = [r for r in rows if "diagnose" in r and r["diagnose"]["rc"] == 0]
         if ref:
             x0, t0 = ref[0]["samples"] / 1e6, ref[0]["diagnose"]["cpu_s"]
-            ax_t.plot(n, [t0 * x / x0 for x in n], color="grey", lw=0.8, label="linear in length")
+            line = [t0 * x / x0 for x in n]
+            ax_t.plot(n, line, color="grey", lw=0.8, label="diagnose CPU, linear")
     for ax in (ax_m, ax_t):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

@@ -137,33 +137,16 @@ DIAGNOSE_FIX = (
 )
 
 
-def diagnosis_cache_mb(n_samples: int, limit: float | None, *, most_mb: float = 512.0) -> float:
+def diagnosis_cache_mb(
+    n_samples: int, limit: float | None, *, arrays_bytes: float, most_mb: float = 512.0
+) -> float:
     """Check that diagnosing ``n_samples`` fits in ``limit`` (raise
-    :class:`MemoryLimitExceeded` if not) and return the feature cache that fits beside it
-    [MB]: half of what is left, between 32 MB and ``most_mb``."""
+    :class:`MemoryLimitExceeded` if not) and return the feature cache to keep beside it [MB]:
+    as large as the campaign's own arrays (``arrays_bytes``: what the memory target allows
+    twice over), between 32 MB and ``most_mb``, and within half of what ``limit`` leaves."""
     need = current_rss_bytes() + DIAGNOSIS_BYTES_PER_SAMPLE * n_samples
     check_estimate(need + 32e6, limit, f"diagnosing {n_samples} samples", DIAGNOSE_FIX)
-    if limit is None:
-        return most_mb
-    return float(min(max((limit - need) / 2e6, 32.0), most_mb))
-
-
-def check_reading(files: list[Path], limit: float | None) -> None:
-    """Refuse, before reading, run files that will not fit in ``limit``: one run alone (a run
-    is read whole, column by column, never in pieces), or all of them."""
-    from .runs_io import estimated_cells
-
-    if limit is None or not files:
-        return
-    cells = {p: estimated_cells(p) for p in files}
-    total = sum(cells.values())
-    big = max(files, key=cells.get)
-    if 2 * cells[big] >= total:  # one run is most of it: say that run is too large
-        check_estimate(
-            BASE_BYTES + 8 * cells[big],
-            limit,
-            f"the run {big.name} (about {cells[big]:,} numbers) alone",
-            "a run is read whole, not in chunks: split it into shorter runs (rows in time "
-            "order, each file with the same header and sidecar), or raise --max-memory",
-        )
-    check_estimate(BASE_BYTES + 8 * total, limit, f"reading {len(files)} run files", DIAGNOSE_FIX)
+    cache = min(arrays_bytes / 1e6, most_mb)
+    if limit is not None:
+        cache = min(cache, (limit - need) / 2e6)
+    return float(max(cache, 32.0))

@@ -142,6 +142,7 @@ def _diagnose_within(args: argparse.Namespace, limit: float | None) -> int:
     campaign = read_runs(source, quiet=args.quiet)
     model, trained_on, model_name = _model(args, campaign)
     runs = _select(campaign, [r for r in args.roles.split(",") if r], trained_on)
+    arrays_bytes = 8 * sum(len(r) * len(r.columns) for r in campaign.runs)
     campaign.runs = list(runs)  # the other runs' data are not needed again: free them
     settings = Settings(
         alpha=args.alpha,
@@ -149,7 +150,7 @@ def _diagnose_within(args: argparse.Namespace, limit: float | None) -> int:
         n_null=args.n_null,
         max_effects=args.max_effects,
         seed=args.seed,
-        cache_mb=diagnosis_cache_mb(sum(len(r) for r in runs), limit),
+        cache_mb=diagnosis_cache_mb(sum(len(r) for r in runs), limit, arrays_bytes=arrays_bytes),
     )
 
     def split(text: str) -> tuple[str, ...]:
