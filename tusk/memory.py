@@ -150,3 +150,24 @@ def diagnosis_cache_mb(
     if limit is not None:
         cache = min(cache, (limit - need) / 2e6)
     return float(max(cache, 32.0))
+
+
+def check_reading(files: list[Path], limit: float | None) -> None:
+    """Refuse, before reading, run files that will not fit in ``limit``: one run alone (a run
+    is read whole, column by column, never in pieces), or all of them."""
+    from .runs_io import estimated_cells
+
+    if limit is None or not files:
+        return
+    cells = {p: estimated_cells(p) for p in files}
+    total = sum(cells.values())
+    big = max(files, key=cells.get)
+    if 2 * cells[big] >= total:  # one run is most of it: say that run is too large
+        check_estimate(
+            BASE_BYTES + 8 * cells[big],
+            limit,
+            f"the run {big.name} (about {cells[big]:,} numbers) alone",
+            "a run is read whole, not in chunks: split it into shorter runs (rows in time "
+            "order, each file with the same header and sidecar), or raise --max-memory",
+        )
+    check_estimate(BASE_BYTES + 8 * total, limit, f"reading {len(files)} run files", DIAGNOSE_FIX)
