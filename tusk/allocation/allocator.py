@@ -186,9 +186,13 @@ class Allocator:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
         if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
+        return self._solve_terms(A, B, y, dt)
 
     # -- internals --------------------------------------------------------------------------
+    def _solve_terms(self, A, B, y, dt: float) -> AllocationSolution:
+        """Solve the tick on checked, finite inputs (the MPC allocator plans here instead)."""
+        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
+
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
         if self._w2 is not None:
             BtQ = B.T * self._w2
