@@ -178,3 +178,66 @@ class MpcSettings:
         if unknown:
             raise ConfigError(f"mpc.{unknown[0]}", f"unknown key; [mpc] has {sorted(known)}")
         return cls(**d)
+
+
+ACTUATOR_FAMILY = "actuator-dynamics"  # the diagnosis's family name (tusk.residuals)
+_SERVO_KEYS = ("delay_s", "lag_s", "rate_dps", "backlash_deg")
+
+
+def servo_from_file(path) -> ServoModel:
+    """The actuator-dynamics estimate of a diagnosis as a :class:`ServoModel`.
+
+    ``path`` is the JSON of ``tusk diagnose --json`` (its ``effects`` entry of family
+    ``actuator-dynamics``: ``parameters`` delay_s, lag_s, rate_dps, backlash_deg) or an
+    augmented model file of ``tusk diagnose --augment`` (its ``actuator-dynamics`` term). The
+    model's ``source`` names the file.
+
+    Raises
+    ------
+    ConfigError
+        (key ``servo-from``) naming the file when it cannot be read or holds no estimate.
+    """
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    key = "servo-from"
+    if not p.is_file():
+        raise ConfigError(key, f"{p}: no such file; give the JSON of `tusk diagnose --json`")
+    if p.suffix.lower() == ".json":
+        try:
+            doc = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(key, f"{p}: not readable JSON ({exc})") from None
+        entries = doc.get("effects") if isinstance(doc, dict) else None
+        if not isinstance(entries, list):
+            raise ConfigError(
+                key, f"{p}: no 'effects' list; is it the JSON of `tusk diagnose --json`?"
+            )
+        found = [e.get("parameters") for e in entries if e.get("family") == ACTUATOR_FAMILY]
+        families = [e.get("family") for e in entries]
+    else:
+        from ..persist import read_header
+
+        try:
+            header = read_header(p)
+        except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same message
+            raise ConfigError(
+                key, f"{p}: neither diagnosis JSON nor a tusk model file ({exc})"
+            ) from None
+        terms = header.get("terms") or []
+        found = [
+            (t.get("term") or {}).get("actuator")
+            for t in terms
+            if t.get("family") == ACTUATOR_FAMILY
+        ]
+        families = [t.get("family") for t in terms]
+    if not found or not isinstance(found[0], dict):
+        raise ConfigError(
+            key,
+            f"{p}: no {ACTUATOR_FAMILY} estimate (found: {families or 'no effects'}); give "
+            "the servo in the controller file's [servo] section, or diagnose runs whose "
+            "commands move (tracking runs) so that the servo's delay and lag show",
+        )
+    values = {k: found[0].get(k) for k in _SERVO_KEYS if k in found[0]}
+    return ServoModel.from_dict(values, source=f"diagnosis: {p.name}")

@@ -10,8 +10,10 @@ have switches for experiments; the *undeclared-effect families* that ``tusk diag
 each have ``enabled`` and a ``strength`` multiplier (see :data:`EFFECT_FAMILIES`).
 
 Presets: ``paper`` (realistic: UMN servos and tubing lag on, the diagnosis-only families off),
-``clean`` (every undeclared family off, noise on) and ``ideal`` (clean, and no noise, no
-quantization, no turbulence).
+``clean`` (every undeclared family off, noise on), ``ideal`` (clean, and no noise, no
+quantization, no turbulence) and ``slow-servo`` (paper, with slower servos: 20 ms delay, 60 ms
+lag, 100 deg/s; where the MPC allocator matters, with the fast targets of
+:mod:`tusk.tracking.programs`; docs/mpc.md).
 """
 
 from __future__ import annotations
@@ -284,6 +286,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         "balance.noise": False,
         "freestream.turbulence": False,
     },
+    "slow-servo": {
+        "actuator_dynamics.delay_s": 0.02,
+        "actuator_dynamics.lag_s": 0.06,
+        "actuator_dynamics.rate_dps": 100.0,
+    },
 }
 
 
@@ -341,7 +348,7 @@ class TunnelConfig:
 
     @classmethod
     def preset(cls, name: str = "paper") -> TunnelConfig:
-        """A named preset: ``paper``, ``clean`` or ``ideal``."""
+        """A named preset: ``paper``, ``clean``, ``ideal`` or ``slow-servo``."""
         if name not in PRESETS:
             raise ConfigError(
                 "preset", f"unknown preset {name!r}; presets are {', '.join(PRESETS)}"
