@@ -179,21 +179,22 @@ def test_onboard_log_is_a_tracking_run_and_the_joined_campaign_evaluates(
 
 
 def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float | None = RHO):
-    from tusk.controller import WrenchController, WrenchTarget
-    from tusk.io.inprocess import track_in_process
-    from tusk.io.pipeline import device_allocator
-    from tusk.io.tunnel_plant import TunnelPlant, tunnel_from_options
+    from tusk.controller import ControllerSetup
+    from tusk.io.device.tunnel_plant import TunnelPlant, tunnel_from_options
+    from tusk.io.host.pipeline import for_device
+    from tusk.io.logs.inprocess import track_in_process
     from tusk.learning import load_model
+    from tusk.tracking.setups import setup_speed_mps
 
     _, model_file, setup_file = trained
     setup = read_run(setup_file)
     model = load_model(model_file)
     tunnel, schedule, _ = tunnel_from_options(seed=SEED, rate_hz=RATE_HZ, setup=setup)
     limits = ([-25.0] * 4, [25.0] * 4)
-    allocator = device_allocator(
-        model, lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
+    flown = for_device(
+        ControllerSetup(), lower_deg=limits[0], upper_deg=limits[1], trim_deg=[0.0] * 4
     )
-    controller = WrenchController(model, allocator, WrenchTarget.from_run(setup))
+    controller = flown.controller(model, flown.target_for(setup), speed_mps=setup_speed_mps(setup))
     return track_in_process(
         TunnelPlant(tunnel, schedule),
         controller,
@@ -207,7 +208,7 @@ def in_process(trained, timing, *, wire_float32: bool, n: int, rho_kgm3: float |
 
 @pytest.mark.slow
 def test_serial_path_is_the_in_process_loop_with_the_serial_timing(trained, serial_run):
-    from tusk.io.inprocess import compare, serial_timing
+    from tusk.io.logs.inprocess import compare, serial_timing
 
     logs, _ = serial_run
     joined = read_run(logs / "onboard" / "onboard_000_tracked.csv")
@@ -224,7 +225,7 @@ def tracking_reference(trained):
     run's conventions: the target at each row's own sample, ``host_u_*`` the command computed
     from that sample (the next row's ``u_*_deg``)."""
     tracking = pytest.importorskip("tusk.tracking")
-    from tusk.controller import WrenchTarget
+    from tusk.controller import ControllerSetup
     from tusk.learning import load_model
     from tusk.runs import TIME, Run
 
@@ -234,14 +235,14 @@ def tracking_reference(trained):
     data = dict(run.data)
     for c in CONTROLS:
         data[f"host_{c}"] = np.append(run[c][1:], np.nan)
-    target = WrenchTarget.from_run(setup)
+    target = ControllerSetup().target_for(setup)  # the default set-up's: attitude
     data.update(zip(TARGETS, np.array([target.at(t) for t in run[TIME]]).T, strict=True))
     return Run({k: v[:-1] for k, v in data.items()}, dict(run.meta))
 
 
 @pytest.mark.slow
 def test_the_in_process_reference_is_tusk_tracking(trained):
-    """With the nominal timing and the tunnel's own density, tusk.io.inprocess is the
+    """With the nominal timing and the tunnel's own density, tusk.io.logs.inprocess is the
     closed loop of tusk.tracking (which records 6 decimals)."""
     ref = tracking_reference(trained)
     n = len(read_run(trained[2]))
@@ -257,7 +258,7 @@ def test_the_in_process_reference_is_tusk_tracking(trained):
 def test_serial_tracking_matches_nominal_in_process_tracking(trained, serial_run):
     """Serial vs tusk.tracking: the timing (late and skipped frames) and the density (the
     onboard's fixed --rho, the tunnel's own in process) differ; the tracking RMSE agrees."""
-    from tusk.io.inprocess import compare, serial_timing
+    from tusk.io.logs.inprocess import compare, serial_timing
 
     logs, _ = serial_run
     joined = read_run(logs / "onboard" / "onboard_000_tracked.csv")
