@@ -84,6 +84,14 @@ def add_controller_options(p: argparse.ArgumentParser, *, with_file: bool = True
         choices=("previous", "trim"),
         help="where models that are not control-affine are linearized",
     )
+    g.add_argument(
+        "--servo-from",
+        type=Path,
+        metavar="DIAG",
+        help="the servo model ([servo]: delay, lag, rate) from a diagnosis: the JSON of "
+        "`tusk diagnose --json` or an augmented model (`--augment`); the MPC plans with it",
+    )
+    g.add_argument("--horizon", type=int, metavar="N", help="MPC horizon [steps] (backend mpc)")
 
 
 def controller_from_args(args: argparse.Namespace, *, target: str | None = None):
@@ -120,6 +128,17 @@ def controller_from_args(args: argparse.Namespace, *, target: str | None = None)
         changes["rate_dps"] = args.rate_limit
     if args.linearize is not None:
         changes["linearize"] = args.linearize
+    if getattr(args, "servo_from", None) is not None:
+        from ..allocation.servo import servo_from_file
+
+        changes["servo"] = servo_from_file(args.servo_from)
+    if getattr(args, "horizon", None) is not None:
+        from dataclasses import replace
+
+        try:
+            changes["mpc"] = replace(setup.mpc, horizon=args.horizon)
+        except ConfigError as exc:
+            raise ConfigError("--horizon", exc.problem) from None
     if target is not None:
         if target in ("attitude", "setup"):
             changes.update(target_rule=target, target_file=None)
@@ -136,6 +155,7 @@ def controller_from_args(args: argparse.Namespace, *, target: str | None = None)
             "allocation.backend": "--backend",
             "limits.rate_dps": "--rate-limit",
             "limits.lower_deg": "--limit",
+            "mpc.horizon": "--horizon",
         }.get(exc.key, exc.key)
         raise ConfigError(flag, exc.problem, path=path) from None
 

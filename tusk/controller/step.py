@@ -55,6 +55,11 @@ class WrenchTarget:
         i = int(np.searchsorted(self.t_s, t_s, side="right")) - 1
         return self.y_des[min(max(i, 0), len(self.t_s) - 1)]
 
+    def along(self, t_s: np.ndarray) -> np.ndarray:
+        """y_des at each of the times ``t_s`` (m,) [s], shape (m, 6): the MPC's preview."""
+        i = np.searchsorted(self.t_s, t_s, side="right") - 1
+        return self.y_des[np.clip(i, 0, len(self.t_s) - 1)]
+
 
 @dataclass
 class ControlStep:
@@ -165,7 +170,12 @@ class WrenchController:
                 speed = float("nan")
             self.reweight(self.allocator, speed)
         y_des = self.target.at(t_s)
-        sol = self.allocator.step(o, y_des, dt_s)
+        # an MPC allocator with preview on plans toward the known schedule over its horizon
+        ahead = getattr(self.allocator, "preview_times_s", None)
+        if ahead is None:
+            sol = self.allocator.step(o, y_des, dt_s)
+        else:
+            sol = self.allocator.step(o, y_des, dt_s, preview=self.target.along(t_s + ahead))
         status = sol.status.value
         self._statuses[status] = self._statuses.get(status, 0) + 1
         return ControlStep(sol.u, o, y_des, sol.wrench, status, sol.saturated)
