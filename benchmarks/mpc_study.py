@@ -36,14 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
-from tusk.allocation.servo import MpcSettings, ServoModel, servo_from_file
+from tusk.allocation.servo import ServoModel, servo_from_file
 from tusk.controller import ControllerSetup
+from tusk.report.mpc import step_figure
 from tusk.runs import TARGETS, WRENCH
 from tusk.tracking.loop import round_seed, track_run
-from tusk.tracking.programs import servo_setups
+from tusk.tracking.programs import SLOW_SERVO, SLOW_SERVO_MPC, servo_setups
 
-TRUTH = ServoModel(delay_s=0.02, lag_s=0.06, rate_dps=100.0, source="slow-servo preset")
-MPC = MpcSettings(horizon=14, dt_s=0.01)
+TRUTH = SLOW_SERVO
+MPC = SLOW_SERVO_MPC
 FZ = WRENCH.index("Fz_n")
 
 
@@ -144,42 +145,6 @@ def reductions(result: dict, base: str = "one-step") -> dict:
     return out
 
 
-def step_figure(kept: dict, path: Path) -> None:
-    """One Fz step of the steps set-up: target, one-step, MPC (learned) and the oracle's."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    first = None
-    for (label, name), style in {
-        ("learned", "one-step"): "C0-",
-        ("learned", "mpc"): "C1-",
-        ("oracle", "one-step"): "C0:",
-        ("oracle", "mpc"): "C1:",
-    }.items():
-        runs = kept.get((label, name))
-        if not runs:
-            continue
-        run = next(r for r in runs if r.meta.get("program") == "steps")
-        t = run["t_s"] - run["t_s"][0]
-        win = (t >= 2.9) & (t < 4.05)
-        if first is None:
-            first = run
-            ax.plot(t[win], run["target_Fz_n"][win], "k-", lw=2.2, alpha=0.35, label="target")
-        ax.plot(t[win], run["Fz_n"][win], style, lw=1.3, label=f"{label}, {name}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("Fz [N]")
-    ax.set_title("Fz steps through slow servos (20 ms delay, 60 ms lag, 100 deg/s), 10 m/s")
-    ax.legend(fontsize=8, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("model", help="learned model file")
@@ -199,7 +164,7 @@ def main(argv: list[str] | None = None) -> dict:
     kept: dict = {}
     result = {}
     print("one-step and MPC, learned model and oracle:")
-    result["learned"] = fly(model, "learned", controllers(None), setups, args.seeds, kept)
+    result["affine-sym"] = fly(model, "affine-sym", controllers(None), setups, args.seeds, kept)
     oracle_ctl = {k: v for k, v in controllers(None).items() if k in ("one-step", "mpc")}
     result["oracle"] = fly("oracle", "oracle", oracle_ctl, setups, args.seeds, kept)
     diagnosed, diag_doc = None, None
@@ -207,23 +172,27 @@ def main(argv: list[str] | None = None) -> dict:
         diagnosed = servo_from_file(args.servo_from)
     elif args.diagnose:
         work = args.work or Path(tempfile.mkdtemp(prefix="mpc_study_"))
-        diagnosed, diag_doc = diagnose_servo(args.model, kept[("learned", "one-step")], work)
+        diagnosed, diag_doc = diagnose_servo(args.model, kept[("affine-sym", "one-step")], work)
     if diagnosed is not None:
         print(f"diagnosed servo: {diagnosed}")
         ctl = {"mpc (diagnosed)": controllers(diagnosed)["mpc (diagnosed)"]}
-        result["learned"].update(fly(model, "learned", ctl, setups, args.seeds))
+        result["affine-sym"].update(fly(model, "affine-sym", ctl, setups, args.seeds))
     red = reductions(result)
     for k, v in red.items():
         fz = f"{100 * v['fz_reduction_mean']:+.1f} +- {100 * v['fz_reduction_std']:.1f} %"
         print(f"{k:<32} Fz {fz}   6-D {100 * v['rmse_6d_reduction_mean']:+.1f} %")
     oracle_mpc = np.mean([x["fz_rmse_n"] for x in result["oracle"]["mpc"]])
-    learned_mpc = np.mean([x["fz_rmse_n"] for x in result["learned"]["mpc"]])
+    learned_mpc = np.mean([x["fz_rmse_n"] for x in result["affine-sym"]["mpc"]])
     print(f"learned MPC / oracle MPC Fz RMSE: {learned_mpc / oracle_mpc:.2f}")
     load_after = os.getloadavg()
     wall = time.perf_counter() - start
     print(f"{wall:.0f} s; load average {load_before[0]:.1f} -> {load_after[0]:.1f}")
     if args.figure:
-        step_figure(kept, args.figure)
+        steps = {
+            k: next(r for r in runs if r.meta.get("program") == "steps")
+            for k, runs in kept.items()
+        }
+        step_figure(steps, args.figure)
         print(f"wrote {args.figure}")
     out = {
         "model": str(args.model),

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..allocation.servo import MpcSettings, ServoModel
 from ..errors import ConfigError
 from ..runs import TARGETS, TIME, Run
 from .setups import STAGES, schedule, setup_speed_mps, truncated, tunnel_setups
@@ -27,6 +28,10 @@ from .targets import trim_wrench
 
 SERVO_PROGRAMS = ("steps", "sines")
 SLOW_SERVO_PRESET = "slow-servo"
+# the preset's servos as the MPC's plant, and an MPC whose horizon covers their delay plus two
+# lags (20 + 2 x 60 = 140 ms) on the 10 ms grid
+SLOW_SERVO = ServoModel(delay_s=0.02, lag_s=0.06, rate_dps=100.0, source="slow-servo preset")
+SLOW_SERVO_MPC = MpcSettings(horizon=14, dt_s=0.01)
 _FZ = TARGETS.index("target_Fz_n")
 _RHO = 1.2  # [kg/m^3], the amplitude's reference density
 _WING_AREA_M2 = 0.3097  # tusk.tunnel.params.WING_AREA_M2
