@@ -178,6 +178,9 @@ class MpcAllocator(Allocator):
         self.backend = MpcSolver(N * n, rows, m.solver, backend_options)
         self.backend_name = "mpc"
         self._step_h = rate_step(self.rate, m.dt_s)
+        # bounds of the command-rate rows c_j - c_{j-1}, j >= 1: constant
+        self._cmd_rate_lba = [np.tile(-self._step_h, N - 1)] if N > 1 else []
+        self._cmd_rate_uba = [np.tile(self._step_h, N - 1)] if N > 1 else []
         self._j = np.arange(1, N)[:, None]
         self.track = ServoTrack(self.servo, n)
         self.track.reset(self.u_trim)
@@ -274,7 +277,7 @@ class MpcAllocator(Allocator):
         g = -(self._stageT.T @ E)
         g[0] -= self.w_rate * self._u_prev
         g -= self.w_trim * self.u_trim
-        H = np.kron(self._P, M)
+        H = (self._P[:, None, :, None] * M[None, :, None, :]).reshape(N * n, N * n)
         H += self._H_const
         # boxes: c_0 as the one-step allocator, c_j on the position limits (recovery path)
         step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
@@ -288,8 +291,7 @@ class MpcAllocator(Allocator):
             below = recovering & (self._u_prev < self.lb)
             hi[1:] = np.where(above, np.maximum(self.ub, hi0 - path), hi[1:])
             lo[1:] = np.where(below, np.minimum(self.lb, lo0 + path), lo[1:])
-        lba = [np.tile(-self._step_h, N - 1)] if N > 1 else []
-        uba = [np.tile(self._step_h, N - 1)] if N > 1 else []
+        lba, uba = list(self._cmd_rate_lba), list(self._cmd_rate_uba)
         if self._servo_rows:
             hold = np.minimum(np.maximum(np.minimum(np.maximum(self._u_prev, lo0), hi0), lo), hi)
             free = pred.free_moves(x0, v_fixed, x_free)

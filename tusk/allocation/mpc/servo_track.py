@@ -68,16 +68,18 @@ class ServoTrack:
     def cell_inputs(self, h_s: float, n_cells: int) -> np.ndarray:
         """(n_cells, n): the part of the delayed command of cells ``[k h, (k + 1) h)`` from now
         that was already sent, averaged over the cell (the rest is the plan's)."""
-        out = np.zeros((n_cells, self.n))
+        if n_cells == 0:
+            return np.zeros((0, self.n))
         delay, now = self.servo.delay_s, self.t_s
+        starts = self._starts
+        ends = [*starts[1:], now]
+        weights = [[0.0] * len(starts) for _ in range(n_cells)]  # floats: faster than numpy
         for k in range(n_cells):
             lo = now + k * h_s - delay
             hi = min(now + (k + 1) * h_s - delay, now)
-            acc = out[k]
-            for i, s in enumerate(self._starts):
-                end = self._starts[i + 1] if i + 1 < len(self._starts) else now
-                a, b = max(lo, s), min(hi, end)
+            row = weights[k]
+            for i, (s, e) in enumerate(zip(starts, ends, strict=True)):
+                a, b = (lo if lo > s else s), (hi if hi < e else e)
                 if b > a:
-                    acc += (b - a) * self._values[i]
-            acc /= h_s
-        return out
+                    row[i] = (b - a) / h_s
+        return np.array(weights) @ np.array(self._values)
