@@ -12,7 +12,9 @@ Stages (each timed; progress on standard error):
    seed r); round 0's runs go to ``DIR/tracking_runs`` as a campaign (Tables III, IV);
 6. the residual-diagnosis section: Affine Sym tracking with servos slower than in its training
    data, diagnosed by :mod:`tusk.residuals` (see :mod:`tusk.report.diagnosis`);
-7. figures, ``DIR/report.md`` and ``DIR/results.json``.
+7. the MPC section: one-step against MPC allocation on fast targets through slow servos
+   (:mod:`tusk.report.mpc`);
+8. figures, ``DIR/report.md`` and ``DIR/results.json``.
 
 Computations are shared: one campaign, one calibration, one set of observations for all models
 (:func:`tusk.learning.comparison.compare_arrays`), one set of tracking set-ups.
@@ -35,6 +37,7 @@ from ..runs import write_campaign, write_json
 TRACKED = ("affine-sym", "affine", "unstructured")
 CONTROLLER_FILE = "controller.toml"  # the controller set-up the demo flew, in its folder
 ORACLE_LABEL = "oracle"
+MPC_FULL_S, MPC_QUICK_S = 10.0, 4.0  # the MPC section's set-up length [s]
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
     from ..tunnel import simulate_campaign
     from .diagnosis import diagnosis_section
     from .markdown import paper_claims, report_markdown
+    from .mpc import mpc_section_or_note
     from .plots import make_figures
 
     plan = plan or DemoPlan.make()
@@ -221,6 +225,15 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         )
         stages.end()
 
+        stages.begin("MPC allocation through slow servos")
+        mpc = mpc_section_or_note(
+            out=out,
+            model_file=model_files["affine-sym"][0],
+            controller=plan.controller,
+            duration_s=MPC_QUICK_S if plan.quick else MPC_FULL_S,
+        )
+        stages.end()
+
         stages.begin("figures and report")
         results = {
             "tusk_version": __version__,
@@ -230,6 +243,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             "comparison": comparison,
             "tracking": tracking,
             "diagnosis": diagnosis["results"],
+            "mpc": mpc["results"],
         }
         results["claims"], results["claim_notes"] = paper_claims(results)
         figures = make_figures(
@@ -240,6 +254,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             model_files=model_files,
         )
         figures.update({p.stem: p for p in cal_figures})
+        figures.update({p.stem: p for p in mpc["figures"]})
         stages.end()
     results.update(
         figures={k: p.name for k, p in figures.items()},
@@ -255,7 +270,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         cpu_count=os.cpu_count(),
     )
     (out / "report.md").write_text(
-        report_markdown(results, diagnosis["markdown"]), encoding="utf-8"
+        report_markdown(results, diagnosis["markdown"], mpc["markdown"]), encoding="utf-8"
     )
     write_json(out / "results.json", results)
     if not quiet:

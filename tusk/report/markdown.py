@@ -275,13 +275,17 @@ def _failures(tracking: dict) -> str:
     )
 
 
-def _footer(results: dict, diagnosis_md: str) -> list[str]:
+def _footer(results: dict, diagnosis_md: str, mpc_md: str = "") -> list[str]:
     lines = [
         "## 4. Residual diagnosis of tracking runs with servo lag",
         "",
         diagnosis_md,
         "",
-        "## 5. Run notes",
+    ]
+    if mpc_md:
+        lines += ["## 5. MPC allocation through slow servos", "", mpc_md, ""]
+    lines += [
+        f"## {6 if mpc_md else 5}. Run notes",
         "",
     ]
     timing = results["timing_s"]
@@ -306,7 +310,7 @@ def _footer(results: dict, diagnosis_md: str) -> list[str]:
     return lines
 
 
-def report_markdown(results: dict, diagnosis_md: str) -> str:
+def report_markdown(results: dict, diagnosis_md: str, mpc_md: str = "") -> str:
     """The whole report from the demo's results (with claims, figures and timing)."""
     lines = (
         _header(results)
@@ -314,6 +318,6 @@ def report_markdown(results: dict, diagnosis_md: str) -> str:
         + _calibration(results)
         + _estimation(results)
         + _tracking(results)
-        + _footer(results, diagnosis_md)
+        + _footer(results, diagnosis_md, mpc_md)
     )
     return "\n".join(lines)

@@ -76,6 +76,7 @@ def step_figure(runs: dict, path: Path) -> Path:
 def mpc_section(*, out: Path, model_file, controller, duration_s: float = 10.0) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready)."""
     from ..learning import load_model
+    from ..runs import TARGETS, WRENCH
     from ..tracking import round_seed, track_run
     from ..tracking.programs import SLOW_SERVO, servo_setups
     from .tables import md_table
@@ -90,22 +91,7 @@ def mpc_section(*, out: Path, model_file, controller, duration_s: float = 10.0) 
                 track_run(source, s, controller=setup, seed=round_seed(s, MPC_ROUND), label=label)
                 for s in setups
             ]
-            e = np.concatenate(
-                [
-                    r.matrix(("Fx_n", "Fy_n", "Fz_n", "Tx_nm", "Ty_nm", "Tz_nm"))
-                    - r.matrix(
-                        (
-                            "target_Fx_n",
-                            "target_Fy_n",
-                            "target_Fz_n",
-                            "target_Tx_nm",
-                            "target_Ty_nm",
-                            "target_Tz_nm",
-                        )
-                    )
-                    for r in runs
-                ]
-            )
+            e = np.concatenate([r.matrix(WRENCH) - r.matrix(TARGETS) for r in runs])
             fz = float(np.sqrt(np.mean(np.concatenate([fz_errors(r) for r in runs]) ** 2)))
             six = float(np.sqrt(np.mean(e**2)))
             sat = float(np.mean(np.concatenate([r["alloc_saturated"] for r in runs])))
@@ -117,7 +103,7 @@ def mpc_section(*, out: Path, model_file, controller, duration_s: float = 10.0) 
             gain = (
                 ""
                 if name == "one-step"
-                else f"{100 * (1 - r['fz_rmse_n'] / one['fz_rmse_n']):+.0f} %"
+                else f"{100 * (r['fz_rmse_n'] / one['fz_rmse_n'] - 1):+.0f} %"
             )
             rows.append(
                 [
@@ -140,7 +126,14 @@ def mpc_section(*, out: Path, model_file, controller, duration_s: float = 10.0) 
             "(docs/mpc.md has the paired-seed study).",
             "",
             md_table(
-                ["model", "allocator", "Fz RMSE [N]", "vs one-step", "6-D RMSE", "saturated [%]"],
+                [
+                    "model",
+                    "allocator",
+                    "Fz RMSE [N]",
+                    "change vs one-step",
+                    "6-D RMSE",
+                    "saturated [%]",
+                ],
                 rows,
             ),
             "",
@@ -149,3 +142,17 @@ def mpc_section(*, out: Path, model_file, controller, duration_s: float = 10.0) 
         ]
     )
     return {"markdown": md, "figures": [figure], "results": results}
+
+
+def mpc_section_or_note(**kwargs) -> dict:
+    """:func:`mpc_section`, or (no CasADi, or an error) a section that says why it is missing,
+    so that the rest of the report is still written."""
+    try:
+        return mpc_section(**kwargs)
+    except Exception as exc:  # noqa: BLE001 - the demo's other sections must not be lost
+        text = f"*This section could not be made:* {type(exc).__name__}: {exc}\n"
+        return {
+            "markdown": text,
+            "figures": [],
+            "results": {"status": "failed", "error": str(exc)},
+        }
