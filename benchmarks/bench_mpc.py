@@ -16,7 +16,8 @@ Bounds: ``--bound-ticks`` random ticks (the ``tusk-random-1`` terms, targets any
 45 deg, tick lengths 2.5/10/20 ms, resets out of the limits every 97 ticks) per exact plugin;
 a violation is a command outside the position limits (or, recovering, farther out than one rate
 step back toward them) or a move beyond ``rate dt``.
-Aim (issue 14): median at most 0.3 ms at the horizon flown onboard (10 on a 10 ms grid).
+``--coarse`` adds horizons on a 20 ms grid (the same span with half the moves: move blocking in
+time). Aim (issue 14): median at most 0.3 ms at the horizon flown onboard.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ DT_S = 0.0025  # 400 Hz
 def tick_sequence(n: int, seed: int = 0):
     """(A, B, targets) of ``n`` 400 Hz ticks: terms drifting with the speed, Fz steps + 1 Hz."""
     rng = np.random.default_rng(seed)
-    t = np.arange(n + 128) * DT_S  # the preview reaches 20 x 10 ms ahead
+    t = np.arange(n + 160) * DT_S  # the preview reaches 20 x 10 ms ahead
     speed = 10.5 + 2.5 * np.sin(2 * np.pi * 0.05 * t)
     B = np.stack([airframe_B(0.5 * 1.2 * v * v) for v in speed])
     B *= 1 + 0.01 * rng.normal(size=B.shape)
@@ -52,15 +53,15 @@ def tick_sequence(n: int, seed: int = 0):
     return A, B, y
 
 
-def time_mpc(horizon: int, solver: str, ticks: int) -> dict:
+def time_mpc(horizon: int, solver: str, ticks: int, grid_s: float = 0.01) -> dict:
     A, B, y = tick_sequence(ticks)
-    settings = MpcSettings(horizon=horizon, dt_s=0.01, solver=solver)
+    settings = MpcSettings(horizon=horizon, dt_s=grid_s, solver=solver)
     alloc = MpcAllocator(None, mpc=settings, servo=SLOW)
     stride = int(round(settings.dt_s / DT_S))
     idx = np.arange(horizon) * stride
     return _time(
         lambda i: alloc.step_terms(A[i], B[i], y[i], DT_S, preview=y[i + idx]), ticks, alloc
-    ) | {"horizon": horizon, "solver": solver}
+    ) | {"horizon": horizon, "grid_s": grid_s, "solver": solver}
 
 
 def time_box(ticks: int) -> dict:
@@ -68,6 +69,7 @@ def time_box(ticks: int) -> dict:
     alloc = Allocator(None)
     return _time(lambda i: alloc.step_terms(A[i], B[i], y[i], DT_S), ticks, alloc) | {
         "horizon": 1,
+        "grid_s": DT_S,
         "solver": "box (one-step)",
     }
 
@@ -138,6 +140,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--slow-ticks", type=int, default=300, help="for qrqp, proxqp, highs")
     parser.add_argument("--horizons", type=int, nargs="+", default=[5, 10, 20])
     parser.add_argument("--solvers", nargs="+", default=list(MPC_SOLVERS))
+    parser.add_argument(
+        "--coarse",
+        type=int,
+        nargs="*",
+        default=[5, 10],
+        help="also these horizons on a 20 ms grid (qpoases, daqp): the same span, fewer moves",
+    )
     parser.add_argument("--bound-ticks", type=int, default=10000)
     parser.add_argument("--bound-solvers", nargs="+", default=["qpoases", "daqp"])
     parser.add_argument("--json", type=str)
@@ -148,15 +157,20 @@ def main(argv: list[str] | None = None) -> dict:
         for s in args.solvers:
             n = args.slow_ticks if s in ("qrqp", "proxqp", "highs") else args.ticks
             rows.append(time_mpc(h, s, n))
+    for h in args.coarse:
+        for s in ("qpoases", "daqp"):
+            rows.append(time_mpc(h, s, args.ticks, grid_s=0.02))
     base = rows[0]["median_ms"]
     for r in rows:
         r["ratio_to_box"] = r["median_ms"] / base
     bounds = [bound_check(s, args.bound_ticks) for s in args.bound_solvers if args.bound_ticks]
     load_after = os.getloadavg()
-    print(f"{'horizon':>7} {'solver':<16} {'median ms':>10} {'p99 ms':>9} {'x box':>7} fallbacks")
+    head = f"{'horizon':>7} {'grid ms':>7} {'solver':<16} {'median ms':>10} {'p99 ms':>9}"
+    print(f"{head} {'x box':>7} fallbacks")
     for r in rows:
         print(
-            f"{r['horizon']:>7} {r['solver']:<16} {r['median_ms']:>10.3f} {r['p99_ms']:>9.3f} "
+            f"{r['horizon']:>7} {1000 * r['grid_s']:>7g} {r['solver']:<16} "
+            f"{r['median_ms']:>10.3f} {r['p99_ms']:>9.3f} "
             f"{r['ratio_to_box']:>7.1f} {r['fallbacks']}/{r['ticks']}"
         )
     for b in bounds:
