@@ -31,7 +31,7 @@ switched and parameterized by --config, a JSON file such as
 
   {"preset": "clean", "actuator_dynamics": {"enabled": true, "lag_s": 0.05}}
 
-(presets: paper, clean, ideal). The effective config and the seed go into every sidecar.
+(presets: paper, clean, ideal, slow-servo). The effective config and the seed go into every sidecar.
 
 Campaign `paper`: probe calibration grids (8, 10, 12 m/s, alpha and beta in -10..10 deg, with
 and without gust), force-model training at 10 m/s, validation Stage I and II at 7, 9, 10 and
@@ -60,7 +60,7 @@ def register(commands) -> None:
     p.add_argument(
         "--config",
         metavar="FILE",
-        help="effect config: JSON file or preset name (paper, clean, ideal)",
+        help="effect config: JSON file or preset name (paper, clean, ideal, slow-servo)",
     )
     p.add_argument("--quick", action="store_true", help="the small version of the campaign")
     p.add_argument(
@@ -198,7 +198,7 @@ def _register_serve(commands) -> None:
     p.add_argument(
         "--config",
         metavar="FILE",
-        help="effect config: JSON file or preset name (paper, clean, ideal)",
+        help="effect config: JSON file or preset name (paper, clean, ideal, slow-servo)",
     )
     p.add_argument("--watchdog-ms", type=float, default=50.0, help="command watchdog [ms]")
     p.add_argument("--log", type=Path, metavar="DIR", help="folder for the tunnel's log")
