@@ -31,7 +31,8 @@ switched and parameterized by --config, a JSON file such as
 
   {"preset": "clean", "actuator_dynamics": {"enabled": true, "lag_s": 0.05}}
 
-(presets: paper, clean, ideal, slow-servo). The effective config and the seed go into every sidecar.
+(presets: paper, clean, ideal, slow-servo). The effective config and the seed go into every
+sidecar.
 
 Campaign `paper`: probe calibration grids (8, 10, 12 m/s, alpha and beta in -10..10 deg, with
 and without gust), force-model training at 10 m/s, validation Stage I and II at 7, 9, 10 and
