@@ -26,7 +26,8 @@ SECTIONS = (
     "**Table III-b.",
     "**Table IV.",
     "## 4. Residual diagnosis",
-    "## 5. Run notes",
+    "## 5. MPC allocation through slow servos",
+    "## 6. Run notes",
 )
 FIGURES = (
     "calibration_clean",
@@ -37,6 +38,7 @@ FIGURES = (
     "fz_tracking",
     "tracking_rmse",
     "rmssd",
+    "mpc_step_response",
 )
 CLAIMS = (
     "taps-affine",
