@@ -30,6 +30,8 @@ examples:
   tusk track affine_sym.safetensors --campaign paper-campaign --seeds 3 --json track.json
   tusk track a.safetensors b.safetensors --speed 10 14 --stage II --oracle --record runs/
   tusk track affine_sym.safetensors --speed 10 --controller controller.toml --rate-limit 100
+  tusk track affine_sym.safetensors --speed 10 --stage II --program steps --config slow-servo \
+      --controller mpc.toml --duration 10 --oracle
 """
 
 
@@ -75,8 +77,8 @@ def register(commands) -> None:
     )
     p.add_argument(
         "--config",
-        type=Path,
-        help="tunnel config JSON (default: the set-ups' own, else the paper preset)",
+        help="tunnel config: a JSON file or a preset name (paper, clean, ideal, slow-servo; "
+        "default: the set-ups' own, else paper)",
     )
     p.add_argument("--quick", action="store_true", help="with --speed: the short set-ups")
     p.add_argument(
@@ -97,6 +99,14 @@ def register(commands) -> None:
         metavar="DIR",
         help="write every closed-loop run there as a campaign (role tracking)",
     )
+    p.add_argument(
+        "--program",
+        choices=("steps", "sines"),
+        action="append",
+        help="replace the set-ups' Fz program: steps every 0.5 s or 0.5-2 Hz sinusoids of 6 %% "
+        "of q S (tusk.tracking.programs; repeat for both); with --config slow-servo, where "
+        "the servos matter (docs/mpc.md)",
+    )
     add_controller_options(p)
     add_common(p)
     p.set_defaults(func=_track)
@@ -113,6 +123,10 @@ def _setups(args, controller):
         setups = tunnel_setups(
             args.speed, stages=stages or ("I", "II"), quick=args.quick, config=args.config
         )
+    if args.program:
+        from ..tracking.programs import with_program
+
+        setups = [with_program(s, prog) for s in setups for prog in args.program]
     if controller.target_rule != "file":  # before truncating: the program is relative to the mean
         setups = with_target(setups, controller.target_rule)
     return [truncated(s, args.duration) for s in setups]
