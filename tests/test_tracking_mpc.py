@@ -116,3 +116,17 @@ def test_bad_mpc_input_exits_2_naming_the_key_and_the_fix(tmp_path, args, names)
     assert r.returncode == 2
     assert names in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_tusk_track_flies_the_mpc_on_the_fast_targets_through_slow_servos(tmp_path):
+    out = tmp_path / "track.json"
+    args = ["track", "oracle", "--speed", "10", "--stage", "II", "--program", "steps"]
+    args += ["--config", "slow-servo", "--backend", "mpc", "--horizon", "14", "--duration", "1"]
+    r = _tusk(*args, "--seeds", "1", "--workers", "1", "--quiet", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    result = json.loads(out.read_text())
+    assert result["controller"]["allocation"]["backend"] == "mpc"
+    assert result["controller"]["mpc"]["horizon"] == 14
+    summary = result["models"]["oracle"]["summary"]["overall"]
+    assert summary["failed_share"]["mean"] == 0.0
