@@ -9,7 +9,8 @@
 
 built once with ``casadi.conic`` and wrapped in a CasADi Function of one packed numeric vector
 (the nonzeros of ``H`` and ``A`` in CasADi's column-major order, then ``g``, the bounds and the
-warm start), which cuts the Python call overhead about threefold compared with keyword calls.
+warm start), evaluated through CasADi's buffer API on preallocated arrays: about threefold less
+Python call overhead than keyword calls from the packing, and again tenfold from the buffers.
 Each solve warm-starts from the previous primal-dual solution.
 
 The allocation backend is one instance with ``x = u``, dense ``H``, ``A = G``. A receding-horizon
@@ -151,6 +152,12 @@ class ConicQP:
         )
         self._buffer = np.zeros(sum(sizes))
         self._offsets = np.cumsum([0, *sizes])
+        # CasADi's buffer API: the Function reads and writes these arrays in place, without the
+        # DM conversions of a call (about 10x less overhead per solve for small QPs)
+        self._out = np.zeros(2 * n + nc)
+        self._io, self._eval = self._f.buffer()
+        self._io.set_arg(0, memoryview(self._buffer))
+        self._io.set_res(0, memoryview(self._out))
         self.plugin = plugin
         self.warm_start = warm_start
         self._first = True
@@ -169,10 +176,11 @@ class ConicQP:
         if self._first:  # qpOASES prints its licence banner when its memory is first made
             self._first = False
             with quiet_stdout():
-                out = np.asarray(self._f(b)).ravel()
+                self._eval()
         else:
-            out = np.asarray(self._f(b)).ravel()
-        stats = self._f.stats()
+            self._eval()
+        out = self._out.copy()
+        stats = self._io.stats()
         success = bool(stats.get("success", False)) and bool(np.isfinite(out).all())
         if success and self.warm_start:
             self._warm = out.copy()
