@@ -15,7 +15,8 @@ tunnel oracle (the oracle with one-step and MPC only):
 - ``mpc``: the MPC with the true servo model;
 - ``mpc (no preview)``: the same with the target held over the horizon;
 - ``mpc (diagnosed)``: with the servo model of a diagnosis (``--servo-from DIAG``, or
-  ``--diagnose``: ``tusk diagnose MODEL`` on this study's own one-step runs, round 0);
+  ``--diagnose``: ``tusk diagnose MODEL`` on the set-ups flown one-step with the allocation
+  defaults, tunnel seeds apart from the rounds');
 - ``mpc (lag x2)``: a deliberately wrong servo model, twice the lag.
 
 Rounds (``--seeds``) are paired: round r flies every controller with the same tunnel seed.
@@ -46,6 +47,7 @@ from tusk.tracking.programs import SLOW_SERVO, SLOW_SERVO_MPC, servo_setups
 TRUTH = SLOW_SERVO
 MPC = SLOW_SERVO_MPC
 FZ = WRENCH.index("Fz_n")
+DIAGNOSIS_ROUND = 100
 
 
 def controllers(diagnosed: ServoModel | None) -> dict[str, ControllerSetup]:
@@ -107,16 +109,26 @@ def fly(model, label, ctl: dict, setups, seeds: int, keep=None) -> dict:
     return out
 
 
-def diagnose_servo(model_path: str, runs, out_dir: Path) -> tuple[ServoModel | None, dict]:
-    """``tusk diagnose MODEL`` on ``runs`` (written as a campaign); its servo estimate."""
+def diagnose_servo(model_path: str, model, setups, out_dir: Path):
+    """The servo model of ``tusk diagnose MODEL`` on recorded one-step runs of ``setups``.
+
+    The recording flies the allocation defaults (the ``fixed`` rule: W = I, l0 1e-4, l1 1e-3),
+    as a user's recorded runs would: the coefficients rule smooths the commands so much that the
+    lag carries under the 10 % materiality share of the residual (4.8 % here, docs/mpc.md).
+    Tunnel seeds of round :data:`DIAGNOSIS_ROUND`, apart from the evaluation rounds.
+    """
     from tusk.cli import main as tusk_main
     from tusk.tracking.experiment import write_tracking_runs
 
-    root = write_tracking_runs({"one-step": runs}, out_dir / "one_step_runs", name="mpc-study")
+    recorder = ControllerSetup(weights_rule="fixed")
+    runs = [
+        track_run(model, s, controller=recorder, seed=round_seed(s, DIAGNOSIS_ROUND), label="rec")
+        for s in setups
+    ]
+    root = write_tracking_runs({"one-step": runs}, out_dir / "recorded", name="mpc-study")
     diag = out_dir / "diagnosis.json"
-    tusk_main(
-        ["diagnose", model_path, str(root), "--roles", "tracking", "--json", str(diag), "--quiet"]
-    )
+    args = ["diagnose", model_path, str(root), "--roles", "tracking", "--json", str(diag)]
+    tusk_main([*args, "--quiet"])
     doc = json.loads(diag.read_text())
     try:
         return servo_from_file(diag), doc
@@ -172,7 +184,7 @@ def main(argv: list[str] | None = None) -> dict:
         diagnosed = servo_from_file(args.servo_from)
     elif args.diagnose:
         work = args.work or Path(tempfile.mkdtemp(prefix="mpc_study_"))
-        diagnosed, diag_doc = diagnose_servo(args.model, kept[("affine-sym", "one-step")], work)
+        diagnosed, diag_doc = diagnose_servo(args.model, model, setups, work)
     if diagnosed is not None:
         print(f"diagnosed servo: {diagnosed}")
         ctl = {"mpc (diagnosed)": controllers(diagnosed)["mpc (diagnosed)"]}
