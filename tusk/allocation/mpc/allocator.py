@@ -86,6 +86,7 @@ class MpcSolver:
         )
 
     def solve(self, H, g, lba, uba, lbx, ubx):
+        """Solve with dense ``H`` (symmetric), ``g`` and the bounds (rows, then variables)."""
         s = 1.0 / float(np.max(np.diag(H))) if self.scale else 1.0
         if self._extra:
             lba, uba = np.append(lba, 0.0), np.append(uba, 0.0)
@@ -162,7 +163,8 @@ class MpcAllocator(Allocator):
         stage[-1] += m.w_terminal
         self._T = T
         self._stageT = stage[:, None] * T  # D T
-        self._P = T.T @ self._stageT  # T' D T (N, N)
+        P = T.T @ self._stageT  # T' D T (N, N)
+        self._P = 0.5 * (P + P.T)  # exactly symmetric: H is passed as its full dense pattern
         diff = np.eye(N) - np.eye(N, k=-1)  # c_j - c_{j-1}, c_{-1} = u_prev
         self._H_const = self.w_rate * np.kron(diff.T @ diff, np.eye(n)) + self.w_trim * np.eye(
             N * n
@@ -188,7 +190,8 @@ class MpcAllocator(Allocator):
         self.plan_deg = np.tile(self.u_trim, (N, 1))
         self.plan_servo_deg = self.plan_deg.copy()
         self._tick_dt = 0.0
-        self._pending = None
+        self._pending = None  # the preview given to step(), for step_terms
+        self._preview_now = None
 
     # -- state ------------------------------------------------------------------------------
     def reset(self, u_prev=None) -> None:
