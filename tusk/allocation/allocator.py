@@ -24,14 +24,16 @@ from .problem import (
     AllocationQP,
     _vector,
     affine_terms_at,
-    frozen_instance,
+    qp_terms,
     rate_box,
     rate_step,
+    standard_qp,
+    weight_terms,
 )
 from .solution import AllocationSolution, Status
 from .solve import DEFAULT_BACKEND, fallback, run_backend
 
-TUSK_CONTROLS = 4  # u = [d_la, d_ra, d_el, d_ru] (DESIGN.md, conventions)
+TUSK_CONTROLS = 4  # u = [d_la, d_ra, d_el, d_ru] (tusk.runs.CONTROLS)
 
 
 class Allocator:
@@ -113,7 +115,6 @@ class Allocator:
         self.n = n
         self._cI = (self.l0 + self.l1) * np.eye(n)
         self._rates_finite = bool(np.isfinite(self.rate).all())
-        self._l0_trim = self.l0 * self.u_trim
         self.counts: Counter[Status] = Counter()
         self._u_prev = self.u_trim.copy()
 
@@ -137,6 +138,12 @@ class Allocator:
             else (self._w2.shape[0] if self._w2 is not None else self._Q.shape[0])
         )
 
+    def set_squared_weights(self, w2: np.ndarray) -> None:
+        """Set diagonal wrench weights by their squares ``w2`` (k,), unchecked: the per-tick
+        path of the controller's coefficients rule (``w2`` finite, >= 0, shape (k,))."""
+        self._w2, self._Q = w2, None
+        self.k = w2.shape[0]
+
     def reset(self, u_prev=None) -> None:
         """Start over: ``u_prev`` (default ``u_trim``), no warm start, zero counts."""
         self._u_prev = self.u_trim.copy() if u_prev is None else _vector("u_prev", u_prev, self.n)
@@ -155,7 +162,7 @@ class Allocator:
         """
         try:
             obs = np.asarray(o, dtype=float)
-            finite = bool(np.isfinite(obs).all())
+            finite = math.isfinite(obs.sum())  # any NaN or inf makes the sum so
         except (TypeError, ValueError) as exc:
             return self._fail(Status.FALLBACK_INPUT, f"o: {exc}", dt)
         if not finite:
@@ -189,46 +196,37 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
+        qp = self._qp(A, B, y, dt)
+        # a NaN or inf in A, B or y_des reaches H or f (a zero weight keeps it: 0 * NaN is NaN)
+        if not math.isfinite(qp.H.sum() + qp.f.sum()):
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        return self._solve_terms(A, B, y, dt)
+        return self._solve_terms(A, B, y, dt, qp)
 
     # -- internals --------------------------------------------------------------------------
-    def _solve_terms(self, A, B, y, dt: float) -> AllocationSolution:
-        """Solve the tick on checked, finite inputs (the MPC allocator plans here instead)."""
-        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
+    def _solve_terms(self, A, B, y, dt: float, qp: AllocationQP) -> AllocationSolution:
+        """Solve the tick's ``qp`` on checked, finite inputs (the MPC allocator plans its
+        horizon here instead)."""
+        return self._emit(run_backend(self.backend, qp))
 
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
-        if self._w2 is not None:
-            BtQ = B.T * self._w2
-        elif self._Q is not None:
-            BtQ = B.T @ self._Q
-        else:
-            BtQ = B.T
-        H = BtQ @ B
-        H += self._cI
-        f = BtQ @ (y - A)
-        f += self.l1 * self._u_prev + self._l0_trim
+        H, f = qp_terms(
+            B,
+            y - A,
+            self._u_prev,
+            self.u_trim,
+            l0=self.l0,
+            l1=self.l1,
+            w2=self._w2,
+            Q=self._Q,
+            ridge=self._cI,  # cached: (l0 + l1) I
+        )
         step = self.rate * dt if self._rates_finite else rate_step(self.rate, dt)
         return self._box_qp(H, f, step, A, B, y)
 
     def _box_qp(self, H, f, step, A, B, y) -> AllocationQP:
         """The QP with this allocator's position box cut by the rate box of ``step`` [deg]."""
-        lo, hi, recovering = rate_box(self._u_prev, self.lb, self.ub, step)
-        return frozen_instance(
-            AllocationQP,
-            H=H,
-            f=f,
-            lo=lo,
-            hi=hi,
-            G=self.G,
-            h=self.h,
-            A=A,
-            B=B,
-            y_des=y,
-            u_prev=self._u_prev,
-            recovering=recovering,
-        )
+        box = rate_box(self._u_prev, self.lb, self.ub, step)
+        return standard_qp(H, f, box, self.G, self.h, A, B, y, self._u_prev)
 
     def _fail(self, status: Status, info: str, dt, A=None, B=None, y=None) -> AllocationSolution:
         step = rate_step(
@@ -262,8 +260,6 @@ def _weights(weights):
     W = np.array(weights, dtype=float)
     if not np.isfinite(W).all():
         raise AllocationError("weights: non-finite values")
-    if W.ndim == 1:
-        return W * W, None
-    if W.ndim == 2 and W.shape[0] == W.shape[1]:
-        return None, W.T @ W
+    if W.ndim == 1 or (W.ndim == 2 and W.shape[0] == W.shape[1]):
+        return weight_terms(W)
     raise AllocationError(f"weights: shape {W.shape}, expected (k,) or (k, k)")

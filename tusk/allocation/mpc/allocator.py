@@ -39,7 +39,7 @@ import numpy as np
 
 from ...errors import AllocationError
 from ..allocator import Allocator
-from ..problem import DEFAULT_L0, DEFAULT_L1, AllocationQP, frozen_instance, rate_box, rate_step
+from ..problem import DEFAULT_L0, DEFAULT_L1, rate_box, rate_step, standard_qp
 from ..servo import MpcSettings, ServoModel
 from ..solution import AllocationSolution, BackendResult, Status
 from ..solve import classify, fallback
@@ -247,7 +247,7 @@ class MpcAllocator(Allocator):
         self._tick_dt = _tick(dt)
         return super()._fail(status, info, dt, A, B, y)
 
-    def _solve_terms(self, A, B, y, dt: float) -> AllocationSolution:
+    def _solve_terms(self, A, B, y, dt: float, qp=None) -> AllocationSolution:
         Y = self._targets(y, self._preview_now)
         if isinstance(Y, str):
             return self._fail(Status.FALLBACK_INPUT, Y, dt, A, B, y)
@@ -304,19 +304,9 @@ class MpcAllocator(Allocator):
             uba.append((np.maximum(r, at_hold + _HOLD_MARGIN) - free).ravel())
         lba = np.concatenate(lba) if lba else np.zeros(0)
         uba = np.concatenate(uba) if uba else np.zeros(0)
-        qp = frozen_instance(
-            AllocationQP,
-            H=H[:n, :n].copy(),
-            f=-g[0],
-            lo=lo0,
-            hi=hi0,
-            G=None,
-            h=None,
-            A=A,
-            B=B,
-            y_des=y,
-            u_prev=self._u_prev,
-            recovering=recovering,
+        # the first move's box problem: what the statuses and the fallback are judged on
+        qp = standard_qp(
+            H[:n, :n].copy(), -g[0], (lo0, hi0, recovering), None, None, A, B, y, self._u_prev
         )
         r = self.backend.solve(H, g.ravel(), lba, uba, lo.ravel(), hi.ravel())
         if not r.success or not math.isfinite(r.x.sum()):
