@@ -211,9 +211,14 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
         with np.errstate(over="ignore", invalid="ignore"):  # overflow: unusable_data says so
             qp = self._qp(A, B, y, dt)
-        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s))
+        return self._solve_terms(A, B, y, dt, qp)
 
     # -- internals --------------------------------------------------------------------------
+    def _solve_terms(self, A, B, y, dt: float, qp: AllocationQP) -> AllocationSolution:
+        """Solve the tick's ``qp`` on checked, finite inputs (the MPC allocator plans its
+        horizon here instead)."""
+        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s))
+
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
         H, f = qp_terms(
             B,
