@@ -196,11 +196,9 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        qp = self._qp(A, B, y, dt)
-        # a NaN or inf in A, B or y_des reaches H or f (a zero weight keeps it: 0 * NaN is NaN)
-        if not math.isfinite(qp.H.sum() + qp.f.sum()):
+        if not math.isfinite(A.sum() + B.sum() + y.sum()):  # any NaN or inf makes the sum so
             return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        return self._emit(run_backend(self.backend, qp))
+        return self._emit(run_backend(self.backend, self._qp(A, B, y, dt)))
 
     # -- internals --------------------------------------------------------------------------
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
