@@ -48,7 +48,7 @@ def test_diagnosis_section_and_tracking_before_after(tmp_path):
 
 
 def test_lag_aware_commands_stay_within_the_allocator_limits():
-    from tusk.residuals import ActuatorModel
+    from tusk.residuals import ServoModel
     from tusk.residuals.closing import lag_aware_filter
 
     setup = tracking.truncated(
@@ -59,7 +59,7 @@ def test_lag_aware_commands_stay_within_the_allocator_limits():
         ),
         2.0,
     )
-    f = lag_aware_filter(ActuatorModel(0.02, 0.05), setup)
+    f = lag_aware_filter(ServoModel(0.02, 0.05), setup)
     f.reset(np.zeros(4))
     wanted = np.vstack([np.zeros((5, 4)), np.full((50, 4), 24.0)])
     commands = np.array([f.step(w) for w in wanted])

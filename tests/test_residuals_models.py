@@ -8,13 +8,14 @@ import pytest
 from tusk import runs
 from tusk.errors import ModelFileError, NotFittedError
 from tusk.residuals import (
-    ActuatorModel,
     LagAwareCommander,
     LinearAffineModel,
+    ServoModel,
     lag_aware_commands,
     load_augmented,
+    servo_response,
 )
-from tusk.residuals.augment import AugmentedModel
+from tusk.residuals.augmented import AugmentedModel
 from tusk.residuals.base import FiniteFlow
 from tusk.residuals.models import load_base_model
 
@@ -28,33 +29,33 @@ def step(at_s=1.0, size=20.0):
 
 
 def test_delay_shifts_the_response():
-    out = ActuatorModel(delay_s=0.05).response(T, step())
+    out = servo_response(ServoModel(delay_s=0.05), T, step())
     assert out[104, 0] == 0.0 and out[105, 0] == 20.0
 
 
 def test_lag_reaches_63_percent_after_one_time_constant():
-    out = ActuatorModel(lag_s=0.1).response(T, step())  # responds from the step's sample on
+    out = servo_response(ServoModel(lag_s=0.1), T, step())  # responds from the step's sample on
     assert out[109, 0] == pytest.approx(20 * (1 - np.exp(-1)), rel=1e-9)
 
 
 def test_rate_limit_bounds_the_speed():
-    out = ActuatorModel(rate_dps=100.0).response(T, step())
+    out = servo_response(ServoModel(rate_dps=100.0), T, step())
     assert np.max(np.diff(out[:, 0])) == pytest.approx(1.0)  # 100 deg/s * 0.01 s
     assert out[-1, 0] == pytest.approx(20.0)
 
 
 def test_backlash_holds_the_surface_at_a_reversal():
     u = np.concatenate([np.linspace(0, 10, 100), np.linspace(10, 9, 100), np.full(100, 9.0)])
-    out = ActuatorModel(backlash_deg=2.0).response(T, u[:, None])
+    out = servo_response(ServoModel(backlash_deg=2.0), T, u[:, None])
     assert out[99, 0] == pytest.approx(9.0)  # trails the rising input by half the play
     assert np.ptp(out[100:200, 0]) < 1e-12  # the 1 deg reversal is inside the 2 deg play
 
 
 def test_lag_aware_commands_undo_a_lag_and_delay():
-    act = ActuatorModel(delay_s=0.02, lag_s=0.05)
+    act = ServoModel(delay_s=0.02, lag_s=0.05)
     want = 10 * np.sin(2 * np.pi * 0.5 * T)[:, None]
-    applied = act.response(T, lag_aware_commands(T, want, act))
-    naive = act.response(T, want)
+    applied = servo_response(act, T, lag_aware_commands(T, want, act))
+    naive = servo_response(act, T, want)
     inner = slice(20, 280)
     assert np.sqrt(np.mean((applied - want)[inner] ** 2)) < 0.1 * np.sqrt(
         np.mean((naive - want)[inner] ** 2)
@@ -62,21 +63,21 @@ def test_lag_aware_commands_undo_a_lag_and_delay():
 
 
 def test_lag_aware_commander_tracks_better_than_the_plain_command():
-    act = ActuatorModel(lag_s=0.06)
+    act = ServoModel(lag_s=0.06)
     want = 10 * np.sign(np.sin(2 * np.pi * 0.7 * T))[:, None]
     want[:10] = 0.0  # start at rest, as the servo model does
     cmd = LagAwareCommander(act, 0.01, gain_limit=6.0, n_controls=1)
     cmd.reset([0.0])
     lead = np.array([cmd.step(w) for w in np.vstack([want[1:], want[-1:]])])
-    err_lead = act.response(T, lead) - want
-    err_plain = act.response(T, want) - want
+    err_lead = servo_response(act, T, lead) - want
+    err_plain = servo_response(act, T, want) - want
     assert np.sqrt(np.mean(err_lead**2)) < 0.6 * np.sqrt(np.mean(err_plain**2))
 
 
 def test_actuator_model_round_trips_through_its_dict():
-    act = ActuatorModel(0.02, 0.03, np.inf, 1.0)
+    act = ServoModel(0.02, 0.03, np.inf, 1.0)
     assert act.to_dict()["rate_dps"] is None
-    assert ActuatorModel.from_dict(act.to_dict()) == act
+    assert ServoModel.from_dict(act.to_dict()) == act
 
 
 def affine_runs(n_runs=3, seed=0):
@@ -139,7 +140,7 @@ def test_augmented_model_file_round_trip(tmp_path):
     train = affine_runs()
     base = LinearAffineModel().fit(train)
     base_path = base.save(tmp_path / "base.safetensors")
-    act = ActuatorModel(0.01, 0.02).to_dict()
+    act = ServoModel(0.01, 0.02).to_dict()
     aug = AugmentedModel(
         base,
         [
@@ -153,12 +154,12 @@ def test_augmented_model_file_round_trip(tmp_path):
         np.ones(6),
         0.02,
         [{"family": "drift", "term": {"order": 3}}],
-        base_path.name,
+        base_path=str(base_path),
     )
     back = load_augmented(aug.save(tmp_path / "aug.safetensors"))
     run = train[0]
     np.testing.assert_allclose(back.predict_run(run), aug.predict_run(run))
-    assert back.actuator == ActuatorModel(0.01, 0.02)
+    assert back.servo == ServoModel(0.01, 0.02, source="config")
     assert back.wrench_shift_s == 0.02 and back.per_run == aug.per_run
     assert not np.allclose(
         back.predict_run(run), base.predict(base.observe(run), run.matrix(runs.CONTROLS))

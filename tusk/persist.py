@@ -87,3 +87,12 @@ def fingerprint(*arrays: np.ndarray) -> str:
         digest.update(str(a.shape).encode())
         digest.update(a.tobytes())
     return digest.hexdigest()[:16]
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (hex): which file another one was built on."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -34,6 +34,8 @@ class RunArrays:
     stage : the run's ``stage`` metadata (``"I"``, ``"II"``) or None.
     n_dropped : samples left out because the probe calibration gives no flow estimate there.
     rows : indices of the run's samples that are here (None: all, in order).
+    yhat : (N, 6) the model's prediction when it needs the whole run (an augmented model's
+        servo and delay fixes), else None (``predict(o, u)`` row by row).
     """
 
     name: str
@@ -44,6 +46,7 @@ class RunArrays:
     stage: str | None = None
     n_dropped: int = 0
     rows: np.ndarray | None = None
+    yhat: np.ndarray | None = None
 
 
 def _campaign_path(campaign: Campaign):
@@ -78,7 +81,12 @@ def run_speed_mps(run: Run, o: np.ndarray | None = None) -> float:
 
 
 def run_arrays(
-    run: Run, calibration: FlowCalibration, *, taps: bool, max_invalid: float = MAX_INVALID_SHARE
+    run: Run,
+    calibration: FlowCalibration,
+    *,
+    taps: bool,
+    max_invalid: float = MAX_INVALID_SHARE,
+    extra_inputs: tuple[str, ...] = (),
 ) -> RunArrays:
     """One run as :class:`RunArrays` (checks the columns, names what is missing).
 
@@ -88,7 +96,7 @@ def run_arrays(
     :class:`CalibrationError`.
     """
     run.require(CONTROLS + WRENCH, "wrench model data")
-    o = observation(run, calibration, taps=taps, invalid="nan")
+    o = observation(run, calibration, taps=taps, invalid="nan", extra=tuple(extra_inputs))
     good = np.isfinite(o).all(axis=1)
     n_bad = int(len(o) - good.sum())
     if n_bad > max_invalid * len(o):
@@ -112,10 +120,20 @@ def run_arrays(
 
 
 def campaign_arrays(
-    campaign: Campaign, calibration: FlowCalibration, *, role: str, taps: bool, purpose: str
+    campaign: Campaign,
+    calibration: FlowCalibration,
+    *,
+    role: str,
+    taps: bool,
+    purpose: str,
+    extra_inputs: tuple[str, ...] = (),
 ) -> list[RunArrays]:
-    """Every run of ``role`` as :class:`RunArrays`; one warning sums up the samples left out."""
-    out = [run_arrays(r, calibration, taps=taps) for r in runs_with_role(campaign, role, purpose)]
+    """Every run of ``role`` as :class:`RunArrays` (the observation followed by the
+    ``extra_inputs`` columns); one warning sums up the samples left out."""
+    out = [
+        run_arrays(r, calibration, taps=taps, extra_inputs=extra_inputs)
+        for r in runs_with_role(campaign, role, purpose)
+    ]
     dropped = [r for r in out if r.n_dropped]
     if dropped:
         total = sum(r.n_dropped for r in dropped)

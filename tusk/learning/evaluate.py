@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..runs import WRENCH, Campaign
-from .dataset import RunArrays, campaign_arrays
+from .dataset import RunArrays, campaign_arrays, runs_with_role
 from .observation import FlowCalibration
 
 REFERENCE_SPEEDS_MPS = (10.0, 14.0)
@@ -66,7 +66,7 @@ def _group(runs: list[RunArrays], predictions: list[np.ndarray]) -> dict:
 
 def evaluate_arrays(model, runs: list[RunArrays], *, reference=REFERENCE_SPEEDS_MPS) -> dict:
     """Metrics of ``model`` on runs already turned into arrays (see :func:`evaluate`)."""
-    preds = [model.predict(r.o, r.u) for r in runs]
+    preds = [model.predict(r.o, r.u) if r.yhat is None else r.yhat for r in runs]
     speeds = sorted({r.speed_mps for r in runs}, key=lambda v: (not np.isfinite(v), v))
     per_speed = {}
     for v in speeds:
@@ -128,9 +128,20 @@ def evaluate(
     reference speeds are present); ``speeds_mps``; ``channels``; ``model``; ``campaign``.
     """
     cal = calibration if calibration is not None else getattr(model, "calibration", None)
-    runs = campaign_arrays(
-        campaign, cal, role=role, taps=model.taps, purpose=f"evaluating model '{model.name}'"
-    )
+    purpose = f"evaluating model '{model.name}'"
+    if callable(getattr(model, "run_arrays", None)):  # a model that predicts whole runs
+        if calibration is not None:
+            model.calibration = calibration
+        runs = [model.run_arrays(r) for r in runs_with_role(campaign, role, purpose)]
+    else:
+        runs = campaign_arrays(
+            campaign,
+            cal,
+            role=role,
+            taps=model.taps,
+            purpose=purpose,
+            extra_inputs=getattr(model, "extra_inputs", ()),
+        )
     out = evaluate_arrays(model, runs, reference=reference)
     out["campaign"] = campaign.name
     out["role"] = role

@@ -9,6 +9,7 @@ loop need nothing else.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import tempfile
 import warnings
@@ -20,7 +21,7 @@ from ..errors import ConfigError, DimensionError, ModelFileError, TuskWarning
 from ..persist import load_arrays, save_arrays
 from ..runs import CONTROLS, WRENCH, Run
 from .fastpath import FastWrench
-from .observation import FlowCalibration, observation, observation_frame
+from .observation import FlowCalibration, missing_frame_channel, observation, observation_frame
 from .specs import N_FLOW, N_OBS, N_U, ModelSpec, check_scaling, model_spec
 
 MODEL_KIND = "tusk.wrench-model"
@@ -35,6 +36,12 @@ CALIBRATION_LOADERS = {
     "tusk.synthetic-probe-calibration": "tusk.learning.synthetic:load_linear_calibration"
 }
 _DEFAULT_CAL_LOADER = "tusk.calibration:load_calibration"
+# Loader of a model file by its kind, other than this module's own (imported when asked for:
+# the residual loop sits above tusk.learning)
+MODEL_LOADERS = {
+    "tusk-augmented-model": "tusk.residuals.augmented:load_augmented",
+    "tusk-linear-affine-model": "tusk.residuals.linear:LinearAffineModel.load",
+}
 
 
 class WrenchModel:
@@ -53,6 +60,9 @@ class WrenchModel:
         or ``"none"`` (dimensional, the paper's; the default here, as for files without it).
     calibration : the probe calibration the observations come from (or None).
     info : what it was trained on and how (stored in the file header).
+    extra_inputs : run columns the observation carries after the taps (``tusk train --inputs
+        +COLUMN``), as recorded; in the dynamic-pressure scaling they are divided by V_r^2 as
+        the taps are.
     """
 
     def __init__(
@@ -67,8 +77,10 @@ class WrenchModel:
         scaling: str = "none",
         calibration: FlowCalibration | None = None,
         info: dict | None = None,
+        extra_inputs: tuple[str, ...] = (),
     ) -> None:
         self.spec = spec
+        self.extra_inputs = tuple(str(c) for c in extra_inputs)
         self.scaling = check_scaling(scaling)
         self.weights = {k: np.asarray(v) for k, v in weights.items()}
         self.norm = {k: np.asarray(norm[k], dtype=float) for k in _NORM_KEYS}
@@ -82,8 +94,8 @@ class WrenchModel:
 
     name = property(lambda self: self.spec.name)
     taps = property(lambda self: self.spec.taps)
-    n_obs = property(lambda self: self.spec.n_obs)
-    obs_names = property(lambda self: self.spec.obs_names)
+    n_obs = property(lambda self: self.spec.n_obs + len(self.extra_inputs))
+    obs_names = property(lambda self: self.spec.obs_names + self.extra_inputs)
 
     def __repr__(self) -> str:
         return (
@@ -97,8 +109,9 @@ class WrenchModel:
         n = o.shape[-1] if o.ndim in (1, 2) else -1
         if n == self.n_obs:
             return o
-        if n == N_OBS and not self.taps:
-            return o[..., :N_FLOW]  # a full observation given to a model without taps
+        if n == N_OBS + len(self.extra_inputs) and not self.taps:
+            # a full observation given to a model without taps
+            return np.concatenate([o[..., :N_FLOW], o[..., N_OBS:]], axis=-1)
         raise DimensionError(
             f"model '{self.name}' takes observations of shape (N, {self.n_obs})"
             f"{' or (N, 13)' if not self.taps else ''}, got {o.shape}"
@@ -131,11 +144,26 @@ class WrenchModel:
     ) -> np.ndarray:
         """The observation of every sample of ``run`` for this model (its own calibration unless
         one is given; ``invalid`` as :func:`tusk.learning.observation`)."""
-        return observation(run, calibration or self.calibration, taps=self.taps, invalid=invalid)
+        return observation(
+            run,
+            calibration or self.calibration,
+            taps=self.taps,
+            invalid=invalid,
+            extra=self.extra_inputs,
+        )
 
-    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float) -> np.ndarray:
-        """One onboard frame (probe pressures (10,) [Pa], taps (7,) [Pa], density) -> o."""
-        return observation_frame(pressures_pa, taps_pa, rho_kgm3, self.calibration, taps=self.taps)
+    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float, extra=None) -> np.ndarray:
+        """One onboard frame (probe pressures (10,) [Pa], taps (7,) [Pa], density) -> o.
+
+        ``extra``: {column: value} of the frame's channels beyond the probes and taps; a model
+        with ``extra_inputs`` raises :class:`~tusk.errors.ConfigError` for one it lacks."""
+        o = observation_frame(pressures_pa, taps_pa, rho_kgm3, self.calibration, taps=self.taps)
+        if not self.extra_inputs:
+            return o
+        missing = [c for c in self.extra_inputs if extra is None or c not in extra]
+        if missing:
+            raise missing_frame_channel(self.name, missing[0])
+        return np.concatenate([o, [float(extra[c]) for c in self.extra_inputs]])
 
     def to_torch(self, dtype=None):
         """The torch network with these weights, normalization and scaling: its ``forward`` and
@@ -172,6 +200,7 @@ class WrenchModel:
             "scaling": self.scaling,
             "normalization": {k: v.tolist() for k, v in self.norm.items()},
             "u0_deg": self.u0_deg.tolist(),
+            "extra_inputs": list(self.extra_inputs),
             **self.info,
         }
 
@@ -217,16 +246,20 @@ def _calibration_payload(calibration) -> tuple[dict, dict] | None:
             ) from exc
 
 
-def _calibration_loader(kind: str, source):
-    target = CALIBRATION_LOADERS.get(kind, _DEFAULT_CAL_LOADER)
-    module, _, func = target.partition(":")
+def _loader(target: str, source, what: str):
+    """The function ``module:attr[.attr]`` names, imported when asked for."""
+    module, _, attrs = target.partition(":")
     try:
-        return getattr(importlib.import_module(module), func)
+        return functools.reduce(getattr, attrs.split("."), importlib.import_module(module))
     except (ImportError, AttributeError) as exc:
         raise ModelFileError(
-            f"{source}: a calibration of kind {kind!r} needs {target}, "
-            f"which is not available ({exc})"
+            f"{source}: {what} needs {target}, which is not available ({exc})"
         ) from exc
+
+
+def _calibration_loader(kind: str, source):
+    target = CALIBRATION_LOADERS.get(kind, _DEFAULT_CAL_LOADER)
+    return _loader(target, source, f"a calibration of kind {kind!r}")
 
 
 def load_calibration_file(path: str | Path):
@@ -247,14 +280,27 @@ def _load_calibration(arrays: dict, header: dict, source: Path):
         return loader(path)
 
 
-def load_model(path: str | Path) -> WrenchModel:
-    """Read a model file written by :meth:`WrenchModel.save` (or ``tusk train``).
+def load_model(path: str | Path):
+    """Read a model file of any kind tusk writes: a :class:`WrenchModel` (``tusk train``), or
+    the kind its header names in :data:`MODEL_LOADERS` (the augmented model of ``tusk diagnose
+    --augment``, the linear model), each a wrench model of the same contract.
 
     Raises
     ------
     ModelFileError
         Not a tusk wrench model, another conventions version, or an unreadable calibration.
     """
+    from ..persist import file_kind
+
+    path = Path(path)
+    kind = file_kind(path)
+    if kind in MODEL_LOADERS:
+        return _loader(MODEL_LOADERS[kind], path, f"a model of kind {kind!r}")(path)
+    return load_wrench_model(path)
+
+
+def load_wrench_model(path: str | Path) -> WrenchModel:
+    """Read a file written by :meth:`WrenchModel.save` (``tusk train``)."""
     path = Path(path)
     arrays, header = load_arrays(path, kind=MODEL_KIND)
     if header.get("format_version") not in READ_VERSIONS:
@@ -288,6 +334,7 @@ def load_model(path: str | Path) -> WrenchModel:
             scaling=header.get("scaling", "none"),  # files from before the option: dimensional
             calibration=calibration,
             info=info,
+            extra_inputs=tuple(header.get("extra_inputs", ())),
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ModelFileError):

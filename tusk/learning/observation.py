@@ -18,7 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import CalibrationError, DimensionError
+from ..errors import CalibrationError, ConfigError, DimensionError
 from ..runs import CONTROLS, PROBE_PORTS, TAPS, WRENCH, Run, air_density
 from .specs import N_FLOW, N_OBS
 
@@ -63,9 +63,15 @@ def _flow(
 
 
 def observation(
-    run: Run, calibration: FlowCalibration, *, taps: bool = True, invalid: str = "raise"
+    run: Run,
+    calibration: FlowCalibration,
+    *,
+    taps: bool = True,
+    invalid: str = "raise",
+    extra: tuple[str, ...] = (),
 ) -> np.ndarray:
-    """The observation of every sample of ``run``: (N, 13), or (N, 6) with ``taps=False``.
+    """The observation of every sample of ``run``: (N, 13), or (N, 6) with ``taps=False``, then
+    the ``extra`` columns as recorded (a model trained with ``--inputs +COLUMN``).
 
     Parameters
     ----------
@@ -85,12 +91,17 @@ def observation(
         No calibration, or it gives non-finite flow.
     """
     run.require(PROBE_PORTS + (TAPS if taps else ()), "observation for the wrench model")
+    if extra:
+        run.require(tuple(extra), "the wrench model's extra inputs (it was trained with them)")
     if invalid not in ("raise", "nan"):
         raise ValueError(f"invalid must be 'raise' or 'nan', got {invalid!r}")
     flow = _flow(
         calibration, run.matrix(PROBE_PORTS), air_density(run), f"run '{run.name}'", invalid
     )
-    return np.hstack([flow, run.matrix(TAPS)]) if taps else flow
+    parts = [flow, run.matrix(TAPS)] if taps else [flow]
+    if extra:
+        parts.append(run.matrix(tuple(extra)))
+    return np.hstack(parts) if len(parts) > 1 else flow
 
 
 def observation_frame(
@@ -135,6 +146,17 @@ def observation_frame(
     out[:N_FLOW] = flow
     out[N_FLOW:] = t
     return out
+
+
+def missing_frame_channel(model_name: str, column: str) -> ConfigError:
+    """The error of a model that reads a channel an onboard frame does not carry."""
+    return ConfigError(
+        column,
+        f"model '{model_name}' reads the channel '{column}', which the onboard sensor frame "
+        "does not carry (it holds the probe ports and the wing taps); give the frame that "
+        "channel (observation_frame(..., extra={column: value})), or fly a model trained "
+        "without it",
+    )
 
 
 def controls(run: Run) -> np.ndarray:

@@ -8,14 +8,16 @@ Typical use::
     d = diagnose(model, campaign.by_role("validation"))
     d.verdict, d.effects                                  # family name or "none", evidence
     ba = before_after(d)                                  # held-out RMSE before and after
-    augmented_model(d).save("augmented.safetensors")      # base model + the effects' terms
+    augmented_model(d).save("augmented.safetensors")      # a wrench model: base + the fixes
 
 See docs/diagnosis.md for the method, the decision rules and the JSON schema. Importing this
 package imports neither torch nor matplotlib.
 """
 
-from .actuator import ActuatorModel, LagAwareCommander, lag_aware_commands
-from .augment import AugmentedModel, BeforeAfter, augmented_model, before_after, load_augmented
+from ..allocation.servo import ServoModel
+from .actuator import LagAwareCommander, lag_aware_commands, servo_response
+from .augment import BeforeAfter, augmented_model, before_after
+from .augmented import AugmentedModel, load_augmented
 from .base import BaseModel, FiniteFlow, LearnedModel, as_base_model
 from .diagnose import FAMILIES, Diagnosis, Effect, Settings, diagnose
 from .linear import LinearAffineModel
@@ -23,7 +25,6 @@ from .models import load_base_model
 
 __all__ = [
     "FAMILIES",
-    "ActuatorModel",
     "AugmentedModel",
     "BaseModel",
     "BeforeAfter",
@@ -33,6 +34,7 @@ __all__ = [
     "LagAwareCommander",
     "LearnedModel",
     "LinearAffineModel",
+    "ServoModel",
     "Settings",
     "as_base_model",
     "augmented_model",
@@ -41,4 +43,5 @@ __all__ = [
     "lag_aware_commands",
     "load_augmented",
     "load_base_model",
+    "servo_response",
 ]

@@ -7,17 +7,18 @@ loop with a saturated motor); the surface follows the motor through a backlash o
 ``backlash_deg`` (it moves only once the motor has taken up the play). Typical hobby servos:
 20-30 ms delay and lag, 150-600 deg/s, 0.2-1 deg backlash (shared/REFERENCES.md, "Servos").
 
-:class:`ActuatorModel` is what the diagnosis estimates and what allocation or tracking can use:
-``response`` predicts the applied deflection of a command history; :class:`LagAwareCommander`
+:class:`~tusk.allocation.servo.ServoModel` (the project's one servo model) is what the diagnosis
+estimates and what the controller and the MPC use; :func:`servo_response` simulates the applied
+deflection of a command history; :class:`LagAwareCommander`
 turns the deflection an allocator wants into the command that gets it applied one tick later.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 from scipy import signal
+
+from ..allocation.servo import ServoModel
 
 
 def delayed(t: np.ndarray, x: np.ndarray, delay_s: float) -> np.ndarray:
@@ -117,46 +118,14 @@ def rate_and_backlash_runs(
     ]
 
 
-@dataclass(frozen=True)
-class ActuatorModel:
-    """Servo model: delay [s], lag [s], rate limit [deg/s] (inf: none), backlash width [deg]."""
-
-    delay_s: float = 0.0
-    lag_s: float = 0.0
-    rate_dps: float = float("inf")
-    backlash_deg: float = 0.0
-
-    @property
-    def is_identity(self) -> bool:
-        return (
-            self.delay_s == 0
-            and self.lag_s == 0
-            and not np.isfinite(self.rate_dps)
-            and self.backlash_deg == 0
-        )
-
-    def response(self, t: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
-        """Applied deflection (N, m) [deg] for commands (N, m) [deg] at times t (N,) [s]."""
-        u_cmd = np.asarray(u_cmd, dtype=float)
-        x = delayed(t, u_cmd, self.delay_s)
-        if np.isfinite(self.rate_dps) or self.backlash_deg > 0:
-            return rate_and_backlash(t, x, [self.rate_dps], [self.backlash_deg], [self.lag_s])[0]
-        return first_order_lag(t, x, self.lag_s)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["rate_dps"] = None if not np.isfinite(self.rate_dps) else self.rate_dps
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> ActuatorModel:
-        rate = d.get("rate_dps")
-        return cls(
-            float(d.get("delay_s", 0.0)),
-            float(d.get("lag_s", 0.0)),
-            float("inf") if rate is None else float(rate),
-            float(d.get("backlash_deg", 0.0)),
-        )
+def servo_response(servo: ServoModel, t: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
+    """Applied deflection (N, m) [deg] of ``servo`` for commands (N, m) [deg] at times t (N,)
+    [s]: the delay, then the lag with its speed clipped to the rate limit, then the backlash."""
+    u_cmd = np.asarray(u_cmd, dtype=float)
+    x = delayed(t, u_cmd, servo.delay_s)
+    if np.isfinite(servo.rate_dps) or servo.backlash_deg > 0:
+        return rate_and_backlash(t, x, [servo.rate_dps], [servo.backlash_deg], [servo.lag_s])[0]
+    return first_order_lag(t, x, servo.lag_s)
 
 
 class LagAwareCommander:
@@ -172,7 +141,7 @@ class LagAwareCommander:
 
     Parameters
     ----------
-    actuator : the estimated :class:`ActuatorModel`.
+    actuator : the estimated :class:`~tusk.allocation.servo.ServoModel`.
     dt_s : control period [s].
     lower, upper : command limits [deg] (scalars or per-surface arrays).
     gain_limit : cap on the lead factor.
@@ -180,7 +149,7 @@ class LagAwareCommander:
 
     def __init__(
         self,
-        actuator: ActuatorModel,
+        actuator: ServoModel,
         dt_s: float,
         *,
         lower=-25.0,
@@ -218,7 +187,7 @@ class LagAwareCommander:
 
 
 def lag_aware_commands(
-    t: np.ndarray, u_want: np.ndarray, actuator: ActuatorModel, *, lower=-25.0, upper=25.0
+    t: np.ndarray, u_want: np.ndarray, actuator: ServoModel, *, lower=-25.0, upper=25.0
 ) -> np.ndarray:
     """Offline: commands (N, m) so that ``actuator`` applies ``u_want`` (N, m) [deg].
 

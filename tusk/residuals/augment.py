@@ -9,22 +9,18 @@ is the wrench compared at t + d (samples within |d| of a run's ends are left out
 The RMSE is in physical units: per channel, and the 6-D aggregate over all channels (which mixes
 N and N m, as the paper's aggregate does).
 
-:class:`AugmentedModel` is the base model plus the model terms fitted on all diagnosis runs, and
-the recipe for the fixes; ``save`` writes it with :mod:`tusk.persist` (no pickle).
+:func:`augmented_model` gives the base model with the fixes applied
+(:class:`~tusk.residuals.augmented.AugmentedModel`, a wrench model itself).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ModelFileError
-from ..persist import load_arrays, save_arrays
-from ..runs import WRENCH, Run
-from .actuator import ActuatorModel
-from .base import BaseModel, predict_run
+from ..runs import WRENCH
+from .augmented import AugmentedModel, data_record
 from .candidates import actuator, delay, drift, nonlinear, periodic, sensor, unused
 from .candidates.common import RunView
 from .selection.blocks import block_fitted
@@ -126,88 +122,13 @@ def effects_before_after(ctx, effects) -> BeforeAfter:
     )
 
 
-@dataclass
-class AugmentedModel:
-    """The base model with the diagnosed effects added.
-
-    Attributes
-    ----------
-    base : the base model (:class:`~tusk.residuals.base.BaseModel`).
-    terms : model terms in order: ``{"family", "term", "coef", "shared"}``; ``coef`` applies to
-        the term's features standardized by ``scale``.
-    scale : (6,) residual scale [N, N m] the coefficients are relative to.
-    wrench_shift_s : compare the model with the wrench at t + this (measurement delay), or 0.
-    per_run : per-run fixes ``{"family", "term"}`` fitted on each run's own residual.
-    """
-
-    base: BaseModel
-    terms: list[dict]
-    scale: np.ndarray
-    wrench_shift_s: float = 0.0
-    per_run: list[dict] = field(default_factory=list)
-    base_path: str | None = None
-
-    @property
-    def actuator(self) -> ActuatorModel | None:
-        """The estimated servo model, for allocation and lag-aware commands, if diagnosed."""
-        for t in self.terms:
-            if t["family"] == actuator.FAMILY:
-                return ActuatorModel.from_dict(t["term"]["actuator"])
-        return None
-
-    @property
-    def input_columns(self) -> tuple[str, ...]:
-        extra = tuple(t["term"]["column"] for t in self.terms if t["family"] == unused.FAMILY)
-        return tuple(self.base.input_columns) + extra
-
-    def observe(self, run: Run) -> np.ndarray:
-        return self.base.observe(run)
-
-    def affine_terms(self, o: np.ndarray):
-        """The base model's A and B (the added terms are not affine in o alone)."""
-        return self.base.affine_terms(o)
-
-    def predict_run(self, run: Run) -> np.ndarray:
-        """Wrench (N, 6) [N, N m] of ``run``: the base model plus every model term."""
-        o = self.base.observe(run)
-        u = run.matrix(("u_la_deg", "u_ra_deg", "u_el_deg", "u_ru_deg"))
-        yhat = predict_run(self.base, run, o=o, u=u)
-        view = RunView(run, self.base, run["t_s"], o, u, yhat)
-        out = yhat.copy()
-        for t in self.terms:
-            x, _ = MODEL_TERMS[t["family"]](view, t["term"])
-            x = x / self.scale[:, None] if x.ndim == 3 else x
-            out += apply_coefficients(x, t["coef"]) * self.scale
-        return out
-
-    def aligned_wrench(self, run: Run) -> np.ndarray:
-        """The run's measured wrench with the measurement-delay fix applied."""
-        y = run.matrix(WRENCH)
-        if not self.wrench_shift_s:
-            return y
-        from .actuator import delayed
-
-        return delayed(run["t_s"], y, -self.wrench_shift_s)
-
-    def save(self, path: str | Path) -> Path:
-        arrays = {"scale": np.asarray(self.scale)}
-        header_terms = []
-        for i, t in enumerate(self.terms):
-            arrays[f"term{i}_coef"] = np.asarray(t["coef"], dtype=float)
-            header_terms.append(
-                {"family": t["family"], "term": t["term"], "shared": bool(t["shared"])}
-            )
-        header = {
-            "base_model": self.base_path,
-            "terms": header_terms,
-            "wrench_shift_s": self.wrench_shift_s,
-            "per_run": self.per_run,
-        }
-        return save_arrays(path, arrays, header, kind=KIND)
-
-
-def augmented_model(diagnosis, *, base_path: str | None = None) -> AugmentedModel:
-    """The model terms fitted on all diagnosis runs (after the fixes), in selection order."""
+def augmented_model(
+    diagnosis, *, base_path: str | None = None, data_name: str = ""
+) -> AugmentedModel:
+    """The diagnosed model with the effects' fixes: the model terms fitted on all diagnosis runs
+    (after the fixes), in selection order (:class:`~tusk.residuals.augmented.AugmentedModel`).
+    ``base_path``: the base model's file, recorded with its SHA-256 (else the base is written
+    next to the augmented model when it is saved); ``data_name``: the data's name."""
     ctx = diagnosis.context
     data = ctx.data
     shift = 0.0
@@ -230,27 +151,12 @@ def augmented_model(diagnosis, *, base_path: str | None = None) -> AugmentedMode
             terms.append({"family": fam, "term": term, "coef": coef, "shared": shared})
         elif fam in PER_RUN:
             per_run.append({"family": fam, "term": term})
-    return AugmentedModel(ctx.model, terms, data.scale.copy(), shift, per_run, base_path)
-
-
-def load_augmented(path: str | Path, *, base: BaseModel | None = None) -> AugmentedModel:
-    """Read a file written by :meth:`AugmentedModel.save`; the base model is loaded from the
-    path recorded in it (relative to the file, or as written) unless ``base`` is given."""
-    arrays, header = load_arrays(path, kind=KIND)
-    if base is None:
-        from .models import load_base_model
-
-        recorded = header.get("base_model")
-        if not recorded:
-            raise ModelFileError(f"{path}: no base model recorded; pass base=")
-        candidate = Path(path).parent / recorded
-        base = load_base_model(candidate if candidate.is_file() else recorded)
-    terms = [{**t, "coef": arrays[f"term{i}_coef"]} for i, t in enumerate(header["terms"])]
     return AugmentedModel(
-        base,
+        ctx.model,
         terms,
-        arrays["scale"],
-        float(header.get("wrench_shift_s", 0.0)),
-        list(header.get("per_run", [])),
-        header.get("base_model"),
+        data.scale.copy(),
+        shift,
+        per_run,
+        base_path=base_path,
+        data=data_record(data, data_name),
     )

@@ -80,9 +80,39 @@ class LearnedModel:
         spec = getattr(model, "spec", None)
         self.taps = bool(getattr(spec, "taps", True))
         # the columns o and u are made of (density enters only through the calibration)
-        self.input_columns = (*PROBE_PORTS, *(TAPS if self.taps else ()), *CONTROLS)
+        self.input_columns = (
+            *PROBE_PORTS,
+            *(TAPS if self.taps else ()),
+            *getattr(model, "extra_inputs", ()),
+            *CONTROLS,
+        )
         self.name = getattr(spec, "name", type(model).__name__)
         self.bridged: dict[str, int] = {}
+
+    # the wrench-model contract, passed through to the learned model
+    spec = property(lambda self: getattr(self.model, "spec", None))
+    n_obs = property(lambda self: self.model.n_obs)
+    obs_names = property(lambda self: tuple(self.model.obs_names))
+    extra_inputs = property(lambda self: tuple(getattr(self.model, "extra_inputs", ())))
+
+    @property
+    def calibration(self):
+        return self.model.calibration
+
+    @calibration.setter
+    def calibration(self, value) -> None:
+        self.model.calibration = value
+
+    def observation(self, run: Run, calibration=None, *, invalid: str = "raise") -> np.ndarray:
+        return self.model.observation(run, calibration, invalid=invalid)
+
+    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float, extra=None):
+        if self.extra_inputs:
+            return self.model.observation_frame(pressures_pa, taps_pa, rho_kgm3, extra=extra)
+        return self.model.observation_frame(pressures_pa, taps_pa, rho_kgm3)
+
+    def save(self, path):
+        return self.model.save(path)
 
     def observe(self, run: Run) -> np.ndarray:
         """o of every sample; samples where the probe calibration gives no flow are bridged by
@@ -92,7 +122,9 @@ class LearnedModel:
         from ..learning import observation
 
         calibration = FiniteFlow(self.model.calibration)
-        o = observation(run, calibration, taps=self.taps)
+        o = observation(
+            run, calibration, taps=self.taps, extra=tuple(getattr(self.model, "extra_inputs", ()))
+        )
         if calibration.bridged:
             self.bridged[run.name] = calibration.bridged
         return o
@@ -122,10 +154,17 @@ def as_base_model(model) -> BaseModel:
 def predict_run(
     model: BaseModel, run: Run, *, o: np.ndarray | None = None, u: np.ndarray | None = None
 ) -> np.ndarray:
-    """The model's wrench for every sample of ``run`` (o and u from the run unless given)."""
+    """The model's wrench for every sample of ``run`` (o and u from the run unless given; a
+    model that predicts whole runs, the augmented model, from the run itself)."""
+    if callable(getattr(model, "predict_run", None)):
+        y = np.asarray(model.predict_run(run), dtype=float)
+        return _checked(y, run)
     o = model.observe(run) if o is None else o
     u = run.matrix(CONTROLS) if u is None else u
-    y = np.asarray(model.predict(o, u), dtype=float)
+    return _checked(np.asarray(model.predict(o, u), dtype=float), run)
+
+
+def _checked(y: np.ndarray, run: Run) -> np.ndarray:
     if y.shape != (len(run), len(WRENCH)):
         raise DimensionError(
             f"model.predict returned shape {y.shape} for run '{run.name}', "

@@ -17,11 +17,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..allocation.servo import ServoModel
 from ..runs import Run
-from .actuator import ActuatorModel, LagAwareCommander
+from .actuator import LagAwareCommander
 
 
-def lag_aware_filter(actuator: ActuatorModel, setup: Run, settings=None) -> LagAwareCommander:
+def lag_aware_filter(actuator: ServoModel, setup: Run, settings=None) -> LagAwareCommander:
     """The command filter for :func:`tusk.tracking.track_run`: ``step(u)`` and ``reset(u)``,
     clipped to the tracking allocator's position limits."""
     from ..tracking import TrackingSettings
@@ -34,7 +35,7 @@ def lag_aware_filter(actuator: ActuatorModel, setup: Run, settings=None) -> LagA
 
 
 def tracking_before_after(
-    model, setups: list[Run], actuator: ActuatorModel, *, config=None, seed: int = 0, settings=None
+    model, setups: list[Run], actuator: ServoModel, *, config=None, seed: int = 0, settings=None
 ) -> dict:
     """Track every set-up without and with the lag-aware command.
 

@@ -35,13 +35,31 @@ class LinearAffineModel:
     """
 
     input_columns = (*OBS_COLUMNS, *CONTROLS)
+    # the wrench-model contract: the observation is the recorded pressures, no calibration
+    name = "linear"
+    taps = True
+    calibration = None
+    obs_names = OBS_COLUMNS
+    n_obs = len(OBS_COLUMNS)
 
     def __init__(self, *, ridge: float = 1e-6) -> None:
         self.ridge = ridge
 
+    def __repr__(self) -> str:
+        return f"LinearAffineModel(ridge={self.ridge:g})"
+
     def observe(self, run: Run) -> np.ndarray:
         """The recorded pressures (N, 17) [Pa]."""
         return run.matrix(OBS_COLUMNS)
+
+    def observation(self, run: Run, calibration=None, *, invalid: str = "raise") -> np.ndarray:
+        """The recorded pressures (N, 17) [Pa] (no calibration: ``calibration`` is unused)."""
+        run.require(OBS_COLUMNS, "observation for the linear wrench model")
+        return self.observe(run)
+
+    def observation_frame(self, pressures_pa, taps_pa, rho_kgm3: float) -> np.ndarray:
+        """One onboard frame: probe pressures (10,) and taps (7,) [Pa] -> (17,)."""
+        return np.concatenate([np.ravel(pressures_pa), np.ravel(taps_pa)]).astype(float)
 
     def _phi(self, o: np.ndarray) -> np.ndarray:
         if not hasattr(self, "center_"):

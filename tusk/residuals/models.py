@@ -1,9 +1,11 @@
-"""Loading a base model from a file: a ``tusk.learning`` model, or the linear fallback."""
+"""Loading a base model from a file: a ``tusk.learning`` model, the linear fallback, or an
+augmented model."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from .augmented import KIND as AUGMENTED_KIND
 from .base import BaseModel, LearnedModel
 from .linear import KIND as LINEAR_KIND
 from .linear import LinearAffineModel
@@ -19,8 +21,13 @@ def load_base_model(path: str | Path) -> BaseModel:
     """
     from ..persist import file_kind
 
-    if file_kind(path) == LINEAR_KIND:
+    kind = file_kind(path)
+    if kind == LINEAR_KIND:
         return LinearAffineModel.load(path)
-    from ..learning import load_model
+    if kind == AUGMENTED_KIND:
+        from .augmented import load_augmented
 
-    return LearnedModel(load_model(path))
+        return load_augmented(path)
+    from ..learning.model import load_wrench_model
+
+    return LearnedModel(load_wrench_model(path))

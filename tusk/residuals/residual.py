@@ -101,10 +101,13 @@ def compute_residuals(model: BaseModel, runs: Sequence[Run]) -> ResidualData:
                 f"'{run.name}' of {len(run)} samples"
             )
         u = run.matrix(CONTROLS)
+        yhat = predict_run(model, run, o=o, u=u)
         os_.append(o)
         us.append(u)
-        ys.append(run.matrix(WRENCH))
-        yh.append(predict_run(model, run, o=o, u=u))
+        # an augmented model's per-run fixes (re-tare, sinusoid) correct the measured wrench
+        fix = getattr(model, "corrected_wrench", None)
+        ys.append(run.matrix(WRENCH) if fix is None else fix(run, yhat))
+        yh.append(yhat)
         ts.append(run[TIME])
     bounds = np.concatenate([[0], np.cumsum([len(r) for r in runs])])
     y, yhat = np.vstack(ys), np.vstack(yh)

@@ -18,12 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..actuator import (
-    ActuatorModel,
-    delayed,
-    first_order_lag,
-    rate_and_backlash_runs,
-)
+from ...allocation.servo import ServoModel
+from ..actuator import delayed, first_order_lag, rate_and_backlash_runs, servo_response
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView
 
@@ -39,15 +35,15 @@ REFINE_RATES = (600.0, 400.0, 300.0, 220.0, 160.0, 120.0, 90.0, 65.0, 45.0, 30.0
 REFINE_BACKLASH = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0)
 
 
-def grid() -> list[ActuatorModel]:
-    pts = [ActuatorModel(d, lag) for d in DELAYS_S for lag in LAGS_S if d or lag]
+def grid() -> list[ServoModel]:
+    pts = [ServoModel(d, lag) for d in DELAYS_S for lag in LAGS_S if d or lag]
     pts += [
-        ActuatorModel(d, lag, rate)
+        ServoModel(d, lag, rate)
         for d in LOOP_DELAYS_S
         for lag in LOOP_LAGS_S
         for rate in LOOP_RATES_DPS
     ]
-    return pts + [ActuatorModel(d, lag, np.inf, bl) for d, lag, bl in LOOP_BACKLASH]
+    return pts + [ServoModel(d, lag, np.inf, bl) for d, lag, bl in LOOP_BACKLASH]
 
 
 def features_from_applied(view: RunView, applied: np.ndarray) -> np.ndarray:
@@ -57,12 +53,12 @@ def features_from_applied(view: RunView, applied: np.ndarray) -> np.ndarray:
 
 def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
     """B (u_applied - u) of the estimated servo, (n, 6, 1), a coefficient per channel."""
-    model = ActuatorModel.from_dict(term["actuator"])
-    return features_from_applied(view, model.response(view.t, view.u)), False
+    model = ServoModel.from_dict(term["actuator"])
+    return features_from_applied(view, servo_response(model, view.t, view.u)), False
 
 
 def applied_runs(
-    views: list[RunView], models: list[ActuatorModel], strides
+    views: list[RunView], models: list[ServoModel], strides
 ) -> list[list[np.ndarray]]:
     """Applied deflections [run][model] (n_i / stride_i, 4); the sequential servo stages of all
     runs and models run in one pass per distinct delay."""
@@ -96,7 +92,7 @@ class _Features:
     def __init__(self, ctx: Context) -> None:
         self.ctx = ctx
 
-    def of(self, models: list[ActuatorModel]) -> list[np.ndarray]:
+    def of(self, models: list[ServoModel]) -> list[np.ndarray]:
         """Features of each model on the analysis samples (servo simulated at the full rate)."""
         views, strides = self.ctx.views, self.ctx.analysis.strides
         per_run = applied_runs(views, models, strides)
@@ -115,10 +111,10 @@ class _Features:
             for g in range(len(models))
         ]
 
-    def one(self, model: ActuatorModel) -> np.ndarray:
+    def one(self, model: ServoModel) -> np.ndarray:
         return self.of([model])[0]
 
-    def gains(self, models: list[ActuatorModel], r: np.ndarray, *, chunk: int = 128) -> np.ndarray:
+    def gains(self, models: list[ServoModel], r: np.ndarray, *, chunk: int = 128) -> np.ndarray:
         """In-sample gain of each model's features (for the estimate, not the test)."""
         out = []
         for i in range(0, len(models), chunk):
@@ -126,7 +122,7 @@ class _Features:
         return np.array(out)
 
 
-def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
+def refine(ctx: Context, r: np.ndarray, start: ServoModel) -> ServoModel:
     """The estimate: delay and lag on local grids around ``start``; then a joint grid of rate
     limits and backlash widths with the delay and lag at, half of and without their values
     (a rate limit or backlash also looks like delay and lag, so all must move together); the
@@ -138,25 +134,25 @@ def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
         ds = np.clip(d + step * np.arange(-3, 4), 0.0, 0.3)
         ls = np.clip(lag + step * np.arange(-3, 4), 0.0, 0.5)
         models = sorted(
-            {ActuatorModel(float(a), float(b)) for a in ds for b in ls},
+            {ServoModel(float(a), float(b)) for a in ds for b in ls},
             key=lambda m: (m.delay_s, m.lag_s),
         )
         gains = feats.gains(models, r)
         d, lag = models[int(np.argmax(gains))].delay_s, models[int(np.argmax(gains))].lag_s
-    best = ActuatorModel(d, lag)
+    best = ServoModel(d, lag)
     pairs = sorted({(d, lag), (d, 0.5 * lag), (0.5 * d, lag), (0.0, lag), (d, 0.0), (0.0, 0.0)})
-    rate_models = [ActuatorModel(dd, ll, rate) for dd, ll in pairs for rate in REFINE_RATES]
-    bl_models = [ActuatorModel(dd, ll, np.inf, bl) for dd, ll in pairs for bl in REFINE_BACKLASH]
+    rate_models = [ServoModel(dd, ll, rate) for dd, ll in pairs for rate in REFINE_RATES]
+    bl_models = [ServoModel(dd, ll, np.inf, bl) for dd, ll in pairs for bl in REFINE_BACKLASH]
     g_rate, g_bl = feats.gains(rate_models, r), feats.gains(bl_models, r)
     best_rate, best_bl = rate_models[int(np.argmax(g_rate))], bl_models[int(np.argmax(g_bl))]
     lead = best_rate if g_rate.max() >= g_bl.max() else best_bl
-    both = ActuatorModel(lead.delay_s, lead.lag_s, best_rate.rate_dps, best_bl.backlash_deg)
+    both = ServoModel(lead.delay_s, lead.lag_s, best_rate.rate_dps, best_bl.backlash_deg)
     options = [best_rate, best_bl, both]
     top = options[int(np.argmax(feats.gains(options, r)))]
     # finer: the grids above are ~30 % apart in rate and 0.25-1 deg in backlash
     fine = (
         [
-            ActuatorModel(top.delay_s, top.lag_s, top.rate_dps * f, top.backlash_deg)
+            ServoModel(top.delay_s, top.lag_s, top.rate_dps * f, top.backlash_deg)
             for f in (0.8, 0.87, 0.93, 1.0, 1.07, 1.15, 1.25)
         ]
         if np.isfinite(top.rate_dps)
@@ -164,7 +160,7 @@ def refine(ctx: Context, r: np.ndarray, start: ActuatorModel) -> ActuatorModel:
     )
     fine += (
         [
-            ActuatorModel(top.delay_s, top.lag_s, top.rate_dps, top.backlash_deg * f)
+            ServoModel(top.delay_s, top.lag_s, top.rate_dps, top.backlash_deg * f)
             for f in (0.8, 0.9, 1.0, 1.1, 1.2)
         ]
         if top.backlash_deg > 0
@@ -191,7 +187,7 @@ def weighted_gain(gain: np.ndarray, share_per_channel: np.ndarray) -> float:
 GAIN_RANGE = (0.5, 2.0)
 
 
-def _unresolved(finding: Finding, ctx: Context, est: ActuatorModel, share_pc) -> str:
+def _unresolved(finding: Finding, ctx: Context, est: ServoModel, share_pc) -> str:
     """Why the estimate is not servo dynamics the data resolve, or "".
 
     The coefficient of B (u_applied - u) is the share of the control effect that lags. A servo
@@ -218,7 +214,7 @@ def _unresolved(finding: Finding, ctx: Context, est: ActuatorModel, share_pc) ->
     return ""
 
 
-def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ActuatorModel) -> None:
+def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ServoModel) -> None:
     """Set the estimate, its coefficients and its out-of-fold fit on ``finding``."""
     x = _Features(ctx).one(est)
     gain = fit_coefficients(ctx.remove(x), r, ridge=ctx.ridge)[:, 0]
@@ -255,7 +251,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     def refine_finding() -> None:
         start = grid_best
         if np.isfinite(start.rate_dps) or start.backlash_deg:
-            start = ActuatorModel(0.0, 0.0)
+            start = ServoModel(0.0, 0.0)
         est = refine(ctx, r, start)
         _finish(finding, ctx, r, est)
         finding.unresolved = _unresolved(finding, ctx, est, res.share_per_channel)

@@ -42,10 +42,15 @@ def q_proxy(view: RunView) -> np.ndarray:
     """Dynamic pressure proxy, low-passed at 1 Hz (it must not carry the sensor noise of the
     instant, which the residual carries through the model)."""
     if all(c in view.run for c in CENTRE_PORTS):
-        q = np.clip(np.mean([view.run[c] for c in CENTRE_PORTS], axis=0), 0.0, None)
-    else:
-        q = np.linalg.norm(view.b, axis=(1, 2))
-    return smooth(view.t, q, cutoff_hz=1.0)
+        return centre_q(view.run, view.t)
+    return smooth(view.t, np.linalg.norm(view.b, axis=(1, 2)), cutoff_hz=1.0)
+
+
+def centre_q(run, t: np.ndarray | None = None) -> np.ndarray:
+    """The q proxy [Pa] of a run's probe centre ports (low-passed at 1 Hz when ``t`` is
+    given; one frame's value otherwise)."""
+    q = np.clip(np.mean([np.asarray(run[c], float) for c in CENTRE_PORTS], axis=0), 0.0, None)
+    return q if t is None else smooth(t, q, cutoff_hz=1.0)
 
 
 def _monomials(v: np.ndarray, part: str) -> list[tuple[str, int, np.ndarray]]:
@@ -81,20 +86,26 @@ def term_features(view: RunView, term: dict) -> tuple[np.ndarray, bool]:
     """``through-B``: (n, 6, k), B's column of each surface times that surface's terms;
     ``q-poly``: (n, k) the terms scaled by the dynamic pressure proxy, coefficients per
     channel."""
-    v = view.u / U_REF_DEG
+    q = q_proxy(view) if term["kind"] == "q-poly" else None
+    return features(view.u, view.b, q, term), False
+
+
+def features(u: np.ndarray, b: np.ndarray, q: np.ndarray | None, term: dict) -> np.ndarray:
+    """The term's features from commands u (n, 4) [deg], the model's B (n, 6, 4) and the q
+    proxy (n,) [Pa] (``q-poly`` only): what :func:`term_features` computes for a run, for any
+    samples (the augmented model evaluates it per sample)."""
+    v = u / U_REF_DEG
     terms = _monomials(v, term["part"])
     if term["kind"] == "through-B":
-        return np.stack(
-            [view.b[:, :, j] * (U_REF_DEG * x)[:, None] for _, j, x in terms], axis=2
-        ), False
-    q = q_proxy(view)[:, None] / term["q_ref"]
+        return np.stack([b[:, :, j] * (U_REF_DEG * x)[:, None] for _, j, x in terms], axis=2)
+    scaled_q = np.asarray(q, dtype=float)[:, None] / term["q_ref"]
     seen, cols = set(), []
     for name, _, x in terms:
         key = "*".join(sorted(name.split("*")))
         if key not in seen:
             seen.add(key)
             cols.append(x)
-    return q * np.column_stack(cols), False
+    return scaled_q * np.column_stack(cols)
 
 
 def _effectiveness(ctx: Context, r: np.ndarray) -> dict:

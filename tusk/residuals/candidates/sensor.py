@@ -58,6 +58,12 @@ def rates(view: RunView, cols: list[str], cutoff_hz: float, stride: int = 1) -> 
     )
 
 
+def rates_of(run, cols: list[str], cutoff_hz: float) -> np.ndarray:
+    """(n, k) smoothed rates dp/dt [Pa/s] of a run's columns (what the de-lag multiplies)."""
+    t = run["t_s"]
+    return np.column_stack([smooth_derivative(t, run[c], cutoff_hz=cutoff_hz) for c in cols])
+
+
 def term_features(view: RunView, term: dict, *, stride: int = 1) -> tuple[np.ndarray, bool]:
     """(n / stride, 6, k): the model's sensitivity to each column times the column's rate,
     coefficients (the lags [s]) shared by the channels."""
