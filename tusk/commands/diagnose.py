@@ -23,9 +23,18 @@ variance is at least --min-share and its p-value (a null with the grid search or
 picking repeated on shifted features) is at most --alpha over the number of families tested.
 The verdict is the effect that explains most, or `none`. See docs/diagnosis.md.
 
+--augment OUT writes the augmented model: the base model with every effect's fix applied, a
+wrench model that `tusk evaluate`, `tusk track`, `tusk onboard`, `tusk allocate bench` and
+`tusk diagnose` itself take (its file names the base model's file by path and SHA-256).
+--iterate diagnoses the augmented model again on the same runs, round after round, until the
+verdict is `none` (at most --max-rounds); one section per round, with the errors after each.
+The JSON's `servo` is the actuator-dynamics estimate (for `--servo-from`).
+
 examples:
   tusk diagnose affine_sym.safetensors paper-campaign --json diag.json --report diag/
   tusk diagnose linear my-runs/ --augment augmented.safetensors
+  tusk diagnose affine_sym.safetensors my-runs/ --iterate --augment fixed.safetensors
+  tusk evaluate fixed.safetensors my-runs/
 """
 
 
@@ -48,6 +57,14 @@ def register(commands) -> None:
         type=Path,
         metavar="OUT",
         help="write the augmented model (base + effect terms) to OUT",
+    )
+    p.add_argument(
+        "--iterate",
+        action="store_true",
+        help="diagnose the augmented model again until the verdict is none",
+    )
+    p.add_argument(
+        "--max-rounds", type=int, default=4, help="rounds of --iterate at most (default 4)"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the folds and null draws")
     p.add_argument(
@@ -114,13 +131,31 @@ def _model(args, campaign):
     return model, tuple(getattr(model, "trained_on", ())), str(args.model)
 
 
+def data_name(campaign) -> str:
+    """The data's own name: its folder's (a campaign.json name may be a generator's preset)."""
+    return campaign.root.name if campaign.root is not None else campaign.name
+
+
+def _round_payload(r, model_name: str, name: str) -> dict:
+    from ..residuals.report import to_json
+
+    payload = to_json(r.diagnosis, r.before_after, model_name=model_name, data_name=name)
+    payload["round"] = r.index
+    return payload
+
+
 def _diagnose(args: argparse.Namespace) -> int:
-    from ..residuals import Settings, augmented_model, before_after, diagnose
-    from ..residuals.report import summary, to_json
+    from ..errors import ConfigError
+    from ..residuals import Settings
+    from ..residuals.iterate import final_model, iterate
+    from ..residuals.report import summary
     from ..runs import read_runs
 
+    if args.max_rounds < 1:
+        raise ConfigError("--max-rounds", f"{args.max_rounds}: give at least 1")
     source = args.data[0] if len(args.data) == 1 else args.data
     campaign = read_runs(source)
+    name = data_name(campaign)
     model, trained_on, model_name = _model(args, campaign)
     runs = _select(campaign, [r for r in args.roles.split(",") if r], trained_on)
     settings = Settings(
@@ -134,16 +169,22 @@ def _diagnose(args: argparse.Namespace) -> int:
     def split(text: str) -> tuple[str, ...]:
         return tuple(c for c in text.split(",") if c)
 
-    d = diagnose(
+    base_path = None if args.model == "linear" else str(Path(args.model).resolve())
+    rounds = iterate(
         model,
         runs,
         settings=settings,
+        max_rounds=args.max_rounds if args.iterate else 1,
+        base_path=base_path,
+        data_name=name,
         exclude_columns=split(args.exclude_columns),
         include_columns=split(args.include_columns),
         quiet=args.quiet,
     )
-    ba = before_after(d)
-    payload = to_json(d, ba, model_name=model_name, data_name=campaign.name)
+    payloads = [
+        _round_payload(r, model_name if r.index == 1 else r.model.name, name) for r in rounds
+    ]
+    payload = payloads[0]
     bridged = getattr(model, "bridged", {})
     if bridged:
         payload["notes"].append(
@@ -152,25 +193,73 @@ def _diagnose(args: argparse.Namespace) -> int:
         )
     print(
         f"diagnosed {len(runs)} runs ({payload['data']['samples']} samples) of "
-        f"{campaign.name} with {model_name}"
+        f"{name} with {model_name}"
     )
-    print(summary(payload))
-    for note in payload["notes"]:
-        print(f"note: {note}")
+    for p, r in zip(payloads, rounds, strict=True):
+        if args.iterate:
+            print(f"\n== round {r.index}: {p['model']} ==")
+        print(summary(p, rules=r is rounds[-1]))
+        for note in p["notes"]:
+            print(f"note: {note}")
+    if args.iterate:
+        payload["rounds"] = [
+            {
+                k: p[k]
+                for k in ("round", "model", "verdict", "effects", "rmse_before", "rmse_after")
+            }
+            for p in payloads
+        ]
+        payload["final_verdict"] = payloads[-1]["verdict"]
+        payload["servo"] = next((p["servo"] for p in payloads if p["servo"]), None)
+        ended = "none" if payloads[-1]["verdict"] == "none" else f"not none after {len(rounds)}"
+        print(
+            f"\niterate: {len(rounds)} round(s), verdict {ended}; held-out RMSE (6-D) by round: "
+            + "; ".join(
+                f"{p['round']}: {p['rmse_before']['aggregate']:.4g} -> "
+                f"{p['rmse_after']['aggregate']:.4g}"
+                for p in payloads
+            )
+        )
+    final = final_model(rounds)
     if args.augment is not None:
-        base_path = None if args.model == "linear" else str(Path(args.model).resolve())
-        aug = augmented_model(d, base_path=base_path)
-        if args.model == "linear":
-            linear_path = args.augment.with_name(args.augment.stem + ".base.safetensors")
-            model.save(linear_path)
-            aug.base_path = linear_path.name
-        aug.save(args.augment)
-        print(f"wrote {args.augment}")
-        payload["augmented_model"] = str(args.augment)
+        if final is rounds[0].model and not rounds[0].diagnosis.effects:
+            print(f"note: no effect found, so no augmented model is written to {args.augment}")
+        else:
+            if args.model == "linear":
+                linear_path = args.augment.with_name(args.augment.stem + ".base.safetensors")
+                model.save(linear_path)
+                final.layers[0].base_path = str(linear_path)
+            final.save(args.augment)
+            print(f"wrote {args.augment} ({final.name})")
+            payload["augmented_model"] = str(args.augment)
     if args.report is not None:
-        from ..residuals.figures import write_report
-
-        path = write_report(d, ba, payload, args.report)
-        print(f"wrote {path}")
+        _reports(rounds, payloads, args.report, iterated=args.iterate)
     emit_json(args, payload)
     return 0
+
+
+def _reports(rounds, payloads, out: Path, *, iterated: bool) -> None:
+    """One report per round (DIR, or DIR/round-K with an index DIR/report.md)."""
+    from ..residuals.figures import write_report
+
+    if not iterated:
+        print(
+            f"wrote {write_report(rounds[0].diagnosis, rounds[0].before_after, payloads[0], out)}"
+        )
+        return
+    lines = ["# Residual diagnosis, round by round", ""]
+    for r, p in zip(rounds, payloads, strict=True):
+        sub = out / f"round-{r.index}"
+        write_report(r.diagnosis, r.before_after, p, sub)
+        effects = ", ".join(e["family"] for e in p["effects"]) or "none"
+        lines += [
+            f"## Round {r.index}: {p['model']}",
+            "",
+            f"Verdict `{p['verdict']}`; effects: {effects}; held-out RMSE (6-D) "
+            f"{p['rmse_before']['aggregate']:.4g} -> {p['rmse_after']['aggregate']:.4g}. "
+            f"[The round's report](round-{r.index}/report.md).",
+            "",
+        ]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+    print(f"wrote {out / 'report.md'}")

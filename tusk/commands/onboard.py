@@ -130,6 +130,11 @@ def _load_model(args: argparse.Namespace):
     from ..learning.model import load_calibration_file
 
     model = load_model(args.model)
+    extra = tuple(getattr(model, "extra_inputs", ()))
+    if extra:  # the device's sensor frame holds the probe ports and taps only
+        from ..learning.observation import missing_frame_channel
+
+        raise missing_frame_channel(model.name, extra[0], str(args.model))
     if args.calibration is not None:
         model.calibration = load_calibration_file(args.calibration)
     if model.calibration is None:

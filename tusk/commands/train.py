@@ -21,8 +21,13 @@ scaling: dynamic-pressure (default) learns y / V_r^2 from speed-free observation
 (V/V_r, alpha, beta, taps / V_r^2; V_r = max(V0, V1)), so the model carries the V^2 growth
 of the loads to speeds it was not trained at; none is the paper's dimensional y = A(o) + B(o) u.
 
-example:
+--inputs +COLUMN adds a logged column (a motor rpm `tusk diagnose` found unused) to the
+observation after the taps; the model file records it, and every run and frame the model is used
+on must carry it.
+
+examples:
   tusk train paper-campaign --model affine-sym --out affine_sym.safetensors --seed 0
+  tusk train my-runs --model affine-sym --inputs +motor_rpm --out with_rpm.safetensors
 """
 
 EVALUATE_EPILOG = """\
@@ -65,6 +70,12 @@ def register(commands) -> None:
         "--scaling",
         choices=SCALINGS,
         help="parameterization (default dynamic-pressure; none: the paper's dimensional one)",
+    )
+    p.add_argument(
+        "--inputs",
+        metavar="+COLUMN[,+COLUMN]",
+        help="extra run columns the model reads after the taps, e.g. +motor_rpm (a channel "
+        "`tusk diagnose` found unused); every run must have them",
     )
     p.add_argument("--device", choices=("cpu", "cuda"), help="default: cuda when available")
     add_common(p)
@@ -115,7 +126,22 @@ def _config(args: argparse.Namespace):
         values["max_epochs"] = args.max_epochs
     if args.scaling is not None:
         values["scaling"] = args.scaling
+    if args.inputs:
+        values["extra_inputs"] = extra_inputs(args.inputs)
     return TrainConfig.from_dict(values)
+
+
+def extra_inputs(text: str) -> tuple[str, ...]:
+    """``+a,+b`` -> ("a", "b"): columns added to the default inputs (the + says so)."""
+    out = []
+    for item in (s.strip() for s in text.split(",")):
+        if not item.startswith("+") or len(item) < 2:
+            raise ConfigError(
+                "--inputs",
+                f"{item!r}: name each added column with a leading +, e.g. --inputs +motor_rpm",
+            )
+        out.append(item[1:])
+    return tuple(out)
 
 
 def _train(args: argparse.Namespace) -> int:

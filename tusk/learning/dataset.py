@@ -87,16 +87,21 @@ def run_arrays(
     taps: bool,
     max_invalid: float = MAX_INVALID_SHARE,
     extra_inputs: tuple[str, ...] = (),
+    observe=None,
 ) -> RunArrays:
     """One run as :class:`RunArrays` (checks the columns, names what is missing).
 
     Samples where the calibration gives no flow estimate (NaN: a port spread too small, a flow
     outside the calibrated range, as when a shed vortex passes a probe) are left out and
     counted in ``n_dropped``; more than ``max_invalid`` of the run raises
-    :class:`CalibrationError`.
+    :class:`CalibrationError`. ``observe``: ``run -> o`` (NaN rows for samples without a
+    flow estimate) instead of the calibration, taps and extra inputs.
     """
     run.require(CONTROLS + WRENCH, "wrench model data")
-    o = observation(run, calibration, taps=taps, invalid="nan", extra=tuple(extra_inputs))
+    if observe is not None:  # the model's own observation (the model contract)
+        o = np.asarray(observe(run), dtype=float)
+    else:
+        o = observation(run, calibration, taps=taps, invalid="nan", extra=tuple(extra_inputs))
     good = np.isfinite(o).all(axis=1)
     n_bad = int(len(o) - good.sum())
     if n_bad > max_invalid * len(o):
@@ -127,11 +132,12 @@ def campaign_arrays(
     taps: bool,
     purpose: str,
     extra_inputs: tuple[str, ...] = (),
+    observe=None,
 ) -> list[RunArrays]:
     """Every run of ``role`` as :class:`RunArrays` (the observation followed by the
     ``extra_inputs`` columns); one warning sums up the samples left out."""
     out = [
-        run_arrays(r, calibration, taps=taps, extra_inputs=extra_inputs)
+        run_arrays(r, calibration, taps=taps, extra_inputs=extra_inputs, observe=observe)
         for r in runs_with_role(campaign, role, purpose)
     ]
     dropped = [r for r in out if r.n_dropped]

@@ -134,13 +134,14 @@ def evaluate(
             model.calibration = calibration
         runs = [model.run_arrays(r) for r in runs_with_role(campaign, role, purpose)]
     else:
+        own = getattr(model, "observation", None)  # the model contract's observation
         runs = campaign_arrays(
             campaign,
             cal,
             role=role,
             taps=model.taps,
             purpose=purpose,
-            extra_inputs=getattr(model, "extra_inputs", ()),
+            observe=None if own is None else (lambda run: own(run, cal, invalid="nan")),
         )
     out = evaluate_arrays(model, runs, reference=reference)
     out["campaign"] = campaign.name

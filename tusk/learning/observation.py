@@ -148,10 +148,11 @@ def observation_frame(
     return out
 
 
-def missing_frame_channel(model_name: str, column: str) -> ConfigError:
-    """The error of a model that reads a channel an onboard frame does not carry."""
+def missing_frame_channel(model_name: str, column: str, where: str = "") -> ConfigError:
+    """The error of a model that reads a channel an onboard frame does not carry (``where``:
+    the model's file, named first)."""
     return ConfigError(
-        column,
+        where or column,
         f"model '{model_name}' reads the channel '{column}', which the onboard sensor frame "
         "does not carry (it holds the probe ports and the wing taps); give the frame that "
         "channel (observation_frame(..., extra={column: value})), or fly a model trained "

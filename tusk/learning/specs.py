@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..errors import ConfigError
-from ..runs import CONTROLS, WRENCH
+from ..runs import CONTROLS, PROBE_PORTS, TAPS, TIME, WRENCH
 
 # The paper's mirror signs: B[:, la] + SIGN * B[:, ra] = 0 for a left/right-symmetric airframe
 # (tusk's sign conventions make a positive command on either flaperon roll right wing down).
@@ -36,6 +36,8 @@ FLOW_NAMES = ("V0_mps", "alpha0_deg", "beta0_deg", "V1_mps", "alpha1_deg", "beta
 TAP_NAMES = tuple(f"ps{i}_pa" for i in range(7))
 OBS_NAMES = FLOW_NAMES + TAP_NAMES
 N_FLOW, N_OBS, N_U, N_Y = len(FLOW_NAMES), len(OBS_NAMES), len(CONTROLS), len(WRENCH)
+# columns a model already reads or predicts: never an extra input
+RESERVED_COLUMNS = frozenset((TIME, *PROBE_PORTS, *TAPS, *CONTROLS, *WRENCH))
 
 # Parameterizations of the wrench (tusk.learning.scaling): "dynamic-pressure" predicts
 # y / V_r^2 from speed-free observations; "none" is the paper's dimensional y = A(o) + B(o) u.
@@ -135,6 +137,9 @@ class TrainConfig:
         (default) learns y / V_r^2 from speed-free observations, so the model carries the V^2
         growth of the loads to other speeds; ``"none"`` is the paper's dimensional y = A(o) +
         B(o) u.
+    extra_inputs : run columns added to the observation after the taps (``tusk train --inputs
+        +motor_rpm``: a channel the diagnosis found unused); every run must have them, and so
+        must every run or frame the model is used on.
     """
 
     width: int = 64
@@ -151,8 +156,12 @@ class TrainConfig:
     u0_deg: tuple[float, ...] = (0.0,) * N_U
     threads: int | None = 1
     scaling: str = DEFAULT_SCALING
+    extra_inputs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if isinstance(self.extra_inputs, str):
+            self.extra_inputs = (self.extra_inputs,)
+        self.extra_inputs = tuple(self.extra_inputs)
         if isinstance(self.sym_delta, (int, float)):
             self.sym_delta = (float(self.sym_delta),) * N_Y
         self.sym_delta = tuple(float(d) for d in self.sym_delta)
@@ -184,6 +193,15 @@ class TrainConfig:
         if len(self.u0_deg) != N_U or not np.all(np.isfinite(self.u0_deg)):
             raise ConfigError("u0_deg", f"needs {N_U} finite values, got {self.u0_deg}")
         check_scaling(self.scaling)
+        for c in self.extra_inputs:
+            if not isinstance(c, str) or not c or c in RESERVED_COLUMNS:
+                raise ConfigError(
+                    "extra_inputs",
+                    f"{c!r} is not an extra input: name a run column other than the probe "
+                    "ports, taps, controls, wrench and time (which the model has or predicts)",
+                )
+        if len(set(self.extra_inputs)) != len(self.extra_inputs):
+            raise ConfigError("extra_inputs", f"a column is named twice: {self.extra_inputs}")
         if self.threads is not None and self.threads < 1:
             raise ConfigError(
                 "threads", f"must be a positive integer or None, got {self.threads!r}"

@@ -199,6 +199,8 @@ def fit_arrays(
     """Train one model on runs already turned into arrays (see :func:`fit` for the options).
 
     ``runs[i].o`` may hold all 13 observation columns; a model without taps uses the first 6.
+    With ``config.extra_inputs`` the observation is followed by those columns (as
+    :func:`fit` builds it).
     """
     torch = require("torch", "torch", "training a wrench model")
     from .nets import build_net, set_normalization, weights
@@ -207,9 +209,17 @@ def fit_arrays(
     config = config or TrainConfig()
     if not runs:
         raise ValueError("no training runs")
-    if min(r.o.shape[1] for r in runs) < spec.n_obs:
-        raise ValueError(f"model '{spec.name}' needs {spec.n_obs} observation columns")
-    (o, u, y), (oh, uh, yh), stride, names_tr, names_ho = _split(runs, config, seed, spec.n_obs)
+    n_obs = spec.n_obs + len(config.extra_inputs)
+    if min(r.o.shape[1] for r in runs) < n_obs:
+        raise ValueError(
+            f"model '{spec.name}' needs {n_obs} observation columns"
+            + (
+                f" (with the extra inputs {list(config.extra_inputs)})"
+                if config.extra_inputs
+                else ""
+            )
+        )
+    (o, u, y), (oh, uh, yh), stride, names_tr, names_ho = _split(runs, config, seed, n_obs)
     if config.scaling == "dynamic-pressure":
         o, y = _scaled(o, y, "training rows")
         oh, yh = _scaled(oh, yh, "held-out rows")
@@ -222,7 +232,7 @@ def fit_arrays(
         torch.manual_seed(seed)
         net = build_net(
             spec.structure,
-            spec.n_obs,
+            n_obs,
             width=config.width,
             depth=config.depth,
             scaling=config.scaling,
@@ -284,6 +294,7 @@ def fit_arrays(
         scaling=config.scaling,
         calibration=calibration,
         info=info,
+        extra_inputs=config.extra_inputs,
     )
 
 
@@ -317,6 +328,7 @@ def fit(
         No training runs, or a needed column is missing (named in the message).
     """
     spec = model_spec(model)
+    config = config or TrainConfig()
     if calibration is None:
         calibration = default_calibration(campaign, seed=seed, quiet=quiet)
     runs = campaign_arrays(
@@ -325,6 +337,7 @@ def fit(
         role="training",
         taps=spec.taps,
         purpose=f"training model '{spec.name}'",
+        extra_inputs=config.extra_inputs,
     )
     return fit_arrays(
         runs,

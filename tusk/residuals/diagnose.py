@@ -96,8 +96,15 @@ class Effect:
     def family(self) -> str:
         return self.finding.family
 
+    def __repr__(self) -> str:
+        f = self.finding
+        return (
+            f"Effect({f.family!r}, share={100 * f.share:.1f} %, p={f.p_value:.3g}, "
+            f"channels={self.channels})"
+        )
 
-@dataclass
+
+@dataclass(repr=False)
 class Diagnosis:
     """The outcome: verdict, selected effects, every test of every step, and the data."""
 
@@ -108,6 +115,23 @@ class Diagnosis:
     data: ResidualData
     context: Context
     notes: list[str] = field(default_factory=list)
+
+    def __repr__(self) -> str:  # the data and the context hold megabytes: leave them out
+        return (
+            f"Diagnosis(verdict={self.verdict!r}, effects={self.effects!r}, "
+            f"steps={len(self.steps)}, runs={self.data.n_runs}, samples={len(self.data.t)})"
+        )
+
+    @property
+    def servo(self):
+        """The actuator-dynamics estimate as a :class:`~tusk.allocation.servo.ServoModel`
+        (``source`` "diagnosis"), or None."""
+        from ..allocation.servo import ServoModel
+
+        for e in self.effects:
+            if e.family == actuator.FAMILY:
+                return ServoModel.from_dict(e.finding.term["actuator"], source="diagnosis")
+        return None
 
 
 def significant(f: Finding, m: int, s: Settings) -> bool:
@@ -125,6 +149,28 @@ def significant(f: Finding, m: int, s: Settings) -> bool:
         return False
     material = max(f.share, f.top_channel_share) >= f.min_share_factor * s.min_share
     return material or (f.line_db is not None and f.line_db >= s.min_line_db and f.share > 0)
+
+
+def materiality_rules(s: Settings) -> list[str]:
+    """The rules that decided which findings are effects, in words (the report states them)."""
+    m = len(s.families)
+    return [
+        f"significant: the smaller of the two p-values (aggregate share, largest one-channel "
+        f"share) at most alpha / (2 m) = {s.alpha:g} / {2 * m} = {s.alpha / (2 * m):.4g} "
+        f"({m} families in the first step; fewer in later ones)",
+        f"material: at least {100 * s.min_share:g} % of the held-out residual variance, of all "
+        f"channels together or of any one channel",
+        f"a narrow line is material at {s.min_line_db:g} dB over its neighbourhood",
+        "an odd control nonlinearity (control power fading alike both ways, which every "
+        f"surface has) must explain {nonlinear.ODD_FACTOR:g} x that share",
+        "an even control nonlinearity's share of Fx or Tz alone does not count (every surface's "
+        "deflection drag is even in it)",
+        "an estimate the data do not resolve is not reported: a delay or servo lag under one "
+        "sample period, a servo or delay coefficient outside "
+        f"{actuator.GAIN_RANGE[0]:g}-{actuator.GAIN_RANGE[1]:g}, a negative tubing lag",
+        "an effect whose addition raises the held-out RMSE (6-D, physical units) is not claimed",
+        f"at most {s.max_effects} effects, the one that explains most first",
+    ]
 
 
 def p_threshold(f: Finding, m: int, s: Settings) -> float:

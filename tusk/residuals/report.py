@@ -17,7 +17,14 @@ JSON schema (``tusk diagnose --json``; the keys outside checks rely on are marke
 - ``time_alignment`` : the delay scan and the measurement-delay / actuator comparison.
 - ``descriptors`` : Ljung-Box per channel (a descriptor only: the noise is coloured) and the
   share of the residual the model's own inputs explain.
-- ``settings``, ``data``, ``notes``.
+- ``servo`` : the actuator-dynamics estimate as ``tusk.allocation.servo.ServoModel.to_dict()``
+  (``delay_s``, ``lag_s``, ``rate_dps`` (null: no limit), ``backlash_deg``, ``source``), or
+  null: what ``--servo-from DIAG.json`` reads for the controller and the MPC.
+- ``rules`` : the rules that decided materiality, in words.
+- ``rounds`` (``--iterate``) : one entry per round: ``round``, ``verdict``, ``effects``,
+  ``rmse_before``, ``rmse_after``; the top-level keys are the first round's, ``final_verdict``
+  the last round's verdict.
+- ``settings``, ``data`` (``name``: the data's own name, the folder's), ``notes``.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from scipy import stats
 
 from ..runs import WRENCH
 from .candidates import actuator, delay
-from .diagnose import p_threshold, passes
+from .diagnose import materiality_rules, p_threshold, passes
 
 
 def _clean(value):
@@ -116,9 +123,12 @@ def to_json(diagnosis, before_after, *, model_name: str = "", data_name: str = "
             "model may compensate part of the effect where it was trained (through "
             "the wing taps); retraining with the effect's terms is the better fix"
         )
+    servo = diagnosis.servo
     out = {
         "verdict": diagnosis.verdict,
         "effects": effects,
+        "servo": None if servo is None else servo.to_dict(),
+        "rules": materiality_rules(s),
         "rmse_before": before_after.rmse_before,
         "rmse_after": before_after.rmse_after,
         "rmse_steps": before_after.steps,
@@ -180,11 +190,19 @@ def _params_text(params: dict) -> str:
     return "; ".join(p for p in parts if p)
 
 
-def summary(payload: dict) -> str:
-    """The terminal summary: tested families ranked by explained share, effects, errors."""
+def summary(payload: dict, *, rules: bool = True) -> str:
+    """The terminal summary: tested families ranked by explained share, effects, errors, and
+    (``rules``) the rules that decided materiality."""
     from ..commands import format_table
 
     lines = [f"verdict: {payload['verdict']}"]
+    if payload.get("servo"):
+        sv = payload["servo"]
+        rate = "none" if sv["rate_dps"] is None else f"{sv['rate_dps']:.0f} deg/s"
+        lines.append(
+            f"servo estimate: delay {1000 * sv['delay_s']:.1f} ms, lag {1000 * sv['lag_s']:.1f} "
+            f"ms, rate {rate}, backlash {sv['backlash_deg']:.2f} deg (JSON: servo)"
+        )
     first = [t for t in payload["tested"] if t["step"] == 0]
     rows = [
         [
@@ -216,7 +234,8 @@ def summary(payload: dict) -> str:
         )
     before, after = payload["rmse_before"], payload["rmse_after"]
     rows = [
-        [name, b, a, 100 * (a - b) / b if b else 0.0]
+        # the change to 0.01 %: rounding noise (1e-14 %) is no change
+        [name, b, a, round(100 * (a - b) / b, 2) + 0.0 if b else 0.0]
         for name, b, a in zip(
             ["aggregate", *before["channels"]],
             [before["aggregate"], *before["per_channel"]],
@@ -228,4 +247,6 @@ def summary(payload: dict) -> str:
     lines.append(
         format_table(["held-out RMSE", "before", "after", "change %"], rows, floatfmt=".4g")
     )
+    if rules and payload.get("rules"):
+        lines += ["", "decided by:"] + [f"  - {r}" for r in payload["rules"]]
     return "\n".join(lines)

@@ -240,7 +240,7 @@ class Context:
         return out_of_fold(x, r, self.design, shared=shared, ridge=self.ridge)
 
 
-@dataclass
+@dataclass(repr=False)
 class Finding:
     """A family's test result.
 
@@ -285,6 +285,9 @@ class Finding:
     # has there, which the aggregate share still counts)
     immaterial_channels: tuple[int, ...] = ()
     channel_null: np.ndarray | None = None  # (M,) the largest per-channel share per null draw
+
+    def __repr__(self) -> str:
+        return f"Finding({self.family!r}, share={100 * self.share:.1f} %, p={self.p_value:.3g})"
 
     @classmethod
     def of_shift(
