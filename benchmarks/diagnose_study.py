@@ -13,10 +13,20 @@ family; on clean data a false alarm is any verdict but ``none``.
   100 Hz), probes calibrated once on the clean calibration runs, base model ``affine-sym``
   trained with tusk.learning.
 
+Several effects at once: ``--effects actuator-dynamics+periodic,...`` (tunnel) switches every
+named family on in the same campaign; a case then hits each effect the diagnosis names, and the
+table gives the held-out RMSE before, after each single fix and after all. ``--iterate`` runs
+:func:`tusk.residuals.iterate.iterate` (diagnose, augment, diagnose again until ``none``) and
+records every round's verdict. ``--curve`` adds the detection-limit table: the family's
+first-step held-out share and p against strength.
+
 Usage::
 
     python benchmarks/diagnose_study.py --plant independent --out study-independent
     python benchmarks/diagnose_study.py --plant tunnel --seeds 0,1 --out study-tunnel
+    python benchmarks/diagnose_study.py --plant tunnel --effects \
+        actuator-dynamics+periodic,measurement-delay+unused-channel --strengths 1 \
+        --seeds 11,12 --iterate --out study-pairs
 
 writes ``OUT/results.json`` (every case) and ``OUT/table.md`` (the summary table).
 """
@@ -36,7 +46,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tusk.residuals import Settings, before_after, diagnose  # noqa: E402
+from tusk.residuals import Settings  # noqa: E402
+from tusk.residuals.augment import effects_before_after  # noqa: E402
+from tusk.residuals.iterate import iterate  # noqa: E402
 
 TUNNEL_FAMILIES = (
     "actuator-dynamics",
@@ -61,7 +73,7 @@ PLANT_CASES = {  # plant effect -> family the verdict must name
 
 
 # ------------------------------------------------------------------------ independent plant
-def plant_case(effect_name: str, strength: float, seed: int) -> dict:
+def plant_case(effect_name: str, strength: float, seed: int, rounds: int = 1) -> dict:
     from tests.independent_plant import effect, simulate_campaign
     from tusk.residuals import LinearAffineModel
 
@@ -69,7 +81,7 @@ def plant_case(effect_name: str, strength: float, seed: int) -> dict:
     camp = simulate_campaign(eff, seed=seed)
     model = LinearAffineModel().fit(camp.by_role("training"))
     truth = dataclasses.asdict(eff)
-    return _diagnose(model, camp.by_role("validation"), seed, truth)
+    return _diagnose(model, camp.by_role("validation"), seed, truth, rounds)
 
 
 def plant_truth(effect_name: str, truth: dict) -> dict:
@@ -140,7 +152,8 @@ def tunnel_data(family: str, strength: float, seed: int, cache: str, schedules: 
 
     cfg = TunnelConfig.preset("clean")
     if family != "none":
-        cfg = cfg.with_effect(family, strength)
+        for part in family.split("+"):  # several effects at once
+            cfg = cfg.with_effect(part, strength)
     root = Path(cache).parent / "cases" / f"{family}_{strength:g}_{seed}"
     if (root / "campaign.json").is_file():
         camp = read_campaign(root)
@@ -162,10 +175,15 @@ def tunnel_data(family: str, strength: float, seed: int, cache: str, schedules: 
 
 
 def tunnel_case(
-    family: str, strength: float, seed: int, cache: str, schedules: str = "short"
+    family: str,
+    strength: float,
+    seed: int,
+    cache: str,
+    schedules: str = "short",
+    rounds: int = 1,
 ) -> dict:
     camp, model, cfg = tunnel_data(family, strength, seed, cache, schedules)
-    return _diagnose(model, camp.by_role("validation"), seed, cfg.to_dict())
+    return _diagnose(model, camp.by_role("validation"), seed, cfg.to_dict(), rounds)
 
 
 def tunnel_truth(family: str, cfg: dict) -> dict:
@@ -208,11 +226,25 @@ def tunnel_truth(family: str, cfg: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------- common
-def _diagnose(model, runs, seed: int, truth: dict) -> dict:
+def _diagnose(model, runs, seed: int, truth: dict, rounds: int = 1) -> dict:
     t0 = time.process_time()
-    d = diagnose(model, runs, settings=Settings(seed=seed))
-    ba = before_after(d)
+    done = iterate(model, runs, settings=Settings(seed=seed), max_rounds=rounds)
+    d, ba = done[0].diagnosis, done[0].before_after
+    single = {  # the held-out error with each effect's fix alone
+        e.family: effects_before_after(d.context, [e]).rmse_after["aggregate"] for e in d.effects
+    }
     return {
+        "rounds": [
+            {
+                "verdict": r.diagnosis.verdict,
+                "effects": [e.family for e in r.diagnosis.effects],
+                "rmse_before": r.before_after.rmse_before["aggregate"],
+                "rmse_after": r.before_after.rmse_after["aggregate"],
+            }
+            for r in done
+        ],
+        "final_verdict": done[-1].diagnosis.verdict,
+        "rmse_single_fix": single,
         "verdict": d.verdict,
         "effects": [
             {
@@ -225,7 +257,15 @@ def _diagnose(model, runs, seed: int, truth: dict) -> dict:
             }
             for e in d.effects
         ],
-        "step0": {f.family: {"share": f.share, "p": f.p_value} for f in d.steps[0].values()},
+        "step0": {
+            f.family: {
+                "share": f.share,
+                "top_channel_share": f.top_channel_share,
+                "p": f.p_value,
+                "p_channel": f.p_channel,
+            }
+            for f in d.steps[0].values()
+        },
         "rmse_before": ba.rmse_before,
         "rmse_after": ba.rmse_after,
         "cpu_s": time.process_time() - t0,
@@ -328,16 +368,69 @@ def table(cases: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def pair_table(cases: list[dict]) -> str:
+    """Markdown: cases with several effects: hits per effect, estimates against the truth, the
+    held-out RMSE before, after each single fix and after all, and the last round's verdict."""
+    lines = [
+        "| effects | strength | seed | named (hits) | estimate / truth | RMSE before | after "
+        "each single fix | after all | --iterate rounds: verdicts | final |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in sorted(cases, key=lambda c: (c["effect"], c["strength"], c["seed"])):
+        want = c["effect"].split("+")
+        res = c["result"]
+        named = [e["family"] for e in res["effects"]]
+        hits = ", ".join(f"{w} {'yes' if w in named else 'no'}" for w in want)
+        other = [n for n in named if n not in want]
+        single = "; ".join(f"{k} {v:.4g}" for k, v in res["rmse_single_fix"].items()) or "-"
+        rounds = " / ".join(
+            f"{r['verdict']} ({'+'.join(r['effects']) or '-'})" for r in res["rounds"]
+        )
+        lines.append(
+            f"| {c['effect']} | {c['strength']:g} | {c['seed']} | {hits}"
+            f"{' (also: ' + ', '.join(other) + ')' if other else ''} | {c['estimate']} | "
+            f"{res['rmse_before']['aggregate']:.4g} | {single} | "
+            f"{res['rmse_after']['aggregate']:.4g} | {rounds} | {res['final_verdict']} |"
+        )
+    return "\n".join(lines)
+
+
+def curve_table(cases: list[dict]) -> str:
+    """Markdown: the detection limit: per family and strength, the family's first-step
+    held-out share (aggregate and largest channel) and p-values, and whether it was named."""
+    lines = [
+        "| effect | strength | seed | share (aggregate) | share (top channel) | p | p (channel) "
+        "| named |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in sorted(cases, key=lambda c: (c["effect"], c["strength"], c["seed"])):
+        if c["effect"] == "none" or "+" in c["effect"]:
+            continue
+        f = c["result"]["step0"].get(c["expected"], {})
+        named = c["expected"] in [e["family"] for e in c["result"]["effects"]]
+        pc = f.get("p_channel")
+        lines.append(
+            f"| {c['effect']} | {c['strength']:g} | {c['seed']} | "
+            f"{100 * f.get('share', float('nan')):.2f} % | "
+            f"{100 * f.get('top_channel_share', float('nan')):.2f} % | "
+            f"{f.get('p', float('nan')):.3g} | "
+            f"{'-' if pc is None else f'{pc:.3g}'} | {'yes' if named else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
 def _run(job) -> dict:
-    plant, effect, strength, seed, cache, schedules = job
+    plant, effect, strength, seed, cache, schedules, rounds = job
     if plant == "independent":
-        result = plant_case(effect, strength, seed)
+        result = plant_case(effect, strength, seed, rounds)
         expected = PLANT_CASES.get(effect, "none")
         truth = plant_truth(effect, result["truth"])
     else:
-        result = tunnel_case(effect, strength, seed, cache, schedules)
+        result = tunnel_case(effect, strength, seed, cache, schedules, rounds)
         expected = effect
-        truth = tunnel_truth(effect, result["truth"])
+        truth = {p: tunnel_truth(p, result["truth"]) for p in effect.split("+")}
+        if "+" not in effect:
+            truth = truth[effect]
     case = {
         "plant": plant,
         "effect": effect,
@@ -347,7 +440,13 @@ def _run(job) -> dict:
         "result": result,
         "truth_parameters": truth,
     }
-    case["estimate"] = estimate_vs_truth(expected, result, truth)
+    if "+" in expected:
+        case["estimate"] = "; ".join(
+            f"{p}: {estimate_vs_truth(p, result, truth[p]) or 'not named'}"
+            for p in expected.split("+")
+        )
+    else:
+        case["estimate"] = estimate_vs_truth(expected, result, truth)
     print(
         f"{plant} {effect} {strength:g} seed {seed}: verdict {result['verdict']} "
         f"({result['cpu_s']:.0f} s cpu) {case['estimate']}",
@@ -374,6 +473,10 @@ def main(argv=None) -> int:
         help="tunnel: the paper campaign's schedules shortened (3 training runs of "
         "40 s, validation runs of 20 s; default) or in full",
     )
+    ap.add_argument(
+        "--iterate", action="store_true", help="diagnose, augment and diagnose again until none"
+    )
+    ap.add_argument("--curve", action="store_true", help="also the detection-limit table")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("study-out"))
     args = ap.parse_args(argv)
@@ -389,13 +492,14 @@ def main(argv=None) -> int:
         else seeds + [max(seeds) + 1 + i for i in range(3)]
     )
     cache = str(args.out / "calibration.safetensors")
+    rounds = 4 if args.iterate else 1
     jobs = []
     for effect in effects:
         if effect == "none":
-            jobs += [(args.plant, "none", 0.0, s, cache, args.schedules) for s in clean]
+            jobs += [(args.plant, "none", 0.0, s, cache, args.schedules, rounds) for s in clean]
         else:
             jobs += [
-                (args.plant, effect, float(st), s, cache, args.schedules)
+                (args.plant, effect, float(st), s, cache, args.schedules, rounds)
                 for st in args.strengths.split(",")
                 for s in seeds
             ]
@@ -408,7 +512,19 @@ def main(argv=None) -> int:
     else:
         cases = [_run(j) for j in jobs]
     (args.out / "results.json").write_text(json.dumps(cases, indent=1, default=float))
-    text = table(cases)
+    singles = [c for c in cases if "+" not in c["effect"]]
+    pairs = [c for c in cases if "+" in c["effect"]]
+    text = table(singles) if singles else ""
+    if pairs:
+        text += ("\n\n" if text else "") + pair_table(pairs)
+    if args.curve:
+        text += "\n\n" + curve_table(singles)
+    if args.iterate:
+        final = [c["result"]["final_verdict"] for c in cases]
+        text += (
+            f"\n\n--iterate: {sum(v == 'none' for v in final)}/{len(final)} cases end at none; "
+            f"rounds {[len(c['result']['rounds']) for c in cases]}"
+        )
     (args.out / "table.md").write_text(text + "\n")
     print(text)
     return 0
