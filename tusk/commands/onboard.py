@@ -137,7 +137,7 @@ def _load_model(args: argparse.Namespace):
         raise missing_frame_channel(model.name, extra[0], str(args.model))
     if args.calibration is not None:
         model.calibration = load_calibration_file(args.calibration)
-    if model.calibration is None:
+    if model.calibration is None and getattr(model, "needs_calibration", True):
         from ..errors import CalibrationError
 
         raise CalibrationError(

@@ -173,6 +173,10 @@ class AugmentedModel:
         self.root.calibration = value
 
     @property
+    def needs_calibration(self) -> bool:
+        return bool(getattr(self.root, "needs_calibration", True))
+
+    @property
     def spec(self):
         """The base model's spec, named after this model; ``unstructured`` when a term is
         nonlinear in u (so the tracking loop linearizes at the previous command)."""

@@ -39,6 +39,7 @@ class LinearAffineModel:
     name = "linear"
     taps = True
     calibration = None
+    needs_calibration = False
     obs_names = OBS_COLUMNS
     n_obs = len(OBS_COLUMNS)
 
