@@ -49,7 +49,7 @@ def test_iterate_ends_at_none_and_writes_the_servo_estimate(servo_plant):
     root, _, aug_path, payload = servo_plant
     assert payload["verdict"] == "actuator-dynamics"
     assert payload["final_verdict"] == "none" and len(payload["rounds"]) >= 2
-    for a, b in zip(payload["rounds"], payload["rounds"][1:]):
+    for a, b in zip(payload["rounds"][:-1], payload["rounds"][1:], strict=True):
         assert b["rmse_before"]["aggregate"] < a["rmse_before"]["aggregate"]
     servo = ServoModel.from_dict(payload["servo"])
     params = payload["effects"][0]["parameters"]
