@@ -18,7 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import CalibrationError, ConfigError, DimensionError
+from ..errors import CalibrationError, ConfigError, DimensionError, RunFormatError
 from ..runs import CONTROLS, PROBE_PORTS, TAPS, WRENCH, Run, air_density
 from .specs import N_FLOW, N_OBS
 
@@ -91,8 +91,15 @@ def observation(
         No calibration, or it gives non-finite flow.
     """
     run.require(PROBE_PORTS + (TAPS if taps else ()), "observation for the wrench model")
-    if extra:
-        run.require(tuple(extra), "the wrench model's extra inputs (it was trained with them)")
+    missing = [c for c in extra if c not in run]
+    if missing:
+        raise RunFormatError(
+            run.path,
+            f"missing column {missing[0]}, an extra input of the wrench model (tusk train "
+            f"--inputs +{missing[0]})",
+            column=missing[0],
+            fix=f"record '{missing[0]}' in every run, or use (or train) a model without it",
+        )
     if invalid not in ("raise", "nan"):
         raise ValueError(f"invalid must be 'raise' or 'nan', got {invalid!r}")
     flow = _flow(
