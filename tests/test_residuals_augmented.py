@@ -223,3 +223,37 @@ def test_onboard_refuses_a_model_that_reads_a_channel_the_frame_lacks(tunnel_mod
     assert main(["onboard", "--port", "/dev/null", "--model", str(path)]) == 2
     err = capsys.readouterr().err
     assert str(path) in err and "motor_rpm" in err and "frame" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "family", ["sensor-dynamics", "control-nonlinearity", "unused-channel", "periodic", "drift"]
+)
+def test_every_familys_fix_is_applied(family, tmp_path):
+    """The augmented model's own prediction (de-lagged pressures, the fitted terms, the per-run
+    fixes of the recorded wrench) lowers the error on the diagnosis runs as the held-out
+    estimate said, and reads back from its file the same."""
+    from tusk.residuals import augmented_model, before_after, diagnose, load_augmented
+    from tusk.residuals.base import predict_run
+
+    camp = simulate_campaign(effect(family, seed=2), seed=2)
+    base = LinearAffineModel().fit(camp.by_role("training"))
+    val = camp.by_role("validation")
+    d = diagnose(base, val)
+    assert d.verdict == family
+    ba = before_after(d)
+    aug = augmented_model(d)
+    back = load_augmented(aug.save(tmp_path / "aug.safetensors"))
+
+    def rmse(model) -> float:
+        r = []
+        for run in val:
+            yhat = predict_run(model, run)
+            fix = getattr(model, "corrected_wrench", None)
+            r.append((run.matrix(runs.WRENCH) if fix is None else fix(run, yhat)) - yhat)
+        return float(np.sqrt(np.mean(np.vstack(r) ** 2)))
+
+    applied = rmse(aug)
+    assert applied < 0.95 * rmse(base)
+    assert applied < 1.05 * ba.rmse_after["aggregate"]
+    assert rmse(back) == pytest.approx(applied, rel=1e-9)
