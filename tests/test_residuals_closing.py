@@ -37,14 +37,12 @@ def test_diagnosis_section_and_tracking_before_after(tmp_path):
         tracking_model="oracle",
     )
     assert out["payload"]["verdict"] == "actuator-dynamics"
-    assert (
-        "## Diagnosis" in out["markdown"]
-        and "Tracking with the lag-aware command" in out["markdown"]
-    )
+    assert "## Diagnosis" in out["markdown"] and "then with the augmented model" in out["markdown"]
     assert (tmp_path / "diagnosis" / "report.md").is_file()
     before, after = out["tracking"]["before"]["overall"], out["tracking"]["after"]["overall"]
     assert np.isfinite([before["rmse"], after["rmse"]]).all()
-    assert set(out["tracking"]["actuator"]) == {"delay_s", "lag_s", "rate_dps", "backlash_deg"}
+    assert out["tracking"]["servo"] == out["payload"]["servo"]
+    assert out["payload"]["final_verdict"] == "none"
 
 
 def test_lag_aware_commands_stay_within_the_allocator_limits():

@@ -2,13 +2,14 @@
 and the diagnosis section of the demo report.
 
 - :func:`tracking_before_after`: the same tracking set-up flown twice in the virtual tunnel
-  (same model, allocator, tunnel seed): once with the allocator's commands sent as they are,
-  once through a :class:`~tusk.residuals.actuator.LagAwareCommander` built from the diagnosed
-  servo model; tracking metrics of both.
-- :func:`diagnosis_section`: the `tusk demo` report's section: recorded tracking runs with servo
-  lag, their residual, the diagnosis, the effect added, the estimation errors before and after,
-  and the tracking errors before and after. It returns the numbers and a markdown text; the
-  demo writes them into its report.
+  (same allocator, tunnel seed): with the base model and its commands sent as they are, and
+  with the augmented model, its commands led through a
+  :class:`~tusk.residuals.actuator.LagAwareCommander` built from its servo estimate; tracking
+  metrics of both.
+- :func:`diagnosis_section`: the `tusk demo` report's section: recorded tracking runs with an
+  undeclared effect, their residual, the diagnosis looped until ``none``, the effect added, the
+  estimation errors before and after, and the tracking errors before and after. It returns the
+  numbers and a markdown text; the demo writes them into its report.
 
 Both need :mod:`tusk.tracking` (the closed-loop experiment) and import it when called.
 """
@@ -35,18 +36,28 @@ def lag_aware_filter(actuator: ServoModel, setup: Run, settings=None) -> LagAwar
 
 
 def tracking_before_after(
-    model, setups: list[Run], actuator: ServoModel, *, config=None, seed: int = 0, settings=None
+    model,
+    setups: list[Run],
+    servo: ServoModel,
+    *,
+    config=None,
+    seed: int = 0,
+    settings=None,
+    after_model=None,
 ) -> dict:
-    """Track every set-up without and with the lag-aware command.
+    """Track every set-up with the base model, then with the augmented model whose servo
+    estimate leads the commands.
 
     Parameters
     ----------
     model : the wrench model the allocator uses (as :func:`tusk.tracking.track_run` takes it).
     setups : tracking set-ups (role ``tracking``, see :mod:`tusk.tracking.setups`).
-    actuator : the diagnosed servo model (:attr:`AugmentedModel.actuator`).
+    servo : the diagnosed servo model (:attr:`AugmentedModel.servo`); the second flight's
+        commands go through a :class:`~tusk.residuals.actuator.LagAwareCommander` built on it.
     config : tunnel config the runs are flown in (default: each set-up's own).
-    seed : tunnel seed, the same for both (so the difference is the command alone).
+    seed : tunnel seed, the same for both (so the difference is the fix alone).
     settings : the allocator (:class:`tusk.tracking.TrackingSettings`).
+    after_model : the model of the second flight (the augmented model; default ``model``).
 
     Returns
     -------
@@ -55,18 +66,19 @@ def tracking_before_after(
     """
     from ..tracking import track_run, tracking_metrics
 
+    after_model = model if after_model is None else after_model
     before, after = [], []
     for setup in setups:
         before.append(track_run(model, setup, config=config, seed=seed, settings=settings))
         after.append(
             track_run(
-                model,
+                after_model,
                 setup,
                 config=config,
                 seed=seed,
                 settings=settings,
-                command_filter=lag_aware_filter(actuator, setup, settings),
-                name=f"{setup.name}_lag_aware",
+                command_filter=lag_aware_filter(servo, setup, settings),
+                name=f"{setup.name}_augmented",
             )
         )
     return {
@@ -87,70 +99,93 @@ def diagnosis_section(
     seed: int = 0,
     settings=None,
     tracking_model=None,
+    data_name: str = "recorded tracking runs",
+    title: str = "a recorded tracking run with servo lag",
 ) -> dict:
     """The demo report's diagnosis section.
 
     Parameters
     ----------
     model : the base model (a ``tusk.learning`` model or a :class:`BaseModel`).
-    recorded : recorded tracking runs flown with servo lag the model does not declare.
+    recorded : recorded tracking runs flown with an effect the model does not declare.
     out_dir : folder for the figures (``report.md`` of the diagnosis goes there too).
-    setups, config, seed, settings : when ``setups`` is given and the verdict names actuator
-        dynamics, the set-ups are flown again without and with the lag-aware command
-        (:func:`tracking_before_after`).
-    tracking_model : the model the tracking allocator uses (default ``model``).
+    setups, config, seed, settings : when ``setups`` is given and the diagnosis estimates
+        the servo, the set-ups are flown with the base model and with the augmented model
+        whose servo estimate leads the commands (:func:`tracking_before_after`).
+    tracking_model : the model the tracking allocator uses (default ``model``; then the second
+        flight uses the augmented model).
+    data_name : the recorded data's name in the report; ``title``: the section's subject.
 
     Returns
     -------
-    ``{"payload": the diagnosis JSON, "tracking": before/after metrics or None,
-    "markdown": the section's text}``.
+    ``{"payload": the diagnosis JSON (with ``rounds``: the loop run until ``none``),
+    "tracking": before/after metrics or None, "markdown": the section's text}``.
     """
-    from .augment import augmented_model, before_after
     from .base import as_base_model
-    from .diagnose import diagnose
     from .figures import write_report
+    from .iterate import final_model, iterate
     from .report import summary, to_json
 
     base = as_base_model(model)
-    d = diagnose(base, recorded)
-    ba = before_after(d)
-    payload = to_json(d, ba, model_name=getattr(base, "name", ""), data_name="recorded tracking")
+    rounds = iterate(base, recorded, data_name=data_name)
+    d, ba = rounds[0].diagnosis, rounds[0].before_after
+    payload = to_json(d, ba, model_name=getattr(base, "name", ""), data_name=data_name)
+    payload["rounds"] = [
+        {
+            "round": r.index,
+            "verdict": r.diagnosis.verdict,
+            "effects": [e.family for e in r.diagnosis.effects],
+            "rmse_before": r.before_after.rmse_before["aggregate"],
+            "rmse_after": r.before_after.rmse_after["aggregate"],
+        }
+        for r in rounds
+    ]
+    payload["final_verdict"] = rounds[-1].diagnosis.verdict
     out = Path(out_dir)
     write_report(d, ba, payload, out)
+    augmented = final_model(rounds) if d.effects else None
+    servo = None if augmented is None else augmented.servo
     tracking = None
-    actuator = augmented_model(d).actuator
-    if setups and actuator is not None:
+    if setups and servo is not None:
         result = tracking_before_after(
             tracking_model if tracking_model is not None else model,
             setups,
-            actuator,
+            servo,
             config=config,
             seed=seed,
             settings=settings,
+            after_model=augmented if tracking_model is None else tracking_model,
         )
-        tracking = {
-            "before": result["before"],
-            "after": result["after"],
-            "actuator": actuator.to_dict(),
-        }
+        tracking = {"before": result["before"], "after": result["after"], "servo": servo.to_dict()}
+    chain = "; ".join(
+        f"round {r['round']}: {r['verdict']} ({r['rmse_before']:.4g} -> {r['rmse_after']:.4g})"
+        for r in payload["rounds"]
+    )
     lines = [
-        "## Diagnosis: a recorded tracking run with servo lag",
+        f"## Diagnosis: {title}",
         "",
-        f"The model does not declare the servo dynamics of the tunnel it flew in. The "
-        f"residual of its prediction on {len(recorded)} recorded tracking run(s), the "
-        f"diagnosis (figures in `{out.name}/`) and the errors before and after:",
+        f"The model does not declare the effect. The residual of its prediction on "
+        f"{len(recorded)} recorded run(s) ({data_name}), the diagnosis (figures in "
+        f"`{out.name}/`) and the held-out errors before and after:",
         "",
         "```",
-        summary(payload),
+        summary(payload, rules=True),
         "```",
+        "",
+        f"The loop, diagnosing the augmented model again until nothing material is left "
+        f"(held-out RMSE, 6-D): {chain}.",
         "",
     ]
     if tracking is not None:
         b, a = tracking["before"]["overall"], tracking["after"]["overall"]
+        sv = tracking["servo"]
         lines += [
-            f"Tracking with the lag-aware command built from the estimate "
-            f"({actuator.to_dict()}): RMSE {b['rmse']:.4g} -> {a['rmse']:.4g} (6-D), "
-            f"Fz {b['rmse_per_channel'][2]:.4g} -> {a['rmse_per_channel'][2]:.4g} N.",
+            f"Tracking with the base model, then with the augmented model, whose servo "
+            f"estimate (delay {1e3 * sv['delay_s']:.0f} ms, lag {1e3 * sv['lag_s']:.0f} ms) "
+            f"leads the commands (`LagAwareCommander`; its A, B at a frame are the base "
+            f"model's, the servo is what it adds for the controller): RMSE {b['rmse']:.4g} -> "
+            f"{a['rmse']:.4g} (6-D), Fz {b['rmse_per_channel'][2]:.4g} -> "
+            f"{a['rmse_per_channel'][2]:.4g} N.",
             "",
         ]
     return {"payload": payload, "tracking": tracking, "markdown": "\n".join(lines)}
