@@ -12,6 +12,7 @@ import pytest
 
 from tusk import runs
 from tusk.cli import main
+from tusk.contract import WrenchModelContract
 from tusk.learning import load_model
 from tusk.persist import read_header
 from tusk.residuals import AugmentedModel, LinearAffineModel, ServoModel
@@ -66,6 +67,7 @@ def test_load_model_returns_the_kind_the_file_holds(servo_plant):
     _, base, aug_path, _ = servo_plant
     aug = load_model(aug_path)
     assert isinstance(aug, AugmentedModel) and isinstance(load_model(base), LinearAffineModel)
+    assert isinstance(aug, WrenchModelContract)
     run = runs.read_campaign(aug_path.parent / "data").by_role("validation")[0]
     o = aug.observation(run)
     a, b = aug.affine_terms(o)

@@ -266,6 +266,17 @@ class AugmentedModel:
                 raise missing_frame_channel(self.name, c)
         return np.concatenate([np.asarray(inner, dtype=float), aux])
 
+    def flow(self, pressures_pa, rho_kgm3) -> np.ndarray:
+        """The flow (N, 6) of the base model's calibrated probes."""
+        return self.root.flow(pressures_pa, rho_kgm3)
+
+    def airspeed_mps(self, o) -> float:
+        """The airspeed [m/s] measured in o (the base model's entries come first); NaN for a
+        base model that measures none (the linear model on raw pressures)."""
+        measure = getattr(self.root, "airspeed_mps", None)
+        o = np.asarray(o, dtype=float)
+        return float("nan") if measure is None else measure(o[..., : _n_obs(self.root)])
+
     # -- prediction ------------------------------------------------------------------------
     def _split(self, o: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return o[:, : self.n_inner], o[:, self.n_inner :]

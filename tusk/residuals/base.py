@@ -114,6 +114,15 @@ class LearnedModel:
     def save(self, path):
         return self.model.save(path)
 
+    def flow(self, pressures_pa, rho_kgm3) -> np.ndarray:
+        return self.model.flow(pressures_pa, rho_kgm3)
+
+    def airspeed_mps(self, o) -> float:
+        return self.model.airspeed_mps(o)
+
+    def header(self) -> dict:
+        return self.model.header()
+
     def observe(self, run: Run) -> np.ndarray:
         """o of every sample; samples where the probe calibration gives no flow are bridged by
         interpolation (:class:`FiniteFlow`) and counted in ``bridged``."""
