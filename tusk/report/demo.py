@@ -221,6 +221,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
             setups=setups,
             model_file=model_files["affine-sym"][0],
             seed=plan.campaign_seed,
+            quick=plan.quick,
         )
         stages.end()
 

@@ -2,7 +2,7 @@
 trained with, diagnosed by :mod:`tusk.residuals`, and tracking with the lag-aware command.
 
 The demo records Affine Sym (seed 0) tracking the 10 m/s set-ups in the campaign's tunnel with
-the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: delay, lag,
+the servos made ``SLOW_SERVOS`` times slower (``SLOW_SERVOS_QUICK`` in the quick demo) (``actuator_dynamics.strength``: delay, lag,
 deadband and backlash multiplied, the rate limit divided), an effect its training data did not
 have. ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config,
 seed, settings)`` finds the residual, names the effect, adds it, reports the errors before and
@@ -18,6 +18,11 @@ from pathlib import Path
 
 PROVIDER = ("tusk.residuals.closing", "diagnosis_section")
 SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
+# The quick demo's set-ups are 10 s: with servos twice as slow the lag carried a share of the
+# residual at the materiality rule's edge (found or not by the seed: `none`, 1.227 -> 1.227 in
+# one quick demo, 7.2 % in another); four times as slow (80 ms delay, 120 ms lag, 37.5 deg/s)
+# is a slow servo the quick setting resolves
+SLOW_SERVOS_QUICK = 4.0
 DIAGNOSIS_SPEED_MPS = 10.0  # in distribution: the residual is the servo's, not extrapolation
 DIAGNOSIS_ROUND = 100  # tunnel seeds apart from the tracking rounds'
 
@@ -71,7 +76,7 @@ def _allocator_text(settings) -> str:
 
 
 def diagnosis_section(
-    *, out: Path, setups: list, model_file, seed: int = 0, settings=None
+    *, out: Path, setups: list, model_file, seed: int = 0, settings=None, quick: bool = False
 ) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
@@ -96,8 +101,9 @@ def diagnosis_section(
     from ..tunnel import TunnelConfig
 
     chosen = select_setups(setups, speeds_mps=[DIAGNOSIS_SPEED_MPS]) or setups[:1]
+    slow = SLOW_SERVOS_QUICK if quick else SLOW_SERVOS
     config = TunnelConfig.coerce(chosen[0].meta.get("effects")).updated(
-        {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": SLOW_SERVOS}
+        {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": slow}
     )
     truth = servo_truth(config)
     settings = settings or TrackingSettings()
@@ -124,6 +130,8 @@ def diagnosis_section(
             config=config,
             seed=seed,
             settings=settings,
+            data_name="slow-servos (diagnosis_runs/)",
+            title=f"recorded tracking runs with servos {slow:g} x slower",
         )
     except Exception as exc:  # noqa: BLE001 - one section must not cost the whole report
         message = f"{type(exc).__name__}: {exc}"
@@ -135,7 +143,7 @@ def diagnosis_section(
     figures = sorted((out / "diagnosis").glob("*.png"))
     intro = (
         f"Affine Sym (seed 0) tracks the {DIAGNOSIS_SPEED_MPS:g} m/s set-ups in the campaign's "
-        f"tunnel with servos {SLOW_SERVOS:g} times slower than in its training data (the truth: "
+        f"tunnel with servos {slow:g} times slower than in its training data (the truth: "
         f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
         f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
         f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)}; the "
