@@ -4,9 +4,11 @@ trained with, diagnosed by :mod:`tusk.residuals`, and tracking with the lag-awar
 The demo records Affine Sym (seed 0) tracking the 10 m/s set-ups in the campaign's tunnel with
 the servos made ``SLOW_SERVOS`` times slower, ``SLOW_SERVOS_QUICK`` in the quick demo
 (``actuator_dynamics.strength``: delay, lag, deadband and backlash multiplied, the rate limit
-divided), an effect its training data did not have. ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config,
-seed, settings)`` finds the residual, names the effect, adds it, reports the errors before and
-after, and flies the set-ups again with the lag-aware command. Where :mod:`tusk.residuals`
+divided), an effect its training data did not have.
+``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config, seed,
+settings)`` finds the residual, names the effect, adds it, diagnoses again until ``none``,
+reports the errors before and after, and flies the set-ups with the base model and with the
+augmented model, whose servo estimate leads the commands. Where :mod:`tusk.residuals`
 does not offer it (an older build), the section says so; if it raises, the rest of the report
 is still written and the section names the error.
 """
