@@ -455,6 +455,17 @@ def _run(job) -> dict:
     return case
 
 
+def tables_from(path: Path, *, curve: bool = False) -> str:
+    """The tables of the cases a study has written so far (``OUT/cases.jsonl``)."""
+    cases = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    singles = [c for c in cases if "+" not in c["effect"]]
+    pairs = [c for c in cases if "+" in c["effect"]]
+    parts = [table(singles)] if singles else []
+    parts += [pair_table(pairs)] if pairs else []
+    parts += [curve_table(singles)] if curve else []
+    return "\n\n".join(parts)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--plant", choices=("independent", "tunnel"), default="independent")
@@ -506,11 +517,16 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.plant == "tunnel":
         _calibration(Path(cache))
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            cases = list(pool.map(_run, jobs))
-    else:
-        cases = [_run(j) for j in jobs]
+    partial = args.out / "cases.jsonl"  # each case as it ends (a long study can be read early)
+    partial.write_text("")
+    cases = []
+    pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
+    for case in pool.map(_run, jobs) if pool else map(_run, jobs):
+        cases.append(case)
+        with partial.open("a") as f:
+            f.write(json.dumps(case, default=float) + "\n")
+    if pool:
+        pool.shutdown()
     (args.out / "results.json").write_text(json.dumps(cases, indent=1, default=float))
     singles = [c for c in cases if "+" not in c["effect"]]
     pairs = [c for c in cases if "+" in c["effect"]]
