@@ -43,6 +43,7 @@ def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_p
     assert code == 0
     text = capsys.readouterr().out
     assert "verdict: measurement-delay" in text and "held-out RMSE" in text
+    assert "decided by:" in text and "material: at least 10 %" in text
     payload = json.loads(out_json.read_text())
     assert payload["verdict"] == "measurement-delay"
     assert payload["verdict"] in (*FAMILIES, "none")
@@ -56,6 +57,9 @@ def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_p
         assert np.isfinite(payload[key]["aggregate"])
     assert payload["rmse_after"]["aggregate"] < payload["rmse_before"]["aggregate"]
     assert payload["data"]["runs"] == [r for r in payload["data"]["runs"] if r.startswith("valid")]
+    assert payload["data"]["name"] == delayed_campaign.name  # the folder's, not the generator's
+    assert any("alpha / (2 m)" in rule for rule in payload["rules"])
+    assert payload["servo"] is None  # a clock offset, no servo estimate
     for name in (
         "report.md",
         "residuals.png",
@@ -68,6 +72,7 @@ def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_p
     assert "measurement-delay" in (report / "report.md").read_text()
     model = load_augmented(aug)
     assert model.wrench_shift_s == pytest.approx(e["parameters"]["delay_s"])
+    assert f"data: {delayed_campaign.name}" in (report / "report.md").read_text()
     run = runs.read_campaign(delayed_campaign).runs[-1]
     assert model.predict_run(run).shape == (len(run), 6)
 
@@ -85,3 +90,13 @@ def test_diagnose_says_what_is_missing(tmp_path, capsys):
 def test_too_few_null_draws_are_refused(delayed_campaign, capsys):
     assert main(["diagnose", "linear", str(delayed_campaign), "--null", "50", "--quiet"]) == 2
     assert "n_null" in capsys.readouterr().err
+
+
+def test_the_diagnosis_prints_short(delayed_campaign):
+    from tusk.residuals import LinearAffineModel, diagnose
+
+    camp = runs.read_campaign(delayed_campaign)
+    model = LinearAffineModel().fit(camp.by_role("training"))
+    d = diagnose(model, camp.by_role("validation"))
+    text = repr(d)
+    assert len(text) < 400 and "measurement-delay" in text and "samples=" in text
