@@ -221,8 +221,9 @@ def _finish(finding: Finding, ctx: Context, r: np.ndarray, est: ServoModel) -> N
     finding.parameters = {
         **est.to_dict(),
         "gain_per_channel": gain.tolist(),
-        "fix": "model the servo: feed the estimated applied deflection to the model, and lead "
-        "the commands (tusk.residuals.actuator.LagAwareCommander)",
+        "fix": "--augment: the model sees the estimated applied deflection (recorded runs); "
+        "onboard the controller uses the servo estimate (JSON servo: the MPC's plant, or "
+        "tusk.residuals.LagAwareCommander)",
     }
     finding.term = {"actuator": est.to_dict()}
     finding.fitted = ctx.fitted(x, r, shared=False)

@@ -181,6 +181,7 @@ def _parameters(d: float) -> dict:
     return {
         "delay_s": d,
         "direction": direction,
-        "fix": f"compare the model with the wrench at t + {d * 1000:.1f} ms (shift the "
-        "balance stream)",
+        "fix": f"--augment: the model's wrench is delayed by {d * 1000:.1f} ms to match the "
+        "balance stream (recorded runs; onboard nothing to fix: the loop does not read the "
+        "balance); or shift the balance stream",
     }

@@ -60,8 +60,9 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     params = {
         "rate_per_s": dict(zip(WRENCH, rate.tolist(), strict=True)),
         "unit": "N/s for forces, N m/s for moments (median |slope| over runs)",
-        "fix": "per run: re-tare the balance before each run, or remove each run's "
-        "trend from the wrench",
+        "fix": "--augment: each run's re-tare and trend is fitted and removed from the "
+        "recorded wrench (not onboard: a correction of recorded data); re-tare the balance "
+        "before each run",
     }
     top = per_ch / ctx.total_ss_per_channel
     channel_null = (null_ch / ctx.total_ss_per_channel).max(axis=1)

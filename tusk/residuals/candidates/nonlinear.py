@@ -169,8 +169,8 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         "leading_terms": top,
         "features": term["kind"],
         "part": term["part"],
-        "fix": "add the nonlinear control terms to the model (retrain with them, or a "
-        "model that is not affine in u over the range used)",
+        "fix": "--augment: the fitted terms in u are added to the model (onboard too, "
+        "linearized at the previous command); or retrain a model not affine in u",
     }
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
     if term["part"] == "odd":

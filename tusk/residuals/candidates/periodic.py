@@ -72,7 +72,8 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
     params = {
         "frequency_hz": f_hat,
         "amplitude": dict(zip(WRENCH, amp.tolist(), strict=True)),
-        "fix": f"notch the wrench at {f_hat:.2f} Hz, or fit and remove the sinusoid per run",
+        "fix": f"--augment: a {f_hat:.2f} Hz sinusoid is fitted and removed per run from "
+        "the recorded wrench (not onboard: a correction of recorded data); or notch it",
     }
     fitted = ctx.thin(block_fitted(basis, r, design, n_blocks=N_BLOCKS))
     finding = Finding(

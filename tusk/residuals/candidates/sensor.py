@@ -111,8 +111,8 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         "lag_s_per_group": groups,
         "lag_s_per_column": per_port,
         "derivative_cutoff_hz": term["cutoff_hz"],
-        "fix": "undo the tubing lag in preprocessing (p + lag dp/dt per column) or model "
-        "it; shorter or wider tubing",
+        "fix": "--augment: the pressures are de-lagged, p + lag dp/dt per column (recorded "
+        "runs; not per onboard frame, which has no history); shorter or wider tubing",
     }
     finding = Finding.of_shift(
         FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, shared=True, perp=True), term

@@ -83,7 +83,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
             "per_unit_squared": (coef[:, 1] / term["scale"] ** 2).tolist(),
         },
         "held_out_share_per_column": dict(zip(cols, res.grid_share.tolist(), strict=True)),
-        "fix": f"add '{term['column']}' to the model's inputs (or remove its load "
-        "in preprocessing)",
+        "fix": f"--augment adds its terms; better, retrain with it: tusk train --inputs "
+        f"+{term['column']} (onboard the frame must then carry it)",
     }
     return Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
