@@ -9,6 +9,8 @@ Typical use::
     d.verdict, d.effects                                  # family name or "none", evidence
     ba = before_after(d)                                  # held-out RMSE before and after
     augmented_model(d).save("augmented.safetensors")      # a wrench model: base + the fixes
+    rounds = iterate(model, runs)                          # diagnose, augment, again until none
+    final_model(rounds).save("fixed.safetensors")          # tusk.learning.load_model reads it
 
 See docs/diagnosis.md for the method, the decision rules and the JSON schema. Importing this
 package imports neither torch nor matplotlib.
@@ -20,6 +22,7 @@ from .augment import BeforeAfter, augmented_model, before_after
 from .augmented import AugmentedModel, load_augmented
 from .base import BaseModel, FiniteFlow, LearnedModel, as_base_model
 from .diagnose import FAMILIES, Diagnosis, Effect, Settings, diagnose
+from .iterate import Round, final_model, iterate
 from .linear import LinearAffineModel
 from .models import load_base_model
 
@@ -34,12 +37,15 @@ __all__ = [
     "LagAwareCommander",
     "LearnedModel",
     "LinearAffineModel",
+    "Round",
     "ServoModel",
     "Settings",
     "as_base_model",
     "augmented_model",
     "before_after",
     "diagnose",
+    "final_model",
+    "iterate",
     "lag_aware_commands",
     "load_augmented",
     "load_base_model",
