@@ -144,7 +144,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         write_tracking_runs,
     )
     from ..tunnel import simulate_campaign
-    from .diagnosis import diagnosis_section
+    from .diagnosis import QUICK_TARGETS, diagnosis_section
     from .markdown import paper_claims, report_markdown
     from .plots import make_figures
 
@@ -218,10 +218,10 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False) -> dict:
         stages.begin("residual diagnosis of tracking with slower servos")
         diagnosis = diagnosis_section(
             out=out,
-            setups=setups,
+            setups=campaign_setups(campaign) if plan.quick else setups,
             model_file=model_files["affine-sym"][0],
             seed=plan.campaign_seed,
-            quick=plan.quick,
+            targets=QUICK_TARGETS if plan.quick else plan.target,
         )
         stages.end()
 

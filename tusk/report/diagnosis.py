@@ -2,9 +2,9 @@
 trained with, diagnosed by :mod:`tusk.residuals`, and tracking with the lag-aware command.
 
 The demo records Affine Sym (seed 0) tracking the 10 m/s set-ups in the campaign's tunnel with
-the servos made ``SLOW_SERVOS`` times slower, ``SLOW_SERVOS_QUICK`` in the quick demo
-(``actuator_dynamics.strength``: delay, lag, deadband and backlash multiplied, the rate limit
-divided), an effect its training data did not have.
+the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: delay, lag,
+deadband and backlash multiplied, the rate limit divided), an effect its training data did not
+have; ``targets`` names the target the set-ups carry (the quick demo: ``QUICK_TARGETS``).
 ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config, seed,
 settings)`` finds the residual, names the effect, adds it, diagnoses again until ``none``,
 reports the errors before and after, and flies the set-ups with the base model and with the
@@ -20,11 +20,11 @@ from pathlib import Path
 
 PROVIDER = ("tusk.residuals.closing", "diagnosis_section")
 SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
-# The quick demo's set-ups are 10 s: with servos twice as slow the lag carried a share of the
-# residual at the materiality rule's edge (found or not by the seed: `none`, 1.227 -> 1.227 in
-# one quick demo, 7.2 % in another); four times as slow (80 ms delay, 120 ms lag, 37.5 deg/s)
-# is a slow servo the quick setting resolves
-SLOW_SERVOS_QUICK = 4.0
+# The quick demo flies its diagnosis runs on the set-ups' own target programs: on its 10 s
+# set-ups with the attitude targets (trim at the rig attitude, which moves the surfaces little)
+# the lag carried 2.9 % of the residual even with servos 4 x slower (verdict none); on the
+# set-ups' own targets, servos 2 x slower carry 7.2 % (18.8 % of one channel) and are found
+QUICK_TARGETS = "setup"
 DIAGNOSIS_SPEED_MPS = 10.0  # in distribution: the residual is the servo's, not extrapolation
 DIAGNOSIS_ROUND = 100  # tunnel seeds apart from the tracking rounds'
 
@@ -67,6 +67,15 @@ def _demote(markdown: str) -> str:
     )
 
 
+def _targets_text(targets: str) -> str:
+    if targets == "setup":
+        return (
+            "the set-ups' own target programs (the quick demo: on its 10 s set-ups the "
+            "attitude targets move the surfaces too little for the lag to be material)"
+        )
+    return "the tracking stage's targets"
+
+
 def _allocator_text(settings) -> str:
     if settings.weights_rule == "coefficients":
         return "the tracking experiment's allocator (the coefficients rule)"
@@ -78,11 +87,18 @@ def _allocator_text(settings) -> str:
 
 
 def diagnosis_section(
-    *, out: Path, setups: list, model_file, seed: int = 0, settings=None, quick: bool = False
+    *,
+    out: Path,
+    setups: list,
+    model_file,
+    seed: int = 0,
+    settings=None,
+    targets: str = "attitude",
 ) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
-    ``settings``: the allocator the slow-servo runs are flown with. Default
+    ``settings``: the allocator the slow-servo runs are flown with; ``targets``: the set-ups'
+    target, for the text (``attitude`` or ``setup``, :func:`tusk.tracking.with_target`). Default
     :class:`tusk.tracking.TrackingSettings` (the allocation defaults W = I, l0 1e-4, l1 1e-3),
     which is what ``tusk onboard`` flies unless told otherwise: the section stands for a user's
     recorded onboard runs. (The tracking experiment's ``coefficients`` rule smooths the commands
@@ -103,7 +119,7 @@ def diagnosis_section(
     from ..tunnel import TunnelConfig
 
     chosen = select_setups(setups, speeds_mps=[DIAGNOSIS_SPEED_MPS]) or setups[:1]
-    slow = SLOW_SERVOS_QUICK if quick else SLOW_SERVOS
+    slow = SLOW_SERVOS
     config = TunnelConfig.coerce(chosen[0].meta.get("effects")).updated(
         {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": slow}
     )
@@ -148,8 +164,8 @@ def diagnosis_section(
         f"tunnel with servos {slow:g} times slower than in its training data (the truth: "
         f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
         f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
-        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)}; the "
-        "recorded runs are in `diagnosis_runs/`."
+        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)} on "
+        f"{_targets_text(targets)}; the recorded runs are in `diagnosis_runs/`."
     )
     links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)
     markdown = "\n".join(
