@@ -185,7 +185,7 @@ def test_track_takes_it(tunnel_models, tmp_path):
     assert np.isfinite(result["models"]["aug"]["summary"]["overall"]["rmse"]["mean"])
 
 
-def test_onboard_flies_it_over_the_pty(tunnel_models, tmp_path):
+def test_onboard_flies_it_over_the_pty(tunnel_models, tmp_path, capsys):
     pytest.importorskip("serial")
     from .test_onboard_serial import serve, stop
 
@@ -212,6 +212,7 @@ def test_onboard_flies_it_over_the_pty(tunnel_models, tmp_path):
     finally:
         stop(proc)
     assert rc == 0
+    assert "not applied onboard: actuator-dynamics" in capsys.readouterr().err
     stats = json.loads((tmp_path / "onboard.json").read_text())["loop_stats"]
     assert stats["ticks"] > 10
 

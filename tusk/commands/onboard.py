@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -135,6 +136,13 @@ def _load_model(args: argparse.Namespace):
         from ..learning.observation import missing_frame_channel
 
         raise missing_frame_channel(model.name, extra[0], str(args.model))
+    skipped = getattr(model, "not_in_frames", [])
+    if skipped:
+        print(
+            f"tusk: warning: {args.model}: fixes of recorded runs, not of frames, are not "
+            f"applied onboard: {', '.join(skipped)} (the servo estimate is the controller's)",
+            file=sys.stderr,
+        )
     if args.calibration is not None:
         model.calibration = load_calibration_file(args.calibration)
     if model.calibration is None and getattr(model, "needs_calibration", True):

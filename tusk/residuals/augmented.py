@@ -132,6 +132,13 @@ class AugmentedModel:
         return out
 
     @property
+    def not_in_frames(self) -> list[str]:
+        """The fixes a frame cannot carry (history or the recorded wrench): applied to
+        recorded runs only; the servo estimate goes to the controller instead."""
+        per_frame = (nonlinear.FAMILY, unused.FAMILY)
+        return [f for f in dict.fromkeys(self.fixes) if f not in per_frame]
+
+    @property
     def name(self) -> str:
         return f"{getattr(self.root, 'name', 'model')}+{'+'.join(self.fixes) or 'nothing'}"
 
