@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import CalibrationError, DimensionError, NotFittedError
+from ..errors import CalibrationError, ConfigError, DimensionError, NotFittedError
 from ..runs import Campaign, read_runs
 from . import steady
 from .calibrator import ProbeCalibrator
@@ -66,7 +66,7 @@ def holdout_attitudes(
     points test interpolation, not extrapolation.
     """
     if not 0.0 <= fraction < 1.0:
-        raise ValueError(f"holdout_fraction must be in [0, 1), got {fraction!r}")
+        raise ConfigError("holdout_fraction", f"{fraction!r}; give a value in [0, 1)")
     ids = np.unique(points.hold)
     _, att = steady.attitude_groups(
         [points.holds[h].alpha_deg for h in ids], [points.holds[h].beta_deg for h in ids], tol_deg
@@ -245,7 +245,7 @@ class AircraftCalibration:
     def flow_one(self, pressures_pa, rho_kgm3: float) -> np.ndarray:
         """Fast path for one sample: (10,) port pressures [Pa] -> (6,) as :meth:`flow`."""
         self._require_fitted()
-        p = np.asarray(pressures_pa, dtype=float)
+        p = pressures_pa  # a sequence of 10 (the fast path reads it as Python floats)
         q0, a0, b0 = self.probes_[0].predict_one(p[:5])
         q1, a1, b1 = self.probes_[1].predict_one(p[5:10])
         two_over_rho = 2.0 / float(rho_kgm3)

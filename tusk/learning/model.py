@@ -97,6 +97,7 @@ class WrenchModel:
     taps = property(lambda self: self.spec.taps)
     n_obs = property(lambda self: self.spec.n_obs + len(self.extra_inputs))
     obs_names = property(lambda self: self.spec.obs_names + self.extra_inputs)
+    affine = property(lambda self: self.spec.structure == "affine")
 
     def __repr__(self) -> str:
         return (

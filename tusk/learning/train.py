@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from ..errors import CalibrationError, TuskWarning, require
+from ..errors import CalibrationError, DimensionError, RunFormatError, TuskWarning, require
 from ..persist import fingerprint
 from ..progress import Progress
 from ..runs import CONTROLS, Campaign
@@ -33,20 +33,9 @@ from .specs import FLAPERONS, ModelSpec, TrainConfig, model_spec
 
 def default_calibration(campaign: Campaign, *, seed: int = 0, quiet: bool = False):
     """Calibrate the probes on the campaign's calibration runs (tusk.calibration defaults)."""
-    try:
-        from .. import calibration as cal
-    except ImportError as exc:
-        raise CalibrationError(
-            f"no probe calibration given and tusk.calibration is not available "
-            f"({exc}); pass one with --calibration"
-        ) from exc
-    fit = getattr(cal, "calibrate_campaign", None)
-    if fit is None:
-        raise CalibrationError(
-            "no probe calibration given and this tusk.calibration has no "
-            "calibrate_campaign(); pass one with --calibration FILE"
-        )
-    return fit(campaign, seed=seed, quiet=quiet)
+    from ..calibration import calibrate_campaign
+
+    return calibrate_campaign(campaign, seed=seed, quiet=quiet)
 
 
 def normalization(o: np.ndarray, u: np.ndarray, y: np.ndarray) -> dict:
@@ -100,7 +89,7 @@ def _scaled(o, y, where: str):
     o_s, y_s, q = scale_data(o, y)
     bad = ~np.isfinite(q)
     if bad.any():
-        raise ValueError(
+        raise CalibrationError(
             f"{where}: {int(bad.sum())} of {len(q)} rows have no usable reference speed "
             "max(V0, V1) (not finite or not positive) for the dynamic-pressure scaling; "
             'leave them out or train with scaling "none"'
@@ -208,10 +197,10 @@ def fit_arrays(
     spec = model if isinstance(model, ModelSpec) else model_spec(model)
     config = config or TrainConfig()
     if not runs:
-        raise ValueError("no training runs")
+        raise RunFormatError(None, "no training runs", fix="give runs of role training")
     n_obs = spec.n_obs + len(config.extra_inputs)
     if min(r.o.shape[1] for r in runs) < n_obs:
-        raise ValueError(
+        raise DimensionError(
             f"model '{spec.name}' needs {n_obs} observation columns"
             + (
                 f" (with the extra inputs {list(config.extra_inputs)})"

@@ -6,19 +6,16 @@ the servos made ``SLOW_SERVOS`` times slower (``actuator_dynamics.strength``: de
 deadband and backlash multiplied, the rate limit divided), an effect its training data did not
 have; ``targets`` names the target the set-ups carry (the quick demo: ``QUICK_TARGETS``).
 ``tusk.residuals.closing.diagnosis_section(model, recorded, out_dir, *, setups, config, seed,
-settings)`` finds the residual, names the effect, adds it, diagnoses again until ``none``,
+controller)`` finds the residual, names the effect, adds it, diagnoses again until ``none``,
 reports the errors before and after, and flies the set-ups with the base model and with the
-augmented model, whose servo estimate leads the commands. Where :mod:`tusk.residuals`
-does not offer it (an older build), the section says so; if it raises, the rest of the report
+augmented model, whose servo estimate leads the commands. If it raises, the rest of the report
 is still written and the section names the error.
 """
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-PROVIDER = ("tusk.residuals.closing", "diagnosis_section")
 SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
 # The quick demo flies its diagnosis runs on the set-ups' own target programs: on its 10 s
 # set-ups with the attitude targets (trim at the rig attitude, which moves the surfaces little)
@@ -27,23 +24,6 @@ SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; r
 QUICK_TARGETS = "setup"
 DIAGNOSIS_SPEED_MPS = 10.0  # in distribution: the residual is the servo's, not extrapolation
 DIAGNOSIS_ROUND = 100  # tunnel seeds apart from the tracking rounds'
-
-PENDING = (
-    "*Not available in this build:* `tusk.residuals.closing.diagnosis_section` is missing, so "
-    "this section (a recorded tracking run with servo lag, its residual, the diagnosis, the "
-    "effect added, the errors before and after, and a lag-aware command) is left out. "
-    "`tusk diagnose DIR/models/affine-sym_seed0.safetensors DIR/tracking_runs` diagnoses the "
-    "demo's own tracking runs.\n"
-)
-
-
-def _provider():
-    module_name, attr = PROVIDER
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError:
-        return None
-    return getattr(module, attr, None)
 
 
 def servo_truth(config) -> dict:
@@ -61,7 +41,7 @@ def servo_truth(config) -> dict:
 
 
 def _demote(markdown: str) -> str:
-    """The provider's headings one level down, under the report's own section heading."""
+    """The diagnosis report's headings one level down, under the report's own section heading."""
     return "\n".join(
         "#" + line if line.startswith("## ") else line for line in markdown.splitlines()
     )
@@ -76,13 +56,13 @@ def _targets_text(targets: str) -> str:
     return "the tracking stage's targets"
 
 
-def _allocator_text(settings) -> str:
-    if settings.weights_rule == "coefficients":
+def _allocator_text(controller) -> str:
+    if controller.weights_rule == "coefficients":
         return "the tracking experiment's allocator (the coefficients rule)"
-    w = "I" if settings.weights is None else str(list(settings.weights))
+    w = "I" if controller.W is None else str(list(controller.W))
     return (
-        f"the allocation defaults as `tusk onboard` flies them (W = {w}, l0 {settings.l0:g}, "
-        f"l1 {settings.l1:g})"
+        f"the allocation defaults, the `fixed` weights rule (W = {w}, l0 {controller.l0:g}, "
+        f"l1 {controller.l1:g})"
     )
 
 
@@ -92,29 +72,23 @@ def diagnosis_section(
     setups: list,
     model_file,
     seed: int = 0,
-    settings=None,
+    controller=None,
     targets: str = "attitude",
 ) -> dict:
     """The section: ``markdown``, ``figures`` (PNG paths), ``results`` (JSON-ready).
 
-    ``settings``: the allocator the slow-servo runs are flown with; ``targets``: the set-ups'
-    target, for the text (``attitude`` or ``setup``, :func:`tusk.tracking.with_target`). Default
-    :class:`tusk.tracking.TrackingSettings` (the allocation defaults W = I, l0 1e-4, l1 1e-3),
-    which is what ``tusk onboard`` flies unless told otherwise: the section stands for a user's
-    recorded onboard runs. (The tracking experiment's ``coefficients`` rule smooths the commands
-    to a time constant of about 1.4 ticks; with it, the surfaces move too little near the servo
-    bandwidth for the lag to carry a material share of the residual: 2.5 %, under the 10 %
-    rule, in the demo's setting.)"""
-    provider = _provider()
-    if provider is None:
-        return {
-            "markdown": PENDING,
-            "figures": [],
-            "results": {"status": "pending", "provider": ".".join(PROVIDER)},
-        }
+    ``controller``: the controller set-up the slow-servo runs are flown with. Default the
+    ``fixed`` weights rule (W = I, l0 1e-4, l1 1e-3) on the set-ups' targets as given: a user's
+    runs recorded with the allocation defaults. ``targets``: what those targets are, for the
+    text (``attitude`` or ``setup``, :func:`tusk.tracking.with_target`). (The ``coefficients``
+    rule smooths the commands to a time constant of about 1.4 ticks; with it, the surfaces move
+    too little near the servo bandwidth for the lag to carry a material share of the residual:
+    2.5 %, under the 10 % rule, in the demo's setting.)"""
+    from ..controller import ControllerSetup
     from ..learning import load_model
+    from ..residuals.closing import diagnosis_section as section_of
     from ..runs import Campaign, write_campaign
-    from ..tracking import TrackingSettings, round_seed, track_run
+    from ..tracking import round_seed, track_run
     from ..tracking.setups import select_setups
     from ..tunnel import TunnelConfig
 
@@ -124,7 +98,7 @@ def diagnosis_section(
         {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": slow}
     )
     truth = servo_truth(config)
-    settings = settings or TrackingSettings()
+    controller = controller or ControllerSetup(weights_rule="fixed", target_rule="setup")
     try:
         model = load_model(model_file)
         recorded = [
@@ -133,21 +107,21 @@ def diagnosis_section(
                 s,
                 config=config,
                 seed=round_seed(s, DIAGNOSIS_ROUND),
-                settings=settings,
+                controller=controller,
                 label="affine-sym",
                 name=f"{s.name}_slow_servos",
             )
             for s in chosen
         ]
         write_campaign(Campaign("slow-servos", recorded), out / "diagnosis_runs")
-        section = provider(
+        section = section_of(
             model,
             recorded,
             out / "diagnosis",
             setups=chosen,
             config=config,
             seed=seed,
-            settings=settings,
+            controller=controller,
             data_name="slow-servos (diagnosis_runs/)",
             title=f"recorded tracking runs with servos {slow:g} x slower",
         )
@@ -164,7 +138,7 @@ def diagnosis_section(
         f"tunnel with servos {slow:g} times slower than in its training data (the truth: "
         f"delay {1e3 * truth['delay_s']:.0f} ms, lag {1e3 * truth['lag_s']:.0f} ms, rate "
         f"{truth['rate_dps']:.0f} deg/s, backlash {truth['backlash_deg']:.1f} deg, deadband "
-        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(settings)} on "
+        f"{truth['deadband_deg']:.1f} deg), flown with {_allocator_text(controller)} on "
         f"{_targets_text(targets)}; the recorded runs are in `diagnosis_runs/`."
     )
     links = ", ".join(f"[{p.stem}](diagnosis/{p.name})" for p in figures)

@@ -23,15 +23,18 @@ from ..runs import Run
 from .actuator import LagAwareCommander
 
 
-def lag_aware_filter(actuator: ServoModel, setup: Run, settings=None) -> LagAwareCommander:
+def lag_aware_filter(servo: ServoModel, setup: Run, controller=None) -> LagAwareCommander:
     """The command filter for :func:`tusk.tracking.track_run`: ``step(u)`` and ``reset(u)``,
-    clipped to the tracking allocator's position limits."""
-    from ..tracking import TrackingSettings
+    clipped to the controller set-up's position limits."""
+    from ..controller import ControllerSetup
     from ..tracking.setups import setup_rate_hz
 
-    settings = settings or TrackingSettings()
+    controller = controller or ControllerSetup()
     return LagAwareCommander(
-        actuator, 1.0 / setup_rate_hz(setup), lower=settings.lb_deg, upper=settings.ub_deg
+        servo,
+        1.0 / setup_rate_hz(setup),
+        lower=min(controller.lower_deg),
+        upper=max(controller.upper_deg),
     )
 
 
@@ -42,7 +45,7 @@ def tracking_before_after(
     *,
     config=None,
     seed: int = 0,
-    settings=None,
+    controller=None,
     after_model=None,
 ) -> dict:
     """Track every set-up with the base model, then with the augmented model whose servo
@@ -56,7 +59,7 @@ def tracking_before_after(
         commands go through a :class:`~tusk.residuals.actuator.LagAwareCommander` built on it.
     config : tunnel config the runs are flown in (default: each set-up's own).
     seed : tunnel seed, the same for both (so the difference is the fix alone).
-    settings : the allocator (:class:`tusk.tracking.TrackingSettings`).
+    controller : the controller set-up (:class:`tusk.controller.ControllerSetup`).
     after_model : the model of the second flight (the augmented model; default ``model``).
 
     Returns
@@ -69,15 +72,15 @@ def tracking_before_after(
     after_model = model if after_model is None else after_model
     before, after = [], []
     for setup in setups:
-        before.append(track_run(model, setup, config=config, seed=seed, settings=settings))
+        before.append(track_run(model, setup, config=config, seed=seed, controller=controller))
         after.append(
             track_run(
                 after_model,
                 setup,
                 config=config,
                 seed=seed,
-                settings=settings,
-                command_filter=lag_aware_filter(servo, setup, settings),
+                controller=controller,
+                command_filter=lag_aware_filter(servo, setup, controller),
                 name=f"{setup.name}_augmented",
             )
         )
@@ -97,7 +100,7 @@ def diagnosis_section(
     setups=None,
     config=None,
     seed: int = 0,
-    settings=None,
+    controller=None,
     tracking_model=None,
     data_name: str = "recorded tracking runs",
     title: str = "a recorded tracking run with servo lag",
@@ -109,7 +112,7 @@ def diagnosis_section(
     model : the base model (a ``tusk.learning`` model or a :class:`BaseModel`).
     recorded : recorded tracking runs flown with an effect the model does not declare.
     out_dir : folder for the figures (``report.md`` of the diagnosis goes there too).
-    setups, config, seed, settings : when ``setups`` is given and the diagnosis estimates
+    setups, config, seed, controller : when ``setups`` is given and the diagnosis estimates
         the servo, the set-ups are flown with the base model and with the augmented model
         whose servo estimate leads the commands (:func:`tracking_before_after`).
     tracking_model : the model the tracking allocator uses (default ``model``; then the second
@@ -153,7 +156,7 @@ def diagnosis_section(
             servo,
             config=config,
             seed=seed,
-            settings=settings,
+            controller=controller,
             after_model=augmented if tracking_model is None else tracking_model,
         )
         tracking = {"before": result["before"], "after": result["after"], "servo": servo.to_dict()}

@@ -193,7 +193,7 @@ def _params_text(params: dict) -> str:
 def summary(payload: dict, *, rules: bool = True) -> str:
     """The terminal summary: tested families ranked by explained share, effects, errors, and
     (``rules``) the rules that decided materiality."""
-    from ..commands import format_table
+    from ..plaintable import format_table
 
     lines = [f"verdict: {payload['verdict']}"]
     if payload.get("servo"):

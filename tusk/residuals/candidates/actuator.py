@@ -19,11 +19,12 @@ from __future__ import annotations
 import numpy as np
 
 from ...allocation.servo import ServoModel
+from ...effects import ACTUATOR_DYNAMICS
 from ..actuator import delayed, first_order_lag, rate_and_backlash_runs, servo_response
 from ..selection.nulltest import fit_coefficients
 from .common import MODEL_TERM, Context, Finding, RunView
 
-FAMILY = "actuator-dynamics"
+FAMILY = ACTUATOR_DYNAMICS
 DELAYS_S = (0.0, 0.01, 0.02, 0.035, 0.055, 0.085, 0.13)
 LAGS_S = (0.0, 0.015, 0.03, 0.05, 0.08, 0.13, 0.2)
 # rate limits and backlash on a coarser (delay, lag) subset: slow servos are often all three
