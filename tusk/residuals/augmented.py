@@ -184,6 +184,13 @@ class AugmentedModel:
         return bool(getattr(self.root, "needs_calibration", True))
 
     @property
+    def affine(self) -> bool:
+        """y is affine in u (``affine_terms`` exact): the base model is, and no term is
+        nonlinear in u."""
+        curved = any(t["family"] == nonlinear.FAMILY for layer in self.layers for t in layer.terms)
+        return bool(getattr(self.root, "affine", True)) and not curved
+
+    @property
     def spec(self):
         """The base model's spec, named after this model; ``unstructured`` when a term is
         nonlinear in u (so the tracking loop linearizes at the previous command)."""

@@ -92,6 +92,7 @@ class LearnedModel:
     # the wrench-model contract, passed through to the learned model
     spec = property(lambda self: getattr(self.model, "spec", None))
     n_obs = property(lambda self: self.model.n_obs)
+    affine = property(lambda self: bool(getattr(self.model, "affine", True)))
     obs_names = property(lambda self: tuple(self.model.obs_names))
     extra_inputs = property(lambda self: tuple(getattr(self.model, "extra_inputs", ())))
 

@@ -38,6 +38,7 @@ class LinearAffineModel:
     # the wrench-model contract: the observation is the recorded pressures, no calibration
     name = "linear"
     taps = True
+    affine = True
     calibration = None
     needs_calibration = False
     obs_names = OBS_COLUMNS
