@@ -159,7 +159,7 @@ def test_augmented_model_file_round_trip(tmp_path):
     back = load_augmented(aug.save(tmp_path / "aug.safetensors"))
     run = train[0]
     np.testing.assert_allclose(back.predict_run(run), aug.predict_run(run))
-    assert back.servo == ServoModel(0.01, 0.02, source="config")
+    assert back.servo == ServoModel(0.01, 0.02, source="diagnosis")
     assert back.wrench_shift_s == 0.02 and back.per_run == aug.per_run
     assert not np.allclose(
         back.predict_run(run), base.predict(base.observe(run), run.matrix(runs.CONTROLS))

@@ -214,7 +214,7 @@ class AugmentedModel:
         for layer in self.layers:
             for t in layer.terms:
                 if t["family"] == actuator.FAMILY:
-                    return ServoModel.from_dict(t["term"]["actuator"])
+                    return ServoModel.from_dict(t["term"]["actuator"], source="diagnosis")
         return None
 
     # -- observation -----------------------------------------------------------------------
@@ -430,7 +430,7 @@ class AugmentedModel:
             "controls": list(CONTROLS),
             "wrench": list(WRENCH),
             "extra_inputs": list(self.extra_inputs),
-            "servo": None if servo is None else {**servo.to_dict(), "source": "diagnosis"},
+            "servo": None if servo is None else servo.to_dict(),
             "fixes": self.fixes,
             "layers": [
                 {
