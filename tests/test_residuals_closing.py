@@ -37,18 +37,16 @@ def test_diagnosis_section_and_tracking_before_after(tmp_path):
         tracking_model="oracle",
     )
     assert out["payload"]["verdict"] == "actuator-dynamics"
-    assert (
-        "## Diagnosis" in out["markdown"]
-        and "Tracking with the lag-aware command" in out["markdown"]
-    )
+    assert "## Diagnosis" in out["markdown"] and "then with the augmented model" in out["markdown"]
     assert (tmp_path / "diagnosis" / "report.md").is_file()
     before, after = out["tracking"]["before"]["overall"], out["tracking"]["after"]["overall"]
     assert np.isfinite([before["rmse"], after["rmse"]]).all()
-    assert set(out["tracking"]["actuator"]) == {"delay_s", "lag_s", "rate_dps", "backlash_deg"}
+    assert out["tracking"]["servo"] == out["payload"]["servo"]
+    assert out["payload"]["final_verdict"] == "none"
 
 
 def test_lag_aware_commands_stay_within_the_allocator_limits():
-    from tusk.residuals import ActuatorModel
+    from tusk.residuals import ServoModel
     from tusk.residuals.closing import lag_aware_filter
 
     setup = tracking.truncated(
@@ -59,7 +57,7 @@ def test_lag_aware_commands_stay_within_the_allocator_limits():
         ),
         2.0,
     )
-    f = lag_aware_filter(ActuatorModel(0.02, 0.05), setup)
+    f = lag_aware_filter(ServoModel(0.02, 0.05), setup)
     f.reset(np.zeros(4))
     wanted = np.vstack([np.zeros((5, 4)), np.full((50, 4), 24.0)])
     commands = np.array([f.step(w) for w in wanted])

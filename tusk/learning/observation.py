@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contract import FlowCalibration
-from ..errors import CalibrationError, ConfigError, DimensionError
+from ..errors import CalibrationError, ConfigError, DimensionError, RunFormatError
 from ..runs import CONTROLS, PROBE_PORTS, TAPS, WRENCH, Run, air_density
 from .specs import N_FLOW, N_OBS
 
@@ -56,9 +56,15 @@ def _flow(
 
 
 def observation(
-    run: Run, calibration: FlowCalibration, *, taps: bool = True, invalid: str = "raise"
+    run: Run,
+    calibration: FlowCalibration,
+    *,
+    taps: bool = True,
+    invalid: str = "raise",
+    extra: tuple[str, ...] = (),
 ) -> np.ndarray:
-    """The observation of every sample of ``run``: (N, 13), or (N, 6) with ``taps=False``.
+    """The observation of every sample of ``run``: (N, 13), or (N, 6) with ``taps=False``, then
+    the ``extra`` columns as recorded (a model trained with ``--inputs +COLUMN``).
 
     Parameters
     ----------
@@ -78,12 +84,24 @@ def observation(
         No calibration, or it gives non-finite flow.
     """
     run.require(PROBE_PORTS + (TAPS if taps else ()), "observation for the wrench model")
+    missing = [c for c in extra if c not in run]
+    if missing:
+        raise RunFormatError(
+            run.path,
+            f"missing column {missing[0]}, an extra input of the wrench model (tusk train "
+            f"--inputs +{missing[0]})",
+            column=missing[0],
+            fix=f"record '{missing[0]}' in every run, or use (or train) a model without it",
+        )
     if invalid not in ("raise", "nan"):
         raise ConfigError("invalid", f"{invalid!r}; use 'raise' or 'nan'")
     flow = _flow(
         calibration, run.matrix(PROBE_PORTS), air_density(run), f"run '{run.name}'", invalid
     )
-    return np.hstack([flow, run.matrix(TAPS)]) if taps else flow
+    parts = [flow, run.matrix(TAPS)] if taps else [flow]
+    if extra:
+        parts.append(run.matrix(tuple(extra)))
+    return np.hstack(parts) if len(parts) > 1 else flow
 
 
 def observation_frame(
@@ -131,6 +149,18 @@ def observation_frame(
     out[:N_FLOW] = flow
     out[N_FLOW:] = t
     return out
+
+
+def missing_frame_channel(model_name: str, column: str, where: str = "") -> ConfigError:
+    """The error of a model that reads a channel an onboard frame does not carry (``where``:
+    the model's file, named first)."""
+    return ConfigError(
+        where or column,
+        f"model '{model_name}' reads the channel '{column}', which the onboard sensor frame "
+        "does not carry (it holds the probe ports and the wing taps); give the frame that "
+        "channel (observation_frame(..., extra={column: value})), or fly a model trained "
+        "without it",
+    )
 
 
 def controls(run: Run) -> np.ndarray:

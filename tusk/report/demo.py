@@ -148,7 +148,7 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False, executor
         write_tracking_runs,
     )
     from ..tunnel import simulate_campaign
-    from .diagnosis import diagnosis_section
+    from .diagnosis import QUICK_TARGETS, diagnosis_section
     from .markdown import paper_claims, report_markdown
     from .mpc import mpc_section_or_note
     from .plots import make_figures
@@ -224,9 +224,10 @@ def run_demo(out, *, plan: DemoPlan | None = None, quiet: bool = False, executor
         stages.begin("residual diagnosis of tracking with slower servos")
         diagnosis = diagnosis_section(
             out=out,
-            setups=setups,
+            setups=campaign_setups(campaign) if plan.quick else setups,
             model_file=model_files["affine-sym"][0],
             seed=plan.campaign_seed,
+            targets=QUICK_TARGETS if plan.quick else plan.controller.target_rule,
         )
         stages.end()
 

@@ -59,6 +59,12 @@ def rates(view: RunView, cols: list[str], cutoff_hz: float, stride: int = 1) -> 
     )
 
 
+def rates_of(run, cols: list[str], cutoff_hz: float) -> np.ndarray:
+    """(n, k) smoothed rates dp/dt [Pa/s] of a run's columns (what the de-lag multiplies)."""
+    t = run["t_s"]
+    return np.column_stack([smooth_derivative(t, run[c], cutoff_hz=cutoff_hz) for c in cols])
+
+
 def term_features(view: RunView, term: dict, *, stride: int = 1) -> tuple[np.ndarray, bool]:
     """(n / stride, 6, k): the model's sensitivity to each column times the column's rate,
     coefficients (the lags [s]) shared by the channels."""
@@ -108,8 +114,8 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         "lag_s_per_group": groups,
         "lag_s_per_column": per_port,
         "derivative_cutoff_hz": term["cutoff_hz"],
-        "fix": "undo the tubing lag in preprocessing (p + lag dp/dt per column) or model "
-        "it; shorter or wider tubing",
+        "fix": "--augment: the pressures are de-lagged, p + lag dp/dt per column (recorded "
+        "runs; not per onboard frame, which has no history); shorter or wider tubing",
     }
     finding = Finding.of_shift(
         FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, shared=True, perp=True), term
