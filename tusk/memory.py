@@ -142,11 +142,11 @@ def diagnosis_cache_mb(
 ) -> float:
     """Check that diagnosing ``n_samples`` fits in ``limit`` (raise
     :class:`MemoryLimitExceeded` if not) and return the feature cache to keep beside it [MB]:
-    as large as the campaign's own arrays (``arrays_bytes``: what the memory target allows
-    twice over), between 32 MB and ``most_mb``, and within half of what ``limit`` leaves."""
+    half the campaign's own arrays (``arrays_bytes``), between 32 MB and ``most_mb``, and
+    within half of what ``limit`` leaves."""
     need = current_rss_bytes() + DIAGNOSIS_BYTES_PER_SAMPLE * n_samples
     check_estimate(need + 32e6, limit, f"diagnosing {n_samples} samples", DIAGNOSE_FIX)
-    cache = min(arrays_bytes / 1e6, most_mb)
+    cache = min(arrays_bytes / 2e6, most_mb)
     if limit is not None:
         cache = min(cache, (limit - need) / 2e6)
     return float(max(cache, 32.0))

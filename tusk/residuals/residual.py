@@ -243,11 +243,13 @@ class Nuisance:
     def size(self) -> int:
         return self._q32.shape[1]
 
-    def _project(self, flat: np.ndarray) -> np.ndarray:
-        """Q' x (q, m) of (N, m) rows, in float32 as the basis, block by block."""
+    def _project(self, flat: np.ndarray, start: int = 0) -> np.ndarray:
+        """Q' x (q, m) of (n, m) rows (rows ``start:start + n`` of the basis), in float32 as
+        the basis, block by block."""
         out = np.zeros((self.size, flat.shape[1]), np.float32)
+        q = self._q32[start : start + len(flat)]
         for lo, hi in row_blocks(len(flat)):
-            out += self._q32[lo:hi].T @ flat[lo:hi].astype(np.float32)
+            out += q[lo:hi].T @ flat[lo:hi].astype(np.float32)
         return out
 
     def moments(self, x: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -271,6 +273,25 @@ class Nuisance:
         else:
             h = np.einsum("nck,nc->ck", x3, r) - np.einsum("qck,qc->ck", p, qr)
         return g, h
+
+    def remove_parts(self, part, bounds: np.ndarray, *, dtype=np.float32) -> np.ndarray:
+        """:meth:`remove` of the concatenation of ``part(i)`` (rows ``bounds[i]:bounds[i +
+        1]``), each part built twice (for Q'x, then for x - Q Q'x) so that the float64 features
+        of only one part are ever held: for feature sets too large to build whole."""
+        p, shape = None, None
+        for i in range(len(bounds) - 1):
+            x = part(i)
+            shape = x.shape[1:]
+            pp = self._project(x.reshape(len(x), -1), int(bounds[i]))
+            p = pp if p is None else p + pp
+        out = np.empty((int(bounds[-1]), *shape), dtype)
+        for i in range(len(bounds) - 1):
+            lo, hi = int(bounds[i]), int(bounds[i + 1])
+            x = part(i)
+            flat = out[lo:hi].reshape(hi - lo, -1)
+            for a, b in row_blocks(hi - lo):
+                flat[a:b] = x.reshape(hi - lo, -1)[a:b] - self._q32[lo + a : lo + b] @ p
+        return out
 
     def remove(self, x: np.ndarray, *, dtype=float) -> np.ndarray:
         """``x`` minus its least-squares fit on the basis; (N, ...) in, same shape out, as

@@ -210,6 +210,19 @@ class Context:
             return self.cache[key]
         return self.keep(key, self.remove(build(), dtype=np.float32))
 
+    def perp_runs(self, key, part: Callable[[int], np.ndarray]) -> np.ndarray:
+        """:meth:`perp` of features built run by run: ``part(i)`` gives run ``i``'s features
+        on the analysis samples (standardized and weighted); only one run's float64 features
+        are held at a time (each is built twice)."""
+        if key in self.cache:
+            return self.cache[key]
+        bounds = self.analysis.bounds
+        if self.nuisance is None:
+            x = np.concatenate([part(i) for i in range(len(bounds) - 1)]).astype(np.float32)
+        else:
+            x = self.nuisance.remove_parts(part, bounds, dtype=np.float32)
+        return self.keep(key, x)
+
     def keep(self, key, value: np.ndarray) -> np.ndarray:
         """Store ``value`` under ``key`` in :attr:`cache` if it fits in what is left of
         :attr:`cache_bytes`; return it either way."""

@@ -72,19 +72,16 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         return not_applicable(FAMILY, MODEL_TERM, "the model reads no pressure columns", len(r))
     terms = [{"columns": cols, "cutoff_hz": f} for f in CUTOFFS_HZ]
 
-    def build(g: int) -> np.ndarray:
-        x = np.concatenate(
-            [
-                term_features(v, terms[g], stride=k)[0]
-                for v, k in zip(ctx.views, ctx.analysis.strides, strict=True)
-            ]
-        )
-        x /= ctx.data.scale[:, None]  # standardized (as r is) and weighted, in place
-        x *= ctx.weight[:, None, None]
+    b = ctx.analysis.bounds
+
+    def part(g: int, i: int) -> np.ndarray:  # run i, standardized (as r is) and weighted
+        x = term_features(ctx.views[i], terms[g], stride=ctx.analysis.strides[i])[0]
+        x /= ctx.data.scale[:, None]
+        x *= ctx.weight[b[i] : b[i + 1], None, None]
         return x
 
     def make(g: int) -> np.ndarray:
-        return ctx.perp((FAMILY, g), lambda: build(g))
+        return ctx.perp_runs((FAMILY, g), lambda i: part(g, i))
 
     res = ctx.shift_test(make, len(terms), r, shared=True, perp=True)
     term = terms[res.best]
