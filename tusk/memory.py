@@ -29,7 +29,7 @@ GB = 1e9
 BASE_BYTES = 0.35 * GB
 # Working memory of `tusk diagnose` per diagnosed sample beyond the runs themselves [bytes]
 # (residual data, the nuisance basis, one feature set at a time, the per-run views), measured
-# on the paper campaign at 1x-16x its length by benchmarks/bench_scale.py, rounded up.
+# on the paper campaign at 0.25x-4x its length by benchmarks/bench_scale.py, rounded up.
 DIAGNOSIS_BYTES_PER_SAMPLE = 1600.0
 # The data segment counts memory that is reserved and never touched (thread arenas, library
 # buffers: about 0.1-0.3 GB more than the resident memory): the cap allows that much beyond.
