@@ -336,7 +336,15 @@ def load_wrench_model(path: str | Path) -> WrenchModel:
         arch = header["architecture"]
         norm = header["normalization"]
         weights = {k: v for k, v in arrays.items() if not k.startswith(_CAL_PREFIX)}
-        check_model_file(path, header, weights, spec.structure, spec.n_obs)
+        extra_inputs = header.get("extra_inputs") or ()
+        if not isinstance(extra_inputs, list | tuple) or not all(
+            isinstance(c, str) for c in extra_inputs
+        ):
+            raise ModelFileError(
+                f"{path}: header 'extra_inputs' is {extra_inputs!r}, expected a list of column "
+                "names; is this a model file tusk wrote?"
+            )
+        check_model_file(path, header, weights, spec.structure, spec.n_obs + len(extra_inputs))
         cal_arrays = {
             k[len(_CAL_PREFIX) :]: v for k, v in arrays.items() if k.startswith(_CAL_PREFIX)
         }
@@ -358,7 +366,7 @@ def load_wrench_model(path: str | Path) -> WrenchModel:
             scaling=header.get("scaling", "none"),  # files from before the option: dimensional
             calibration=calibration,
             info=info,
-            extra_inputs=tuple(header.get("extra_inputs", ())),
+            extra_inputs=tuple(extra_inputs),
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ModelFileError):
