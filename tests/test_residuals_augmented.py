@@ -13,7 +13,7 @@ import pytest
 from tusk import runs
 from tusk.cli import main
 from tusk.contract import WrenchModelContract
-from tusk.learning import load_model
+from tusk.learning import WrenchModel, load_model
 from tusk.persist import read_header
 from tusk.residuals import AugmentedModel, LinearAffineModel, ServoModel
 from tusk.residuals.base import LearnedModel
@@ -219,8 +219,27 @@ def test_onboard_flies_it_over_the_pty(tunnel_models, tmp_path, capsys):
 
 def test_onboard_refuses_a_model_that_reads_a_channel_the_frame_lacks(tunnel_models, capsys):
     root, base_file, _, _ = tunnel_models
-    model = load_model(base_file)
-    model.extra_inputs = ("motor_rpm",)
+    base = load_model(base_file)  # the same network reading one more input, with zero weight
+    first = "hidden.0.weight"  # the first layer (tusk.learning.nets: hidden.{i})
+    weights = dict(base.weights)
+    weights[first] = np.hstack([weights[first], np.zeros((weights[first].shape[0], 1))])
+    norm = dict(base.norm)
+    norm["o_mean"], norm["o_scale"] = (
+        np.append(norm["o_mean"], 0.0),
+        np.append(norm["o_scale"], 1.0),
+    )
+    model = WrenchModel(
+        base.spec,
+        weights,
+        norm,
+        width=base.width,
+        depth=base.depth,
+        u0_deg=base.u0_deg,
+        scaling=base.scaling,
+        calibration=base.calibration,
+        info=base.info,
+        extra_inputs=("motor_rpm",),
+    )
     path = root / "rpm_model.safetensors"
     model.save(path)
     assert main(["onboard", "--port", "/dev/null", "--model", str(path)]) == 2
