@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tusk.allocation.servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 from tusk.cli import main
+from tusk.controller import ControllerSetup
 from tusk.interop.plots import chatter, limits_of, plot_run
 from tusk.runs import CONTROLS, TARGETS, TIME, WRENCH, Run, write_run
 
@@ -13,9 +15,12 @@ pytest.importorskip("matplotlib")
 RATE_HZ = 100.0
 
 
-def onboard_like(n: int = 300, *, bang: bool = True) -> Run:
+def onboard_like(n: int = 300, *, bang: bool = True, flown=None) -> Run:
     """An onboard log at 100 Hz: the elevator bangs between +-150 deg/s every tick (chatter)
-    or moves smoothly; the others follow slow sines; one tick skipped (seq jumps by 2)."""
+    or moves smoothly; the others follow slow sines; one tick skipped (seq jumps by 2). Its
+    sidecar records the controller set-up ``flown`` (default the default) as `tusk onboard`
+    does."""
+    flown = flown or ControllerSetup()
     seq = np.arange(n, dtype=float)
     seq[150:] += 1  # a skipped frame: that tick's dt is 20 ms
     t = seq / RATE_HZ
@@ -31,7 +36,8 @@ def onboard_like(n: int = 300, *, bang: bool = True) -> Run:
     for c in TARGETS:
         data[c] = np.zeros(n)
     data["o_V0_mps"] = np.full(n, 10.0)
-    return Run(data, {"role": "tracking", "sample_rate_hz": RATE_HZ, "rate_limit_dps": 150.0})
+    meta = {"role": "tracking", "sample_rate_hz": RATE_HZ, "controller": flown.to_dict()}
+    return Run(data, meta)
 
 
 def test_chatter_is_measured_from_the_device_counter():
@@ -46,13 +52,24 @@ def test_chatter_is_measured_from_the_device_counter():
     assert smooth["u_el_deg"]["rate_bound_share"] == 0.0
 
 
-def test_limits_come_from_the_caller_then_the_sidecar_then_the_reference():
+def test_limits_come_from_the_caller_then_the_logged_controller_then_the_reference():
     run = onboard_like()
     assert limits_of(run, (-10, 10, 60)).rate_dps.tolist() == [60.0] * 4
-    assert "rate from the sidecar" in limits_of(run).source
-    bare = Run(dict(run.data), {})
-    lim = limits_of(bare)
-    assert lim.source == "reference servos (assumed)" and lim.upper_deg.tolist() == [25.0] * 4
+    flown = ControllerSetup(lower_deg=(-20, -20, -15, -30), upper_deg=12, rate_dps=60)
+    lim = limits_of(onboard_like(flown=flown))
+    assert lim.lower_deg.tolist() == [-20, -20, -15, -30] and lim.upper_deg.tolist() == [12] * 4
+    assert lim.rate_dps.tolist() == [60.0] * 4 and "onboard log" in lim.source
+    # a rate limit of inf is None in the JSON sidecar; a backend not installed here is not read
+    fast = onboard_like(flown=flown.replace(rate_dps=float("inf")))
+    fast.meta["controller"]["allocation"]["backend"] = "qpsolvers:not-here"
+    assert np.isinf(limits_of(fast).rate_dps).all()
+    tracked = Run(dict(run.data), {"tracking": {"controller": flown.to_dict()}})
+    assert limits_of(tracked).rate_dps.tolist() == [60.0] * 4
+    assert "tracking run" in limits_of(tracked).source
+    bare = limits_of(Run(dict(run.data), {}))
+    assert bare.source == "reference servos (assumed)"
+    assert bare.upper_deg.tolist() == [SERVO_LIMIT_DEG] * 4
+    assert bare.rate_dps.tolist() == [SERVO_RATE_DPS] * 4
 
 
 def test_plot_run_draws_every_group_the_run_has(tmp_path):

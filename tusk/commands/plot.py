@@ -14,7 +14,8 @@ run in it). Drawn where the run has the columns: the wrench measured, targeted a
 per actuator the command against its position limits and its rate against the rate limits, with
 the ticks at a bound marked, the share of ticks at the rate bound and the reversals per second
 (chatter); the flow estimate; the loop's timing; every other column by unit. The limits are
---limits, else the run's sidecar, else the reference servos' (+-25 deg, 150 deg/s).
+--limits, else the controller set-up the run's sidecar records (tusk onboard's log, tusk
+track's run), else the reference servos' (+-25 deg, 150 deg/s).
 
 examples:
   tusk plot onboard/run.csv --out onboard.png
@@ -41,8 +42,8 @@ def register(commands) -> None:
     p.add_argument(
         "--limits",
         metavar="LO,HI,RATE",
-        help="position limits [deg] and rate limit [deg/s] to draw (default: the sidecar's, "
-        "else +-25 deg, 150 deg/s)",
+        help="position limits [deg] and rate limit [deg/s] to draw (default: the logged "
+        "controller set-up's, else the reference servos' +-25 deg, 150 deg/s)",
     )
     p.add_argument("--grid", action="store_true", help="all runs in one figure, side by side")
     add_common(p)

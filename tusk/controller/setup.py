@@ -472,8 +472,9 @@ class ControllerSetup:
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "mapping") -> ControllerSetup:
-        """A set-up from the file's sections (missing entries take the defaults); unknown
-        sections or keys, and bad values, raise :class:`ConfigError` naming the key."""
+        """A set-up from the file's sections (missing entries take the defaults), or from
+        :meth:`to_dict`'s mapping (a log's sidecar); unknown sections or keys, and bad values,
+        raise :class:`ConfigError` naming the key."""
         d = dict(d)
         unknown = sorted(set(d) - set(SCHEMA))
         if unknown:
@@ -503,7 +504,9 @@ class ControllerSetup:
             inf = (math.inf,) * N_CONTROLS
             kw.update(lower_deg=tuple(-x for x in inf), upper_deg=inf, rate_dps=inf)
         else:
-            kw.update({k: lim[k] for k in ("lower_deg", "upper_deg", "rate_dps") if k in lim})
+            kw.update({k: lim[k] for k in ("lower_deg", "upper_deg") if k in lim})
+            if "rate_dps" in lim:  # None is to_dict's (a sidecar's) JSON form of inf
+                kw["rate_dps"] = _inf_for_none(lim["rate_dps"])
         if "rule" in w:
             kw["weights_rule"] = w["rule"]
         kw.update({k: w[k] for k in ("kappa", "l0_rel", "l0", "l1", "W") if k in w})
@@ -586,6 +589,13 @@ def _unknown_key(section: str, key: str, keys) -> str:
             f"name it {same[0]}"
         )
     return f"unknown key; [{section}] has {', '.join(keys)}"
+
+
+def _inf_for_none(value):
+    """A rate limit as :meth:`ControllerSetup.to_dict` writes it (None: inf), back to numbers."""
+    if isinstance(value, (list, tuple)):
+        return [math.inf if v is None else v for v in value]
+    return math.inf if value is None else value
 
 
 def _source_dir(source: str) -> Path:

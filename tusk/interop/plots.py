@@ -12,9 +12,10 @@ Groups, each drawn when the run holds its columns:
 - ``timing``: the onboard loop's compute time and latency;
 - ``other``: every other column, one panel per unit.
 
-The limits come from the caller, else from the run's sidecar (``lower_deg``, ``upper_deg``,
-``rate_dps`` or the onboard loop's ``rate_limit_dps``), else the reference servos' (+-25 deg,
-150 deg/s), and the legend says which.
+The limits come from the caller, else from the controller set-up the run's sidecar records
+(``controller``, which `tusk onboard` writes, or a tracked run's ``tracking.controller``), else
+the reference servos' (:mod:`tusk.allocation.servo`: +-25 deg, 150 deg/s), and the title says
+which.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..allocation.servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 from ..errors import MissingOptionalDependency, RunFormatError
 from ..runs import CONTROLS, KNOWN_COLUMNS, TARGETS, TIME, WRENCH, Run
 from .units import tusk_unit
@@ -70,11 +72,9 @@ class Limits:
 
 
 def limits_of(run: Run, given=None) -> Limits:
-    """The limits to draw: ``given`` (lower, upper, rate), else the sidecar's, else the
-    reference servos' (:class:`tusk.allocation.problem.ActuatorLimits` defaults)."""
-    from ..allocation.problem import ActuatorLimits
-
-    ref = ActuatorLimits()
+    """The limits to draw: ``given`` (lower, upper, rate), else those of the controller set-up
+    the run's sidecar records (:func:`recorded_controller`), else the reference servos'
+    (:mod:`tusk.allocation.servo`)."""
 
     def four(x):
         return np.broadcast_to(np.asarray(x, dtype=float), (4,)).copy()
@@ -82,21 +82,39 @@ def limits_of(run: Run, given=None) -> Limits:
     if given is not None:
         lo, hi, rate = given
         return Limits(four(lo), four(hi), four(rate), "given")
+    recorded = recorded_controller(run)
+    if recorded is not None:
+        setup, source = recorded
+        return Limits(four(setup.lower_deg), four(setup.upper_deg), four(setup.rate_dps), source)
+    return Limits(
+        four(-SERVO_LIMIT_DEG),
+        four(SERVO_LIMIT_DEG),
+        four(SERVO_RATE_DPS),
+        "reference servos (assumed)",
+    )
+
+
+def recorded_controller(run: Run):
+    """(the limits and trim of the controller set-up the run flew, where the sidecar says it),
+    or None: ``controller`` of a `tusk onboard` log (the set-up as flown, cut to the device's
+    limits; ``controller_file`` names its file) or ``tracking.controller`` of a `tusk track`
+    run. Only ``[limits]`` and the trim are read: the backend it named need not be installed
+    where the log is drawn. A record that is not a set-up raises ``ConfigError``."""
+    from ..controller import ControllerSetup
+
     m = run.meta
-    rate = m.get("rate_dps", m.get("rate_limit_dps"))
-    position = "lower_deg" in m or "upper_deg" in m
-    if position or rate is not None:
-        parts = [
-            "position " + ("from the sidecar" if position else "of the reference servos"),
-            "rate " + ("from the sidecar" if rate is not None else "of the reference servos"),
-        ]
-        return Limits(
-            four(m.get("lower_deg", ref.lb)),
-            four(m.get("upper_deg", ref.ub)),
-            four(ref.rate if rate is None else rate),
-            ", ".join(parts),
-        )
-    return Limits(four(ref.lb), four(ref.ub), four(ref.rate), "reference servos (assumed)")
+    tracking = m.get("tracking")
+    if isinstance(m.get("controller"), dict):
+        d, where = m["controller"], "controller set-up of the onboard log"
+        if m.get("controller_file"):
+            where += f" ({m['controller_file']})"
+    elif isinstance(tracking, dict) and isinstance(tracking.get("controller"), dict):
+        d, where = tracking["controller"], "controller set-up of the tracking run"
+    else:
+        return None
+    trim = d.get("allocation", {}).get("trim_deg", 0.0)
+    part = {"limits": d.get("limits", {}), "allocation": {"trim_deg": trim}}
+    return ControllerSetup.from_dict(part, source=where), where
 
 
 def _tick_dt(run: Run) -> np.ndarray:
