@@ -19,6 +19,10 @@ from tusk.allocation import (
     solve_allocation,
 )
 from tusk.allocation.family import airframe_B
+from tusk.allocation.servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
+from tusk.controller import ControllerSetup
+
+LIM, RATE = SERVO_LIMIT_DEG, SERVO_RATE_DPS  # the reference servos: +-25 deg, 150 deg/s
 
 
 class ReferenceAirframe:
@@ -39,8 +43,8 @@ def main() -> None:
     A, B = model.affine_terms(o)
     y_des = A[0] + np.array([0.0, 0.5, -2.0, 1.5, 0.3, -0.2])  # more lift, roll right, ...
 
-    # One problem, the default exact backend ("box"), limits +-25 deg, 150 deg/s, 10 ms step.
-    problem = AllocationProblem(A=A[0], B=B[0], y_des=y_des, lb=-25, ub=25, rate=150, dt=0.01)
+    # One problem, the default exact backend ("box"), the reference servos' limits, 10 ms step.
+    problem = AllocationProblem(A=A[0], B=B[0], y_des=y_des, lb=-LIM, ub=LIM, rate=RATE, dt=0.01)
     sol = solve_allocation(problem)
     print(
         f"box: u = {sol.u.round(3)} deg, status {sol.status}, "
@@ -48,18 +52,23 @@ def main() -> None:
     )
     print(f"closed form (the paper): {problem.closed_form().round(3)} deg")
 
-    # The loop: a stateful allocator, warm-started every tick; it never raises.
-    alloc = Allocator(model, backend="box", limits={"lb": -25, "ub": 25, "rate": 150})
+    # The loop: a stateful allocator, warm-started every tick; it never raises. Built by hand
+    # here (W = I, the allocation defaults l0, l1); a controller set-up builds the one that
+    # `tusk track` and `tusk onboard` fly (the coefficients weights at an airspeed).
+    alloc = Allocator(model, backend="box", limits={"lb": -LIM, "ub": LIM, "rate": RATE})
     for tick in range(5):
         s = alloc.step(o, y_des, dt=0.01)
         print(f"tick {tick}: u = {s.u.round(2)}, {s.status}, saturated={s.saturated}")
     bad = alloc.step(o, np.full(6, np.nan), dt=0.01)
     print(f"NaN target -> {bad.status}: holds u = {bad.u.round(2)}")
+    flown = ControllerSetup().allocator(model, speed_mps=10.0, rate_hz=100.0)
+    s = flown.step(o, y_des, dt=0.01)
+    print(f"the default controller set-up's allocator: u = {s.u.round(2)}, {s.status}")
 
     # Many problems at once, exactly (log replay).
     speeds = np.linspace(7, 14, 1000)
     A_b, B_b = model.affine_terms(np.column_stack([speeds, np.zeros((1000, 12))]))
-    batch = allocate_batch(A_b, B_b, A_b + y_des - A[0], lb=-25, ub=25)
+    batch = allocate_batch(A_b, B_b, A_b + y_des - A[0], lb=-LIM, ub=LIM)
     print(f"batch: {batch.saturated.mean():.0%} of 1000 problems saturated")
 
     # Every installed backend on the same problem, against box.

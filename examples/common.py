@@ -4,6 +4,10 @@ Each example takes ``--data DIR`` (a campaign folder, e.g. from `tusk tunnel sim
 ``--model FILE`` (from `tusk train`); without them it generates the quick paper campaign and
 trains a small Affine Sym model here (about 20 s on two cores). ``--quick`` (or the environment
 variable ``TUSK_EXAMPLES_QUICK=1``, which the test suite sets) shortens everything else.
+
+Every example that allocates or flies takes ``--controller FILE`` (`tusk controller init`
+writes one): the controller set-up, :class:`tusk.controller.ControllerSetup`, that `tusk track`
+and `tusk onboard --controller FILE` fly; without it the default set-up, theirs without one.
 """
 
 from __future__ import annotations
@@ -21,6 +25,12 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument(
         "--quick", action="store_true", help="the fast mode (also TUSK_EXAMPLES_QUICK=1)"
     )
+    p.add_argument(
+        "--controller",
+        type=Path,
+        metavar="FILE",
+        help="controller set-up (TOML, `tusk controller init`); default the built-in one",
+    )
     return p
 
 
@@ -28,6 +38,16 @@ def parse(p: argparse.ArgumentParser, argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     args.quick = args.quick or os.environ.get("TUSK_EXAMPLES_QUICK") == "1"
     return args
+
+
+def controller_setup(args):
+    """The controller set-up flown: ``--controller FILE``, else the default (what `tusk track`
+    and `tusk onboard` fly without one)."""
+    from tusk.controller import ControllerSetup
+
+    if args.controller is None:
+        return ControllerSetup()
+    return ControllerSetup.from_toml(args.controller)
 
 
 def campaign_and_model(args):

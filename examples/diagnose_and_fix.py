@@ -9,14 +9,15 @@ in its training data (delay, lag, backlash doubled, rate halved): an effect the 
 declare. tusk.residuals finds the residual of the model on those recorded runs, traces it to
 actuator dynamics, estimates the servo (delay, lag, rate) and reports the held-out error before
 and after adding it; then the set-up is flown again with the lag-aware command built from the
-estimate, beside the same flight without it (same tunnel seed).
+estimate, beside the same flight without it (same tunnel seed). Every flight flies the one
+controller set-up (`--controller FILE`, default the one `tusk track` flies).
 
-python examples/diagnose_and_fix.py [--model FILE --data DIR] [--quick]
+python examples/diagnose_and_fix.py [--model FILE --data DIR] [--controller FILE] [--quick]
 """
 
 from __future__ import annotations
 
-from common import campaign_and_model, parse, parser
+from common import campaign_and_model, controller_setup, parse, parser
 
 from tusk.residuals import augmented_model, before_after, diagnose
 from tusk.residuals.closing import tracking_before_after
@@ -28,11 +29,13 @@ SLOW = {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": 2.0}
 
 def main(argv=None) -> dict:
     args = parse(parser(__doc__.split("\n\n")[0]), argv)
+    controller = controller_setup(args)
     campaign, model = campaign_and_model(args)
     setups = [r for r in campaign.by_role("tracking") if r.name.startswith("track_v10")]
     config = TunnelConfig.coerce(setups[0].meta.get("effects")).updated(SLOW)
     recorded = [
-        track_run(model, s, config=config, seed=100, name=f"{s.name}_slow") for s in setups
+        track_run(model, s, controller=controller, config=config, seed=100, name=f"{s.name}_slow")
+        for s in setups
     ]
     d = diagnose(model, recorded)
     ba = before_after(d)
@@ -45,7 +48,9 @@ def main(argv=None) -> dict:
         print("no servo effect found: nothing to fly")
         return result
     print(f"servo estimate: {actuator.to_dict()}")
-    flown = tracking_before_after(model, setups, actuator, config=config, seed=101)
+    flown = tracking_before_after(
+        model, setups, actuator, config=config, seed=101, controller=controller
+    )
     print(
         f"tracking RMSE without / with the lag-aware command: "
         f"{flown['before']['overall']['rmse']:.4f} / {flown['after']['overall']['rmse']:.4f}"

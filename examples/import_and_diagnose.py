@@ -8,9 +8,11 @@ A lab's ROS system records a tunnel run as an MCAP bag (probe and tap pressures,
 in radians, the balance's wrench in ROS's FLU frame, air density; each topic at its own rate).
 `tusk import` with the map examples/maps/tusk_bag.toml turns it back into a tusk run (units,
 signs, one clock; each topic's rate and largest gap reported), and tusk.residuals diagnoses the
-model on it, as `tusk diagnose MODEL DIR` would on the imported campaign.
+model on it, as `tusk diagnose MODEL DIR` would on the imported campaign. The recorded runs fly
+the controller set-up `--controller FILE` (default the one `tusk track` flies).
 
-python examples/import_and_diagnose.py [--model FILE --data DIR] [--quick] [--out DIR]
+python examples/import_and_diagnose.py [--model FILE --data DIR] [--controller FILE] [--quick]
+    [--out DIR]
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from common import campaign_and_model, parse, parser
+from common import campaign_and_model, controller_setup, parse, parser
 
 from tusk.interop import import_logs, read_map
 from tusk.interop.rosbag_ import write_bag
@@ -36,6 +38,7 @@ def main(argv=None) -> dict:
     p = parser(__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, help="folder for the bags and the campaign (default: temp)")
     args = parse(p, argv)
+    controller = controller_setup(args)
     campaign, model = campaign_and_model(args)
     out = args.out or Path(tempfile.mkdtemp(prefix="tusk-import-"))
     setups = [r for r in campaign.by_role("tracking") if r.name.startswith("track_v10")]
@@ -43,7 +46,7 @@ def main(argv=None) -> dict:
     config = TunnelConfig.coerce(setups[0].meta.get("effects")).updated(SLOW)
     bags = []
     for s in setups:  # the recording: air data at a tenth of the probes' rate
-        run = track_run(model, s, config=config, seed=100, name=s.name)
+        run = track_run(model, s, controller=controller, config=config, seed=100, name=s.name)
         bags.append(write_bag(run, out / s.name, storage="mcap", every={"/air/density": 10}))
     results = import_logs([next(b.glob("*.mcap")) for b in bags], read_map(MAP), out / "imported")
     for r in results:

@@ -69,14 +69,24 @@ for speed, group in report["per_speed"].items():
 # ## 3. Fly it
 #
 # The closed loop in the virtual tunnel: probes -> calibration -> model -> allocator -> servos
-# (delay, lag, rate limit, backlash) -> balance. `track_run` records the run: target, measured
-# and predicted wrench, commands, allocator status.
+# (delay, lag, rate limit, backlash) -> balance. What decides a command (the allocation
+# backend, the position and rate limits, the weights rule, the trim, the target rule) is one
+# controller set-up, `ControllerSetup`, with a TOML file form: the default is what `tusk track`
+# and `tusk onboard` fly without `--controller FILE`; the file written here is what they fly
+# with `--controller controller.toml` (`tusk controller init` writes the same file, with a
+# comment per key). `track_run` records the run: target, measured and predicted wrench,
+# commands, allocator status, and the set-up it flew.
 
 # %%
+from tusk.controller import ControllerSetup
 from tusk.tracking import track_run, tracking_metrics
 
+controller = ControllerSetup()  # box, the reference servos, the coefficients weights
+controller.to_toml(OUT / "controller.toml")
+controller = ControllerSetup.from_toml(OUT / "controller.toml")
+print(f"controller: {controller.describe()}")
 setups = [r for r in campaign.by_role("tracking") if r.name.startswith("track_v10")]
-flown = [track_run(model, s, seed=1) for s in setups]
+flown = [track_run(model, s, controller=controller, seed=1) for s in setups]
 print(f"tracking RMSE at 10 m/s: {tracking_metrics(flown)['overall']['rmse']:.3f} (N, N m)")
 
 # %% [markdown]
@@ -94,7 +104,10 @@ from tusk.tunnel import TunnelConfig
 slow = TunnelConfig.coerce(setups[0].meta.get("effects")).updated(
     {"actuator_dynamics.enabled": True, "actuator_dynamics.strength": 2.0}
 )
-recorded = [track_run(model, s, config=slow, seed=100, name=f"{s.name}_slow") for s in setups]
+recorded = [
+    track_run(model, s, controller=controller, config=slow, seed=100, name=f"{s.name}_slow")
+    for s in setups
+]
 d = diagnose(model, recorded)
 ba = before_after(d)
 print(f"verdict: {d.verdict}, effects {[e.family for e in d.effects]}")
@@ -107,14 +120,16 @@ augmented.save(OUT / "augmented.safetensors")
 #
 # With a servo effect found, its estimate (delay, lag, rate) drives a lag-aware command: the
 # allocator's wanted deflection is led through the servo model so the surface gets there
-# sooner. The same set-ups and tunnel seed, without and with it.
+# sooner. The same set-ups, controller and tunnel seed, without and with it.
 
 # %%
 from tusk.residuals.closing import tracking_before_after
 
 if augmented.actuator is not None:
     print(f"servo estimate: {augmented.actuator.to_dict()}")
-    fix = tracking_before_after(model, setups, augmented.actuator, config=slow, seed=101)
+    fix = tracking_before_after(
+        model, setups, augmented.actuator, config=slow, seed=101, controller=controller
+    )
     print(
         f"tracking RMSE without / with the lag-aware command: "
         f"{fix['before']['overall']['rmse']:.4f} / {fix['after']['overall']['rmse']:.4f}"
@@ -150,13 +165,14 @@ else:
 # ## 7. Look at a flight
 #
 # `tusk plot` (here `plot_run`) draws the wrench against target and prediction, and each
-# command against its position and rate limits with the ticks at a bound marked.
+# command against its position and rate limits (those of the controller set-up the run's
+# sidecar records) with the ticks at a bound marked.
 
 # %%
 try:
     from tusk.interop.plots import plot_run
 
     info = plot_run(recorded[0], OUT / "slow_servos.png", channels=["wrench", "commands"])
-    print(f"figure {info['path']}")
+    print(f"figure {info['path']}; limits: {info['limits']['source']}")
 except ImportError as exc:
     print(f"skipped: {exc}")

@@ -76,6 +76,40 @@ def test_fly_onboard_writes_a_log_and_its_figure(data_and_model, monkeypatch, tm
         assert (tmp_path / "onboard.png").is_file()
 
 
+def test_fly_onboard_flies_the_controller_file(data_and_model, monkeypatch, tmp_path):
+    """--controller FILE is the set-up flown (cut to the device's limits, as tusk onboard
+    does), the log's sidecar records it, and the figure draws its limits."""
+    pytest.importorskip("serial")
+    from tusk.controller import ControllerSetup
+
+    path = tmp_path / "controller.toml"
+    ControllerSetup(weights_rule="fixed", lower_deg=-30, upper_deg=20, rate_dps=100).to_toml(path)
+    out = run_example(
+        "fly_onboard",
+        data_and_model,
+        "--out",
+        str(tmp_path),
+        "--controller",
+        str(path),
+        monkeypatch=monkeypatch,
+    )
+    flown = out["controller"]
+    assert flown.weights_rule == "fixed" and flown.rate_dps == (100.0,) * 4
+    assert flown.lower_deg == (-25.0,) * 4 and flown.upper_deg == (20.0,) * 4  # the device's cut
+    assert out["log"].meta["controller"] == flown.to_dict()
+    log = out["log"]
+    from tusk.io.protocol import Status
+
+    live = (log["status"].astype(int) & int(Status.ARMED | Status.FAILSAFE)) == int(Status.ARMED)
+    both = live[1:] & live[:-1]  # a failsafe sends trim, which the rate limit does not bound
+    dt_s = np.diff(log["seq"]) / log.meta["sample_rate_hz"]  # the allocator's dt
+    rate_dps = np.abs(np.diff(log.matrix(["u_la_deg", "u_el_deg"]), axis=0)) / dt_s[:, None]
+    assert both.sum() > 50 and rate_dps[both].max() <= 100.0 + 1e-3
+    if out["figure"]:
+        assert out["figure"]["limits"]["rate_dps"] == [100.0] * 4
+        assert out["figure"]["limits"]["upper_deg"] == [20.0] * 4
+
+
 def test_diagnose_and_fix(data_and_model, monkeypatch):
     out = run_example("diagnose_and_fix", data_and_model, monkeypatch=monkeypatch)
     ba = out["before_after"]
