@@ -42,17 +42,24 @@ def main(argv=None) -> dict:
     print(f"verdict: {d.verdict}; effects: {[e.family for e in d.effects]}")
     before, after = ba.rmse_before["aggregate"], ba.rmse_after["aggregate"]
     print(f"held-out RMSE of the model's wrench {before:.4f} -> {after:.4f} (N, N m)")
-    actuator = augmented_model(d).actuator
+    augmented = augmented_model(d)  # a wrench model: the base model with the fix applied
+    actuator = augmented.servo  # the servo estimate (a ServoModel), for the controller
     result = {"verdict": d.verdict, "before_after": ba, "actuator": actuator, "tracking": None}
     if actuator is None:
         print("no servo effect found: nothing to fly")
         return result
     print(f"servo estimate: {actuator.to_dict()}")
     flown = tracking_before_after(
-        model, setups, actuator, config=config, seed=101, controller=controller
+        model,
+        setups,
+        actuator,
+        config=config,
+        seed=101,
+        controller=controller,
+        after_model=augmented,
     )
     print(
-        f"tracking RMSE without / with the lag-aware command: "
+        f"tracking RMSE base model / augmented model with the lag-aware command: "
         f"{flown['before']['overall']['rmse']:.4f} / {flown['after']['overall']['rmse']:.4f}"
     )
     result["tracking"] = flown

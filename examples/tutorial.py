@@ -125,13 +125,19 @@ augmented.save(OUT / "augmented.safetensors")
 # %%
 from tusk.residuals.closing import tracking_before_after
 
-if augmented.actuator is not None:
-    print(f"servo estimate: {augmented.actuator.to_dict()}")
+if augmented.servo is not None:
+    print(f"servo estimate: {augmented.servo.to_dict()}")
     fix = tracking_before_after(
-        model, setups, augmented.actuator, config=slow, seed=101, controller=controller
+        model,
+        setups,
+        augmented.servo,
+        config=slow,
+        seed=101,
+        controller=controller,
+        after_model=augmented,
     )
     print(
-        f"tracking RMSE without / with the lag-aware command: "
+        f"tracking RMSE base model / augmented model with the lag-aware command: "
         f"{fix['before']['overall']['rmse']:.4f} / {fix['after']['overall']['rmse']:.4f}"
     )
 else:
