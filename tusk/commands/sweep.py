@@ -46,10 +46,9 @@ def register(commands) -> None:
 
 def _sweep(args: argparse.Namespace) -> int:
     from ..sweep import load_spec, run_sweep
-    from .train import _tusk_warnings  # one line per tusk warning, as `tusk train` shows them
 
     spec = load_spec(args.spec)  # checked before any executor starts
-    with _tusk_warnings(), executor_from_args(args, args.workers) as executor:
+    with executor_from_args(args, args.workers) as executor:  # warnings: one line (tusk.cli)
         result = run_sweep(spec, args.out, executor=executor, quiet=args.quiet)
     print(_table(result))
     print(
