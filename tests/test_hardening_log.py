@@ -197,3 +197,27 @@ def test_a_log_that_cannot_be_opened_is_one_event_and_the_loop_flies(tmp_path):
 def test_log_write_error_is_an_os_error_and_names_the_file(tmp_path):
     exc = LogWriteError(tmp_path / "x.csv", OSError(27, "File too large"), 3)
     assert isinstance(exc, OSError) and "x.csv" in str(exc) and "3 row(s)" in str(exc)
+
+
+def test_the_device_emulator_keeps_serving_after_a_log_write_error(tmp_path):
+    path = tmp_path / "device.csv"
+    code = f"""
+import warnings
+from tusk.io.device import DeviceEmulator, StandInPlant
+from tusk.runs import read_run
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    device = DeviceEmulator(StandInPlant(), rate_hz=200.0, log_path={str(path)!r})
+    stats = device.serve(duration_s=1.5)
+    device.close()
+print("frames", stats.frames)
+print("warnings", len(caught), caught[0].message if caught else "")
+print("rows", len(read_run({str(path)!r})))
+"""
+    done = _fsize_limited(20_000, code)
+    assert done.returncode == 0, done.stderr
+    out = dict(line.split(" ", 1) for line in done.stdout.strip().splitlines())
+    assert int(out["frames"]) > 150  # it kept serving for the whole 1.5 s at 200 Hz
+    n_warnings, message = out["warnings"].split(" ", 1)
+    assert n_warnings == "1" and "keeps serving without a log" in message  # said once
+    assert 0 < int(out["rows"]) < int(out["frames"])  # what was written reads back

@@ -25,13 +25,14 @@ import select
 import threading
 import time
 import tty
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from ...errors import ConfigError
+from ...errors import ConfigError, LogWriteError, TuskWarning
 from ...runs import APPLIED, PROBE_PORTS, TAPS, RunWriter
 from .. import protocol as P
 from .core import DeviceCore, Sample
@@ -219,18 +220,36 @@ class DeviceEmulator:
                 **dict(zip(COMMANDED, self._port.command_deg.tolist(), strict=True)),
                 **self._port.row,
             }
-            if self._log is None:
-                self._log = RunWriter(
-                    self._log_path,
-                    list(row),
-                    {
-                        "sample_rate_hz": self.rate_hz,
-                        "description": "device emulator: plant input and output",
-                    },
-                    flush_rows=max(1, round(0.1 * self.rate_hz)),
-                )
-            self._log.append([row.get(c, 0.0) for c in self._log.columns])
+            try:
+                if self._log is None:
+                    self._log = RunWriter(
+                        self._log_path,
+                        list(row),
+                        {
+                            "sample_rate_hz": self.rate_hz,
+                            "description": "device emulator: plant input and output",
+                        },
+                        flush_rows=max(1, round(0.1 * self.rate_hz)),
+                    )
+                self._log.append([row.get(c, 0.0) for c in self._log.columns])
+            except LogWriteError as exc:
+                self._log_failed(exc)
         return sample
+
+    def _log_failed(self, exc: LogWriteError) -> None:
+        """The log's one write error (disk full, file too large): say it once and keep serving
+        without a log, as the host loop does (what was written reads back, docs/onboard.md)."""
+        warnings.warn(f"{exc}; the device keeps serving without a log", TuskWarning, stacklevel=2)
+        self._log_path = None
+
+    def _close_log(self, *, flush_only: bool) -> None:
+        if self._log is None:
+            return
+        try:
+            self._log.flush() if flush_only else self._log.close()
+        except LogWriteError as exc:
+            if self._log_path is not None:  # not said yet
+                self._log_failed(exc)
 
     def serve(self, *, duration_s: float | None = None) -> EmulatorStats:
         """Run until :meth:`stop`, KeyboardInterrupt or ``duration_s``; sleeps in ``select``
@@ -252,8 +271,7 @@ class DeviceEmulator:
                         self.core.rx(data, self.micros())
                 self.core.poll(self.micros())
         finally:
-            if self._log is not None:
-                self._log.flush()
+            self._close_log(flush_only=True)
         return self.stats()
 
     def stats(self) -> EmulatorStats:
@@ -293,8 +311,7 @@ class DeviceEmulator:
             except OSError:
                 pass
         self._master = self._slave = -1
-        if self._log is not None:
-            self._log.close()
+        self._close_log(flush_only=False)
 
     def __enter__(self) -> DeviceEmulator:
         return self
