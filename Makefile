@@ -38,6 +38,10 @@ bench: $(STAMP)
 	$(BENCH) benchmarks/bench_tracking.py --json bench-out/tracking.json
 	$(BENCH) benchmarks/bench_io.py --json bench-out/io.json
 	$(BENCH) benchmarks/bench_onnx.py --json bench-out/onnx.json
+	$(BENCH) benchmarks/bench_box.py --json bench-out/box.json
+	$(BENCH) benchmarks/bench_mpc.py --json bench-out/mpc.json
+	$(BENCH) benchmarks/bench_allocator_tick.py --json bench-out/allocator_tick.json
+	$(BENCH) benchmarks/fuzz_protocol.py --json bench-out/fuzz_protocol.json
 
 # The long studies behind README's accuracy tables (tens of minutes each on two cores).
 study: $(STAMP)
@@ -47,6 +51,9 @@ study: $(STAMP)
 	$(BENCH) benchmarks/diagnose_study.py --plant independent --jobs 2 --out bench-out/diagnose_independent
 	$(BENCH) benchmarks/diagnose_study.py --plant tunnel --strengths 1,3 --seeds 0,1 --clean-seeds 0,1,2,3 --jobs 2 --out bench-out/diagnose_tunnel
 	$(BENCH) benchmarks/diagnose_study.py --plant tunnel --schedules full --strengths 1 --seeds 0 --clean-seeds 0,1 --jobs 2 --out bench-out/diagnose_tunnel_full
+	$(BENCH) benchmarks/box_exactness.py --problems 100000 --json bench-out/box_exactness.json
+	$(BENCH) benchmarks/mpc_study.py --diagnose --json bench-out/mpc_study.json
+	$(BENCH) benchmarks/bench_scale.py --json bench-out/scale.json
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache
