@@ -31,7 +31,6 @@ def test_the_api_snippet_runs_verbatim_and_writes_only_into_its_folder(tmp_path,
 def test_readme_shows_the_snippet_once_it_carries_it():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     marker = "# The Python API end to end"
-    if marker not in readme:
-        pytest.skip("README.md does not carry docs/api_snippet.py yet (the integrator's)")
+    assert marker in readme, "README.md's Python API section must be docs/api_snippet.py"
     block = readme[readme.index(marker) :].split("```", 1)[0]
     assert block.strip() == SNIPPET.read_text(encoding="utf-8").strip()

@@ -4,6 +4,7 @@ and the coefficients rule at the airspeed measured each tick."""
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -72,15 +73,11 @@ def test_the_allocator_it_builds():
     assert alloc.l1 == l1 and alloc.l0 == l0
 
 
-def test_mpc_backend_without_the_mpc_allocator_names_the_fix():
+def test_mpc_backend_without_the_mpc_allocator_names_the_fix(monkeypatch):
     s = ControllerSetup(backend="mpc")
-    try:
-        import tusk.allocation.mpc  # noqa: F401
-    except ImportError:
-        with pytest.raises(ConfigError, match="use a one-step backend"):
-            s.allocator(None)
-    else:
-        pytest.skip("the MPC allocator is installed")
+    monkeypatch.setitem(sys.modules, "tusk.allocation.mpc", None)  # as where it cannot import
+    with pytest.raises(ConfigError, match="use a one-step backend"):
+        s.allocator(None)
 
 
 def write(tmp_path, text: str):
