@@ -177,3 +177,10 @@ def test_without_numba_the_python_path_is_the_default():
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
     assert out.stdout.split() == ["False", "python", "True"]
+
+
+def test_an_unknown_path_is_a_config_error_naming_the_choices():
+    from tusk.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="'compiled', 'python'"):
+        solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), path="gpu")

@@ -32,6 +32,7 @@ from operator import mul
 import numpy as np
 from scipy.linalg import lapack
 
+from ..errors import ConfigError, MissingOptionalDependency
 from . import boxqp_kernel as kernel
 from .boxqp_kernel import FIXED, FREE, LOWER, TAU, UPPER
 
@@ -168,7 +169,9 @@ def solve_box_qp(
         path = "compiled" if kernel.AVAILABLE else "python"
     if path == "compiled":
         if not kernel.AVAILABLE:
-            raise ValueError("path 'compiled': numba is not installed (tusk-control[fast])")
+            raise MissingOptionalDependency(
+                "numba", "fast", "the compiled box kernel (path 'compiled')"
+            )
         if state is None or len(state) != n:
             out = np.zeros(n, np.int8)
         else:
@@ -185,7 +188,9 @@ def solve_box_qp(
         else:
             u, out, count = np.array(small[0]), np.array(small[1], dtype=np.int8), small[2]
     else:
-        raise ValueError(f"path: {path!r}, expected 'compiled' or 'python'")
+        raise ConfigError(
+            "path", f"{path!r}; use 'compiled', 'python' or None (compiled where installed)"
+        )
     if count == -1:
         raise ValueError("H is not positive definite")
     if count == -2:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SourceError
+from ..errors import ConfigError, SourceError
 
 METHODS = ("linear", "nearest", "zoh")
 TIME_TOLERANCE_S = 1e-9  # bag times are integer nanoseconds; closer than this is the same time
@@ -124,4 +124,4 @@ def sample(series: Series, t_s: np.ndarray, method: str) -> np.ndarray:
             return np.full(len(t_s), v[0])
         left_closer = (t_s - t[i - 1]) <= (t[i] - t_s)
         return v[np.where(left_closer, i - 1, i)]
-    raise ValueError(f"unknown method {method!r}; use one of {METHODS}")
+    raise ConfigError("method", f"unknown resampling method {method!r}; use one of {METHODS}")

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SourceError, TuskError, require
+from ..errors import ConfigError, SourceError, TuskError, require
 from ..runs import CONTROLS, DENSITY, PROBE_PORTS, TAPS, TARGETS, TIME, WRENCH, Run
 from .mapping import Channel, ImportMap
 from .resample import Series, clean
@@ -49,7 +49,9 @@ def parse_field(path: str) -> list[str | int]:
     for part in path.split("."):
         m = _INDEX.match(part)
         if m is None:
-            raise ValueError(f"bad field path {path!r} at {part!r}")
+            raise ConfigError(
+                "field", f"bad field path {path!r} at {part!r}; write fields as a.b.c or a.b[3]"
+            )
         out.append(m.group(1))
         out.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
     return out
@@ -267,7 +269,7 @@ def write_bag(
         ts = get_typestore(Stores.ROS2_HUMBLE)
         writer, serialize = Writer(path, version=9, storage_plugin=plugin), "serialize_cdr"
     else:
-        raise ValueError(f"storage is sqlite3, mcap or ros1, not {storage!r}")
+        raise ConfigError("storage", f"{storage!r}; use 'sqlite3', 'mcap' or 'ros1'")
     with writer:
         for topic, (msgtype, columns) in BAG_LAYOUT.items():
             if topic in skip or not all(c in run for c in columns):
