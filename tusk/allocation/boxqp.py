@@ -503,17 +503,13 @@ def _solve_python(H, f, lo, hi, warm, cap):
 
 
 def _finish(side, u, lo, hi, count):
-    """``(u, state, count)``: bound variables exactly at their bounds, free ones clipped."""
-    for i, s in enumerate(side):
-        if s == LOWER or s == FIXED:
-            u[i] = lo[i]
-        elif s == UPPER:
-            u[i] = hi[i]
-        elif u[i] < lo[i]:
-            u[i] = lo[i]
-        elif u[i] > hi[i]:
-            u[i] = hi[i]
-    return np.array(u), np.array(side, dtype=np.int8), count
+    """``(u, state, count)``: bound variables exactly at their bounds, free ones clipped; the
+    kernel's own ending (:func:`boxqp_kernel._finish`, plain Python where numba is absent)."""
+    n = len(side)
+    u, state = np.array(u, dtype=float), np.empty(n, np.int8)
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    kernel._finish(np.array(side, dtype=np.int8), u, lo, hi, state, n, count)
+    return u, state, count
 
 
 def _signed(side: int, g: float) -> float:
