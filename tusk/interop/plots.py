@@ -27,11 +27,10 @@ import numpy as np
 
 from ..allocation.servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 from ..errors import MissingOptionalDependency, RunFormatError
-from ..runs import CONTROLS, KNOWN_COLUMNS, TARGETS, TIME, WRENCH, Run
+from ..runs import APPLIED, CONTROLS, KNOWN_COLUMNS, TARGETS, TIME, WRENCH, Run
 from .units import tusk_unit
 
 GROUPS = ("wrench", "commands", "flow", "timing", "other")
-APPLIED = tuple(c.replace("u_", "applied_") for c in CONTROLS)
 PREDICTED = tuple(f"pred_{c}" for c in WRENCH)
 FLOW = ("o_V0_mps", "o_V1_mps", "o_alpha0_deg", "o_alpha1_deg", "o_beta0_deg", "o_beta1_deg")
 TIMING = ("compute_s", "latency_s")
