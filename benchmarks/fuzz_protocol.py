@@ -29,7 +29,11 @@ from pathlib import Path
 import numpy as np
 
 from tusk.io import protocol as P
-from tusk.io.host.link import Link
+
+try:
+    from tusk.io.host.link import Link
+except ImportError:  # before issue 12's split of tusk.io (to measure main before it)
+    from tusk.io.link import Link
 
 KINDS = ("intact", "random", "bitflip", "truncate", "insert", "length", "type", "version")
 
@@ -150,7 +154,7 @@ def fuzz_decoder(n_frames: int, seed: int) -> dict:
     }
 
 
-class _FeedLink(Link):
+class FeedLink(Link):
     """A link fed one frame per read on a virtual 400 Hz clock."""
 
     def __init__(self) -> None:
@@ -168,7 +172,8 @@ class _FeedLink(Link):
         return self.queue.pop(0) if self.queue else b""
 
 
-def _sensor(seq: int) -> bytes:
+def sensor_frame(seq: int) -> bytes:
+    """An armed sensor frame ``seq`` of a 400 Hz stream (flat pressures, zero taps)."""
     return P.encode(
         P.Sensor(
             seq % 2**32,
@@ -190,16 +195,16 @@ def fuzz_link(trials: int, seed: int) -> dict:
     }
     for _ in range(trials):
         fault = faults[int(rng.integers(len(faults)))]
-        link = _FeedLink()
+        link = FeedLink()
         start = int(rng.integers(0, 2**32))
         before = int(rng.integers(5, 400))
         seqs = [start + i for i in range(before)]
         real_after = [start + before + i for i in range(100)]
-        wire = [_sensor(s) for s in seqs]
+        wire = [sensor_frame(s) for s in seqs]
         expect_lost = 0
         if fault == "forged":  # half of them inside the window, where they cost a resync
             jump = int(rng.integers(2, 300)) if rng.random() < 0.5 else int(rng.integers(2**32))
-            wire.append(_sensor(start + before - 1 + jump))
+            wire.append(sensor_frame(start + before - 1 + jump))
             stream = real_after
         elif fault == "reboot":
             stream = list(range(0, 100))
@@ -207,7 +212,7 @@ def fuzz_link(trials: int, seed: int) -> dict:
             stream = [real_after[1], real_after[0], *real_after[2:]]
         else:
             stream = [real_after[0], real_after[0], *real_after[1:]]
-        wire += [_sensor(s) for s in stream]
+        wire += [sensor_frame(s) for s in stream]
         got = []
         for w in wire:
             link.queue.append(w)

@@ -23,14 +23,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from fuzz_protocol import FeedLink, sensor_frame  # the same fed link and frames
 
 import tusk
 from tusk.io import protocol as P
-
-try:
-    from tusk.io.host.link import Link
-except ImportError:  # before issue 12's split of tusk.io
-    from tusk.io.link import Link
 
 TMP = Path(tempfile.mkdtemp(prefix="hardening_lib_"))
 
@@ -51,33 +47,11 @@ def child(
 
 
 # -- 2 link ---------------------------------------------------------------------------------------
-class FeedLink(Link):
-    def __init__(self) -> None:
-        super().__init__(timesync_period_s=1e9)
-        self.t_us, self.queue = 0, []
-
-    def now_us(self) -> int:
-        return self.t_us
-
-    def _write(self, data: bytes) -> bool:
-        return True
-
-    def _wait_bytes(self, timeout_s: float) -> bytes:
-        self.t_us += 2500
-        return self.queue.pop(0) if self.queue else b""
-
-
-def sensor(seq: int) -> bytes:
-    return P.encode(
-        P.Sensor(seq % 2**32, (seq * 2500) % 2**32, (1.0,) * 10, (0.0,) * 7, (0.0,) * 4, 0, 1)
-    )
-
-
 def link_case(before: list[int], after: list[int], forged: list[int] = ()) -> tuple[bool, str]:
     link = FeedLink()
     got = []
     for s in [*before, *forged, *after]:
-        link.queue.append(sensor(s))
+        link.queue.append(sensor_frame(s))
         fresh = [f for f, ok in link._receive(0.0) if ok]
         got.append(fresh[-1].seq if fresh else None)
     tail = got[len(before) + len(forged) :]
