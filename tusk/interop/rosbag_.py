@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from collections.abc import Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -119,16 +120,26 @@ class BagSource:
             "or `rosbag reindex` first",
         )
 
-    def _open(self, reader) -> None:
+    @contextmanager
+    def _opened(self):
+        """The open reader; any failure of rosbags' while reading is the file's (corrupt or cut
+        off), closed on the way out."""
+        reader = self._reader()
         try:
             reader.open()
         except Exception as exc:
             raise self._corrupt(exc) from exc
+        try:
+            yield reader
+        except TuskError:
+            raise
+        except Exception as exc:
+            raise self._corrupt(exc) from exc
+        finally:
+            reader.close()
 
     def streams(self, imap: ImportMap | None = None) -> list[Stream]:
-        reader = self._reader()
-        self._open(reader)
-        try:
+        with self._opened() as reader:
             origin = reader.start_time
             out = []
             for conn in reader.connections:
@@ -140,24 +151,10 @@ class BagSource:
                 fields = numeric_fields(reader.deserialize(first, conn.msgtype)) if first else []
                 out.append(stream_of(conn.topic, conn.msgtype, fields, np.array(times)))
             return out
-        except TuskError:
-            raise
-        except Exception as exc:
-            raise self._corrupt(exc) from exc
-        finally:
-            reader.close()
 
     def read(self, channels: Sequence[Channel], imap: ImportMap) -> dict[str, Series]:
-        reader = self._reader()
-        self._open(reader)
-        try:
+        with self._opened() as reader:
             return self._read(reader, channels, imap)
-        except TuskError:
-            raise
-        except Exception as exc:
-            raise self._corrupt(exc) from exc
-        finally:
-            reader.close()
 
     def _read(self, reader, channels, imap) -> dict[str, Series]:
         origin = reader.start_time
