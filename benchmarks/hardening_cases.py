@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import shutil
-import struct
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the damaged-file builders live beside the tests
+
+from tests.damage import edit_index, rewrite_safetensors, tensor_edit  # noqa: E402
+
 PCF = ROOT.parent / "shared" / "data" / "aeroprobe" / "16071-1_M036.pcf"
 TIMEOUT_S = 10.0
 # `tusk` through the importable tusk; the hang cases make the library warn as a third party would
@@ -101,44 +104,6 @@ def first_run(camp: Path, role: str = "training") -> Path:
     return camp / entry["file"]
 
 
-def edit_index(camp: Path, edit) -> None:
-    path = camp / "campaign.json"
-    index = json.loads(path.read_text())
-    edit(index)
-    path.write_text(json.dumps(index))
-
-
-def rewrite_model(src: Path, dst: Path, edit) -> Path:
-    """Copy a safetensors file through ``edit(header_json, tensors) -> (header, tensors)``."""
-    raw = src.read_bytes()
-    n = struct.unpack("<Q", raw[:8])[0]
-    head = json.loads(raw[8 : 8 + n])
-    meta = head.pop("__metadata__")
-    tensors = {}
-    for k, v in head.items():
-        a, b = v["data_offsets"]
-        tensors[k] = [v["dtype"], v["shape"], raw[8 + n + a : 8 + n + b]]
-    tusk_header = json.loads(meta["tusk"])
-    tusk_header, tensors = edit(tusk_header, tensors)
-    meta["tusk"] = tusk_header if isinstance(tusk_header, str) else json.dumps(tusk_header)
-    out, offset, blob = {"__metadata__": meta}, 0, b""
-    for k, (dtype, shape, data) in tensors.items():
-        out[k] = {"dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len(data)]}
-        offset += len(data)
-        blob += data
-    text = json.dumps(out).encode()
-    text += b" " * (-len(text) % 8)
-    dst.write_bytes(struct.pack("<Q", len(text)) + text + blob)
-    return dst
-
-
-def f32_tensor(tensors, name, fn):
-    dtype, shape, data = tensors[name]
-    a = np.frombuffer(data, dtype=np.float32 if dtype == "F32" else np.float64).copy()
-    a = fn(a.reshape(shape))
-    tensors[name] = [dtype, list(a.shape), np.ascontiguousarray(a).tobytes()]
-
-
 # -- cases -------------------------------------------------------------------------------------
 def cases(fx: dict, base: Path):
     """Yield (category, name, argv, expected rc, extra check or None, patch)."""
@@ -159,7 +124,7 @@ def cases(fx: dict, base: Path):
 
     def mdl(edit):
         n[0] += 1
-        return rewrite_model(model, base / f"m{n[0]}.safetensors", edit)
+        return rewrite_safetensors(model, base / f"m{n[0]}.safetensors", edit)
 
     def cell(value: bytes, row: int = 3, col: int = 5):
         def edit(data: bytes) -> bytes:
@@ -361,11 +326,7 @@ def cases(fx: dict, base: Path):
 
     # 7 corrupt models
     def weights(fn, name="hidden.0.weight"):
-        def edit(h, t):
-            f32_tensor(t, name, fn)
-            return h, t
-
-        return edit
+        return tensor_edit(name, fn)
 
     def relabel(dtype):
         def edit(h, t):

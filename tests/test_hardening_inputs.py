@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.damage import edit_index, header_edit, rewrite_safetensors, tensor_edit
 from tusk import cli
 from tusk.errors import ModelFileError, RunFormatError
 from tusk.learning.filecheck import expected_weight_shapes
@@ -150,13 +150,6 @@ def test_a_damaged_sidecar_is_refused_naming_it(fixtures, capsys, case):
     assert_refused(rc, err, sidecar.name, words)
 
 
-def edit_index(camp: Path, edit) -> None:
-    path = camp / "campaign.json"
-    index = json.loads(path.read_text())
-    edit(index)
-    path.write_text(json.dumps(index))
-
-
 @pytest.mark.parametrize("value", [123, None, ["a.csv"], ""])
 def test_a_campaign_entry_that_is_not_a_file_name_is_refused(fixtures, capsys, value):
     camp = copy_campaign(fixtures, "entry")
@@ -212,43 +205,6 @@ def test_a_cell_is_quoted_short(fixtures):
 
 
 # -- model files ------------------------------------------------------------------------------
-def rewrite(src: Path, dst: Path, edit) -> Path:
-    """Copy a safetensors file through ``edit(header, tensors)`` at the byte level."""
-    raw = src.read_bytes()
-    n = struct.unpack("<Q", raw[:8])[0]
-    head = json.loads(raw[8 : 8 + n])
-    meta = head.pop("__metadata__")
-    tensors = {}
-    for k, v in head.items():
-        a, b = v["data_offsets"]
-        tensors[k] = [v["dtype"], v["shape"], raw[8 + n + a : 8 + n + b]]
-    header, tensors = edit(json.loads(meta["tusk"]), tensors)
-    meta["tusk"] = header if isinstance(header, str) else json.dumps(header)
-    out, offset, blob = {"__metadata__": meta}, 0, b""
-    for k, (dtype, shape, data) in tensors.items():
-        out[k] = {"dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len(data)]}
-        offset += len(data)
-        blob += data
-    text = json.dumps(out).encode()
-    text += b" " * (-len(text) % 8)
-    dst.write_bytes(struct.pack("<Q", len(text)) + text + blob)
-    return dst
-
-
-def tensor_edit(name, fn, dtype=None):
-    def edit(h, t):
-        d, s, data = t[name]
-        a = fn(np.frombuffer(data, np.float32).reshape(s).copy())
-        t[name] = [dtype or d, list(a.shape), np.ascontiguousarray(a).tobytes()]
-        return h, t
-
-    return edit
-
-
-def header_edit(**changes):
-    return lambda h, t: ({**h, **changes}, t)
-
-
 MODEL_DAMAGE = {
     "NaN weights": (tensor_edit("hidden.0.weight", lambda a: a * np.nan), "NaN"),
     "inf weights": (tensor_edit("head_b.bias", lambda a: a + np.inf), "NaN or inf"),
@@ -319,7 +275,7 @@ MODEL_DAMAGE = {
 @pytest.mark.parametrize("case", MODEL_DAMAGE)
 def test_a_damaged_model_file_is_refused_naming_it(fixtures, capsys, case):
     edit, words = MODEL_DAMAGE[case]
-    path = rewrite(
+    path = rewrite_safetensors(
         fixtures["model"], fixtures["base"] / f"{case.replace(' ', '_')}.safetensors", edit
     )
     with pytest.raises(ModelFileError, match=r".*") as exc:
@@ -330,7 +286,9 @@ def test_a_damaged_model_file_is_refused_naming_it(fixtures, capsys, case):
 
 
 def test_the_intact_model_loads_and_evaluates(fixtures, capsys):
-    path = rewrite(fixtures["model"], fixtures["base"] / "same.safetensors", lambda h, t: (h, t))
+    path = rewrite_safetensors(
+        fixtures["model"], fixtures["base"] / "same.safetensors", lambda h, t: (h, t)
+    )
     assert load_model(path).width == 8
     rc, err = run_cli(["evaluate", path, fixtures["campaign"]], capsys)
     assert rc == 0, err
@@ -340,7 +298,7 @@ def test_an_embedded_calibration_error_names_the_model_file(fixtures, capsys):
     def bad(h, t):
         return {**h, "calibration": {**h["calibration"], "kind": "probe_calibration"}}, t
 
-    path = rewrite(fixtures["model"], fixtures["base"] / "badcal.safetensors", bad)
+    path = rewrite_safetensors(fixtures["model"], fixtures["base"] / "badcal.safetensors", bad)
     rc, err = run_cli(["evaluate", path, fixtures["campaign"]], capsys)
     line = assert_refused(rc, err, "badcal.safetensors", "embedded calibration")
     assert "/tmp" not in line.replace(str(fixtures["base"]), "")
@@ -430,7 +388,7 @@ def test_a_damaged_calibration_file_is_refused(calibration_file, tmp_path, case)
             t[name] = ["F16", s, a.astype(np.float16).tobytes()]
         return h, t
 
-    path = rewrite(calibration_file, tmp_path / f"{case}.safetensors", edit)
+    path = rewrite_safetensors(calibration_file, tmp_path / f"{case}.safetensors", edit)
     with pytest.raises(ModelFileError) as exc:
         load_calibration(path)
     assert path.name in str(exc.value)
