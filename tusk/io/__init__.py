@@ -15,20 +15,10 @@
 pyserial is imported only when a :class:`SerialLink` is created.
 """
 
+from . import host
 from .device import DeviceCore, DeviceEmulator, Safety, SafetyConfig, StandInPlant, serve_pty
 from .firmware import cpeer
-from .host import (
-    ClockSync,
-    Link,
-    LinkEvent,
-    LinkStats,
-    LoopStats,
-    MockLink,
-    OnboardLoop,
-    SerialLink,
-    Unwrapper,
-    set_realtime,
-)
+from .host import *  # noqa: F403 - the host's names, as host.__all__ lists them
 from .protocol import (
     PROTOCOL_VERSION,
     Command,
@@ -47,7 +37,6 @@ from .protocol import (
 
 __all__ = [
     "PROTOCOL_VERSION",
-    "ClockSync",
     "Command",
     "CommandFlag",
     "DeviceCore",
@@ -57,23 +46,15 @@ __all__ = [
     "FrameDecoder",
     "FrameError",
     "Hello",
-    "Link",
-    "LinkEvent",
-    "LinkStats",
-    "LoopStats",
-    "MockLink",
-    "OnboardLoop",
     "Safety",
     "SafetyConfig",
     "Sensor",
-    "SerialLink",
     "StandInPlant",
     "Status",
     "TimeSync",
-    "Unwrapper",
     "cpeer",
     "decode_packet",
     "encode",
     "serve_pty",
-    "set_realtime",
 ]
+__all__ += host.__all__  # one list of the host's names: its own
