@@ -31,9 +31,10 @@ from .problem import (
     weight_terms,
 )
 from .solution import AllocationSolution, Status
-from .solve import DEFAULT_BACKEND, fallback, run_backend
+from .solve import DEFAULT_BACKEND, MAX_QP_MAGNITUDE, fallback, run_backend, unusable_data
 
 TUSK_CONTROLS = 4  # u = [d_la, d_ra, d_el, d_ru] (tusk.runs.CONTROLS)
+_MAX_QP_SQUARED = MAX_QP_MAGNITUDE**2  # the tick's data check compares a sum of squares
 
 
 class Allocator:
@@ -205,19 +206,27 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: NaN, which is the answer
-            total = A.sum() + B.sum() + y.sum()
-        if not math.isfinite(total):  # any NaN or inf makes the sum so
-            return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        with np.errstate(over="ignore", invalid="ignore"):  # overflow: unusable_data says so
+        # One check of the data, on H and f: a NaN or inf anywhere in A, B or y_des reaches
+        # them (IEEE: 0 * NaN and 0 * inf are NaN, so even a channel of weight 0 does), and
+        # so does an overflow. The sum of squares is at most MAX^2 only when every entry is
+        # finite and at most MAX in size; anything else gets unusable_data's full verdict.
+        with np.errstate(over="ignore", invalid="ignore"):  # inf - inf, overflow: checked here
             qp = self._qp(A, B, y, dt)
+            h = qp.H.ravel()
+            size2 = h @ h + qp.f @ qp.f
+        if not size2 <= _MAX_QP_SQUARED:
+            if not (np.isfinite(qp.H).all() and np.isfinite(qp.f).all()):
+                return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
+            bad = unusable_data(qp)  # finite but large: over MAX_QP_MAGNITUDE?
+            if bad is not None:
+                return self._fail(bad[0], f"{self.backend.name}: {bad[1]}", dt, A, B, y)
         return self._solve_terms(A, B, y, dt, qp)
 
     # -- internals --------------------------------------------------------------------------
     def _solve_terms(self, A, B, y, dt: float, qp: AllocationQP) -> AllocationSolution:
         """Solve the tick's ``qp`` on checked, finite inputs (the MPC allocator plans its
         horizon here instead)."""
-        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s))
+        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s, checked=True))
 
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
         H, f = qp_terms(

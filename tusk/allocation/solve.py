@@ -131,7 +131,7 @@ def unusable_data(qp: AllocationQP) -> tuple[Status, str] | None:
 
 
 def run_backend(
-    backend: Backend, qp: AllocationQP, *, budget_s: float | None = None
+    backend: Backend, qp: AllocationQP, *, budget_s: float | None = None, checked: bool = False
 ) -> AllocationSolution:
     """Solve ``qp`` with ``backend``; never raises for a solver failure (status says it).
 
@@ -139,8 +139,10 @@ def run_backend(
     ``budget_s``, an answer that took longer is replaced by the fallback (``fallback-solver``,
     "over budget"): a solver call cannot be cut short from Python, so the budget decides what
     a late answer is worth, and the data check and the solvers' own limits bound how late.
+    ``checked``: the caller has already made that check (the allocator's tick, in one cheaper
+    test of its own).
     """
-    bad = unusable_data(qp)
+    bad = None if checked else unusable_data(qp)
     if bad is not None:
         return fallback(qp, bad[0], f"{backend.name}: {bad[1]}", backend.name)
     start = time.perf_counter()
