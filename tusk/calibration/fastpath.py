@@ -40,11 +40,17 @@ def constants(cal) -> dict:
         # the skip term folded into one (K, n_out) matrix: skip = monomials @ skip_w, its first
         # output then times the sign of the c_p input and e (what phi[:, 0] carried)
         cache["skip_w"] = mask * cache["inv_std"][None, :] * st["w_skip"]
-        cache["w0"], cache["b0"] = st["w0"], st["b0"]
+        # the input normalization folded into the first layer: (x s + t) w0 + b0 = x (s w0) + ...
+        x_shift = -np.asarray(cal.x_mean_) * cache["inv_x_std"]
+        cache["w0"] = cache["inv_x_std"][:, None] * st["w0"]
+        cache["b0"] = x_shift @ st["w0"] + st["b0"]
         cache["hidden"] = st["hidden"]
-        cache["w_out"], cache["b_out"] = st["w_out"], st["b_out"]
-        cache["y_std"], cache["y_mean"] = np.asarray(cal.y_std_), np.asarray(cal.y_mean_)
-        cache["x_shift"] = -np.asarray(cal.x_mean_) * cache["inv_x_std"]
+        cache["w_out"] = st["w_out"]
+        # the three outputs end in Python floats: (h w_out + b_out + skip + offset) y_std + y_mean
+        cache["out_const"] = (np.asarray(st["b_out"]).ravel() + cache["offset0"]).tolist()
+        cache["y_std_list"] = np.asarray(cal.y_std_, dtype=float).ravel().tolist()
+        cache["y_mean_list"] = np.asarray(cal.y_mean_, dtype=float).ravel().tolist()
+        cache["inv_std0"] = float(cache["inv_std"][0])
         cal._fast_cache = cache
     return cache
 
@@ -72,22 +78,26 @@ def nn_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
             if cal.out_of_range == "nan":
                 return _NAN3
             u, v = min(max(u, lo[0]), hi[0]), min(max(v, lo[1]), hi[1])
-    skip = (u ** fast["pu"] * v ** fast["pv"]) @ fast["skip_w"]  # phi * inv_std * w_skip, summed
+    s0, s1, s2 = ((u ** fast["pu"] * v ** fast["pv"]) @ fast["skip_w"]).tolist()  # the skip term
+    k0, k1, k2 = fast["out_const"]  # b_out + offset
     if cal.inputs == "cp+cs":
         cs = p_max / dp
         x = np.array((c1, c2, c3, c4, c5, cs))
-        skip[0] *= -e
-        offset = fast["offset0"].copy()
-        offset[0] += (cs - c1) * fast["inv_std"][0]
+        s0 *= -e
+        k0 += (cs - c1) * fast["inv_std0"]
     else:
         x = np.array((c1, c2, c3, c4, c5))
-        skip[0] *= e
-        offset = fast["offset0"]
-    h = np.tanh((x * fast["inv_x_std"] + fast["x_shift"]) @ fast["w0"] + fast["b0"])
+        s0 *= e
+    h = np.tanh(x @ fast["w0"] + fast["b0"])
     for w, b in fast["hidden"]:
         h = np.tanh(h @ w + b)
-    y = (h @ fast["w_out"] + fast["b_out"] + skip + offset) * fast["y_std"] + fast["y_mean"]
-    return float(y[0] * dp), float(y[1]), float(y[2])
+    h0, h1, h2 = (h @ fast["w_out"]).tolist()
+    (d0, d1, d2), (m0, m1, m2) = fast["y_std_list"], fast["y_mean_list"]
+    return (
+        ((h0 + k0 + s0) * d0 + m0) * dp,
+        (h1 + k1 + s1) * d1 + m1,
+        (h2 + k2 + s2) * d2 + m2,
+    )
 
 
 def polynomial_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
