@@ -55,8 +55,9 @@ def test_toml_round_trip(setup, tmp_path):
 def test_resolved_weights_are_the_coefficients_rule_at_the_speed():
     s = ControllerSetup().resolved(14.0)
     w, l0, l1 = coefficient_weights(14.0)
-    assert s.weights_rule == "explicit" and s.l0 == l0 and s.l1 == l1
+    assert s.weights_rule == "explicit" and s.l1 == l1
     np.testing.assert_array_equal(s.W, w)
+    np.testing.assert_array_equal(s.l0, l0)  # one per surface
     with pytest.raises(ConfigError, match="give a speed"):
         ControllerSetup().resolved(None)
     fixed = ControllerSetup(weights_rule="fixed")
@@ -70,7 +71,23 @@ def test_the_allocator_it_builds():
     assert alloc.u_prev.tolist() == [0, 0, 1, 0]
     w, l0, l1 = coefficient_weights(10.0)
     np.testing.assert_allclose(alloc._w2, w * w)
-    assert alloc.l1 == l1 and alloc.l0 == l0
+    assert alloc.l1 == l1
+    np.testing.assert_array_equal(alloc.l0, l0)
+    # l0 per actuator on the QP's diagonal, as l1 is
+    np.testing.assert_allclose(np.diag(alloc._cI), l0 + l1)
+
+
+def test_l0_per_surface_in_the_file(tmp_path):
+    s = ControllerSetup(l0_rel=[0.2, 0.2, 0.01, 0.0])
+    back = ControllerSetup.from_toml(write(tmp_path, s.to_toml()))
+    assert back == s and back.l0_rel == (0.2, 0.2, 0.01, 0.0)
+    assert ControllerSetup(l0_rel=[0.3] * 4).l0_rel == 0.3  # the same for all: one number
+    fixed = ControllerSetup(weights_rule="fixed", l0=[1e-4, 1e-4, 0.0, 0.0])
+    assert fixed.weights_at(None)[1].tolist() == [1e-4, 1e-4, 0.0, 0.0]
+    with pytest.raises(ConfigError, match="weights.l0_rel.*4 values"):
+        ControllerSetup(l0_rel=[0.1, 0.1])
+    with pytest.raises(ConfigError, match="l0_rel >= 0"):
+        ControllerSetup(l0_rel=[0.1, -0.1, 0.0, 0.0])
 
 
 def test_mpc_backend_without_the_mpc_allocator_names_the_fix(monkeypatch):
@@ -211,5 +228,6 @@ def test_the_coefficients_rule_smooths_with_one_time_constant_at_every_rate():
     s = ControllerSetup()
     _, l0_100, l1_100 = s.weights_at(10.0, 100.0)
     _, l0_400, l1_400 = s.weights_at(10.0, 400.0)
-    assert l0_400 == l0_100 and l1_400 == pytest.approx(kappa_at(1.0, 400.0) * l1_100)
+    assert np.array_equal(l0_400, l0_100)  # the pull toward trim is a steady state: no rate
+    assert l1_400 == pytest.approx(kappa_at(1.0, 400.0) * l1_100)
     assert s.allocator(None, 10.0, 400.0).l1 == pytest.approx(l1_400)

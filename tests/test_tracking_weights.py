@@ -11,6 +11,7 @@ from tests.test_tracking import RATE_HZ, STEADY, fixed_setup
 from tusk.allocation import Allocator
 from tusk.cli import main
 from tusk.controller import ControllerSetup
+from tusk.controller.setup import DEFAULT_L0_REL
 from tusk.runs import TARGETS, WRENCH
 from tusk.tracking import (
     ORACLE,
@@ -44,7 +45,10 @@ def test_weights_are_coefficients_of_the_four_controlled_channels():
     assert w[4] / w[2] == pytest.approx(1 / CHORD_M)  # C_m against C_Z
     assert w[3] / w[2] == pytest.approx(1 / SPAN_M) and w[5] == w[3]  # C_l, C_n
     ref = reference_control_power()
-    assert l1 == pytest.approx(ref["lambda0"]) and l0 == pytest.approx(1e-3 * ref["lambda0"])
+    assert l1 == pytest.approx(ref["lambda0"])
+    # l0 per surface (la, ra, el, ru): the pull toward trim that the flaperons need, not the tail
+    np.testing.assert_allclose(l0, np.multiply(DEFAULT_L0_REL, ref["lambda0"]), rtol=1e-12)
+    assert l0[0] == l0[1] > 10 * max(l0[2], l0[3])
     # W scales with 1 / q and B with q: the same control power, so the same smoothing, at the
     # paper's slowest and fastest speeds as at the reference
     for v in (7.0, 14.0):
@@ -57,7 +61,7 @@ def test_weights_are_coefficients_of_the_four_controlled_channels():
 def test_the_command_moves_half_way_each_tick_at_the_mean_control_power():
     ref = reference_control_power()
     B0 = np.asarray(ref["B0"])
-    s = ControllerSetup().resolved(10.0)
+    s = ControllerSetup(l0_rel=1e-3).resolved(10.0)  # one l0 for all: the directions stay
     W = np.asarray(s.W)
     lam, vec = np.linalg.eigh((W[:, None] * B0).T @ (W[:, None] * B0))
     np.testing.assert_allclose(lam / ref["lambda0"], ref["relative_power"], rtol=1e-9)

@@ -49,7 +49,8 @@ class Allocator:
     limits : :class:`ActuatorLimits`, a dict with ``lb``, ``ub`` [deg] and ``rate`` [deg/s], or
         None for the reference servos (+-25 deg, 150 deg/s).
     weights : wrench weights W, diagonal (k,) or (k, k); None for identity.
-    l0, l1 : weights of ``||u - u_trim||^2`` and ``||u - u_prev||^2`` (``l0 + l1 > 0``).
+    l0, l1 : weights of ``||u - u_trim||^2`` and ``||u - u_prev||^2`` (``l0 + l1 > 0``);
+        ``l0`` a scalar or one per actuator (n,): ``sum_i l0_i (u_i - u_trim_i)^2``.
     u_trim : trim command in [deg] (default zeros); also the initial ``u_prev``.
     G, h : optional fixed constraints ``G u <= h`` (not on ``box``: use a QP backend).
     n_controls : number of actuators when nothing else gives it (default 4).
@@ -76,7 +77,7 @@ class Allocator:
         backend: str = DEFAULT_BACKEND,
         limits=None,
         weights=None,
-        l0: float = DEFAULT_L0,
+        l0: float | np.ndarray = DEFAULT_L0,
         l1: float = DEFAULT_L1,
         u_trim=None,
         G=None,
@@ -103,8 +104,9 @@ class Allocator:
         if (self.rate < 0).any():
             raise AllocationError(f"limits.rate: negative {self.rate.tolist()} [deg/s]")
         self.u_trim = _vector("u_trim", 0.0 if u_trim is None else u_trim, n)
-        self.l0, self.l1 = float(l0), float(l1)
-        if not (self.l0 >= 0 and self.l1 >= 0 and self.l0 + self.l1 > 0):
+        self.l0 = float(l0) if np.ndim(l0) == 0 else _vector("l0", l0, n)
+        self.l1 = float(l1)
+        if not (np.all(self.l0 >= 0) and self.l1 >= 0 and np.all(self.l0 + self.l1 > 0)):
             raise AllocationError(f"l0, l1: need l0, l1 >= 0 and l0 + l1 > 0 (got {l0}, {l1})")
         self.set_weights(weights)
         if (G is None) != (h is None):
@@ -123,7 +125,7 @@ class Allocator:
         m = 0 if self.G is None else self.G.shape[0]
         self.backend = make_backend(backend, n, m, **(backend_options or {}))
         self.n = n
-        self._cI = (self.l0 + self.l1) * np.eye(n)
+        self._cI = (self.l0 + self.l1) * np.eye(n)  # a vector l0: its entries on the diagonal
         self._rates_finite = bool(np.isfinite(self.rate).all())
         self.counts: Counter[Status] = Counter()
         self._u_prev = self.u_trim.copy()

@@ -182,6 +182,7 @@ def _init(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace) -> int:
     from ..controller import ControllerSetup
+    from ..controller.setup import weight_text
 
     setup = ControllerSetup.from_toml(args.file)
     print(setup.to_toml(comments=False), end="")
@@ -194,7 +195,8 @@ def _show(args: argparse.Namespace) -> int:
             raise ConfigError("--speed", f"{v}; give airspeeds > 0 [m/s]")
         W, l0, l1 = setup.weights_at(v, args.rate)
         w = "I" if W is None else "[" + ", ".join(f"{x:.4g}" for x in W) + "]"
-        print(f"# at {v:g} m/s, {args.rate:g} Hz: W = {w}, l0 = {l0:.4g}, l1 = {l1:.4g}")
+        l0 = weight_text(l0, ".4g")
+        print(f"# at {v:g} m/s, {args.rate:g} Hz: W = {w}, l0 = {l0}, l1 = {l1:.4g}")
         resolved[f"{v:g}"] = setup.resolved(v, args.rate).to_dict()["weights"]
     emit_json(args, {"setup": setup.to_dict(), "file": str(args.file), "resolved": resolved})
     return 0

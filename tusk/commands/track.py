@@ -178,6 +178,8 @@ def _ms(stat: dict, i: int | None = None, scale: float = 1.0) -> str:
 
 
 def _summary(result: dict) -> str:
+    from ..controller.setup import weight_text
+
     rows = []
     for label, m in result["models"].items():
         for v, g in m["summary"]["per_speed"].items():
@@ -211,7 +213,7 @@ def _summary(result: dict) -> str:
     if w["rule"] == "coefficients":
         weights = f"weights by the coefficients rule (kappa {w['kappa']:g})"
     else:
-        weights = f"W {w.get('W') or 'I'}, l0 {w['l0']:g}, l1 {w['l1']:g}"
+        weights = f"W {w.get('W') or 'I'}, l0 {weight_text(w['l0'])}, l1 {w['l1']:g}"
     return (
         f"force tracking, {result['rounds']} round(s), backend {s['allocation']['backend']}, "
         f"{weights}, "

@@ -17,7 +17,7 @@ user flies. Its file form (``tusk controller init`` writes the default with comm
     [weights]
     rule = "coefficients"        # "coefficients" | "fixed" | "explicit"
     kappa = 1.0                  # coefficients: l1 = kappa lambda0, l0 = l0_rel lambda0
-    l0_rel = 0.001
+    l0_rel = [0.1, 0.1, 0.001, 0.001]  # per surface: the flaperons, which the wing taps see
     [target]
     rule = "attitude"            # "attitude" | "setup" | "file" (then file = "PATH")
     [mpc]                        # tusk.allocation.servo.MpcSettings (backend = "mpc")
@@ -64,9 +64,11 @@ WEIGHT_RULES = ("coefficients", "fixed", "explicit")
 TARGET_RULES = ("attitude", "setup", "file")
 LINEARIZE = ("previous", "trim")
 # the coefficients rule's defaults (tusk.tracking.weights): half-way to the optimum each tick at
-# the surfaces' mean control power; l0 only for uniqueness
+# the surfaces' mean control power; l0 per surface (la, ra, el, ru): on the flaperons, whose
+# deflection the wing taps in the observation see, a pull toward trim that keeps that loop
+# stable; on the tail surfaces only for uniqueness
 DEFAULT_KAPPA = 1.0
-DEFAULT_L0_REL = 1e-3
+DEFAULT_L0_REL = (0.1, 0.1, 1e-3, 1e-3)
 # below this measured airspeed the coefficients rule weighs as at it (W grows as 1 / V^2: a
 # stalled or starting tunnel must not make W, and with it the command, jump)
 MIN_WEIGHT_SPEED_MPS = 3.0
@@ -90,8 +92,8 @@ SCHEMA = {
     "weights": {
         "rule": '"coefficients" | "fixed" | "explicit"',
         "kappa": "coefficients: l1 = kappa x the surfaces' mean control power lambda0",
-        "l0_rel": "coefficients: l0 = l0_rel x lambda0",
-        "l0": "fixed, explicit: weight of ||u - u_trim||^2 [N^2/deg^2]",
+        "l0_rel": "coefficients: l0 = l0_rel x lambda0, a scalar or 4 values (one per surface)",
+        "l0": "fixed, explicit: weight of ||u - u_trim||^2 [N^2/deg^2], a scalar or 4 values",
         "l1": "fixed, explicit: weight of ||u - u_prev||^2 [N^2/deg^2]",
         "W": "explicit: wrench weights, 6 values (Fx, Fy, Fz, Tx, Ty, Tz)",
     },
@@ -187,8 +189,11 @@ class ControllerSetup:
     lower_deg, upper_deg : position limits (4,) [deg]; rate_dps : rate limits (4,) [deg/s]
         (``inf``: none). Default the reference servos (:mod:`tusk.allocation.servo`).
     weights_rule : ``coefficients``, ``fixed`` or ``explicit`` (module docstring).
-    kappa, l0_rel : the coefficients rule's l1 and l0 relative to lambda0.
-    l0, l1 : weights of ||u - u_trim||^2 and ||u - u_prev||^2 [N^2/deg^2] (fixed, explicit).
+    kappa, l0_rel : the coefficients rule's l1 and l0 relative to lambda0 (``l0_rel`` a scalar
+        or 4 values, one per surface; default 0.1 on the flaperons, 0.001 on the tail:
+        :mod:`tusk.tracking.weights`, "l0").
+    l0, l1 : weights of ||u - u_trim||^2 and ||u - u_prev||^2 [N^2/deg^2] (fixed, explicit;
+        ``l0`` a scalar or 4 values).
     W : wrench weights (6,) (explicit; resolved coefficients give them too).
     target_rule : ``attitude``, ``setup`` or ``file`` (then ``target_file``).
     mpc : the MPC's horizon, grid and weights (used when ``backend == "mpc"``).
@@ -204,8 +209,8 @@ class ControllerSetup:
     rate_dps: tuple[float, ...] = (SERVO_RATE_DPS,) * N_CONTROLS
     weights_rule: str = "coefficients"
     kappa: float = DEFAULT_KAPPA
-    l0_rel: float = DEFAULT_L0_REL
-    l0: float = DEFAULT_L0
+    l0_rel: float | tuple[float, ...] = DEFAULT_L0_REL
+    l0: float | tuple[float, ...] = DEFAULT_L0
     l1: float = DEFAULT_L1
     W: tuple[float, ...] | None = None
     target_rule: str = "attitude"
@@ -257,18 +262,21 @@ class ControllerSetup:
         if self.weights_rule not in WEIGHT_RULES:
             raise ConfigError("weights.rule", f"{self.weights_rule!r}; use one of {WEIGHT_RULES}")
         put("kappa", _number("weights.kappa", self.kappa, unit="-"))
-        put("l0_rel", _number("weights.l0_rel", self.l0_rel, unit="-"))
-        if not (self.kappa > 0 and self.l0_rel >= 0):
+        put("l0_rel", _per_surface("weights.l0_rel", self.l0_rel, unit="-"))
+        if not (self.kappa > 0 and min(_values(self.l0_rel)) >= 0):
             raise ConfigError(
                 "weights.kappa",
-                f"kappa {self.kappa:g}, l0_rel {self.l0_rel:g}: need kappa > 0 and l0_rel >= 0",
+                f"kappa {self.kappa:g}, l0_rel {weight_text(self.l0_rel)}: need kappa > 0 and "
+                "l0_rel >= 0",
             )
-        put("l0", _number("weights.l0", self.l0, unit="N^2/deg^2"))
+        put("l0", _per_surface("weights.l0", self.l0, unit="N^2/deg^2"))
         put("l1", _number("weights.l1", self.l1, unit="N^2/deg^2"))
-        if not (self.l0 >= 0 and self.l1 >= 0 and self.l0 + self.l1 > 0):
+        l0 = _values(self.l0)
+        if not (min(l0) >= 0 and self.l1 >= 0 and min(l0) + self.l1 > 0):
             raise ConfigError(
                 "weights.l1",
-                f"l0 {self.l0:g}, l1 {self.l1:g}: need both >= 0 and l0 + l1 > 0 (try l1 = 1e-3)",
+                f"l0 {weight_text(self.l0)}, l1 {self.l1:g}: need both >= 0 and l0 + l1 > 0 "
+                "(try l1 = 1e-3)",
             )
         if self.W is not None:
             if not isinstance(self.W, (list, tuple, np.ndarray)):
@@ -329,9 +337,9 @@ class ControllerSetup:
         in seconds (:func:`kappa_at`), so 400 Hz onboard smooths as 100 Hz tracking does.
         """
         if self.weights_rule == "fixed":
-            return None, self.l0, self.l1
+            return None, _weight(self.l0), self.l1
         if self.weights_rule == "explicit":
-            return np.array(self.W), self.l0, self.l1
+            return np.array(self.W), _weight(self.l0), self.l1
         if speed_mps is None or not math.isfinite(speed_mps):
             raise ConfigError(
                 "weights.rule",
@@ -343,7 +351,7 @@ class ControllerSetup:
         speed = max(float(speed_mps), MIN_WEIGHT_SPEED_MPS)
         kappa = kappa_at(self.kappa, REFERENCE_TICK_HZ if rate_hz is None else rate_hz)
         w, l0, l1 = coefficient_weights(speed, kappa=kappa, l0_rel=self.l0_rel)
-        return w, l0, l1
+        return w, _weight(l0), l1
 
     def resolved(
         self, speed_mps: float | None = None, rate_hz: float | None = None
@@ -354,6 +362,7 @@ class ControllerSetup:
         if self.weights_rule != "coefficients":
             return self
         w, l0, l1 = self.weights_at(speed_mps, rate_hz)
+        l0 = float(l0) if np.ndim(l0) == 0 else tuple(float(x) for x in l0)
         return replace(self, weights_rule="explicit", W=tuple(float(x) for x in w), l0=l0, l1=l1)
 
     def allocator(self, model, speed_mps: float | None = None, rate_hz: float | None = None):
@@ -449,9 +458,9 @@ class ControllerSetup:
             )
         weights: dict = {"rule": self.weights_rule}
         if self.weights_rule == "coefficients":
-            weights.update(kappa=self.kappa, l0_rel=self.l0_rel)
+            weights.update(kappa=self.kappa, l0_rel=_compact(_values(self.l0_rel)))
         else:
-            weights.update(l0=self.l0, l1=self.l1)
+            weights.update(l0=_compact(_values(self.l0)), l1=self.l1)
             if self.W is not None:
                 weights["W"] = list(self.W)
         target: dict = {"rule": self.target_rule}
@@ -570,9 +579,10 @@ class ControllerSetup:
                 f"{_compact(self.rate_dps)} deg/s"
             )
         if self.weights_rule == "coefficients":
-            w = f"coefficients (kappa {self.kappa:g}, l0_rel {self.l0_rel:g})"
+            w = f"coefficients (kappa {self.kappa:g}, l0_rel {weight_text(self.l0_rel)})"
         else:
-            w = f"{self.weights_rule} (W {list(self.W) if self.W else 'I'}, l0 {self.l0:g}, "
+            w = f"{self.weights_rule} (W {list(self.W) if self.W else 'I'}, "
+            w += f"l0 {weight_text(self.l0)}, "
             w += f"l1 {self.l1:g})"
         t = self.target_rule + (f" {self.target_file}" if self.target_file else "")
         return f"backend {self.backend}, limits {lim}, weights {w}, target {t}"
@@ -589,6 +599,32 @@ def _unknown_key(section: str, key: str, keys) -> str:
             f"name it {same[0]}"
         )
     return f"unknown key; [{section}] has {', '.join(keys)}"
+
+
+def _per_surface(key: str, value, *, unit: str):
+    """A weight given as a scalar (kept a float) or one value per surface (a tuple of 4)."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        vals = _vector(key, value, n=N_CONTROLS, unit=unit)
+        return vals[0] if all(v == vals[0] for v in vals) else vals
+    return _number(key, value, unit=unit)
+
+
+def _values(value) -> tuple[float, ...]:
+    """A scalar-or-per-surface weight as its values (one, or one per surface)."""
+    return tuple(value) if isinstance(value, tuple) else (value,)
+
+
+def _weight(value):
+    """A scalar-or-per-surface weight as the allocator takes it: a float or a (4,) array."""
+    return np.array(value, dtype=float) if isinstance(value, (tuple, list, np.ndarray)) else value
+
+
+def weight_text(value, spec: str = "g") -> str:
+    """A scalar or per-surface weight as text (``spec``: the number format): ``1e-05`` or
+    ``[0.1, 0.1, 0.001, 0.001]``."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(format(float(v), spec) for v in value) + "]"
+    return format(float(value), spec)
 
 
 def _inf_for_none(value):

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..controller.setup import weight_text
+
 SLOW_SERVOS = 2.0  # x the paper's servo delay (20 ms), lag (30 ms), backlash; rate / 2
 # The quick demo flies its diagnosis runs on the set-ups' own target programs: on its 10 s
 # set-ups with the attitude targets (trim at the rig attitude, which moves the surfaces little)
@@ -61,7 +63,8 @@ def _allocator_text(controller) -> str:
         return "the tracking experiment's allocator (the coefficients rule)"
     w = "I" if controller.W is None else str(list(controller.W))
     return (
-        f"the allocation defaults, the `fixed` weights rule (W = {w}, l0 {controller.l0:g}, "
+        f"the allocation defaults, the `fixed` weights rule (W = {w}, "
+        f"l0 {weight_text(controller.l0)}, "
         f"l1 {controller.l1:g})"
     )
 

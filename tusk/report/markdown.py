@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 
+from ..controller.setup import weight_text
 from ..learning.comparison import IN_DISTRIBUTION_MPS
 from ..learning.evaluate import speed_key
 from .claims import SIZE_BAND, context_notes, estimation_claims, tracking_claims
@@ -148,7 +149,8 @@ def _weights_text(tracking: dict) -> str:
     w = tracking["controller"]["weights"]
     if w["rule"] != "coefficients":
         W = "identity" if w.get("W") is None else w["W"]
-        return f"W = {W}, l0 = {w['l0']:g}, l1 = {w['l1']:g} (N^2/deg^2, rule `{w['rule']}`)"
+        l0 = weight_text(w["l0"])
+        return f"W = {W}, l0 = {l0}, l1 = {w['l1']:g} (N^2/deg^2, rule `{w['rule']}`)"
     ref = tracking.get("weights_reference") or {}
     tau = ref.get("time_constant_ticks", [])
     at = tracking.get("allocator", {})
@@ -170,7 +172,8 @@ def _weights_text(tracking: dict) -> str:
         f"to yaw moment) [{ws}]; l1 = {w['kappa']:g} x the surfaces' mean squared control power "
         f"in coefficients ({ref.get('lambda0', float('nan')):.3g} per deg^2, the tunnel's B at "
         "10 m/s, alpha = beta = 0): at the mean power the command moves half-way to the "
-        f"unsmoothed optimum each tick{spread}; l0 = {w['l0_rel']:g} x that power"
+        f"unsmoothed optimum each tick{spread}; l0 = {weight_text(w['l0_rel'])} x that power "
+        "(la, ra, el, ru when one per surface)"
     )
 
 

@@ -22,8 +22,20 @@ tracking experiment's; docs/tracking.md gives the reasons):
   dt / ln 2 = 1.44 ticks (14 ms at 100 Hz), faster than the servos' own 30 ms lag and 700 times
   faster than the 0.1 Hz target; the output's response to white noise in A(o) falls to
   sqrt(1/3) in RMS and sqrt(1/6) in successive differences.
-- **l0** = 1e-3 lambda0: only for uniqueness (a model whose B loses rank); it pulls the command
-  toward trim by l0 / (lambda + l0) of the way in steady state, under 0.1 % at the mean power.
+- **l0**, per surface: 0.1 lambda0 on the flaperons, 1e-3 lambda0 on the elevator and the
+  rudder. On the tail surfaces only for uniqueness (a model whose B loses rank: under 0.1 % of
+  pull toward trim at the mean power). On the flaperons it keeps the loop through the
+  observation stable: the wing taps (and the probes' upwash) see the flaperons, so A(o) moves
+  with the command, while the one-step allocation takes A(o) as fixed and repeats the step
+  u_k+1 = argmin ||W (y_des - A(o(u_k)) - B u)||^2 + ... each tick. Where the model's total
+  control power (B and what the deflection does to A through o) is weak or inverted, as at
+  high alpha with the flap strips near stall, that step runs away to the position bound and
+  stays there; a pull toward trim l0 larger than the shortfall (l0 > (c - 1) lambda for a
+  direction whose deflection A(o) takes back a share c of) stops it. The price is a steady
+  pull of l0 / (lambda + l0) toward trim along the flaperons (4 % of the symmetric, lift
+  direction; docs/controller.md, "Why l0 on the flaperons", has the measurements). The
+  elevator and the rudder, which the wing taps do not see, keep the tiny l0: on the rudder's
+  weak direction a pull of 0.1 lambda0 would leave half the yaw moment of a sideslip.
 
 Since W scales with 1 / q(V) and B with q(V), W B is the same coefficient matrix at every speed
 and so are the time constants. The weights are the same for every model. The controller
@@ -81,9 +93,11 @@ def channel_weights(speed_mps: float, rho_kgm3: float) -> np.ndarray:
 
 
 def coefficient_weights(
-    speed_mps: float, *, kappa: float = DEFAULT_KAPPA, l0_rel: float = DEFAULT_L0_REL
-) -> tuple[np.ndarray, float, float]:
-    """(W (6,), l0, l1) of the coefficients rule at ``speed_mps`` (module docstring)."""
+    speed_mps: float, *, kappa: float = DEFAULT_KAPPA, l0_rel=DEFAULT_L0_REL
+) -> tuple[np.ndarray, float | np.ndarray, float]:
+    """(W (6,), l0 (a float, or (4,) for a per-surface ``l0_rel``), l1) of the coefficients
+    rule at ``speed_mps`` (module docstring)."""
     ref = reference_control_power()
     w = channel_weights(speed_mps, ref["rho_kgm3"])
-    return w, l0_rel * ref["lambda0"], kappa * ref["lambda0"]
+    l0 = np.asarray(l0_rel, dtype=float) * ref["lambda0"]  # a scalar or one per surface
+    return w, (float(l0) if l0.ndim == 0 else l0), kappa * ref["lambda0"]

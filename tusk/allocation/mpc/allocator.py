@@ -128,7 +128,7 @@ class MpcAllocator(Allocator):
         *,
         limits=None,
         weights=None,
-        l0: float = DEFAULT_L0,
+        l0: float | np.ndarray = DEFAULT_L0,
         l1: float = DEFAULT_L1,
         u_trim=None,
         mpc: MpcSettings | None = None,
@@ -153,7 +153,7 @@ class MpcAllocator(Allocator):
         N = m.horizon
         self.w_rate = self.l1 if m.w_rate is None else m.w_rate
         self.w_trim = self.l0 if m.w_trim is None else m.w_trim
-        if not self.w_rate + self.w_trim > 0:
+        if not np.all(self.w_rate + np.asarray(self.w_trim) > 0):
             raise AllocationError(
                 f"mpc.w_rate, mpc.w_trim: {self.w_rate}, {self.w_trim}; one must be > 0 "
                 "(the horizon QP needs curvature where the wrench does not constrain u)"
@@ -166,9 +166,9 @@ class MpcAllocator(Allocator):
         P = T.T @ self._stageT  # T' D T (N, N)
         self._P = 0.5 * (P + P.T)  # exactly symmetric: H is passed as its full dense pattern
         diff = np.eye(N) - np.eye(N, k=-1)  # c_j - c_{j-1}, c_{-1} = u_prev
-        self._H_const = self.w_rate * np.kron(diff.T @ diff, np.eye(n)) + self.w_trim * np.eye(
-            N * n
-        )
+        # w_trim a scalar or one per actuator (the set-up's l0), on every step of the horizon
+        trim_diag = np.broadcast_to(np.asarray(self.w_trim, dtype=float), (N, n)).ravel()
+        self._H_const = self.w_rate * np.kron(diff.T @ diff, np.eye(n)) + np.diag(trim_diag)
         self._servo_rows = math.isfinite(self.prediction.rate_step_deg)
         blocks = []
         if N > 1:
