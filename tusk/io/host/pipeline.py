@@ -188,16 +188,19 @@ class OnboardCompute:
             step = self.controller.step(t_s, frame.probe_pa, frame.tap_pa, self.rho_kgm3, dt_s)
             u, o, y_des, y_pred = step.u_deg, step.o, step.y_des, step.y_pred
             code, saturated = self._codes.get(step.status, -1.0), float(step.saturated)
-            finite = step.status != "fallback-nan" and np.isfinite(y_pred).all()
-            self._note_finite(frame, bool(finite), getattr(step.status, "value", str(step.status)))
+            extras = self._extras(t_s, o, y_des, y_pred, code, saturated)
+            # finite: the observation and the model's wrench (obs_valid, checked by _extras)
+            finite = step.status != "fallback-nan" and self._values[_VALID] == 1.0
+            self._note_finite(frame, finite, step.status)
             self.live_ticks += 1
             self.last_seq = frame.seq
         else:
             t_s = self.run_t_s(frame.seq)
             u, code, saturated = self.trim_deg, -1.0, 0.0
             o, y_des, y_pred = self._idle_terms(frame)
+            extras = self._extras(t_s, o, y_des, y_pred, code, saturated)
         self._was_live = live
-        return u, self._extras(t_s, o, y_des, y_pred, code, saturated)
+        return u, extras
 
     def _extras(self, t_s, o, y_des, y_pred, code, saturated) -> dict[str, float]:
         """The tick's log columns, filled in one float array (non-finite values logged as 0)."""
