@@ -61,7 +61,7 @@ def nn_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
     Scalars in plain Python floats (numpy's per-call overhead dominates on five numbers),
     the network in numpy.
     """
-    p1, p2, p3, p4, p5 = (float(v) for v in p)
+    p1, p2, p3, p4, p5 = map(float, p)
     p_max = max(p1, p2, p3, p4, p5)
     dp = p_max - min(p1, p2, p3, p4, p5)
     if not dp >= cal.min_dp_pa:
@@ -102,7 +102,7 @@ def nn_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
 
 def polynomial_predict_one(cal, p: np.ndarray) -> tuple[float, float, float]:
     """The polynomial baseline's ``(q_pa, alpha_deg, beta_deg)`` of one sample ``p`` (5,)."""
-    p1, p2, p3, p4, p5 = (float(v) for v in p)
+    p1, p2, p3, p4, p5 = map(float, p)
     d = p1 - 0.25 * (p2 + p3 + p4 + p5)
     if not d >= cal.min_dp_pa:
         return _NAN3

@@ -60,6 +60,7 @@ EXTRAS = (
     "alloc_saturated",
 )
 _LIVE_BITS = int(P.Status.ARMED | P.Status.FAILSAFE)
+_ARMED = int(P.Status.ARMED)  # as an int: a Flag's & costs microseconds per tick
 # where each group of EXTRAS sits in the tick's value array
 _TARGET = slice(3, 9)
 _PRED = slice(9, 15)
@@ -176,9 +177,9 @@ class OnboardCompute:
 
     def __call__(self, frame: P.Sensor):
         status = int(frame.status)
-        live = status & _LIVE_BITS == int(P.Status.ARMED)
+        live = status & _LIVE_BITS == _ARMED
         starts_run = live and not self._was_armed
-        self._was_armed = bool(status & P.Status.ARMED)
+        self._was_armed = bool(status & _ARMED)
         if live:
             dt_s = self._begin(frame, starts_run)
             t_s = self.run_t_s(frame.seq)
