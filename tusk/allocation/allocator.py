@@ -31,9 +31,10 @@ from .problem import (
     weight_terms,
 )
 from .solution import AllocationSolution, Status
-from .solve import DEFAULT_BACKEND, fallback, run_backend
+from .solve import DEFAULT_BACKEND, MAX_QP_MAGNITUDE, fallback, run_backend, unusable_data
 
 TUSK_CONTROLS = 4  # u = [d_la, d_ra, d_el, d_ru] (tusk.runs.CONTROLS)
+_MAX_QP_SQUARED = MAX_QP_MAGNITUDE**2  # the tick's data check compares a sum of squares
 
 
 class Allocator:
@@ -48,7 +49,8 @@ class Allocator:
     limits : :class:`ActuatorLimits`, a dict with ``lb``, ``ub`` [deg] and ``rate`` [deg/s], or
         None for the reference servos (+-25 deg, 150 deg/s).
     weights : wrench weights W, diagonal (k,) or (k, k); None for identity.
-    l0, l1 : weights of ``||u - u_trim||^2`` and ``||u - u_prev||^2`` (``l0 + l1 > 0``).
+    l0, l1 : weights of ``||u - u_trim||^2`` and ``||u - u_prev||^2`` (``l0 + l1 > 0``);
+        ``l0`` a scalar or one per actuator (n,): ``sum_i l0_i (u_i - u_trim_i)^2``.
     u_trim : trim command in [deg] (default zeros); also the initial ``u_prev``.
     G, h : optional fixed constraints ``G u <= h`` (not on ``box``: use a QP backend).
     n_controls : number of actuators when nothing else gives it (default 4).
@@ -75,7 +77,7 @@ class Allocator:
         backend: str = DEFAULT_BACKEND,
         limits=None,
         weights=None,
-        l0: float = DEFAULT_L0,
+        l0: float | np.ndarray = DEFAULT_L0,
         l1: float = DEFAULT_L1,
         u_trim=None,
         G=None,
@@ -102,8 +104,9 @@ class Allocator:
         if (self.rate < 0).any():
             raise AllocationError(f"limits.rate: negative {self.rate.tolist()} [deg/s]")
         self.u_trim = _vector("u_trim", 0.0 if u_trim is None else u_trim, n)
-        self.l0, self.l1 = float(l0), float(l1)
-        if not (self.l0 >= 0 and self.l1 >= 0 and self.l0 + self.l1 > 0):
+        self.l0 = float(l0) if np.ndim(l0) == 0 else _vector("l0", l0, n)
+        self.l1 = float(l1)
+        if not (np.all(self.l0 >= 0) and self.l1 >= 0 and np.all(self.l0 + self.l1 > 0)):
             raise AllocationError(f"l0, l1: need l0, l1 >= 0 and l0 + l1 > 0 (got {l0}, {l1})")
         self.set_weights(weights)
         if (G is None) != (h is None):
@@ -122,7 +125,7 @@ class Allocator:
         m = 0 if self.G is None else self.G.shape[0]
         self.backend = make_backend(backend, n, m, **(backend_options or {}))
         self.n = n
-        self._cI = (self.l0 + self.l1) * np.eye(n)
+        self._cI = (self.l0 + self.l1) * np.eye(n)  # a vector l0: its entries on the diagonal
         self._rates_finite = bool(np.isfinite(self.rate).all())
         self.counts: Counter[Status] = Counter()
         self._u_prev = self.u_trim.copy()
@@ -205,19 +208,27 @@ class Allocator:
             return self._fail(Status.FALLBACK_NAN, f"dt: {dt}", dt, A, B, y)
         if dt < 0:
             return self._fail(Status.FALLBACK_INPUT, f"dt: negative ({dt} s)", dt, A, B, y)
-        with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: NaN, which is the answer
-            total = A.sum() + B.sum() + y.sum()
-        if not math.isfinite(total):  # any NaN or inf makes the sum so
-            return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
-        with np.errstate(over="ignore", invalid="ignore"):  # overflow: unusable_data says so
+        # One check of the data, on H and f: a NaN or inf anywhere in A, B or y_des reaches
+        # them (IEEE: 0 * NaN and 0 * inf are NaN, so even a channel of weight 0 does), and
+        # so does an overflow. The sum of squares is at most MAX^2 only when every entry is
+        # finite and at most MAX in size; anything else gets unusable_data's full verdict.
+        with np.errstate(over="ignore", invalid="ignore"):  # inf - inf, overflow: checked here
             qp = self._qp(A, B, y, dt)
+            h = qp.H.ravel()
+            size2 = h @ h + qp.f @ qp.f
+        if not size2 <= _MAX_QP_SQUARED:
+            if not (np.isfinite(qp.H).all() and np.isfinite(qp.f).all()):
+                return self._fail(Status.FALLBACK_NAN, "non-finite A, B or y_des", dt, A, B, y)
+            bad = unusable_data(qp)  # finite but large: over MAX_QP_MAGNITUDE?
+            if bad is not None:
+                return self._fail(bad[0], f"{self.backend.name}: {bad[1]}", dt, A, B, y)
         return self._solve_terms(A, B, y, dt, qp)
 
     # -- internals --------------------------------------------------------------------------
     def _solve_terms(self, A, B, y, dt: float, qp: AllocationQP) -> AllocationSolution:
         """Solve the tick's ``qp`` on checked, finite inputs (the MPC allocator plans its
         horizon here instead)."""
-        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s))
+        return self._emit(run_backend(self.backend, qp, budget_s=self.time_budget_s, checked=True))
 
     def _qp(self, A, B, y, dt: float) -> AllocationQP:
         H, f = qp_terms(
