@@ -256,6 +256,8 @@ def _diagnose(model, runs, seed: int, truth: dict, rounds: int = 1) -> dict:
                 "top_channel_share": f.top_channel_share,
                 "p": f.p_value,
                 "p_channel": f.p_channel,
+                "unresolved": f.unresolved,
+                "parameters": _json(f.parameters),
             }
             for f in d.steps[0].values()
         },

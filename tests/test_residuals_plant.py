@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from tusk.residuals import LinearAffineModel, Settings, before_after, diagnose
+from tusk.residuals.candidates.periodic import SENSOR_LINE_DB
+from tusk.runs import Run
 
 from .independent_plant import Effects, effect, simulate_campaign
 
@@ -104,6 +106,17 @@ def test_control_nonlinearity():
     check_rmse(d, ba)
 
 
+def test_ordinary_fading_is_not_reported():
+    # 10 % of the control power lost at 20 deg, alike up and down: what every surface does (the
+    # tunnel's tanh fading, 0.90); it explains a material share, the estimate says what it is
+    d, _ = run(Effects(softening=0.10))
+    f = d.steps[0]["control-nonlinearity"]
+    assert f.parameters["part"] == "odd" and max(f.share, f.top_channel_share) > 0.2
+    assert f.parameters["odd_effectiveness_at_20deg"] == pytest.approx(0.90, abs=0.03)
+    assert d.verdict == "none"
+    assert any("ordinary fading" in n for n in d.notes)
+
+
 def test_unused_channel_is_named():
     _, p, d, ba = found("unused-channel", "unused-channel")
     assert p["column"] == "motor_rpm"
@@ -118,6 +131,33 @@ def test_periodic_disturbance():
     assert p["frequency_hz"] == pytest.approx(e.periodic_hz, abs=0.05)
     assert p["amplitude"]["Fz_n"] == pytest.approx(e.periodic_n, rel=0.2)
     check_rmse(d, ba)
+
+
+def test_a_line_the_sensors_carry_is_flow_not_a_vibration():
+    # the same periodic load, but now the probes see the flow oscillate at that frequency
+    e = effect("periodic", seed=SEED)
+    camp = simulate_campaign(e, seed=SEED)
+    model = LinearAffineModel().fit(camp.by_role("training"))
+
+    def flow_oscillates(run):
+        data = dict(run.data)
+        wave = np.sin(2 * np.pi * e.periodic_hz * data["t_s"])
+        for c in (c for c in run.columns if c.startswith("probe")):
+            data[c] = data[c] + 0.1 * np.std(data[c]) * wave
+        return Run(data, dict(run.meta))
+
+    settings = Settings(seed=SEED, max_effects=1)
+    clean = diagnose(model, camp.by_role("validation"), settings=settings)
+    seen = diagnose(
+        model, [flow_oscillates(r) for r in camp.by_role("validation")], settings=settings
+    )
+    assert clean.verdict == "periodic"
+    assert clean.effects[0].finding.parameters["observation_line_db"] < SENSOR_LINE_DB
+    f = seen.steps[0]["periodic"]
+    assert f.parameters["frequency_hz"] == pytest.approx(e.periodic_hz, abs=0.05)
+    assert f.parameters["observation_line_db"] >= SENSOR_LINE_DB and f.line_db >= 10
+    assert seen.verdict == "none"
+    assert any("the flow oscillates" in n for n in seen.notes)
 
 
 def test_drift_is_a_per_run_nuisance():

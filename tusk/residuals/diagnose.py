@@ -148,7 +148,7 @@ def significant(f: Finding, m: int, s: Settings) -> bool:
     p = min(f.p_value, f.p_channel if f.p_channel is not None else 1.0)
     if p > p_threshold(f, m, s):
         return False
-    material = max(f.share, f.top_channel_share) >= f.min_share_factor * s.min_share
+    material = max(f.share, f.top_channel_share) >= s.min_share
     return material or (f.line_db is not None and f.line_db >= s.min_line_db and f.share > 0)
 
 
@@ -161,9 +161,13 @@ def materiality_rules(s: Settings) -> list[str]:
         f"({m} families in the first step; fewer in later ones)",
         f"material: at least {100 * s.min_share:g} % of the held-out residual variance, of all "
         f"channels together or of any one channel",
-        f"a narrow line is material at {s.min_line_db:g} dB over its neighbourhood",
-        "an odd control nonlinearity (control power fading alike both ways, which every "
-        f"surface has) must explain {nonlinear.ODD_FACTOR:g} x that share",
+        f"a narrow line is material at {s.min_line_db:g} dB over its neighbourhood, unless "
+        f"the model's observation carries it too ({periodic.SENSOR_LINE_DB:g} dB): that is flow "
+        "the sensors see (shed vortices, a gust), not a vibration of the balance",
+        "an odd control nonlinearity whose effectiveness at 20 deg is within ordinary surface "
+        f"fading ({nonlinear.ORDINARY_FADING[0]:g}-{nonlinear.ORDINARY_FADING[1]:g} of the "
+        "small-deflection control power, median over the surfaces) is not reported: every "
+        "surface fades so, and a model affine in u cannot hold it",
         "an even control nonlinearity's share of Fx or Tz alone does not count (every surface's "
         "deflection drag is even in it)",
         "an estimate the data do not resolve is not reported: a delay or servo lag under one "
@@ -279,6 +283,7 @@ def _diagnose(
     r = ctx.remove(ctx.rs)
     remaining = list(s.families)
     notes: list[str] = []
+    noted: set[str] = set()  # families whose unreported finding has its note
     effects: list[Effect] = []
     steps: list[dict[str, Finding]] = []
     with Progress(s.max_effects * len(remaining), "diagnose", quiet=quiet) as bar:
@@ -290,14 +295,17 @@ def _diagnose(
             steps.append(found)
             m = len(found)
             for f in found.values():  # the estimate decides whether the effect is resolved
-                if significant(f, m, s) and f.refine is not None:
+                if not significant(f, m, s):
+                    continue
+                if f.refine is not None:
                     f.refine()
                     f.refine = None
-                    if f.unresolved:
-                        notes.append(
-                            f"{f.family} (held-out share {100 * f.share:.1f} %, p "
-                            f"{f.p_value:.3g}) is not reported: {f.unresolved}"
-                        )
+                if f.unresolved and f.family not in noted:
+                    noted.add(f.family)
+                    notes.append(
+                        f"{f.family} (held-out share {100 * f.share:.1f} %, p "
+                        f"{f.p_value:.3g}) is not reported: {f.unresolved}"
+                    )
             passing = [f for f in found.values() if passes(f, m, s)]
             chosen = None
             while passing and chosen is None:

@@ -319,7 +319,6 @@ class Finding:
     statistic: float | None = None  # the test statistic when it is not ``share``
     unresolved: str = ""  # why the effect is below what the data can resolve (not reported)
     refined_share: float | None = None  # held-out share at the refined estimate
-    min_share_factor: float = 1.0  # this finding must explain this many times ``min_share``
     line_db: float | None = None  # a narrow line's height over its neighbourhood [dB]
     p_channel: float | None = None  # p of the largest per-channel share (None: not tested)
     # channels whose own share does not make the finding material (an effect every airframe

@@ -8,8 +8,9 @@ part comes in two forms: ``q-poly``, the terms scaled by a dynamic pressure prox
 with q), common to the channels with coefficients per channel; ``through-B``, the effective
 deflection bent by the terms and seen through the model's own control matrix,
 B[:, j] (terms of surface j). The best of the four sets is picked on each fold's fitting runs
-(the pick is in the null). Every real surface fades at large deflection (tanh-like, about 10 %
-at 20 deg): an odd finding must explain twice the materiality threshold (``ODD_FACTOR``).
+(the pick is in the null). Every real surface fades at large deflection, alike up and down
+(tanh-like, about 10 % at 20 deg), which a model affine in u cannot hold: an odd finding whose
+effectiveness at 20 deg is within that ordinary fading (``ORDINARY_FADING``) is not reported.
 Every real surface also adds profile drag that grows with the square of its deflection, even in
 it, on drag and (through the flaperons' differential drag) on yaw: an even finding's share of
 the Fx or Tz residual alone does not make it material (``DRAG_CHANNELS``); its aggregate share
@@ -130,12 +131,16 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
     return out
 
 
-# An odd finding (control power changing alike up and down) must explain this many times the
-# materiality threshold: every real surface fades at large deflection (tanh-like, about 10 % at
-# 20 deg), which an affine model misses; on clean tunnel data that alone explained up to 11 % of
-# the residual, and the fitted size of the fading is too noisy to tell it from more (up to 18 %
-# at 20 deg on clean data)
-ODD_FACTOR = 2.0
+# The ordinary fading of a surface: the effectiveness at 20 deg (relative to small
+# deflections, the odd part: the mean of +20 and -20 deg, median over the surfaces) that every
+# real control surface has. A plain flap's control power is nearly linear to about 10-15 deg and
+# fades beyond as the flow separates on the deflected flap; the virtual tunnel's surfaces follow
+# s tanh(d / s) with s = 35 deg (0.90 at 20 deg, 0.86 at 25 deg). A model affine in u cannot
+# hold that fading, so it is always in the residual of a well-fitted model (on clean tunnel data
+# it explained 15-22 % of the residual of Fy, Ty or Tz, estimated at 0.90-0.94); an odd finding
+# is an effect when the surfaces keep less than 85 % of their control power at 20 deg or gain
+# any: a fading larger than ordinary (a stalled or damaged surface), or control power growing
+ORDINARY_FADING = (0.85, 1.0)
 # An even finding's share of these channels alone does not make it material: the surfaces' own
 # deflection drag (Delta C_D ~ delta^2) is there on every airframe; on clean tunnel data it
 # explained up to 28.6 % of Fx's residual and 11 % of Tz's (5-7 % of the aggregate)
@@ -178,7 +183,23 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
     }
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
     if term["part"] == "odd":
-        finding.min_share_factor = ODD_FACTOR
+        fading = odd_effectiveness(eff)
+        params["odd_effectiveness_at_20deg"] = fading
+        lo, hi = ORDINARY_FADING
+        if lo <= fading <= hi:
+            finding.unresolved = (
+                f"the odd part is the surfaces' ordinary fading: {fading:.2f} of their "
+                f"small-deflection control power at 20 deg (median), within {lo:g}-{hi:g}, which "
+                "every surface has and a model affine in u cannot hold (--augment adds it)"
+            )
     else:
         finding.immaterial_channels = DRAG_CHANNELS
     return finding
+
+
+def odd_effectiveness(effectiveness: dict) -> float:
+    """The odd part of the effectiveness at 20 deg (the mean of +20 and -20 deg, where the even
+    part cancels), median over the surfaces: 1 is linear, below 1 fading."""
+    return float(
+        np.median([(v["at_plus_20deg"] + v["at_minus_20deg"]) / 2 for v in effectiveness.values()])
+    )

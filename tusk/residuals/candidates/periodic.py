@@ -6,6 +6,12 @@ remains is one that the observations at the same instant do not explain. The sha
 at the refined frequency, with amplitude and phase per run, fitted on even blocks of each run and
 scored on the odd ones. A measurement artefact: the fix is a notch at the frequency, or a
 sinusoid fitted and removed per run.
+
+A line that the model's observation carries too (``SENSOR_LINE_DB`` over its neighbourhood at
+the same frequency) is not reported: the flow itself oscillates there (shed vortices, a gust),
+the probes see it, and the residual's line is the part of that real load the model mispredicts
+(the vortex reaches the wing later than the probes); a notch would remove real loads. A rig
+vibration loads the balance and no sensor sees it.
 """
 
 from __future__ import annotations
@@ -15,11 +21,14 @@ import numpy as np
 from ...effects import PERIODIC
 from ...runs import WRENCH
 from ..selection.blocks import block_coefficients, block_fitted, block_test
-from ..selection.spectral import peak_test, refine_frequency
+from ..selection.spectral import peak_ratio, peak_test, refine_frequency, spectra
 from .common import ARTEFACT, Context, Finding
 
 FAMILY = PERIODIC
 N_BLOCKS = 16
+# a line this high over its neighbourhood in the observation says the flow oscillates (the
+# height that makes a residual line clear, Settings.min_line_db's default)
+SENSOR_LINE_DB = 10.0
 
 
 def sinusoid_basis(t: np.ndarray, f_hz: float):
@@ -92,4 +101,30 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
     )
     finding.line_db = float(10 * np.log10(np.e) * stat)  # stat is a natural log power ratio
     params["line_height_db"] = finding.line_db
+    seen_db, column = sensor_line_db(ctx, f_hat)
+    params["observation_line_db"] = seen_db
+    if seen_db >= SENSOR_LINE_DB:
+        finding.unresolved = (
+            f"the model's observation carries the same {f_hat:.2f} Hz line ({seen_db:.1f} dB over "
+            f"its neighbourhood, in {column}): the flow oscillates there (shed vortices, a "
+            "gust) and the sensors see it, not a vibration of the balance; a notch would remove "
+            "real loads"
+        )
     return finding
+
+
+def sensor_line_db(ctx: Context, f_hz: float) -> tuple[float, str]:
+    """The height [dB] of the observation's spectrum at ``f_hz`` (+-1 bin) over its
+    neighbourhood, the largest over its columns, and that column's name. One column at a time
+    (the observation of a long campaign is large)."""
+    o, t, design = ctx.data.o, ctx.data.t, ctx.design_full
+    names = list(getattr(ctx.model, "obs_names", None) or [])
+    best, where = -np.inf, ""
+    for c in range(o.shape[1]):
+        freqs, power, weight = spectra(o[:, c : c + 1], t, design)
+        mean = np.tensordot(weight / weight.sum(), power, axes=1)
+        k = int(np.argmin(np.abs(freqs - f_hz)))
+        ratio = peak_ratio(mean)[max(k - 1, 0) : k + 2, 0].max()
+        if ratio > best:
+            best, where = float(ratio), names[c] if c < len(names) else f"observation {c}"
+    return float(10 * np.log10(np.e) * best), where
