@@ -414,6 +414,41 @@ def curve_table(cases: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def curve_figure(cases: list[dict], path: Path) -> None:
+    """The detection limit as a figure: per family, the first-step held-out share (aggregate
+    and largest channel) and its p-values against strength, with the thresholds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = Settings()
+    singles = [c for c in cases if c["effect"] != "none" and "+" not in c["effect"]]
+    fig, (ax_share, ax_p) = plt.subplots(1, 2, figsize=(10, 4))
+    for family, color in zip(sorted({c["effect"] for c in singles}), "bgrcmyk", strict=False):
+        cs = sorted((c for c in singles if c["effect"] == family), key=lambda c: c["strength"])
+        x = [c["strength"] for c in cs]
+        f = [c["result"]["step0"][family] for c in cs]
+        ax_share.plot(x, [100 * v["share"] for v in f], "o-", color=color, label=f"{family}")
+        ax_share.plot(
+            x, [100 * v["top_channel_share"] for v in f], "s--", color=color, label="top channel"
+        )
+        ax_p.semilogy(x, [v["p"] for v in f], "o-", color=color, label=family)
+        ax_p.semilogy(
+            x, [v["p_channel"] or 1.0 for v in f], "s--", color=color, label="top channel"
+        )
+    ax_share.axhline(100 * s.min_share, color="k", lw=0.8, ls=":", label="materiality")
+    ax_share.set(xlabel="strength (x the tunnel's default)", ylabel="held-out share [%]")
+    ax_p.axhline(s.alpha / (2 * len(s.families)), color="k", lw=0.8, ls=":", label="alpha / 2m")
+    ax_p.set(xlabel="strength (x the tunnel's default)", ylabel="p (300 null draws)")
+    for ax in (ax_share, ax_p):
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _run(job) -> dict:
     plant, effect, strength, seed, cache, schedules, rounds = job
     if plant == "independent":
@@ -483,6 +518,7 @@ def main(argv=None) -> int:
         "--iterate", action="store_true", help="diagnose, augment and diagnose again until none"
     )
     ap.add_argument("--curve", action="store_true", help="also the detection-limit table")
+    ap.add_argument("--figure", type=Path, default=None, help="--curve: write its figure here")
     ap.add_argument("--jobs", type=int, default=1)
     add_executor_options(ap)
     ap.add_argument("--out", type=Path, default=Path("study-out"))
@@ -529,6 +565,8 @@ def main(argv=None) -> int:
         text += ("\n\n" if text else "") + pair_table(pairs)
     if args.curve:
         text += "\n\n" + curve_table(singles)
+        if args.figure:
+            curve_figure(singles, args.figure)
     if args.iterate:
         final = [c["result"]["final_verdict"] for c in cases]
         text += (

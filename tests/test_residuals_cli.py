@@ -72,7 +72,9 @@ def test_diagnose_writes_json_report_and_augmented_model(delayed_campaign, tmp_p
     assert "measurement-delay" in (report / "report.md").read_text()
     model = load_augmented(aug)
     assert model.wrench_shift_s == pytest.approx(e["parameters"]["delay_s"])
-    assert f"data: {delayed_campaign.name}" in (report / "report.md").read_text()
+    text = (report / "report.md").read_text()
+    assert f"data: {delayed_campaign.name}" in text
+    assert all(f"- {rule}" in text for rule in payload["rules"])  # the rules, stated
     run = runs.read_campaign(delayed_campaign).runs[-1]
     assert model.predict_run(run).shape == (len(run), 6)
 

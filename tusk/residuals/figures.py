@@ -293,6 +293,7 @@ def write_report(diagnosis, ba, payload: dict, out_dir: str | Path) -> Path:
         ],
     )
     s = payload["settings"]
+    rules = "\n".join(f"- {r}" for r in payload.get("rules", []))
     text = (
         f"""# Residual diagnosis
 
@@ -307,9 +308,9 @@ runs, {payload["data"]["samples"]} samples, {payload["data"]["folds"]} folds).
 
 ## Every test
 
-An effect passes with p <= {s["alpha"]} / (families tested in the step) and a held-out share
-of at least {100 * s["min_share"]:.0f} % of the within-run residual variance ({s["n_null"]}
-null draws).
+{s["n_null"]} null draws; the rules that decided which findings are effects:
+
+{rules}
 
 {tested}
 
