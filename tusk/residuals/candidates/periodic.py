@@ -101,7 +101,10 @@ def test(ctx: Context, r_analysis: np.ndarray) -> Finding:
     )
     finding.line_db = float(10 * np.log10(np.e) * stat)  # stat is a natural log power ratio
     params["line_height_db"] = finding.line_db
-    seen_db, column = sensor_line_db(ctx, f_hat)
+    key = (FAMILY, "observation line", f_hat)  # the same base residual in every step
+    if key not in ctx.cache:
+        ctx.cache[key] = sensor_line_db(ctx, f_hat)
+    seen_db, column = ctx.cache[key]
     params["observation_line_db"] = seen_db
     if seen_db >= SENSOR_LINE_DB:
         finding.unresolved = (
