@@ -111,8 +111,9 @@ def test_ordinary_fading_is_not_reported():
     # tunnel's tanh fading, 0.90); it explains a material share, the estimate says what it is
     d, _ = run(Effects(softening=0.10))
     f = d.steps[0]["control-nonlinearity"]
-    assert f.parameters["part"] == "odd" and max(f.share, f.top_channel_share) > 0.2
     assert f.parameters["odd_effectiveness_at_20deg"] == pytest.approx(0.90, abs=0.03)
+    assert f.parameters["set_aside_share"] > 0.1  # the odd part was material by its share
+    assert f.parameters["part"] == "even"  # tested on its own: the plant has no even part
     assert d.verdict == "none"
     assert any("ordinary fading" in n for n in d.notes)
 

@@ -166,8 +166,9 @@ def materiality_rules(s: Settings) -> list[str]:
         "the sensors see (shed vortices, a gust), not a vibration of the balance",
         "an odd control nonlinearity whose effectiveness at 20 deg is within ordinary surface "
         f"fading ({nonlinear.ORDINARY_FADING[0]:g}-{nonlinear.ORDINARY_FADING[1]:g} of the "
-        "small-deflection control power, median over the surfaces) is not reported: every "
-        "surface fades so, and a model affine in u cannot hold it",
+        "small-deflection control power, median over the surfaces) is not reported (every "
+        "surface fades so, and a model affine in u cannot hold it); the even part is then "
+        "tested on its own",
         "an even control nonlinearity's share of Fx or Tz alone does not count (every surface's "
         "deflection drag is even in it)",
         "an estimate the data do not resolve is not reported: a delay or servo lag under one "
@@ -283,7 +284,7 @@ def _diagnose(
     r = ctx.remove(ctx.rs)
     remaining = list(s.families)
     notes: list[str] = []
-    noted: set[str] = set()  # families whose unreported finding has its note
+    noted: set = set()  # the families (and what they set aside) that have their note
     effects: list[Effect] = []
     steps: list[dict[str, Finding]] = []
     with Progress(s.max_effects * len(remaining), "diagnose", quiet=quiet) as bar:
@@ -295,6 +296,10 @@ def _diagnose(
             steps.append(found)
             m = len(found)
             for f in found.values():  # the estimate decides whether the effect is resolved
+                set_aside = f.parameters.get("set_aside")  # what a family set aside, and why
+                if set_aside and (f.family, "set aside") not in noted:
+                    noted.add((f.family, "set aside"))
+                    notes.append(f"{f.family}: {set_aside}")
                 if not significant(f, m, s):
                     continue
                 if f.refine is not None:

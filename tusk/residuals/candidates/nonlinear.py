@@ -10,7 +10,8 @@ deflection bent by the terms and seen through the model's own control matrix,
 B[:, j] (terms of surface j). The best of the four sets is picked on each fold's fitting runs
 (the pick is in the null). Every real surface fades at large deflection, alike up and down
 (tanh-like, about 10 % at 20 deg), which a model affine in u cannot hold: an odd finding whose
-effectiveness at 20 deg is within that ordinary fading (``ORDINARY_FADING``) is not reported.
+effectiveness at 20 deg is within that ordinary fading (``ORDINARY_FADING``) is set aside and
+the even part tested on its own.
 Every real surface also adds profile drag that grows with the square of its deflection, even in
 it, on drag and (through the flaperons' differential drag) on yaw: an even finding's share of
 the Fx or Tz residual alone does not make it material (``DRAG_CHANNELS``); its aggregate share
@@ -148,6 +149,10 @@ DRAG_CHANNELS = (WRENCH.index("Fx_n"), WRENCH.index("Tz_nm"))
 
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
+    """The best of the four term sets (the pick in the null). When that is the odd part and
+    its estimate is the surfaces' ordinary fading, the even part is tested on its own (the pick
+    of its two sets in the null), so that the fading does not hide an asymmetry or an
+    interaction; the set-aside fading is named in ``parameters["set_aside"]``."""
     q_ref = float(np.mean(ctx.concat(q_proxy, weighted=False))) or 1.0
     terms = [
         {"kind": kind, "part": part, "q_ref": q_ref}
@@ -163,16 +168,40 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
             ),
         )
 
-    res = ctx.shift_test(make, len(terms), r, perp=True)
-    term = terms[res.best]
-    x = make(res.best)  # float32, taken to float64 a block of rows at a time
+    eff = _effectiveness(ctx, r)
+    fading = odd_effectiveness(eff)
+    finding = _finding(ctx, r, terms, make, list(range(len(terms))), eff)
+    lo, hi = ORDINARY_FADING
+    if finding.parameters["part"] == "odd" and lo <= fading <= hi:
+        odd_share, odd_p = finding.share, finding.p_value
+        finding = _finding(
+            ctx, r, terms, make, [g for g, t in enumerate(terms) if t["part"] == "even"], eff
+        )
+        finding.parameters["set_aside"] = (
+            f"the odd part (held-out share {100 * odd_share:.1f} %, p {odd_p:.3g}) is the "
+            f"surfaces' ordinary fading: {fading:.2f} of their small-deflection control power "
+            "at 20 deg (median), "
+            f"within {lo:g}-{hi:g}, which every surface has and a model affine in u cannot hold "
+            "(--augment would add it); the even part is tested on its own"
+        )
+        finding.parameters["set_aside_share"] = odd_share
+    finding.parameters["odd_effectiveness_at_20deg"] = fading
+    return finding
+
+
+def _finding(
+    ctx: Context, r: np.ndarray, terms: list, make, sets: list[int], eff: dict
+) -> Finding:
+    """The shift test over the term ``sets`` (indices into ``terms``) and its finding."""
+    res = ctx.shift_test(lambda i: make(sets[i]), len(sets), r, perp=True)
+    term = terms[sets[res.best]]
+    x = make(sets[res.best])  # float32, taken to float64 a block of rows at a time
     coef = fit_coefficients(x, r, ridge=ctx.ridge)  # (6, k)
     axes = (0,) if term["kind"] == "q-poly" else (0, 1)
     rms = np.sqrt(sum_squares(x, axes) / (x.size / x.shape[-1]))
     size = rms * np.abs(coef).sum(axis=0)
     names = term_names(term)
     top = [names[i] for i in np.argsort(size)[::-1][:3]]
-    eff = _effectiveness(ctx, r)
     params = {
         "effectiveness": eff,
         "leading_terms": top,
@@ -182,17 +211,7 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         "linearized at the previous command); or retrain a model not affine in u",
     }
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
-    if term["part"] == "odd":
-        fading = odd_effectiveness(eff)
-        params["odd_effectiveness_at_20deg"] = fading
-        lo, hi = ORDINARY_FADING
-        if lo <= fading <= hi:
-            finding.unresolved = (
-                f"the odd part is the surfaces' ordinary fading: {fading:.2f} of their "
-                f"small-deflection control power at 20 deg (median), within {lo:g}-{hi:g}, which "
-                "every surface has and a model affine in u cannot hold (--augment adds it)"
-            )
-    else:
+    if term["part"] == "even":
         finding.immaterial_channels = DRAG_CHANNELS
     return finding
 
