@@ -8,8 +8,10 @@ part comes in two forms: ``q-poly``, the terms scaled by a dynamic pressure prox
 with q), common to the channels with coefficients per channel; ``through-B``, the effective
 deflection bent by the terms and seen through the model's own control matrix,
 B[:, j] (terms of surface j). The best of the four sets is picked on each fold's fitting runs
-(the pick is in the null). Every real surface fades at large deflection (tanh-like, about 10 %
-at 20 deg): an odd finding must explain twice the materiality threshold (``ODD_FACTOR``).
+(the pick is in the null). Every real surface fades at large deflection, alike up and down
+(tanh-like, about 10 % at 20 deg), which a model affine in u cannot hold: an odd finding whose
+effectiveness at 20 deg is within that ordinary fading (``ORDINARY_FADING``) is set aside and
+the even part tested on its own.
 Every real surface also adds profile drag that grows with the square of its deflection, even in
 it, on drag and (through the flaperons' differential drag) on yaw: an even finding's share of
 the Fx or Tz residual alone does not make it material (``DRAG_CHANNELS``); its aggregate share
@@ -130,12 +132,16 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
     return out
 
 
-# An odd finding (control power changing alike up and down) must explain this many times the
-# materiality threshold: every real surface fades at large deflection (tanh-like, about 10 % at
-# 20 deg), which an affine model misses; on clean tunnel data that alone explained up to 11 % of
-# the residual, and the fitted size of the fading is too noisy to tell it from more (up to 18 %
-# at 20 deg on clean data)
-ODD_FACTOR = 2.0
+# The ordinary fading of a surface: the effectiveness at 20 deg (relative to small
+# deflections, the odd part: the mean of +20 and -20 deg, median over the surfaces) that every
+# real control surface has. A plain flap's control power is nearly linear to about 10-15 deg and
+# fades beyond as the flow separates on the deflected flap; the virtual tunnel's surfaces follow
+# s tanh(d / s) with s = 35 deg (0.90 at 20 deg, 0.86 at 25 deg). A model affine in u cannot
+# hold that fading, so it is always in the residual of a well-fitted model (on clean tunnel data
+# it explained 15-22 % of the residual of Fy, Ty or Tz, estimated at 0.90-0.94); an odd finding
+# is an effect when the surfaces keep less than 85 % of their control power at 20 deg or gain
+# any: a fading larger than ordinary (a stalled or damaged surface), or control power growing
+ORDINARY_FADING = (0.85, 1.0)
 # An even finding's share of these channels alone does not make it material: the surfaces' own
 # deflection drag (Delta C_D ~ delta^2) is there on every airframe; on clean tunnel data it
 # explained up to 28.6 % of Fx's residual and 11 % of Tz's (5-7 % of the aggregate)
@@ -143,6 +149,10 @@ DRAG_CHANNELS = (WRENCH.index("Fx_n"), WRENCH.index("Tz_nm"))
 
 
 def test(ctx: Context, r: np.ndarray) -> Finding:
+    """The best of the four term sets (the pick in the null). When that is the odd part and
+    its estimate is the surfaces' ordinary fading, the even part is tested on its own (the pick
+    of its two sets in the null), so that the fading does not hide an asymmetry or an
+    interaction; the set-aside fading is named in ``parameters["set_aside"]``."""
     q_ref = float(np.mean(ctx.concat(q_proxy, weighted=False))) or 1.0
     terms = [
         {"kind": kind, "part": part, "q_ref": q_ref}
@@ -158,16 +168,40 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
             ),
         )
 
-    res = ctx.shift_test(make, len(terms), r, perp=True)
-    term = terms[res.best]
-    x = make(res.best)  # float32, taken to float64 a block of rows at a time
+    eff = _effectiveness(ctx, r)
+    fading = odd_effectiveness(eff)
+    finding = _finding(ctx, r, terms, make, list(range(len(terms))), eff)
+    lo, hi = ORDINARY_FADING
+    if finding.parameters["part"] == "odd" and lo <= fading <= hi:
+        odd_share, odd_p = finding.share, finding.p_value
+        finding = _finding(
+            ctx, r, terms, make, [g for g, t in enumerate(terms) if t["part"] == "even"], eff
+        )
+        finding.parameters["set_aside"] = (
+            f"the odd part (held-out share {100 * odd_share:.1f} %, p {odd_p:.3g}) is the "
+            f"surfaces' ordinary fading: {fading:.2f} of their small-deflection control power "
+            "at 20 deg (median), "
+            f"within {lo:g}-{hi:g}, which every surface has and a model affine in u cannot hold "
+            "(--augment would add it); the even part is tested on its own"
+        )
+        finding.parameters["set_aside_share"] = odd_share
+    finding.parameters["odd_effectiveness_at_20deg"] = fading
+    return finding
+
+
+def _finding(
+    ctx: Context, r: np.ndarray, terms: list, make, sets: list[int], eff: dict
+) -> Finding:
+    """The shift test over the term ``sets`` (indices into ``terms``) and its finding."""
+    res = ctx.shift_test(lambda i: make(sets[i]), len(sets), r, perp=True)
+    term = terms[sets[res.best]]
+    x = make(sets[res.best])  # float32, taken to float64 a block of rows at a time
     coef = fit_coefficients(x, r, ridge=ctx.ridge)  # (6, k)
     axes = (0,) if term["kind"] == "q-poly" else (0, 1)
     rms = np.sqrt(sum_squares(x, axes) / (x.size / x.shape[-1]))
     size = rms * np.abs(coef).sum(axis=0)
     names = term_names(term)
     top = [names[i] for i in np.argsort(size)[::-1][:3]]
-    eff = _effectiveness(ctx, r)
     params = {
         "effectiveness": eff,
         "leading_terms": top,
@@ -177,8 +211,14 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         "linearized at the previous command); or retrain a model not affine in u",
     }
     finding = Finding.of_shift(FAMILY, MODEL_TERM, res, params, ctx.fitted(x, r, perp=True), term)
-    if term["part"] == "odd":
-        finding.min_share_factor = ODD_FACTOR
-    else:
+    if term["part"] == "even":
         finding.immaterial_channels = DRAG_CHANNELS
     return finding
+
+
+def odd_effectiveness(effectiveness: dict) -> float:
+    """The odd part of the effectiveness at 20 deg (the mean of +20 and -20 deg, where the even
+    part cancels), median over the surfaces: 1 is linear, below 1 fading."""
+    return float(
+        np.median([(v["at_plus_20deg"] + v["at_minus_20deg"]) / 2 for v in effectiveness.values()])
+    )
