@@ -152,6 +152,11 @@ def test_solve_many_flags_a_bad_problem_and_solves_the_rest():
     assert state[2].tolist() == [3] * 4
     for i in (0, 1, 3, 4, 5):
         assert np.allclose(u[i], solve_box_qp(H[i], f[i], lo[i], hi[i], path="python")[0])
+    # on threads (slices of the batch, a workspace each): the same answers, the same count
+    u_t, state_t = np.empty_like(f), np.zeros(f.shape, np.int8)
+    assert boxqp_kernel.solve_many(H, f, lo, hi, u_t, state_t, threads=4) == 1
+    assert np.array_equal(u_t[state_t[:, 0] != 3], u[state[:, 0] != 3])
+    assert np.array_equal(state_t, state)
 
 
 @pytest.mark.parametrize("path", PATHS)

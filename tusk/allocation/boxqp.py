@@ -178,7 +178,7 @@ def solve_box_qp(
             out = np.array(state, dtype=np.int8)
         u = np.empty(n)
         kernel.load()
-        count = kernel.solve_capped(H, f, lo, hi, out, u, cap)
+        count = kernel.solve(H, f, lo, hi, out, u, *kernel.workspace(n), cap)
     elif path == "python":
         small = None
         if n <= _UNROLLED and cap < 0:
@@ -351,7 +351,7 @@ def _solve_small(H, f, lo, hi, state):
 
 
 def _solve_python(H, f, lo, hi, warm, cap):
-    """:func:`kernel.solve_one`, step for step, in Python floats; ``M`` from LAPACK."""
+    """:func:`kernel.solve`, step for step, in Python floats; ``M`` from LAPACK."""
     n = f.shape[0]
     fl, lol, hil = f.tolist(), lo.tolist(), hi.tolist()
     if n <= _UNROLLED:

@@ -1,14 +1,15 @@
 """The compiled box-QP kernel: :mod:`tusk.allocation.boxqp`'s method in numba, one and many.
 
 Optional: with numba installed (``pip install 'tusk-control[fast]'``) :data:`AVAILABLE` is True,
-and after :func:`load` the functions :func:`solve_one`, :func:`solve_capped` and
-:func:`solve_many` of this module are compiled and run the method of :mod:`tusk.allocation.boxqp`
-(the same steps and tolerances, so the same answers to rounding). numba is imported by
-:func:`load`, not with this module, so ``import tusk.allocation`` stays numpy-only; compiled code
-is cached on disk (``cache=True``): the first :func:`load` after an install compiles (20-60 s),
-later ones in a new process load it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel
-off (the tests of the fallback use it). Without numba these are plain Python functions,
-correct but slow; :mod:`tusk.allocation.boxqp` then uses its own Python path.
+and after :func:`load` the functions :func:`solve` (one problem, with a :func:`workspace` the
+caller holds) and :func:`solve_many` (a batch, on threads) of this module are compiled and run
+the method of :mod:`tusk.allocation.boxqp` (the same steps and tolerances, so the same answers
+to rounding). numba is imported by :func:`load`, not with this module, so
+``import tusk.allocation`` stays numpy-only; compiled code is cached on disk (``cache=True``):
+the first :func:`load` after an install compiles (20-60 s), later ones in a new process load
+it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel off (the tests of the fallback use
+it). Without numba these are plain Python functions, correct but slow;
+:mod:`tusk.allocation.boxqp` then uses its own Python path.
 """
 
 from __future__ import annotations
@@ -23,18 +24,17 @@ TAU = 1e-13  # relative tie tolerance on bounds (primal) and multipliers (dual)
 PRIMAL_DUAL_STEPS = 6  # solves of the primal-dual phase before the dual method takes over
 
 AVAILABLE = not os.environ.get("TUSK_NO_NUMBA") and find_spec("numba") is not None
-# Compiled by load(), in this order (callees first); "inline": compiled into the callers, as a
-# call passing arrays costs reference counting that is most of the time of a 4-variable solve.
+# Compiled by load(), in this order (callees first); "inline": compiled into the callers.
 _COMPILE = {
     "_factor": "inline",
     "_factor_solve": "inline",
     "_solve_set": "inline",
+    "_signed": "inline",
+    "_working_set": "inline",
     "_in": "inline",
     "_finish": "inline",
-    "_solve": "call",
-    "solve_capped": "call",
-    "solve_one": "call",
-    "solve_many": "call",
+    "solve": "call",
+    "_many": "call",
 }
 _loaded = False
 
@@ -42,19 +42,40 @@ _loaded = False
 def load() -> None:
     """Import numba and compile (or load from the cache) the kernel; does nothing the second
     time. Call it before using the solve functions of this module (the box backend does so at
-    construction, so a control loop never pays it on a tick)."""
+    construction, so a control loop never pays it on a tick).
+
+    The kernel allocates nothing (the caller passes :func:`workspace`), so it is compiled
+    without numba's reference counting (``_nrt=False``): with it, every array view and array
+    argument inside costs an atomic increment and decrement, which was 60-80 % of a 4-variable
+    solve (336 against 69 ns for an unconstrained one, 850 against 390 ns for a bounded one) and
+    a third of the call's dispatch. Where a numba version refuses the option, it is compiled
+    with it (the same code, slower).
+    """
     global _loaded
     if _loaded:
         return
     if not AVAILABLE:
         raise ImportError("numba is not installed (pip install 'tusk-control[fast]')")
     import numba
+    from numba.core.cpu import CPUTargetOptions
 
+    base = {"cache": True, "nogil": True}
+    if hasattr(CPUTargetOptions, "_nrt"):
+        base["_nrt"] = False
     names = globals()
     for name, how in _COMPILE.items():
         extra = {"inline": "always"} if how == "inline" else {}
-        names[name] = numba.njit(cache=True, nogil=True, **extra)(names[name])
+        names[name] = numba.njit(**base, **extra)(names[name])
     _loaded = True
+
+
+def workspace(n: int, problems_at_once: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(work, iwork)``: the scratch arrays of one solve of ``n`` variables (held by the caller
+    across solves), or with ``problems_at_once`` > 0 one per thread of :func:`solve_many`."""
+    shape = (3 * n + 9, n + 1), (3 * n + 1,)
+    if problems_at_once:
+        shape = tuple((problems_at_once, *s) for s in shape)
+    return np.empty(shape[0]), np.empty(shape[1], np.int64)
 
 
 def _factor(A, L, d, n):
@@ -125,24 +146,15 @@ def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
     return True
 
 
-def solve_capped(H, f, lo, hi, state, u, cap):
+def solve(H, f, lo, hi, state, u, work, iwork, cap):
     """Minimize ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``; writes ``u`` and ``state``.
 
     ``state`` (int8, n) holds the warm start on entry (the previous state; all FREE for none)
-    and the solution's state on exit. ``cap``: equality solves before giving up (< 0: the
-    default ``10 n + 10``). Returns the number of equality solves, or -1 when ``H`` is not
-    positive definite, -2 at the cap (numerical trouble: ``u`` is not to be used).
-    See :mod:`tusk.allocation.boxqp` for the method.
+    and the solution's state on exit; ``work``, ``iwork``: :func:`workspace`. ``cap``: equality
+    solves before giving up (< 0: the default ``10 n + 10``). Returns the number of equality
+    solves, or -1 when ``H`` is not positive definite, -2 at the cap (numerical trouble: ``u``
+    is not to be used). See :mod:`tusk.allocation.boxqp` for the method.
     """
-    n = f.shape[0]
-    work = np.empty((3 * n + 9, n + 1))
-    iwork = np.empty(3 * n + 1, np.int64)
-    return _solve(H, f, lo, hi, state, u, cap, work, iwork)
-
-
-def _solve(H, f, lo, hi, state, u, cap, work, iwork):
-    """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 9, >= n + 1) floats,
-    ``iwork`` (>= 3n + 1) int64 (numba allocates slowly: one workspace serves a batch)."""
     n = f.shape[0]
     L = work[0:n, 0:n]
     M = work[n : 2 * n, 0:n]
@@ -212,12 +224,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
                     side[i] = w
                 else:
                     side[i] = FREE
-    t = 0
-    for i in range(n):
-        if side[i] != FREE:
-            T[t] = i
-            c[t] = hi[i] if side[i] == UPPER else lo[i]
-            t += 1
+    t = _working_set(side, lo, hi, T, c, n)
     count = 0
     # primal-dual phase (Hintermueller, Ito & Kunisch 2003, here on the range-space solve):
     # bounds with wrong-signed multipliers leave and violated ones join, all at once; a set that
@@ -230,9 +237,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
         changed = False
         for a in range(t):
             i = T[a]
-            s = side[i]
-            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
-            if g < -tau_g:
+            if _signed(side[i], nu[a]) < -tau_g:
                 side[i] = FREE
                 changed = True
         for i in range(n):
@@ -245,12 +250,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
                     changed = True
         if not changed:
             return _finish(side, u, lo, hi, state, n, count)
-        t = 0
-        for i in range(n):
-            if side[i] != FREE:
-                T[t] = i
-                c[t] = hi[i] if side[i] == UPPER else lo[i]
-                t += 1
+        t = _working_set(side, lo, hi, T, c, n)
     # drop phase: until every multiplier has its sign (the empty set always has)
     while True:
         if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
@@ -259,8 +259,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
         worst = -tau_g
         k = -1
         for a in range(t):
-            s = side[T[a]]
-            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+            g = _signed(side[T[a]], nu[a])
             lam[a] = g
             if g < worst:
                 worst = g
@@ -320,16 +319,13 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
                 u[i] = u_end[i]
             t += 1
             for a in range(t):
-                s = side[T[a]]
-                lam[a] = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+                lam[a] = _signed(side[T[a]], nu[a])
             p = -1
         else:  # partial step: bound T[k] leaves; p is still on its way
             for i in range(n):
                 u[i] += step * (u_end[i] - u[i])
             for a in range(t + 1):
-                s = side[T[a]]
-                g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
-                lam[a] += step * (g - lam[a])
+                lam[a] += step * (_signed(side[T[a]], nu[a]) - lam[a])
             side[T[k]] = FREE
             for a in range(k, t):
                 T[a] = T[a + 1]
@@ -337,6 +333,23 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
                 lam[a] = lam[a + 1]
             t -= 1
     return _finish(side, u, lo, hi, state, n, count)
+
+
+def _working_set(side, lo, hi, T, c, n):
+    """The bound variables of ``side`` in ``T`` with their values in ``c``; returns their
+    number."""
+    t = 0
+    for i in range(n):
+        if side[i] != FREE:
+            T[t] = i
+            c[t] = hi[i] if side[i] == UPPER else lo[i]
+            t += 1
+    return t
+
+
+def _signed(side, g):
+    """The multiplier ``g`` with the sign that must be >= 0 at the optimum (0 for FIXED)."""
+    return g if side == LOWER else (-g if side == UPPER else 0.0)
 
 
 def _in(T, t, i):
@@ -362,24 +375,43 @@ def _finish(side, u, lo, hi, state, n, count):
     return count
 
 
-def solve_one(H, f, lo, hi, state, u):
-    """:func:`solve_capped` with the default cap (fewer arguments: numba's call costs per one)."""
-    return solve_capped(H, f, lo, hi, state, u, -1)
+def _many(H, f, lo, hi, u, state, work, iwork):
+    """:func:`solve` for each of N problems (H (N, n, n), the rest (N, n)), each cold; returns
+    the number that failed (their rows of ``state`` hold 3)."""
+    N, n = f.shape
+    bad = 0
+    for k in range(N):
+        for i in range(n):
+            state[k, i] = FREE
+        if solve(H[k], f[k], lo[k], hi[k], state[k], u[k], work, iwork, -1) < 0:
+            bad += 1
+            for i in range(n):
+                state[k, i] = 3
+    return bad
 
 
-def solve_many(H, f, lo, hi, u, state):
-    """:func:`solve_one` for each of N problems (H (N, n, n), the rest (N, n)), each cold.
+def solve_many(H, f, lo, hi, u, state, threads: int | None = None) -> int:
+    """:func:`solve` for each of N problems, each cold, on ``threads`` threads (default: one
+    per CPU, for batches of at least 4096); writes ``u`` and ``state`` (N, n).
 
-    Returns the number of problems that failed (-1 or -2 from :func:`solve_capped`); their
+    The kernel holds no Python lock (``nogil``), so contiguous slices of the problems run in
+    parallel. Returns the number of problems that failed (-1 or -2 from :func:`solve`); their
     rows of ``state`` hold 3.
     """
     N, n = f.shape
-    work = np.empty((3 * n + 9, n + 1))
-    iwork = np.empty(3 * n + 1, np.int64)
-    bad = 0
-    for k in range(N):
-        state[k, :] = FREE
-        if _solve(H[k], f[k], lo[k], hi[k], state[k], u[k], -1, work, iwork) < 0:
-            bad += 1
-            state[k, :] = 3
-    return bad
+    if threads is None:
+        threads = (os.cpu_count() or 1) if N >= 4096 else 1
+    threads = max(1, min(threads, N))
+    work, iwork = workspace(n, threads)
+    if threads == 1:
+        return _many(H, f, lo, hi, u, state, work[0], iwork[0])
+    from concurrent.futures import ThreadPoolExecutor
+
+    edges = np.linspace(0, N, threads + 1).astype(int)
+    parts = [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    with ThreadPoolExecutor(threads) as pool:
+        runs = [
+            pool.submit(_many, H[s], f[s], lo[s], hi[s], u[s], state[s], work[t], iwork[t])
+            for t, s in enumerate(parts)
+        ]
+        return sum(r.result() for r in runs)

@@ -58,16 +58,17 @@ class BoxBackend(Backend):
         self._state = np.zeros(n, np.int8)
         if self._direct:  # compile or load the kernel now, not on the loop's first tick
             boxqp_kernel.load()
-            self._solve_one = boxqp_kernel.solve_one
-            self._solve_one(
-                np.eye(1), np.zeros(1), -np.ones(1), np.ones(1), np.zeros(1, np.int8), np.empty(1)
-            )
+            self._kernel = boxqp_kernel.solve
+            self._work, self._iwork = boxqp_kernel.workspace(n)
+            one = np.ones(n)
+            state = self._state.copy()
+            self._kernel(np.eye(n), one, -one, one, state, one.copy(), self._work, self._iwork, -1)
 
     def solve(self, qp: AllocationQP) -> BackendResult:
         if self._direct:
             state = self._state.copy()
             u = np.empty(self.n)
-            count = self._solve_one(qp.H, qp.f, qp.lo, qp.hi, state, u)
+            count = self._kernel(qp.H, qp.f, qp.lo, qp.hi, state, u, self._work, self._iwork, -1)
             if count < 0:
                 raise ValueError(
                     "H is not positive definite" if count == -1 else "iteration cap reached"
