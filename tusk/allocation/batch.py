@@ -7,7 +7,8 @@ dimension, and problems leave the working set as soon as their active set repeat
 the KKT conditions hold). The iteration can cycle on a few problems (about 1 in 30,000 of the
 benchmark family); those still unconverged after ``2 n + 2`` iterations are solved one by one by
 :func:`~tusk.allocation.boxqp.solve_box_qp` (the dual method, which always ends). Where the
-compiled kernel is installed (numba), it solves every problem instead, one after the other.
+compiled kernel is installed (numba), it solves every problem instead, one after the other on
+each of the CPUs' threads.
 Work is done in chunks to stay in cache.
 """
 
@@ -102,9 +103,8 @@ def solve_box_batch(
     state : (N, n) int8, per variable FREE 0, LOWER -1, UPPER 1, FIXED 2.
     """
     N, n = f.shape
-    if boxqp_kernel.AVAILABLE and max_iter is None:
-        ut, st = _solve_compiled(H.transpose(1, 2, 0), f.T, lo.T, hi.T)
-        return ut.T, st.T
+    if _compiled(max_iter):
+        return _solve_compiled(H, f, lo, hi)
     u = np.empty((N, n))
     state = np.empty((N, n), dtype=np.int8)
     for s in range(0, N, CHUNK):
@@ -122,8 +122,6 @@ def solve_box_batch(
 
 def _solve_lanes(H, f, lo, hi, max_iter):
     """The active-set iteration on lanes: H (n, n, N), f, lo, hi (n, N)."""
-    if boxqp_kernel.AVAILABLE and max_iter is None:
-        return _solve_compiled(H, f, lo, hi)
     n, N = f.shape
     state = np.where(lo == hi, FIXED, FREE).astype(np.int8)
     # the unconstrained optimum first (fixed variables aside)
@@ -160,23 +158,22 @@ def _solve_lanes(H, f, lo, hi, max_iter):
     return out_u, out_s
 
 
+def _compiled(max_iter: int | None) -> bool:
+    """Whether the compiled kernel solves the batch (installed; it has no iteration cap)."""
+    return boxqp_kernel.AVAILABLE and max_iter is None
+
+
 def _solve_compiled(H, f, lo, hi):
-    """Every lane by the compiled kernel (problem axis first there); same layout out."""
-    n, N = f.shape
-    u = np.empty((N, n))
-    state = np.empty((N, n), dtype=np.int8)
+    """Every problem by the compiled kernel, on threads; H (N, n, n), f, lo, hi (N, n) (the
+    problem axis first, as the kernel reads them); returns u, state (N, n)."""
+    u = np.empty(f.shape)
+    state = np.empty(f.shape, dtype=np.int8)
     boxqp_kernel.load()
-    bad = boxqp_kernel.solve_many(
-        np.ascontiguousarray(H.transpose(2, 0, 1)),
-        np.ascontiguousarray(f.T),
-        np.ascontiguousarray(lo.T),
-        np.ascontiguousarray(hi.T),
-        u,
-        state,
-    )
+    c = np.ascontiguousarray
+    bad = boxqp_kernel.solve_many(c(H), c(f), c(lo), c(hi), u, state)
     if bad:
         raise AllocationError(f"box: {bad} problems with H not positive definite")
-    return u.T, state.T
+    return u, state
 
 
 @dataclass(frozen=True, eq=False)
@@ -348,7 +345,7 @@ def _chunk(A, weights, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, u
     step = np.full((n, N), np.inf) if dt is None else rate_step(rate.T, np.where(good_dt, dt, 0.0))
     lo, hi, recovering = rate_box(up, lb.T, ub.T, step)
     w2, Q = weights
-    Hb, fb = qp_terms(  # the one builder, on (N, ...) problems, then to lanes
+    Hb, fb = qp_terms(  # the one builder, on (N, ...) problems
         B if finite.all() else np.ascontiguousarray(Bt.transpose(2, 0, 1)),
         (yt - At).T,
         up.T,
@@ -358,17 +355,23 @@ def _chunk(A, weights, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, u
         w2=w2,
         Q=Q,
     )
-    H = np.ascontiguousarray(Hb.transpose(1, 2, 0))
-    f = np.ascontiguousarray(fb.T)
+    if backend == "box" and _compiled(max_iter):  # the kernel reads the problem axis first
+        u_rows, state_rows = _solve_compiled(Hb, fb, lo.T, hi.T)
+        u, state = u_rows.T, state_rows.T
+    else:
+        H = np.ascontiguousarray(Hb.transpose(1, 2, 0))
+        f = np.ascontiguousarray(fb.T)
+        if backend == "box":
+            u, state = _solve_lanes(H, f, lo, hi, max_iter)
+        else:
+            u = _ldl_solve(H, f)
     if backend == "box":
-        u, state = _solve_lanes(H, f, lo, hi, max_iter)
         active = state != FREE
         code = np.where(active.any(0), _SAT, _OPT)
         if recovering is not None:
             code = np.where(recovering.any(0), _REC, code)
         lower, upper = (state == LOWER) | (state == FIXED), (state == UPPER) | (state == FIXED)
     else:
-        u = _ldl_solve(H, f)
         lower, upper = u < lo, u > hi
         code = np.where((lower | upper).any(0), _UNC if backend == "closed-form" else _CLIP, _OPT)
         if backend == "closed-form-clip":

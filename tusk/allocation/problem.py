@@ -153,6 +153,8 @@ def rate_step(rate: np.ndarray, dt: float | None) -> np.ndarray:
     """``rate * dt`` in [deg], with ``inf`` where there is no rate limit (also for dt = 0)."""
     if dt is None:
         return np.full_like(rate, np.inf)
+    if type(dt) is float and dt > 0.0:  # one problem's dt: inf * dt is inf already
+        return rate * dt
     return np.where(np.isinf(rate), np.inf, rate * dt)
 
 
@@ -199,6 +201,18 @@ def frozen_instance(cls, **fields):
     return obj
 
 
+_IDENTITY: dict[int, np.ndarray] = {}
+
+
+def _identity(n: int) -> np.ndarray:
+    """The (n, n) identity, made once per size (``np.eye`` costs more than the product)."""
+    eye = _IDENTITY.get(n)
+    if eye is None:
+        eye = _IDENTITY[n] = np.eye(n)
+        eye.flags.writeable = False
+    return eye
+
+
 def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, ridge=None):
     """THE builder of the standard form's ``H`` and ``f`` (module docstring), for one problem or
     a batch: every path that allocates (:meth:`AllocationProblem.to_qp`, the
@@ -213,7 +227,7 @@ def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, rid
     Bt = B.T if B.ndim == 2 else np.swapaxes(B, -1, -2)
     BtQ = Bt * w2 if w2 is not None else (Bt @ Q if Q is not None else Bt)
     H = BtQ @ B
-    H += (l0 + l1) * np.eye(B.shape[-1]) if ridge is None else ridge
+    H += (l0 + l1) * _identity(B.shape[-1]) if ridge is None else ridge
     f = BtQ @ r if r.ndim == 1 else (BtQ @ r[..., None])[..., 0]
     f += l1 * u_prev
     f += l0 * u_trim

@@ -119,10 +119,10 @@ def classify(
 def unusable_data(qp: AllocationQP) -> tuple[Status, str] | None:
     """Why ``qp`` must not reach a solver (non-finite or overflowing H, f, h or bounds), or
     None. Checked in microseconds, before a solver can stall or print on such data."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        peak = max(float(np.abs(qp.H).max()), float(np.abs(qp.f).max()))
-        bounds_nan = bool(np.isnan(qp.lo).any() or np.isnan(qp.hi).any())
-        h_nan = qp.h is not None and bool(np.isnan(qp.h).any())
+    # abs, max and isnan raise no floating-point warnings on inf or NaN: no errstate (1 us)
+    peak = max(float(np.abs(qp.H).max()), float(np.abs(qp.f).max()))
+    bounds_nan = bool(np.isnan(qp.lo).any() or np.isnan(qp.hi).any())
+    h_nan = qp.h is not None and bool(np.isnan(qp.h).any())
     if not math.isfinite(peak) or bounds_nan or h_nan:
         return Status.FALLBACK_NAN, "non-finite QP data (an overflowing A, B or y_des)"
     if peak > MAX_QP_MAGNITUDE:
