@@ -47,6 +47,7 @@ __all__ = [
     "unconstrained_optimum",
 ]
 
+_K = kernel.PYTHON  # the kernel's steps as plain Python: one definition for both paths
 _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
 _EYE: dict[int, np.ndarray] = {}
 
@@ -363,23 +364,7 @@ def _solve_python(H, f, lo, hi, warm, cap):
         if info != 0:
             return None, None, -1
         u0 = x.tolist()
-    scale = 1.0
-    outside = False
-    for i in range(n):
-        x, a, b = u0[i], lol[i], hil[i]
-        if a == b:
-            outside = True
-            x = a
-        elif x < a:
-            outside = True
-            x = a
-        elif x > b:
-            outside = True
-            x = b
-        if x > scale:
-            scale = x
-        elif -x > scale:
-            scale = -x
+    outside, scale = _K["_clipped_scale"](u0, lol, hil, n)
     if not outside:
         return np.array(u0), np.zeros(n, np.int8), 1
     if not math.isfinite(sum(u0)):
@@ -400,23 +385,9 @@ def _solve_python(H, f, lo, hi, warm, cap):
     hmax = max(H.diagonal().tolist())
     tau_g = TAU * max(max(map(abs, fl)), hmax * scale)
     side = [FREE] * n
-    use_warm = warm is not None and len(warm) == n
-    for i in range(n):
-        if lol[i] == hil[i]:
-            side[i] = FIXED
-        elif u0[i] < lol[i] or u0[i] > hil[i]:
-            s = LOWER if u0[i] < lol[i] else UPPER
-            side[i] = s
-            if use_warm and warm[i] != s:
-                use_warm = False
-    if use_warm:
-        for i in range(n):
-            if side[i] != FIXED:
-                w = int(warm[i])
-                if (w == LOWER and lol[i] > -np.inf) or (w == UPPER and hil[i] < np.inf):
-                    side[i] = w
-                else:
-                    side[i] = FREE
+    no_warm = warm is None or len(warm) != n
+    warm = [FREE] * n if no_warm else (warm.tolist() if hasattr(warm, "tolist") else list(warm))
+    _K["_start"](u0, lol, hil, warm, side, n)
     T = [i for i in range(n) if side[i] != FREE]
     c = [hil[i] if side[i] == UPPER else lol[i] for i in T]
     count = 0
@@ -424,21 +395,8 @@ def _solve_python(H, f, lo, hi, warm, cap):
     for _ in range(kernel.PRIMAL_DUAL_STEPS):
         nu, u = _solve_set(M, u0, c, T, *big)
         count += 1
-        changed = False
-        for i, g in zip(T, nu, strict=True):
-            if _signed(side[i], g) < -tau_g:
-                side[i] = FREE
-                changed = True
-        bound = set(T)
-        for i in range(n):
-            if side[i] == FREE and i not in bound:
-                if u[i] < lol[i] - tau:
-                    side[i] = LOWER
-                    changed = True
-                elif u[i] > hil[i] + tau:
-                    side[i] = UPPER
-                    changed = True
-        if not changed:
+        joined = _K["_join"](side, u, lol, hil, tau, n)
+        if not (_K["_leave"](side, T, len(T), nu, tau_g) or joined):
             return _finish(side, u, lol, hil, count)
         T = [i for i in range(n) if side[i] != FREE]
         c = [hil[i] if side[i] == UPPER else lol[i] for i in T]
@@ -446,11 +404,8 @@ def _solve_python(H, f, lo, hi, warm, cap):
     while True:
         nu, u = _solve_set(M, u0, c, T, *big)
         count += 1
-        lam = [_signed(side[i], g) for i, g in zip(T, nu, strict=True)]
-        worst, k = -tau_g, -1
-        for a, g in enumerate(lam):
-            if g < worst:
-                worst, k = g, a
+        lam = [0.0] * len(T)
+        k = _K["_worst"](side, T, len(T), nu, lam, tau_g)
         if k < 0:
             break
         side[T[k]] = FREE
@@ -460,14 +415,7 @@ def _solve_python(H, f, lo, hi, warm, cap):
     cap = 10 * n + 10 if cap < 0 else cap
     while True:
         if p < 0:
-            worst = tau
-            for i in range(n):
-                if side[i] == FREE:
-                    x = u[i]
-                    if lol[i] - x > worst:
-                        worst, p = lol[i] - x, i
-                    elif x - hil[i] > worst:
-                        worst, p = x - hil[i], i
+            p = _K["_most_violated"](side, u, lol, hil, tau, n)
             if p < 0:
                 break
             T.append(p)
@@ -482,16 +430,8 @@ def _solve_python(H, f, lo, hi, warm, cap):
             return None, None, -2
         nu, u_end = _solve_set(M, u0, c, T, *big)
         count += 1
-        g_end = [_signed(side[i], g) for i, g in zip(T, nu, strict=True)]
-        step, k = 1.0, -1
-        for a in range(len(T) - 1):
-            if side[T[a]] == FIXED:
-                continue
-            g = g_end[a]
-            if g < -tau_g and lam[a] - g > 0.0:
-                r = lam[a] / (lam[a] - g)
-                if r < step:
-                    step, k = r, a
+        step, k = _K["_sign_change"](side, T, len(T) - 1, lam, nu, tau_g)
+        g_end = [_K["_signed"](side[i], g) for i, g in zip(T, nu, strict=True)]
         if k < 0:  # full step: p joins the working set
             u, lam, p = u_end, g_end, -1
         else:  # partial step: bound T[k] leaves; p is still on its way
@@ -503,18 +443,12 @@ def _solve_python(H, f, lo, hi, warm, cap):
 
 
 def _finish(side, u, lo, hi, count):
-    """``(u, state, count)``: bound variables exactly at their bounds, free ones clipped; the
-    kernel's own ending (:func:`boxqp_kernel._finish`, plain Python where numba is absent)."""
+    """``(u, state, count)``: bound variables exactly at their bounds, free ones clipped, by the
+    kernel's own ending (:func:`boxqp_kernel._finish`)."""
     n = len(side)
-    u, state = np.array(u, dtype=float), np.empty(n, np.int8)
-    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-    kernel._finish(np.array(side, dtype=np.int8), u, lo, hi, state, n, count)
-    return u, state, count
-
-
-def _signed(side: int, g: float) -> float:
-    """The multiplier with the sign that must be >= 0 at the optimum (0 for FIXED)."""
-    return g if side == LOWER else (-g if side == UPPER else 0.0)
+    state = [FREE] * n
+    _K["_finish"](side, u, lo, hi, state, n, count)
+    return np.array(u, dtype=float), np.array(state, dtype=np.int8), count
 
 
 def _solve_set(M, u0, c, T, Mnp=None, u0np=None):
@@ -527,10 +461,12 @@ def _solve_set(M, u0, c, T, Mnp=None, u0np=None):
     if t == 0:
         return [], list(u0)
     if Mnp is not None and t > 2:
+        # take, not fancy indexing: a third to a fifth of the cost at these sizes; M symmetric
+        MT = Mnp.take(T, 1)
         rhs = np.array(c)
-        rhs -= u0np[T]
-        _, nu, info = lapack.dposv(Mnp[np.ix_(T, T)], rhs, lower=1)
-        u = u0np + Mnp[:, T] @ nu
+        rhs -= u0np.take(T)
+        _, nu, info = lapack.dposv(MT.take(T, 0), rhs, lower=1)
+        u = u0np + MT @ nu
         return nu.tolist(), u.tolist()
     cols = [M[i] for i in T]
     rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from importlib.util import find_spec
+from types import FunctionType
 
 import numpy as np
 
@@ -31,7 +32,13 @@ _COMPILE = {
     "_solve_set": "inline",
     "_signed": "inline",
     "_working_set": "inline",
-    "_in": "inline",
+    "_clipped_scale": "inline",
+    "_start": "inline",
+    "_join": "inline",
+    "_leave": "inline",
+    "_worst": "inline",
+    "_most_violated": "inline",
+    "_sign_change": "inline",
     "_finish": "inline",
     "solve": "call",
     "_many": "call",
@@ -174,21 +181,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
     if not _factor(H, L, dH, n):
         return -1
     _factor_solve(L, f, u0, n)
-    scale = 1.0
-    outside = False
-    for i in range(n):
-        x = u0[i]
-        if lo[i] == hi[i]:
-            outside = True
-            x = lo[i]
-        elif x < lo[i]:
-            outside = True
-            x = lo[i]
-        elif x > hi[i]:
-            outside = True
-            x = hi[i]
-        if abs(x) > scale:
-            scale = abs(x)
+    outside, scale = _clipped_scale(u0, lo, hi, n)
     if not outside:
         for i in range(n):
             u[i] = u0[i]
@@ -205,25 +198,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
             fmax = abs(f[i])
         have[i] = 0
     tau_g = TAU * max(fmax, hmax * scale)
-    # the start: fixed variables, then the warm state if it holds every bound u0 violates
-    use_warm = True
-    for i in range(n):
-        side[i] = FREE
-        if lo[i] == hi[i]:
-            side[i] = FIXED
-        elif u0[i] < lo[i] or u0[i] > hi[i]:
-            s = LOWER if u0[i] < lo[i] else UPPER
-            side[i] = s
-            if state[i] != s:
-                use_warm = False
-    if use_warm:
-        for i in range(n):
-            if side[i] != FIXED:
-                w = state[i]
-                if (w == LOWER and lo[i] > -np.inf) or (w == UPPER and hi[i] < np.inf):
-                    side[i] = w
-                else:
-                    side[i] = FREE
+    _start(u0, lo, hi, state, side, n)
     t = _working_set(side, lo, hi, T, c, n)
     count = 0
     # primal-dual phase (Hintermueller, Ito & Kunisch 2003, here on the range-space solve):
@@ -234,21 +209,8 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
         if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
             return -2
         count += 1
-        changed = False
-        for a in range(t):
-            i = T[a]
-            if _signed(side[i], nu[a]) < -tau_g:
-                side[i] = FREE
-                changed = True
-        for i in range(n):
-            if side[i] == FREE and not _in(T, t, i):
-                if u[i] < lo[i] - tau:
-                    side[i] = LOWER
-                    changed = True
-                elif u[i] > hi[i] + tau:
-                    side[i] = UPPER
-                    changed = True
-        if not changed:
+        joined = _join(side, u, lo, hi, tau, n)  # first: the bounds leaving now stay out
+        if not (_leave(side, T, t, nu, tau_g) or joined):
             return _finish(side, u, lo, hi, state, n, count)
         t = _working_set(side, lo, hi, T, c, n)
     # drop phase: until every multiplier has its sign (the empty set always has)
@@ -256,14 +218,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
         if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
             return -2
         count += 1
-        worst = -tau_g
-        k = -1
-        for a in range(t):
-            g = _signed(side[T[a]], nu[a])
-            lam[a] = g
-            if g < worst:
-                worst = g
-                k = a
+        k = _worst(side, T, t, nu, lam, tau_g)
         if k < 0:
             break
         side[T[k]] = FREE
@@ -278,15 +233,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
         cap = 10 * n + 10
     while True:
         if p < 0:
-            worst = tau
-            for i in range(n):
-                if side[i] == FREE:
-                    if lo[i] - u[i] > worst:
-                        worst = lo[i] - u[i]
-                        p = i
-                    elif u[i] - hi[i] > worst:
-                        worst = u[i] - hi[i]
-                        p = i
+            p = _most_violated(side, u, lo, hi, tau, n)
             if p < 0:
                 break
             T[t] = p
@@ -302,18 +249,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
         if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, dt, rhs, nu, u_end):
             return -2
         count += 1
-        step = 1.0
-        k = -1
-        for a in range(t):
-            s = side[T[a]]
-            if s == FIXED:
-                continue
-            g = nu[a] if s == LOWER else -nu[a]
-            if g < -tau_g and lam[a] - g > 0.0:
-                r = lam[a] / (lam[a] - g)
-                if r < step:
-                    step = r
-                    k = a
+        step, k = _sign_change(side, T, t, lam, nu, tau_g)
         if k < 0:  # full step: p joins the working set
             for i in range(n):
                 u[i] = u_end[i]
@@ -352,11 +288,125 @@ def _signed(side, g):
     return g if side == LOWER else (-g if side == UPPER else 0.0)
 
 
-def _in(T, t, i):
+def _clipped_scale(u0, lo, hi, n):
+    """``(outside, scale)``: whether the unconstrained optimum ``u0`` leaves the box (or a
+    variable is fixed), and the largest magnitude of ``u0`` clipped into the box, at least 1
+    (the scale of the primal tie tolerance)."""
+    scale = 1.0
+    outside = False
+    for i in range(n):
+        x = u0[i]
+        if lo[i] == hi[i]:
+            outside = True
+            x = lo[i]
+        elif x < lo[i]:
+            outside = True
+            x = lo[i]
+        elif x > hi[i]:
+            outside = True
+            x = hi[i]
+        if abs(x) > scale:
+            scale = abs(x)
+    return outside, scale
+
+
+def _start(u0, lo, hi, warm, side, n):
+    """The first working set, in ``side``: fixed variables (``lo == hi``), the bounds the
+    unconstrained optimum ``u0`` violates, or instead the warm state ``warm`` (the previous
+    solution's, all FREE for none) where it holds every one of those, as the previous active set
+    of a slowly varying problem does; a warm bound that is infinite now is dropped."""
+    use_warm = True
+    for i in range(n):
+        side[i] = FREE
+        if lo[i] == hi[i]:
+            side[i] = FIXED
+        elif u0[i] < lo[i] or u0[i] > hi[i]:
+            s = LOWER if u0[i] < lo[i] else UPPER
+            side[i] = s
+            if warm[i] != s:
+                use_warm = False
+    if use_warm:
+        for i in range(n):
+            if side[i] != FIXED:
+                w = warm[i]
+                if (w == LOWER and lo[i] > -np.inf) or (w == UPPER and hi[i] < np.inf):
+                    side[i] = w
+                else:
+                    side[i] = FREE
+
+
+def _join(side, u, lo, hi, tau, n):
+    """The primal-dual step's joins: each free variable outside its box by more than ``tau``
+    is bound at that side; True if any was."""
+    changed = False
+    for i in range(n):
+        if side[i] == FREE:
+            if u[i] < lo[i] - tau:
+                side[i] = LOWER
+                changed = True
+            elif u[i] > hi[i] + tau:
+                side[i] = UPPER
+                changed = True
+    return changed
+
+
+def _leave(side, T, t, nu, tau_g):
+    """The primal-dual step's leaves: each bound of ``T[:t]`` whose multiplier ``nu`` has the
+    wrong sign (beyond ``tau_g``) is freed; True if any was."""
+    changed = False
     for a in range(t):
-        if T[a] == i:
-            return True
-    return False
+        i = T[a]
+        if _signed(side[i], nu[a]) < -tau_g:
+            side[i] = FREE
+            changed = True
+    return changed
+
+
+def _worst(side, T, t, nu, lam, tau_g):
+    """The signed multipliers of ``T[:t]`` into ``lam``; the position of the most wrong-signed
+    one (beyond ``tau_g``), or -1 when all have their sign."""
+    worst = -tau_g
+    k = -1
+    for a in range(t):
+        g = _signed(side[T[a]], nu[a])
+        lam[a] = g
+        if g < worst:
+            worst = g
+            k = a
+    return k
+
+
+def _most_violated(side, u, lo, hi, tau, n):
+    """The free variable farthest outside its box (by more than ``tau``), or -1."""
+    worst = tau
+    p = -1
+    for i in range(n):
+        if side[i] == FREE:
+            if lo[i] - u[i] > worst:
+                worst = lo[i] - u[i]
+                p = i
+            elif u[i] - hi[i] > worst:
+                worst = u[i] - hi[i]
+                p = i
+    return p
+
+
+def _sign_change(side, T, t, lam, nu, tau_g):
+    """The dual step toward the multipliers ``nu`` from ``lam`` (signed) on ``T[:t]``: the
+    fraction at which the first multiplier reaches 0, and its position (1.0, -1: none does)."""
+    step = 1.0
+    k = -1
+    for a in range(t):
+        s = side[T[a]]
+        if s == FIXED:
+            continue
+        g = _signed(s, nu[a])
+        if g < -tau_g and lam[a] - g > 0.0:
+            r = lam[a] / (lam[a] - g)
+            if r < step:
+                step = r
+                k = a
+    return step, k
 
 
 def _finish(side, u, lo, hi, state, n, count):
@@ -415,3 +465,17 @@ def solve_many(H, f, lo, hi, u, state, threads: int | None = None) -> int:
             for t, s in enumerate(parts)
         ]
         return sum(r.result() for r in runs)
+
+
+def _plain_python() -> dict:
+    """The kernel's functions as plain Python calling each other, whatever :func:`load` has
+    compiled since: the Python path (:mod:`tusk.allocation.boxqp`) runs the steps they define
+    on lists through these, so each step has one definition."""
+    names = dict(globals())
+    for name in _COMPILE:
+        fn = names[name]
+        names[name] = FunctionType(fn.__code__, names, name, fn.__defaults__)
+    return {name: names[name] for name in _COMPILE}
+
+
+PYTHON = _plain_python()
