@@ -12,7 +12,8 @@ surfaces and m = 3, 6 wrench rows:
   compiled path and on the Python path, ``qpsolvers:daqp``, ``osqp`` and ``closed-form``, with
   the ratio to daqp from the same run (aim: box at most 0.5x daqp everywhere);
 - at 6x4: ``allocate_batch`` problems/s (compiled and Python path, and ``closed-form``), and the
-  compiled kernel alone on standard-form problems (aim: 5,000,000/s); and the one-shot
+  compiled kernel alone on standard-form problems on one thread and on one per CPU (aim:
+  5,000,000/s); and the one-shot
   ``solve_allocation(problem, backend="box")`` on problems it has not seen, against the
   stateful solve (aim: within 2x).
 
@@ -110,9 +111,10 @@ def batches(size: int) -> dict:
         H = np.stack([q.H for q in qps])
         f, lo, hi = (np.stack([getattr(q, a) for q in qps]) for a in ("f", "lo", "hi"))
         u, state = np.empty_like(f), np.zeros(f.shape, np.int8)
-        out["kernel solve_many (compiled)"] = best(
-            lambda: boxqp_kernel.solve_many(H, f, lo, hi, u, state)
-        )
+        for threads in (1, os.cpu_count() or 1):
+            out[f"kernel solve_many, {threads} thread(s)"] = best(
+                lambda t=threads: boxqp_kernel.solve_many(H, f, lo, hi, u, state, threads=t)
+            )
     saved = boxqp_kernel.AVAILABLE
     boxqp_kernel.AVAILABLE = False  # the numpy lanes, as without numba
     try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from tusk.allocation import boxqp_kernel, make_backend, solve_allocation
 from tusk.allocation.batch import solve_box_batch
 from tusk.allocation.boxqp import FIXED, FREE, LOWER, UPPER, compiled, solve_box_qp
 from tusk.allocation.family import sized_family
+from tusk.allocation.problem import rate_step
 from tusk.errors import AllocationError
 
 SIZES = [(3, 4), (6, 4), (3, 8), (6, 8), (6, 12), (3, 16), (6, 16)]
@@ -189,3 +191,22 @@ def test_an_unknown_path_is_a_config_error_naming_the_choices():
 
     with pytest.raises(ConfigError, match="'compiled', 'python'"):
         solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), path="gpu")
+
+
+@needs_numba
+def test_the_python_path_runs_the_kernels_steps_as_plain_python_after_compilation():
+    boxqp_kernel.load()
+    assert all(type(fn) is types.FunctionType for fn in boxqp_kernel.PYTHON.values())
+    assert type(boxqp_kernel.solve) is not types.FunctionType  # the module's are compiled
+    qp = sized_family(3, n=8, seed=1).qps()[2]
+    u_p, s_p, _ = solve_box_qp(qp.H, qp.f, qp.lo, qp.hi, path="python")
+    u_c, s_c, _ = solve_box_qp(qp.H, qp.f, qp.lo, qp.hi, path="compiled")
+    assert np.max(np.abs(u_p - u_c)) <= 1e-12 * max(1.0, np.abs(u_c).max())
+    assert np.array_equal(s_p, s_c) and s_c.any()
+
+
+def test_a_rate_step_is_unbounded_where_the_rate_is_and_zero_where_dt_is():
+    rate = np.array([150.0, np.inf])
+    assert rate_step(rate, 0.01).tolist() == [1.5, np.inf]
+    assert rate_step(rate, 0.0).tolist() == [0.0, np.inf]  # not inf * 0 = nan
+    assert rate_step(rate, np.array([0.0, 0.02])).tolist() == [0.0, np.inf]

@@ -155,7 +155,8 @@ def rate_step(rate: np.ndarray, dt: float | None) -> np.ndarray:
         return np.full_like(rate, np.inf)
     if type(dt) is float and dt > 0.0:  # one problem's dt: inf * dt is inf already
         return rate * dt
-    return np.where(np.isinf(rate), np.inf, rate * dt)
+    limited = np.isfinite(rate)  # inf * 0 would be NaN (and warn)
+    return np.where(limited, np.where(limited, rate, 0.0) * dt, np.inf)
 
 
 @dataclass(frozen=True, eq=False)
