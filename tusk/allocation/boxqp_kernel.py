@@ -54,9 +54,9 @@ def load() -> None:
     The kernel allocates nothing (the caller passes :func:`workspace`), so it is compiled
     without numba's reference counting (``_nrt=False``): with it, every array view and array
     argument inside costs an atomic increment and decrement, which was 60-80 % of a 4-variable
-    solve (336 against 69 ns for an unconstrained one, 850 against 390 ns for a bounded one) and
-    a third of the call's dispatch. Where a numba version refuses the option, it is compiled
-    with it (the same code, slower).
+    solve (unconstrained ones 400 -> 80 ns, bounded ones 930 -> 400 ns) and a third of the
+    call's dispatch. Where a numba version lacks the option, the same code is compiled with
+    reference counting (slower).
     """
     global _loaded
     if _loaded:
@@ -76,12 +76,13 @@ def load() -> None:
     _loaded = True
 
 
-def workspace(n: int, problems_at_once: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def workspace(n: int, copies: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """``(work, iwork)``: the scratch arrays of one solve of ``n`` variables (held by the caller
-    across solves), or with ``problems_at_once`` > 0 one per thread of :func:`solve_many`."""
+    across solves), or with ``copies`` > 0 that many, stacked (one per thread of
+    :func:`solve_many`)."""
     shape = (3 * n + 9, n + 1), (3 * n + 1,)
-    if problems_at_once:
-        shape = tuple((problems_at_once, *s) for s in shape)
+    if copies:
+        shape = tuple((copies, *s) for s in shape)
     return np.empty(shape[0]), np.empty(shape[1], np.int64)
 
 
