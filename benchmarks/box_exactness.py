@@ -9,8 +9,9 @@ cold (``solve_many``) and warm-started through the sequence (the stateful backen
 path warm-started, and ``qpsolvers:quadprog`` (Goldfarb-Idnani in C, exact to rounding) as the
 reference (``qpsolvers:daqp`` where quadprog refuses a problem: it fails on ``lo == hi``).
 Reported per size: the largest bound violation (aim 0), the largest distance to the
-reference relative to ``max(1, |u_ref|)`` (aim 1e-9), the largest distance between the paths,
-the largest natural KKT residual ``|u - clip(u - (Hu - f) / diag H)|`` and the most solves.
+reference relative to ``max(1, |u_ref|)`` (aim 1e-9), the largest distance between the paths
+(in deg, and relative to ``max(1, |u_ref|)``: aim 1e-12), the largest natural KKT residual
+``|u - clip(u - (Hu - f) / diag H)|`` and the most solves.
 """
 
 from __future__ import annotations
@@ -70,9 +71,9 @@ def study(m: int, n: int, problems: int, seed: int = 10, python: bool = True) ->
             "max_natural_residual": float(natural),
         }
     if boxqp_kernel.AVAILABLE and python:
-        out["max_diff_compiled_python"] = float(
-            np.max(np.abs(paths["compiled warm"] - paths["python warm"]))
-        )
+        gap = np.abs(paths["compiled warm"] - paths["python warm"]).max(axis=1)
+        out["max_diff_compiled_python"] = float(gap.max())
+        out["max_rel_diff_compiled_python"] = float(np.max(gap / scale))
     out["reference_max_bound_violation"] = float(max(np.max(lo - u_ref), np.max(u_ref - hi), 0.0))
     return out
 
@@ -106,7 +107,8 @@ def main(argv: list[str] | None = None) -> dict:
                 f"kkt {row[p]['max_natural_residual']:.1e}"
                 for p in paths
             )
-            + f"; compiled-python {row.get('max_diff_compiled_python', float('nan')):.1e}"
+            + f"; compiled-python {row.get('max_diff_compiled_python', float('nan')):.1e} deg"
+            + f" ({row.get('max_rel_diff_compiled_python', float('nan')):.1e} relative)"
             + f"; most solves {row.get('max_solves_python', '-')}"
             + f"; reference by daqp {row['reference_by_daqp']}",
             flush=True,
