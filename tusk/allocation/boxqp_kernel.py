@@ -1,20 +1,22 @@
 """The compiled box-QP kernel: :mod:`tusk.allocation.boxqp`'s method in numba, one and many.
 
 Optional: with numba installed (``pip install 'tusk-control[fast]'``) :data:`AVAILABLE` is True,
-and after :func:`load` the functions :func:`solve_one`, :func:`solve_capped` and
-:func:`solve_many` of this module are compiled and run the method of :mod:`tusk.allocation.boxqp`
-(the same steps and tolerances, so the same answers to rounding). numba is imported by
-:func:`load`, not with this module, so ``import tusk.allocation`` stays numpy-only; compiled code
-is cached on disk (``cache=True``): the first :func:`load` after an install compiles (20-60 s),
-later ones in a new process load it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel
-off (the tests of the fallback use it). Without numba these are plain Python functions,
-correct but slow; :mod:`tusk.allocation.boxqp` then uses its own Python path.
+and after :func:`load` the functions :func:`solve` (one problem, with a :func:`workspace` the
+caller holds) and :func:`solve_many` (a batch, on threads) of this module are compiled and run
+the method of :mod:`tusk.allocation.boxqp` (the same steps and tolerances, so the same answers
+to rounding). numba is imported by :func:`load`, not with this module, so
+``import tusk.allocation`` stays numpy-only; compiled code is cached on disk (``cache=True``):
+the first :func:`load` after an install compiles (20-60 s), later ones in a new process load
+it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel off (the tests of the fallback use
+it). Without numba these are plain Python functions, correct but slow;
+:mod:`tusk.allocation.boxqp` then uses its own Python path.
 """
 
 from __future__ import annotations
 
 import os
 from importlib.util import find_spec
+from types import FunctionType
 
 import numpy as np
 
@@ -23,18 +25,23 @@ TAU = 1e-13  # relative tie tolerance on bounds (primal) and multipliers (dual)
 PRIMAL_DUAL_STEPS = 6  # solves of the primal-dual phase before the dual method takes over
 
 AVAILABLE = not os.environ.get("TUSK_NO_NUMBA") and find_spec("numba") is not None
-# Compiled by load(), in this order (callees first); "inline": compiled into the callers, as a
-# call passing arrays costs reference counting that is most of the time of a 4-variable solve.
+# Compiled by load(), in this order (callees first); "inline": compiled into the callers.
 _COMPILE = {
     "_factor": "inline",
     "_factor_solve": "inline",
     "_solve_set": "inline",
-    "_in": "inline",
+    "_signed": "inline",
+    "_working_set": "inline",
+    "_clipped_scale": "inline",
+    "_start": "inline",
+    "_join": "inline",
+    "_leave": "inline",
+    "_worst": "inline",
+    "_most_violated": "inline",
+    "_sign_change": "inline",
     "_finish": "inline",
-    "_solve": "call",
-    "solve_capped": "call",
-    "solve_one": "call",
-    "solve_many": "call",
+    "solve": "call",
+    "_many": "call",
 }
 _loaded = False
 
@@ -42,19 +49,41 @@ _loaded = False
 def load() -> None:
     """Import numba and compile (or load from the cache) the kernel; does nothing the second
     time. Call it before using the solve functions of this module (the box backend does so at
-    construction, so a control loop never pays it on a tick)."""
+    construction, so a control loop never pays it on a tick).
+
+    The kernel allocates nothing (the caller passes :func:`workspace`), so it is compiled
+    without numba's reference counting (``_nrt=False``): with it, every array view and array
+    argument inside costs an atomic increment and decrement, which was 60-80 % of a 4-variable
+    solve (unconstrained ones 400 -> 80 ns, bounded ones 930 -> 400 ns) and a third of the
+    call's dispatch. Where a numba version lacks the option, the same code is compiled with
+    reference counting (slower).
+    """
     global _loaded
     if _loaded:
         return
     if not AVAILABLE:
         raise ImportError("numba is not installed (pip install 'tusk-control[fast]')")
     import numba
+    from numba.core.cpu import CPUTargetOptions
 
+    base = {"cache": True, "nogil": True}
+    if hasattr(CPUTargetOptions, "_nrt"):
+        base["_nrt"] = False
     names = globals()
     for name, how in _COMPILE.items():
         extra = {"inline": "always"} if how == "inline" else {}
-        names[name] = numba.njit(cache=True, nogil=True, **extra)(names[name])
+        names[name] = numba.njit(**base, **extra)(names[name])
     _loaded = True
+
+
+def workspace(n: int, copies: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(work, iwork)``: the scratch arrays of one solve of ``n`` variables (held by the caller
+    across solves), or with ``copies`` > 0 that many, stacked (one per thread of
+    :func:`solve_many`)."""
+    shape = (3 * n + 9, n + 1), (3 * n + 1,)
+    if copies:
+        shape = tuple((copies, *s) for s in shape)
+    return np.empty(shape[0]), np.empty(shape[1], np.int64)
 
 
 def _factor(A, L, d, n):
@@ -125,24 +154,15 @@ def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
     return True
 
 
-def solve_capped(H, f, lo, hi, state, u, cap):
+def solve(H, f, lo, hi, state, u, work, iwork, cap):
     """Minimize ``1/2 u'Hu - f'u`` on ``lo <= u <= hi``; writes ``u`` and ``state``.
 
     ``state`` (int8, n) holds the warm start on entry (the previous state; all FREE for none)
-    and the solution's state on exit. ``cap``: equality solves before giving up (< 0: the
-    default ``10 n + 10``). Returns the number of equality solves, or -1 when ``H`` is not
-    positive definite, -2 at the cap (numerical trouble: ``u`` is not to be used).
-    See :mod:`tusk.allocation.boxqp` for the method.
+    and the solution's state on exit; ``work``, ``iwork``: :func:`workspace`. ``cap``: equality
+    solves before giving up (< 0: the default ``10 n + 10``). Returns the number of equality
+    solves, or -1 when ``H`` is not positive definite, -2 at the cap (numerical trouble: ``u``
+    is not to be used). See :mod:`tusk.allocation.boxqp` for the method.
     """
-    n = f.shape[0]
-    work = np.empty((3 * n + 9, n + 1))
-    iwork = np.empty(3 * n + 1, np.int64)
-    return _solve(H, f, lo, hi, state, u, cap, work, iwork)
-
-
-def _solve(H, f, lo, hi, state, u, cap, work, iwork):
-    """:func:`solve_capped` with its workspace: ``work`` (>= 3n + 9, >= n + 1) floats,
-    ``iwork`` (>= 3n + 1) int64 (numba allocates slowly: one workspace serves a batch)."""
     n = f.shape[0]
     L = work[0:n, 0:n]
     M = work[n : 2 * n, 0:n]
@@ -162,21 +182,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     if not _factor(H, L, dH, n):
         return -1
     _factor_solve(L, f, u0, n)
-    scale = 1.0
-    outside = False
-    for i in range(n):
-        x = u0[i]
-        if lo[i] == hi[i]:
-            outside = True
-            x = lo[i]
-        elif x < lo[i]:
-            outside = True
-            x = lo[i]
-        elif x > hi[i]:
-            outside = True
-            x = hi[i]
-        if abs(x) > scale:
-            scale = abs(x)
+    outside, scale = _clipped_scale(u0, lo, hi, n)
     if not outside:
         for i in range(n):
             u[i] = u0[i]
@@ -193,31 +199,8 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
             fmax = abs(f[i])
         have[i] = 0
     tau_g = TAU * max(fmax, hmax * scale)
-    # the start: fixed variables, then the warm state if it holds every bound u0 violates
-    use_warm = True
-    for i in range(n):
-        side[i] = FREE
-        if lo[i] == hi[i]:
-            side[i] = FIXED
-        elif u0[i] < lo[i] or u0[i] > hi[i]:
-            s = LOWER if u0[i] < lo[i] else UPPER
-            side[i] = s
-            if state[i] != s:
-                use_warm = False
-    if use_warm:
-        for i in range(n):
-            if side[i] != FIXED:
-                w = state[i]
-                if (w == LOWER and lo[i] > -np.inf) or (w == UPPER and hi[i] < np.inf):
-                    side[i] = w
-                else:
-                    side[i] = FREE
-    t = 0
-    for i in range(n):
-        if side[i] != FREE:
-            T[t] = i
-            c[t] = hi[i] if side[i] == UPPER else lo[i]
-            t += 1
+    _start(u0, lo, hi, state, side, n)
+    t = _working_set(side, lo, hi, T, c, n)
     count = 0
     # primal-dual phase (Hintermueller, Ito & Kunisch 2003, here on the range-space solve):
     # bounds with wrong-signed multipliers leave and violated ones join, all at once; a set that
@@ -227,44 +210,16 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
         if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
             return -2
         count += 1
-        changed = False
-        for a in range(t):
-            i = T[a]
-            s = side[i]
-            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
-            if g < -tau_g:
-                side[i] = FREE
-                changed = True
-        for i in range(n):
-            if side[i] == FREE and not _in(T, t, i):
-                if u[i] < lo[i] - tau:
-                    side[i] = LOWER
-                    changed = True
-                elif u[i] > hi[i] + tau:
-                    side[i] = UPPER
-                    changed = True
-        if not changed:
+        joined = _join(side, u, lo, hi, tau, n)  # first: the bounds leaving now stay out
+        if not (_leave(side, T, t, nu, tau_g) or joined):
             return _finish(side, u, lo, hi, state, n, count)
-        t = 0
-        for i in range(n):
-            if side[i] != FREE:
-                T[t] = i
-                c[t] = hi[i] if side[i] == UPPER else lo[i]
-                t += 1
+        t = _working_set(side, lo, hi, T, c, n)
     # drop phase: until every multiplier has its sign (the empty set always has)
     while True:
         if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
             return -2
         count += 1
-        worst = -tau_g
-        k = -1
-        for a in range(t):
-            s = side[T[a]]
-            g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
-            lam[a] = g
-            if g < worst:
-                worst = g
-                k = a
+        k = _worst(side, T, t, nu, lam, tau_g)
         if k < 0:
             break
         side[T[k]] = FREE
@@ -279,15 +234,7 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
         cap = 10 * n + 10
     while True:
         if p < 0:
-            worst = tau
-            for i in range(n):
-                if side[i] == FREE:
-                    if lo[i] - u[i] > worst:
-                        worst = lo[i] - u[i]
-                        p = i
-                    elif u[i] - hi[i] > worst:
-                        worst = u[i] - hi[i]
-                        p = i
+            p = _most_violated(side, u, lo, hi, tau, n)
             if p < 0:
                 break
             T[t] = p
@@ -303,33 +250,19 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
         if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, dt, rhs, nu, u_end):
             return -2
         count += 1
-        step = 1.0
-        k = -1
-        for a in range(t):
-            s = side[T[a]]
-            if s == FIXED:
-                continue
-            g = nu[a] if s == LOWER else -nu[a]
-            if g < -tau_g and lam[a] - g > 0.0:
-                r = lam[a] / (lam[a] - g)
-                if r < step:
-                    step = r
-                    k = a
+        step, k = _sign_change(side, T, t, lam, nu, tau_g)
         if k < 0:  # full step: p joins the working set
             for i in range(n):
                 u[i] = u_end[i]
             t += 1
             for a in range(t):
-                s = side[T[a]]
-                lam[a] = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
+                lam[a] = _signed(side[T[a]], nu[a])
             p = -1
         else:  # partial step: bound T[k] leaves; p is still on its way
             for i in range(n):
                 u[i] += step * (u_end[i] - u[i])
             for a in range(t + 1):
-                s = side[T[a]]
-                g = nu[a] if s == LOWER else (-nu[a] if s == UPPER else 0.0)
-                lam[a] += step * (g - lam[a])
+                lam[a] += step * (_signed(side[T[a]], nu[a]) - lam[a])
             side[T[k]] = FREE
             for a in range(k, t):
                 T[a] = T[a + 1]
@@ -339,11 +272,142 @@ def _solve(H, f, lo, hi, state, u, cap, work, iwork):
     return _finish(side, u, lo, hi, state, n, count)
 
 
-def _in(T, t, i):
+def _working_set(side, lo, hi, T, c, n):
+    """The bound variables of ``side`` in ``T`` with their values in ``c``; returns their
+    number."""
+    t = 0
+    for i in range(n):
+        if side[i] != FREE:
+            T[t] = i
+            c[t] = hi[i] if side[i] == UPPER else lo[i]
+            t += 1
+    return t
+
+
+def _signed(side, g):
+    """The multiplier ``g`` with the sign that must be >= 0 at the optimum (0 for FIXED)."""
+    return g if side == LOWER else (-g if side == UPPER else 0.0)
+
+
+def _clipped_scale(u0, lo, hi, n):
+    """``(outside, scale)``: whether the unconstrained optimum ``u0`` leaves the box (or a
+    variable is fixed), and the largest magnitude of ``u0`` clipped into the box, at least 1
+    (the scale of the primal tie tolerance)."""
+    scale = 1.0
+    outside = False
+    for i in range(n):
+        x = u0[i]
+        if lo[i] == hi[i]:
+            outside = True
+            x = lo[i]
+        elif x < lo[i]:
+            outside = True
+            x = lo[i]
+        elif x > hi[i]:
+            outside = True
+            x = hi[i]
+        if abs(x) > scale:
+            scale = abs(x)
+    return outside, scale
+
+
+def _start(u0, lo, hi, warm, side, n):
+    """The first working set, in ``side``: fixed variables (``lo == hi``), the bounds the
+    unconstrained optimum ``u0`` violates, or instead the warm state ``warm`` (the previous
+    solution's, all FREE for none) where it holds every one of those, as the previous active set
+    of a slowly varying problem does; a warm bound that is infinite now is dropped."""
+    use_warm = True
+    for i in range(n):
+        side[i] = FREE
+        if lo[i] == hi[i]:
+            side[i] = FIXED
+        elif u0[i] < lo[i] or u0[i] > hi[i]:
+            s = LOWER if u0[i] < lo[i] else UPPER
+            side[i] = s
+            if warm[i] != s:
+                use_warm = False
+    if use_warm:
+        for i in range(n):
+            if side[i] != FIXED:
+                w = warm[i]
+                if (w == LOWER and lo[i] > -np.inf) or (w == UPPER and hi[i] < np.inf):
+                    side[i] = w
+                else:
+                    side[i] = FREE
+
+
+def _join(side, u, lo, hi, tau, n):
+    """The primal-dual step's joins: each free variable outside its box by more than ``tau``
+    is bound at that side; True if any was."""
+    changed = False
+    for i in range(n):
+        if side[i] == FREE:
+            if u[i] < lo[i] - tau:
+                side[i] = LOWER
+                changed = True
+            elif u[i] > hi[i] + tau:
+                side[i] = UPPER
+                changed = True
+    return changed
+
+
+def _leave(side, T, t, nu, tau_g):
+    """The primal-dual step's leaves: each bound of ``T[:t]`` whose multiplier ``nu`` has the
+    wrong sign (beyond ``tau_g``) is freed; True if any was."""
+    changed = False
     for a in range(t):
-        if T[a] == i:
-            return True
-    return False
+        i = T[a]
+        if _signed(side[i], nu[a]) < -tau_g:
+            side[i] = FREE
+            changed = True
+    return changed
+
+
+def _worst(side, T, t, nu, lam, tau_g):
+    """The signed multipliers of ``T[:t]`` into ``lam``; the position of the most wrong-signed
+    one (beyond ``tau_g``), or -1 when all have their sign."""
+    worst = -tau_g
+    k = -1
+    for a in range(t):
+        g = _signed(side[T[a]], nu[a])
+        lam[a] = g
+        if g < worst:
+            worst = g
+            k = a
+    return k
+
+
+def _most_violated(side, u, lo, hi, tau, n):
+    """The free variable farthest outside its box (by more than ``tau``), or -1."""
+    worst = tau
+    p = -1
+    for i in range(n):
+        if side[i] == FREE:
+            if lo[i] - u[i] > worst:
+                worst = lo[i] - u[i]
+                p = i
+            elif u[i] - hi[i] > worst:
+                worst = u[i] - hi[i]
+                p = i
+    return p
+
+
+def _sign_change(side, T, t, lam, nu, tau_g):
+    """The dual step toward the multipliers ``nu`` from ``lam`` (signed) on ``T[:t]``: the
+    fraction at which the first multiplier reaches 0, and its position (1.0, -1: none does)."""
+    step = 1.0
+    k = -1
+    for a in range(t):
+        s = side[T[a]]
+        if s == FIXED:
+            continue
+        g = _signed(s, nu[a])
+        if g < -tau_g and lam[a] - g > 0.0:
+            r = lam[a] / (lam[a] - g)
+            if r < step:
+                step = r
+                k = a
+    return step, k
 
 
 def _finish(side, u, lo, hi, state, n, count):
@@ -362,24 +426,57 @@ def _finish(side, u, lo, hi, state, n, count):
     return count
 
 
-def solve_one(H, f, lo, hi, state, u):
-    """:func:`solve_capped` with the default cap (fewer arguments: numba's call costs per one)."""
-    return solve_capped(H, f, lo, hi, state, u, -1)
+def _many(H, f, lo, hi, u, state, work, iwork):
+    """:func:`solve` for each of N problems (H (N, n, n), the rest (N, n)), each cold; returns
+    the number that failed (their rows of ``state`` hold 3)."""
+    N, n = f.shape
+    bad = 0
+    for k in range(N):
+        for i in range(n):
+            state[k, i] = FREE
+        if solve(H[k], f[k], lo[k], hi[k], state[k], u[k], work, iwork, -1) < 0:
+            bad += 1
+            for i in range(n):
+                state[k, i] = 3
+    return bad
 
 
-def solve_many(H, f, lo, hi, u, state):
-    """:func:`solve_one` for each of N problems (H (N, n, n), the rest (N, n)), each cold.
+def solve_many(H, f, lo, hi, u, state, threads: int | None = None) -> int:
+    """:func:`solve` for each of N problems, each cold, on ``threads`` threads (default: one
+    per CPU, for batches of at least 4096); writes ``u`` and ``state`` (N, n).
 
-    Returns the number of problems that failed (-1 or -2 from :func:`solve_capped`); their
+    The kernel holds no Python lock (``nogil``), so contiguous slices of the problems run in
+    parallel. Returns the number of problems that failed (-1 or -2 from :func:`solve`); their
     rows of ``state`` hold 3.
     """
     N, n = f.shape
-    work = np.empty((3 * n + 9, n + 1))
-    iwork = np.empty(3 * n + 1, np.int64)
-    bad = 0
-    for k in range(N):
-        state[k, :] = FREE
-        if _solve(H[k], f[k], lo[k], hi[k], state[k], u[k], -1, work, iwork) < 0:
-            bad += 1
-            state[k, :] = 3
-    return bad
+    if threads is None:
+        threads = (os.cpu_count() or 1) if N >= 4096 else 1
+    threads = max(1, min(threads, N))
+    work, iwork = workspace(n, threads)
+    if threads == 1:
+        return _many(H, f, lo, hi, u, state, work[0], iwork[0])
+    from concurrent.futures import ThreadPoolExecutor
+
+    edges = np.linspace(0, N, threads + 1).astype(int)
+    parts = [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    with ThreadPoolExecutor(threads) as pool:
+        runs = [
+            pool.submit(_many, H[s], f[s], lo[s], hi[s], u[s], state[s], work[t], iwork[t])
+            for t, s in enumerate(parts)
+        ]
+        return sum(r.result() for r in runs)
+
+
+def _plain_python() -> dict:
+    """The kernel's functions as plain Python calling each other, whatever :func:`load` has
+    compiled since: the Python path (:mod:`tusk.allocation.boxqp`) runs the steps they define
+    on lists through these, so each step has one definition."""
+    names = dict(globals())
+    for name in _COMPILE:
+        fn = names[name]
+        names[name] = FunctionType(fn.__code__, names, name, fn.__defaults__)
+    return {name: names[name] for name in _COMPILE}
+
+
+PYTHON = _plain_python()
