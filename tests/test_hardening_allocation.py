@@ -50,6 +50,15 @@ def test_the_data_check_passes_physical_problems_and_names_the_magnitude():
     assert status.value == "fallback-input" and f"{MAX_QP_MAGNITUDE:g}" in why
 
 
+@pytest.mark.parametrize("where", ["H", "f"])
+def test_a_nan_in_either_term_of_the_qp_is_unusable(where):
+    # the NaN in f comes second: Python's max(finite, nan) would have returned the finite one
+    H, f = np.eye(4), np.ones(4)
+    (H if where == "H" else f)[1] = np.nan
+    qp = AllocationQP(H=H, f=f, lo=-np.ones(4), hi=np.ones(4))
+    assert unusable_data(qp)[0].value == "fallback-nan"
+
+
 class Slow:
     """A backend that answers right but late."""
 

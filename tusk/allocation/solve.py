@@ -120,7 +120,8 @@ def unusable_data(qp: AllocationQP) -> tuple[Status, str] | None:
     """Why ``qp`` must not reach a solver (non-finite or overflowing H, f, h or bounds), or
     None. Checked in microseconds, before a solver can stall or print on such data."""
     # abs, max and isnan raise no floating-point warnings on inf or NaN: no errstate (1 us)
-    peak = max(float(np.abs(qp.H).max()), float(np.abs(qp.f).max()))
+    # np.maximum, not Python's max: max(1.0, nan) is 1.0, and a NaN in f would pass
+    peak = float(np.maximum(np.abs(qp.H).max(), np.abs(qp.f).max()))
     bounds_nan = bool(np.isnan(qp.lo).any() or np.isnan(qp.hi).any())
     h_nan = qp.h is not None and bool(np.isnan(qp.h).any())
     if not math.isfinite(peak) or bounds_nan or h_nan:
