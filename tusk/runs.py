@@ -751,24 +751,40 @@ def _entry_path(index_path: Path, root: Path, i: int, entry) -> tuple[Path, Path
 def write_campaign(campaign: Campaign, root: str | Path, *, run_format: str = "csv") -> Path:
     """Write every run of ``campaign`` as ``<name>.csv`` (``run_format="parquet"``:
     ``<name>.parquet``, see :mod:`tusk.runs_io`) plus sidecar, and ``campaign.json``."""
+    write_campaign_runs(campaign.name, campaign.runs, root, campaign.meta, run_format=run_format)
+    return Path(root)
+
+
+def write_campaign_runs(
+    name: str,
+    runs: Iterable[Run],
+    root: str | Path,
+    meta: Mapping | None = None,
+    *,
+    run_format: str = "csv",
+) -> list[dict]:
+    """Write runs as they come (each written, then let go: a generator of runs is never held
+    whole) and ``campaign.json`` at the end, as :func:`write_campaign`. Returns per run its
+    ``campaign.json`` entry with ``name`` and ``samples`` (for a summary)."""
     if run_format not in ("csv", "parquet"):
         raise ConfigError("run_format", f"{run_format!r}; use 'csv' or 'parquet'")
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    names = [r.name for r in campaign.runs]
-    if len(set(names)) != len(names):
-        raise RunFormatError(root, "two runs share a name; run names become file names")
-    entries = []
-    for run in campaign.runs:
+    entries, written, names = [], [], set()
+    for run in runs:
+        if run.name in names:
+            raise RunFormatError(root, "two runs share a name; run names become file names")
+        names.add(run.name)
         write_run(run, root / f"{run.name}.{run_format}")
         entry = {"file": f"{run.name}.{run_format}"}
         entry.update(
             {k: run.meta[k] for k in ("role", "tunnel_speed_mps", "stage") if k in run.meta}
         )
         entries.append(entry)
-    meta = {"conventions": CONVENTIONS, **campaign.meta}
-    write_json(root / CAMPAIGN_FILE, {"name": campaign.name, **meta, "runs": entries})
-    return root
+        written.append({"name": run.name, **entry, "samples": len(run)})
+    index = {"name": name, "conventions": CONVENTIONS, **(meta or {}), "runs": entries}
+    write_json(root / CAMPAIGN_FILE, index)
+    return written
 
 
 def read_runs(source: str | Path | Sequence[str | Path], *, quiet: bool = True) -> Campaign:

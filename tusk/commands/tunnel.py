@@ -94,13 +94,21 @@ def register(commands) -> None:
 
 
 def simulate(args: argparse.Namespace) -> int:
-    from ..runs import write_campaign
-    from ..tunnel import TunnelConfig, simulate_campaign
+    from ..runs import write_campaign_runs
+    from ..tunnel import TunnelConfig, generate_runs
 
     config = TunnelConfig.coerce(args.config)
     start = time.perf_counter()
+    writing = [0.0]
+
+    def timed(each):  # the time spent writing, apart from generating
+        for run in each:
+            t0 = time.perf_counter()
+            yield run
+            writing[0] += time.perf_counter() - t0
+
     with executor_from_args(args, args.workers) as executor:
-        campaign = simulate_campaign(
+        meta, each = generate_runs(
             args.campaign,
             seed=args.seed,
             config=config,
@@ -109,15 +117,17 @@ def simulate(args: argparse.Namespace) -> int:
             quiet=args.quiet,
             executor=executor,
         )
-    generated = time.perf_counter() - start
-    write_campaign(campaign, args.out, run_format=args.run_format)
+        written = write_campaign_runs(
+            args.campaign, timed(each), args.out, meta, run_format=args.run_format
+        )
     total = time.perf_counter() - start
+    generated = total - writing[0]
     rows = [
-        [r.name, r.role, r.meta.get("tunnel_speed_mps"), r.meta.get("stage", ""), len(r)]
-        for r in campaign.runs
+        [w["name"], w.get("role"), w.get("tunnel_speed_mps"), w.get("stage", ""), w["samples"]]
+        for w in written
     ]
     print(format_table(["run", "role", "V [m/s]", "stage", "samples"], rows, floatfmt=".0f"))
-    samples = sum(len(r) for r in campaign.runs)
+    samples = sum(w["samples"] for w in written)
     print(
         f"\n{len(rows)} runs, {samples} samples, config '{config.name}' "
         f"(undeclared effects on: {', '.join(config.enabled_families()) or 'none'}), "
@@ -127,7 +137,7 @@ def simulate(args: argparse.Namespace) -> int:
     emit_json(
         args,
         {
-            "campaign": campaign.name,
+            "campaign": args.campaign,
             "out": str(args.out),
             "seed": args.seed,
             "quick": args.quick,

@@ -8,10 +8,18 @@ Public names:
 - :class:`TunnelConfig`: effect switches and parameters (presets ``paper``, ``clean``,
   ``ideal``), :data:`EFFECT_FAMILIES` (the undeclared-effect families).
 - :func:`simulate_campaign`: the ``paper`` campaign (or its ``quick`` version) as a
-  :class:`tusk.runs.Campaign`.
+  :class:`tusk.runs.Campaign`; :func:`generate_runs`: its runs one after the other (to write
+  each and let it go: ``tusk tunnel simulate``).
 """
 
-from .campaign import CAMPAIGNS, paper_specs, simulate_campaign, simulate_run, tracking_target
+from .campaign import (
+    CAMPAIGNS,
+    generate_runs,
+    paper_specs,
+    simulate_campaign,
+    simulate_run,
+    tracking_target,
+)
 from .columns import COLUMNS
 from .config import EFFECT_FAMILIES, PRESETS, TunnelConfig
 from .tunnel import VirtualTunnel
@@ -23,6 +31,7 @@ __all__ = [
     "PRESETS",
     "TunnelConfig",
     "VirtualTunnel",
+    "generate_runs",
     "paper_specs",
     "simulate_campaign",
     "simulate_run",

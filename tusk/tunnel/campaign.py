@@ -20,6 +20,7 @@ for the tunnel, so a run can be regenerated alone (``run_seed`` in its sidecar).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -260,7 +261,7 @@ def _worker(args) -> runs.Run:
     return simulate_run(spec, TunnelConfig.from_dict(config_dict), seed)
 
 
-def simulate_campaign(
+def generate_runs(
     name: str = "paper",
     *,
     seed: int = 0,
@@ -270,8 +271,10 @@ def simulate_campaign(
     workers: int = 1,
     executor=None,
     length_scale: float = 1.0,
-) -> runs.Campaign:
-    """Generate a campaign in the virtual tunnel.
+) -> tuple[dict, Iterator[runs.Run]]:
+    """The campaign's metadata and its runs, generated one after the other (in campaign order),
+    so that a caller can write each and let it go: a lab-scale campaign (``length_scale`` 30:
+    about 4 million samples) is never held whole.
 
     Parameters
     ----------
@@ -290,15 +293,6 @@ def simulate_campaign(
         )
     cfg = TunnelConfig.coerce(config)
     specs = CAMPAIGNS[name](quick=quick, length_scale=length_scale)
-    done: list[runs.Run] = []
-    with Progress(len(specs), f"tunnel {name}", quiet=quiet) as progress:
-        from ..executor import using
-
-        with using(executor, workers) as pool:
-            jobs = [(s, cfg.to_dict(), seed) for s in specs]
-            for run in pool.map(_worker, jobs):
-                done.append(run)
-                progress.update(1, run.name)
     meta = {
         "generator": "tusk.tunnel",
         "seed": int(seed),
@@ -307,4 +301,23 @@ def simulate_campaign(
         "sample_rate_hz": SAMPLE_RATE_HZ,
         "effects": cfg.to_dict(),
     }
-    return runs.Campaign(name, done, meta)
+
+    def each() -> Iterator[runs.Run]:
+        from ..executor import using
+
+        with Progress(len(specs), f"tunnel {name}", quiet=quiet) as progress:
+            with using(executor, workers) as pool:
+                jobs = [(s, cfg.to_dict(), seed) for s in specs]
+                for run in pool.map(_worker, jobs):
+                    progress.update(1, run.name)
+                    yield run
+
+    return meta, each()
+
+
+def simulate_campaign(name: str = "paper", **options) -> runs.Campaign:
+    """Generate a campaign in the virtual tunnel, held whole; ``options`` (``seed``,
+    ``config``, ``quick``, ``quiet``, ``workers``, ``executor``, ``length_scale``) as
+    :func:`generate_runs`."""
+    meta, each = generate_runs(name, **options)
+    return runs.Campaign(name, list(each), meta)

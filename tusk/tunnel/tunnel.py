@@ -43,6 +43,11 @@ STREAMS = (
     "periodic",
     "drift",
 )
+# The physics of one block holds about 35 kB per output sample (every strip at every physics
+# step); a longer advance runs block by block (the state carries over, to rounding, see
+# tests/test_tunnel_core.py), so a lab-scale run needs no more. Above the paper campaign's
+# longest run (6,000 samples), which stays one block and so unchanged.
+MAX_BLOCK_SAMPLES = 8192
 
 
 def _last_row(x) -> np.ndarray:
@@ -293,7 +298,10 @@ class VirtualTunnel:
         slow = np.empty((len(u), 4))
         for i, v in enumerate((rig_alpha_deg, rig_beta_deg, gust_yaw_deg, gust_x_m)):
             slow[:, i] = v
-        table = self._advance(u, slow)
+        table = np.empty((len(u), len(COLUMNS)))
+        for a in range(0, len(u), MAX_BLOCK_SAMPLES):
+            b = a + MAX_BLOCK_SAMPLES
+            table[a:b] = self._advance(u[a:b], slow[a:b])
         return dict(zip(COLUMNS, table.T, strict=True))
 
     def _advance(self, u: np.ndarray, slow: np.ndarray) -> np.ndarray:
