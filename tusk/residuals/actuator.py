@@ -19,6 +19,7 @@ import numpy as np
 from scipy import signal
 
 from ..allocation.servo import ServoModel
+from . import servo_kernel
 
 
 def delayed(t: np.ndarray, x: np.ndarray, delay_s: float) -> np.ndarray:
@@ -104,15 +105,27 @@ def rate_and_backlash_runs(
     shaft = motor.copy()
     out = np.empty(((n_max + stride - 1) // stride, g, n_runs, m))
     limit, alpha = steps(dt_all[0])
-    maximum, minimum = np.maximum, np.minimum
-    for k in range(n_max):
-        if not uniform:
-            limit, alpha = steps(dt_all[k])
-        motor += minimum(maximum(alpha * (x_all[k] - motor), -limit), limit)
-        # backlash: the surface stays put until the motor has taken up half the play
-        shaft = minimum(maximum(shaft, motor - half), motor + half)
-        if k % stride == 0:
-            out[k // stride] = shaft
+    if uniform and servo_kernel.AVAILABLE:  # the same steps, compiled
+        servo_kernel.stages(
+            x_all,
+            np.ascontiguousarray(np.broadcast_to(limit, (g, n_runs, 1))[..., 0]),
+            np.ascontiguousarray(alpha[..., 0]),
+            half[:, 0, 0].copy(),
+            motor,
+            shaft,
+            out,
+            stride,
+        )
+    else:
+        maximum, minimum = np.maximum, np.minimum
+        for k in range(n_max):
+            if not uniform:
+                limit, alpha = steps(dt_all[k])
+            motor += minimum(maximum(alpha * (x_all[k] - motor), -limit), limit)
+            # backlash: the surface stays put until the motor has taken up half the play
+            shaft = minimum(maximum(shaft, motor - half), motor + half)
+            if k % stride == 0:
+                out[k // stride] = shaft
     return [
         out[: (len(x) + stride - 1) // stride, :, i].transpose(1, 0, 2) for i, x in enumerate(xs)
     ]

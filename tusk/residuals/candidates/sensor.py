@@ -54,15 +54,13 @@ def sensitivity(view: RunView, cols: list[str], stride: int = 1) -> np.ndarray:
 
 def rates(view: RunView, cols: list[str], cutoff_hz: float, stride: int = 1) -> np.ndarray:
     """(n / stride, k) smoothed rates dp/dt [Pa/s] of the columns (taken at the full rate)."""
-    return np.column_stack(
-        [smooth_derivative(view.t, view.run[c], cutoff_hz=cutoff_hz)[::stride] for c in cols]
-    )
+    return rates_of(view.run, cols, cutoff_hz)[::stride]
 
 
 def rates_of(run, cols: list[str], cutoff_hz: float) -> np.ndarray:
     """(n, k) smoothed rates dp/dt [Pa/s] of a run's columns (what the de-lag multiplies)."""
-    t = run["t_s"]
-    return np.column_stack([smooth_derivative(t, run[c], cutoff_hz=cutoff_hz) for c in cols])
+    # all columns in one filter pass (the same arithmetic per column as one at a time)
+    return smooth_derivative(run["t_s"], run.matrix(cols), cutoff_hz=cutoff_hz)
 
 
 def term_features(view: RunView, term: dict, *, stride: int = 1) -> tuple[np.ndarray, bool]:
