@@ -245,3 +245,57 @@ def test_length_scale_makes_every_run_longer():
         assert b.duration_s == pytest.approx(k * a.duration_s)
     with pytest.raises(ConfigError, match="length_scale"):
         paper_specs(length_scale=0)
+
+
+def test_a_long_advance_runs_block_by_block_as_one_block(monkeypatch):
+    """A run longer than a block (a lab-scale run) is the same run, to the rounding the
+    block-versus-one-call test of the tunnel allows, and the paper campaign's runs stay one
+    block (what they produce is unchanged)."""
+    from tusk.tunnel import VirtualTunnel
+    from tusk.tunnel import tunnel as tunnel_mod
+
+    assert max(s.duration_s for s in paper_specs()) * 100.0 <= tunnel_mod.MAX_BLOCK_SAMPLES
+    n = 500
+    rng = np.random.default_rng(1)
+    u = np.cumsum(rng.standard_normal((n, 4)), axis=0)
+    alpha, beta = np.linspace(-4, 8, n), np.linspace(3, -2, n)
+    one = VirtualTunnel("paper", seed=5).advance(u, alpha, beta, 20.0, 0.0)
+    monkeypatch.setattr(tunnel_mod, "MAX_BLOCK_SAMPLES", 128)
+    blocks = VirtualTunnel("paper", seed=5).advance(u, alpha, beta, 20.0, 0.0)
+    for c, values in one.items():
+        atol = 0.151 if c.endswith("_pa") else 1e-9  # a rounding tie flips one LSB at most
+        np.testing.assert_allclose(blocks[c], values, rtol=0, atol=atol, err_msg=c)
+
+
+def test_runs_written_as_they_come_read_back_as_the_campaign(tmp_path):
+    """``write_campaign_runs`` takes a generator (each run written, then let go) and writes the
+    folder ``write_campaign`` writes."""
+    from tusk.tunnel import generate_runs
+    from tusk.tunnel import simulate_campaign as tunnel_campaign
+
+    meta, each = generate_runs(quick=True, quiet=True, length_scale=0.05)
+    written = runs.write_campaign_runs("paper", each, tmp_path / "streamed", meta)
+    whole = tunnel_campaign(quick=True, quiet=True, length_scale=0.05)
+    runs.write_campaign(whole, tmp_path / "whole")
+    assert [w["name"] for w in written] == [r.name for r in whole.runs]
+    assert [w["samples"] for w in written] == [len(r) for r in whole.runs]
+    for name in ["campaign.json", *(f"{r.name}.csv" for r in whole.runs)]:
+        assert (tmp_path / "streamed" / name).read_bytes() == (
+            tmp_path / "whole" / name
+        ).read_bytes()
+
+
+def test_the_compiled_servo_loop_equals_the_numpy_loop(monkeypatch):
+    from tusk.residuals import actuator, servo_kernel
+
+    if not servo_kernel.AVAILABLE:
+        pytest.skip("numba is not installed (the fast extra): only the numpy loop runs")
+    rng = np.random.default_rng(2)
+    ts = [np.arange(n) * 0.01 for n in (400, 250, 400)]
+    xs = [np.cumsum(rng.standard_normal((len(t), 4)), axis=0) for t in ts]
+    args = (ts, xs, [150.0, 60.0, np.inf, 25.0], [0.0, 1.0, 3.0, 0.5], [0.03, 0.0, 0.02, 0.0])
+    compiled = actuator.rate_and_backlash_runs(*args, stride=2)
+    monkeypatch.setattr(servo_kernel, "AVAILABLE", False)
+    plain = actuator.rate_and_backlash_runs(*args, stride=2)
+    for a, b in zip(compiled, plain, strict=True):
+        np.testing.assert_array_equal(a, b)
