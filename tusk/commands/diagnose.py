@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..errors import RunFormatError
 from . import add_common, emit_json
+from .executor_options import add_executor_options, executor_from_args
 
 EPILOG = """\
 MODEL is a model file written by `tusk train` (it carries its probe calibration), a file written
@@ -100,6 +101,14 @@ def register(commands) -> None:
         help="memory the diagnosis may use (e.g. 8G): a campaign that needs more is refused "
         "with what to do, before and while it runs, never an out-of-memory kill",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes (or a local Ray's CPUs) for the null tests of the families' grids; "
+        "the diagnosis does not depend on it (default 1: in this process, the least memory)",
+    )
+    add_executor_options(p)
     add_common(p)
     p.set_defaults(func=_diagnose)
 
@@ -192,17 +201,19 @@ def _diagnose_within(args: argparse.Namespace, limit: float | None) -> int:
         return tuple(c for c in text.split(",") if c)
 
     base_path = None if args.model == "linear" else str(Path(args.model).resolve())
-    rounds = iterate(
-        model,
-        runs,
-        settings=settings,
-        max_rounds=args.max_rounds if args.iterate else 1,
-        base_path=base_path,
-        data_name=name,
-        exclude_columns=split(args.exclude_columns),
-        include_columns=split(args.include_columns),
-        quiet=args.quiet,
-    )
+    with executor_from_args(args, args.workers) as executor:
+        rounds = iterate(
+            model,
+            runs,
+            settings=settings,
+            max_rounds=args.max_rounds if args.iterate else 1,
+            base_path=base_path,
+            data_name=name,
+            exclude_columns=split(args.exclude_columns),
+            include_columns=split(args.include_columns),
+            quiet=args.quiet,
+            executor=executor,
+        )
     payloads = [
         _round_payload(r, model_name if r.index == 1 else r.model.name, name) for r in rounds
     ]

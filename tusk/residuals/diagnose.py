@@ -223,6 +223,7 @@ def diagnose(
     exclude_columns: Sequence[str] = (),
     include_columns: Sequence[str] = (),
     quiet: bool = True,
+    executor=None,
 ) -> Diagnosis:
     """Diagnose the residual of ``model`` on ``runs`` (runs it was not trained on).
 
@@ -234,6 +235,10 @@ def diagnose(
     exclude_columns : logged columns the unused-channel family must not consider.
     include_columns : reference columns (rig attitude, tunnel speed) it should consider.
     quiet : no progress display.
+    executor : a :class:`tusk.executor.Executor` (left open) that runs the null tests of every
+        family's parameter grid, a grid point per task; None: all in this process. The null
+        draws are drawn from ``settings.seed`` before, so the diagnosis is the same on any
+        executor and any number of workers.
     """
     with single_blas_thread():
         return _diagnose(
@@ -243,6 +248,7 @@ def diagnose(
             tuple(exclude_columns),
             tuple(include_columns),
             quiet,
+            executor,
         )
 
 
@@ -253,6 +259,7 @@ def _diagnose(
     exclude_columns: tuple,
     include_columns: tuple,
     quiet: bool,
+    executor,
 ) -> Diagnosis:
     s.check()
     model: BaseModel = as_base_model(model)
@@ -273,6 +280,7 @@ def _diagnose(
         tuple(exclude_columns),
         tuple(include_columns),
         cache_bytes=s.cache_mb * 1e6,
+        executor=executor,
     )
     if s.nuisance:
         ctx.nuisance = Nuisance(data, analysis, weight=ctx.weight)

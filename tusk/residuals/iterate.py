@@ -51,6 +51,7 @@ def iterate(
     exclude_columns: Sequence[str] = (),
     include_columns: Sequence[str] = (),
     quiet: bool = True,
+    executor=None,
 ) -> list[Round]:
     """Diagnose and augment until the verdict is ``none`` (see the module docstring).
 
@@ -67,6 +68,7 @@ def iterate(
             exclude_columns=exclude_columns,
             include_columns=include_columns,
             quiet=quiet,
+            executor=executor,
         )
         ba = before_after(d)
         aug = (

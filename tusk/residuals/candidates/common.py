@@ -124,6 +124,8 @@ class Context:
     # when needed (the same values, more time): what bounds the memory of a long campaign
     cache_bytes: float = 512e6
     cached_bytes: int = 0
+    # where the shift tests' grid points run (tusk.executor.Executor; None: in this process)
+    executor: object = None
 
     def __post_init__(self) -> None:
         if not self.views:
@@ -246,7 +248,8 @@ class Context:
         perp: bool = False,
     ) -> ShiftResult:
         """:func:`~tusk.residuals.selection.nulltest.shift_test` with this context's design,
-        null draws and nuisance (``perp``: the features already have it removed)."""
+        null draws, nuisance (``perp``: the features already have it removed) and
+        executor."""
         return shift_test(
             make,
             n_grid,
@@ -258,6 +261,7 @@ class Context:
             ridge=self.ridge,
             total_ss_per_channel=self.total_ss_per_channel,
             project=None if perp else self.remove,
+            executor=self.executor,
         )
 
     def gain(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False) -> float:

@@ -264,6 +264,7 @@ def shift_test(
     ridge: float = 1e-3,
     total_ss_per_channel=None,
     project=None,
+    executor=None,
 ) -> ShiftResult:
     """Held-out share of the best grid point, with the grid search repeated in every null draw.
 
@@ -274,15 +275,28 @@ def shift_test(
     r : (N, C) standardized residual (after any nuisance removal).
     total_ss : the denominator, sum of squares of the residual before nuisance removal.
     total_ss_per_channel : (C,) the same per channel, for the per-channel shares.
+    executor : a :class:`tusk.executor.Executor` to run the grid points' tables and fits on
+        (:func:`grid_fit`, a task per grid point, as many in flight as it has workers; the
+        features are built here); None: in this process. The null draws are ``shifts``, drawn
+        before, so the result does not depend on where or in how many workers it ran.
     """
-    fits, full_gain = [], np.empty(n_grid)
     r_fft = residual_ffts(r, design)
-    for g in range(n_grid):
-        tab = tables(
-            make_features(g), r, design, shifts, shared=shared, project=project, r_fft=r_fft
-        )
-        fits.append(fold_fits(tab, design, ridge=ridge))
-        full_gain[g] = _full_gain(tab, ridge)
+
+    def task(g: int) -> tuple:
+        x = make_features(g)
+        return (x if project is None else project(x), r, r_fft, design, shifts, shared, ridge)
+
+    if executor is None:
+        done = [grid_fit(task(g)) for g in range(n_grid)]
+    else:  # a wave of tasks at a time: only that many feature sets are held
+        wave = max(1, int(executor.workers))
+        done = []
+        for lo in range(0, n_grid, wave):
+            todo = [task(g) for g in range(lo, min(lo + wave, n_grid))]
+            done += list(executor.map(grid_fit, todo))
+            del todo
+    fits = [fit for fit, _ in done]
+    full_gain = np.array([gain for _, gain in done], dtype=float)
     fit_gain = np.stack([f.fit_gain for f in fits])  # (G, M+1, F)
     chosen = np.argmax(fit_gain, axis=0)  # (M+1, F)
     score = np.stack([f.score_gain for f in fits])  # (G, M+1, F)
@@ -311,6 +325,15 @@ def shift_test(
         top[1:],
         p_value(top[0], top[1:]),
     )
+
+
+def grid_fit(task: tuple) -> tuple[FoldFit, float]:
+    """One grid point of :func:`shift_test`: its tables (every null draw) and fold fits, and
+    its in-sample gain; ``task`` = (features with any nuisance removed, r, r's FFTs, design,
+    shifts, shared, ridge). A module-level function of arrays: what an executor runs."""
+    x, r, r_fft, design, shifts, shared, ridge = task
+    tab = tables(x, r, design, shifts, shared=shared, r_fft=r_fft)
+    return fold_fits(tab, design, ridge=ridge), _full_gain(tab, ridge)
 
 
 def _full_gain(tab: Tables, ridge: float) -> float:
