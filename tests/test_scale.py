@@ -299,3 +299,15 @@ def test_the_compiled_servo_loop_equals_the_numpy_loop(monkeypatch):
     plain = actuator.rate_and_backlash_runs(*args, stride=2)
     for a, b in zip(compiled, plain, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_linear_model_fits_block_by_block_as_whole(lagged, monkeypatch):
+    """The normal equations summed over blocks of rows (a lab-scale campaign's design is never
+    formed whole) give the fit of the whole design, to rounding."""
+    from tusk.residuals import linear
+
+    model, val = lagged
+    whole = LinearAffineModel().fit(val).coef_
+    monkeypatch.setattr(linear, "FIT_ROWS", 777)
+    blocks = LinearAffineModel().fit(val).coef_
+    np.testing.assert_allclose(blocks, whole, rtol=1e-9, atol=1e-12 * np.abs(whole).max())

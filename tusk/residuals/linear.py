@@ -26,6 +26,9 @@ KIND = "tusk-linear-affine-model"
 OBS_COLUMNS = (*PROBE_PORTS, *TAPS)
 
 
+FIT_ROWS = 65536  # rows of the design per block of the fit (about 47 MB of float64)
+
+
 class LinearAffineModel:
     """y = A(p) + B(p) u with A and B linear in the recorded pressures.
 
@@ -79,10 +82,14 @@ class LinearAffineModel:
         y = np.vstack([r.matrix(WRENCH) for r in runs])
         self.center_ = o.mean(axis=0)
         self.scale_ = o.std(axis=0) + 1e-9
-        x = self._design(o, u)
-        g = x.T @ x
+        # the normal equations summed over blocks of rows: the (N, 90) design of a lab-scale
+        # campaign's training runs is never formed whole (the paper campaign's is one block)
+        g, h = 0.0, 0.0
+        for lo in range(0, len(o), FIT_ROWS):
+            x = self._design(o[lo : lo + FIT_ROWS], u[lo : lo + FIT_ROWS])
+            g, h = g + x.T @ x, h + x.T @ y[lo : lo + FIT_ROWS]
         g[np.diag_indices_from(g)] += self.ridge * np.trace(g) / len(g)
-        self.coef_ = np.linalg.solve(g, x.T @ y)  # (5 * 18, 6)
+        self.coef_ = np.linalg.solve(g, h)  # (5 * 18, 6)
         self.fingerprint_ = fingerprint(o, u, y)
         self.trained_on = tuple(r.name for r in runs)
         return self
