@@ -14,7 +14,8 @@ Usage::
     nice -n 10 python benchmarks/bench_scale.py --scales 16,30 --data /tmp/scale \\
         --json scale-big.json --steps read,diagnose
 
-``--merge A.json,B.json`` draws one figure from several result files. The machine's load
+``--merge A.json,B.json`` draws one figure from several result files (per length scale, the
+later file's steps replace the earlier's; ``--scales ''`` measures nothing). The machine's load
 average is recorded beside every timing: compare times only within one run.
 """
 
@@ -193,7 +194,12 @@ def main() -> int:
     )
     ap.add_argument("--json", type=Path)
     ap.add_argument("--figure", type=Path)
-    ap.add_argument("--merge", default="", help="comma list of result JSON files to draw too")
+    ap.add_argument(
+        "--merge",
+        default="",
+        help="comma list of result JSON files to draw too (this run's steps replace theirs)",
+    )
+    ap.add_argument("--merged-json", type=Path, help="write the combined results here")
     args = ap.parse_args()
     steps = tuple(s for s in args.steps.split(",") if s)
     unknown = set(steps) - set(STEPS)
@@ -205,13 +211,48 @@ def main() -> int:
         results.append(run_scale(k, args.data, steps, args.format, args))
         if args.json:  # after every scale, so a long run leaves what it has
             args.json.write_text(json.dumps({"results": results}, indent=2) + "\n")
-    merged = list(results)
+    merged = []
     for extra in (p for p in args.merge.split(",") if p):
         merged += json.loads(Path(extra).read_text())["results"]
+    merged = combined(merged + results)
+    if args.merged_json:
+        args.merged_json.write_text(json.dumps({"results": merged}, indent=2) + "\n")
+    print(table(merged))
     if args.figure:
         figure(merged, args.figure)
         print(f"wrote {args.figure}")
     return 0
+
+
+def table(results: list[dict]) -> str:
+    """The results as a markdown table: per step peak memory, CPU and wall time, load."""
+    head = "| K | samples (diagnosed) | target | " + " | ".join(STEPS) + " |"
+    lines = [head, "|" + "---|" * (3 + len(STEPS))]
+    for r in results:
+        diag = r.get("diagnose", {})
+        n = f"{r.get('samples', 0):,} ({diag.get('diagnosed_samples') or 0:,})"
+        cells = [f"{r['scale']:g}", n, f"{r.get('memory_target_bytes', 0) / 1e9:.2f} GB"]
+        for step in STEPS:
+            m = r.get(step)
+            if not m or m["rc"] != 0:
+                cells.append("-" if not m else f"failed (rc {m['rc']})")
+                continue
+            load = "-".join(f"{v:.1f}" for v in m["loadavg_1min"])
+            cells.append(
+                f"{m['peak_rss_bytes'] / 1e9:.2f} GB, {m['cpu_s']:.1f} s CPU, "
+                f"{m['wall_s']:.0f} s wall (load {load})"
+            )
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def combined(results: list[dict]) -> list[dict]:
+    """One entry per length scale: the steps of later results replace those of earlier ones
+    (a step measured again, e.g. the diagnosis after a change, over the older figures)."""
+    by_scale: dict[float, dict] = {}
+    for r in results:
+        by_scale.setdefault(r["scale"], {}).update(r)
+    return [by_scale[k] for k in sorted(by_scale)]
 
 
 if __name__ == "__main__":
