@@ -38,12 +38,14 @@ def pressure_columns(ctx: Context) -> list[str]:
 
 def sensitivity(view: RunView, cols: list[str], stride: int = 1) -> np.ndarray:
     """d yhat / d p_c (n / stride, 6, k) by finite differences through the model's own
-    observation, on every ``stride``-th sample (the observation is taken per sample), kept."""
+    observation, on every ``stride``-th sample (the observation is taken per sample), kept in
+    float32: 408 bytes a sample for 17 columns, the largest array a run's view keeps, and the
+    features it makes are kept in float32 after the nuisance removal anyway."""
     key = ("sensitivity", tuple(cols), stride)
     if key not in view._cache:
         thin = view.run.slice(slice(None, None, stride))
         base, u = view.yhat[::stride], view.u[::stride]
-        out = np.empty((len(base), 6, len(cols)))
+        out = np.empty((len(base), 6, len(cols)), np.float32)
         for j, c in enumerate(cols):
             h = 1e-3 * (float(np.std(view.run[c])) + 1.0)  # [Pa]
             moved = thin.with_columns(**{c: thin[c] + h})
