@@ -176,6 +176,16 @@ class Context:
             x *= self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
         return x
 
+    def run_part(self, per_run: Callable[[RunView], np.ndarray], i: int) -> np.ndarray:
+        """Run ``i``'s rows of ``standardized(concat(per_run))``, the same operations in the
+        same order: for features built and freed run by run (:meth:`perp_runs`,
+        :func:`~tusk.residuals.selection.nulltest.fit_coefficients_runs`), so that a long
+        campaign's float64 features are never held whole."""
+        b = self.analysis.bounds
+        x = np.array(per_run(self.views[i])[:: self.analysis.strides[i]], dtype=float)
+        x *= self.weight[b[i] : b[i + 1]].reshape((-1,) + (1,) * (x.ndim - 1))
+        return self.standardized(x, in_place=True)
+
     @property
     def sample_period_s(self) -> float:
         """The shortest median sample period of the runs [s]: what time shifts resolve."""

@@ -30,7 +30,7 @@ import numpy as np
 
 from ...effects import CONTROL_NONLINEARITY
 from ...runs import WRENCH
-from ..selection.nulltest import fit_coefficients, sum_squares
+from ..selection.nulltest import fit_coefficients, fit_coefficients_runs, sum_squares
 from .common import MODEL_TERM, Context, Finding, RunView, smooth
 
 FAMILY = CONTROL_NONLINEARITY
@@ -117,8 +117,14 @@ def _effectiveness(ctx: Context, r: np.ndarray) -> dict:
         basis = [u, u * np.abs(u) / U_REF_DEG, u**3 / U_REF_DEG**2, u**2 / U_REF_DEG]
         return np.concatenate([view.b * k[:, None, :] for k in basis], axis=2)
 
-    x = ctx.standardized(ctx.concat(per_run), in_place=True)
-    coef = fit_coefficients(x, ctx.rs, shared=True, ridge=ctx.ridge).reshape(4, 4)
+    # (N, 6, 16) features: their moments summed run by run, never the whole float64 matrix
+    coef = fit_coefficients_runs(
+        lambda i: ctx.run_part(per_run, i),
+        ctx.analysis.bounds,
+        ctx.rs,
+        shared=True,
+        ridge=ctx.ridge,
+    ).reshape(4, 4)
     e, a, b, c = coef
     out = {}
     for j, name in enumerate(SURFACES):
@@ -150,12 +156,9 @@ def test(ctx: Context, r: np.ndarray) -> Finding:
         for kind in ("q-poly", "through-B")
     ]
 
-    def make(g: int) -> np.ndarray:
-        return ctx.perp(
-            (FAMILY, g),
-            lambda: ctx.standardized(
-                ctx.concat(lambda v: term_features(v, terms[g])[0]), in_place=True
-            ),
+    def make(g: int) -> np.ndarray:  # built and freed of the nuisance run by run
+        return ctx.perp_runs(
+            (FAMILY, g), lambda i: ctx.run_part(lambda v: term_features(v, terms[g])[0], i)
         )
 
     res = ctx.shift_test(make, len(terms), r, perp=True)

@@ -369,6 +369,27 @@ def fit_coefficients(
 _ROWS = 32768  # rows of features taken to float64 at a time
 
 
+def fit_coefficients_runs(
+    part: Callable[[int], np.ndarray],
+    bounds: np.ndarray,
+    r: np.ndarray,
+    *,
+    shared: bool = False,
+    ridge: float = 1e-3,
+) -> np.ndarray:
+    """:func:`fit_coefficients` of the concatenation of ``part(i)`` (rows ``bounds[i]:bounds[i
+    + 1]`` of ``r``), its moments summed part by part: one part's features held at a time."""
+    total, common = None, True
+    for i in range(len(bounds) - 1):
+        x = part(i)
+        common = x.ndim == 2
+        lo = int(bounds[i])
+        m = _moments(x, r[lo : lo + len(x)], _slices(0, len(x)))
+        total = m if total is None else tuple(a + b for a, b in zip(total, m, strict=True))
+        del x
+    return _fit_moments(total, common, r.shape[1], shared, ridge)
+
+
 def _moments(x: np.ndarray, r: np.ndarray, blocks) -> tuple:
     """Sums over the rows in ``blocks`` (index arrays or slices) of the squares (k,), Gram
     (C or 1, k, k) and cross (C, k) of unscaled features with ``r``, and the row count."""
