@@ -29,8 +29,9 @@ GB = 1e9
 BASE_BYTES = 0.35 * GB
 # Working memory of `tusk diagnose` per diagnosed sample beyond the runs themselves [bytes]
 # (residual data, the nuisance basis, one feature set at a time, the per-run views), measured
-# on the paper campaign at 0.25x-4x its length by benchmarks/bench_scale.py, rounded up.
-DIAGNOSIS_BYTES_PER_SAMPLE = 1600.0
+# on the paper campaign at 0.25x-16x its length by benchmarks/bench_scale.py: about 3.1 kB at
+# 16x (2.16 GB peak, 512,000 diagnosed samples, less the interpreter and the feature cache).
+DIAGNOSIS_BYTES_PER_SAMPLE = 3200.0
 # The data segment counts memory that is reserved and never touched (thread arenas, library
 # buffers: about 0.1-0.3 GB more than the resident memory): the cap allows that much beyond.
 CAP_SLACK_BYTES = 0.25 * GB
@@ -142,11 +143,12 @@ def diagnosis_cache_mb(
 ) -> float:
     """Check that diagnosing ``n_samples`` fits in ``limit`` (raise
     :class:`MemoryLimitExceeded` if not) and return the feature cache to keep beside it [MB]:
-    half the campaign's own arrays (``arrays_bytes``), between 32 MB and ``most_mb``, and
-    within half of what ``limit`` leaves."""
+    a quarter of the campaign's own arrays (``arrays_bytes``), between 32 MB and ``most_mb``,
+    and within half of what ``limit`` leaves. (Half of them took the 16x campaign's diagnosis
+    past 0.5 GB + twice its arrays: 2.26 GB against 2.06 GB.)"""
     need = current_rss_bytes() + DIAGNOSIS_BYTES_PER_SAMPLE * n_samples
     check_estimate(need + 32e6, limit, f"diagnosing {n_samples} samples", DIAGNOSE_FIX)
-    cache = min(arrays_bytes / 2e6, most_mb)
+    cache = min(arrays_bytes / 4e6, most_mb)
     if limit is not None:
         cache = min(cache, (limit - need) / 2e6)
     return float(max(cache, 32.0))
