@@ -124,6 +124,8 @@ class Context:
     # when needed (the same values, more time): what bounds the memory of a long campaign
     cache_bytes: float = 512e6
     cached_bytes: int = 0
+    # where the shift tests' grid points run (tusk.executor.Executor; None: in this process)
+    executor: object = None
 
     def __post_init__(self) -> None:
         if not self.views:
@@ -173,6 +175,16 @@ class Context:
             x = x if x.dtype == float else x.astype(float)
             x *= self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
         return x
+
+    def run_part(self, per_run: Callable[[RunView], np.ndarray], i: int) -> np.ndarray:
+        """Run ``i``'s rows of ``standardized(concat(per_run))``, the same operations in the
+        same order: for features built and freed run by run (:meth:`perp_runs`,
+        :func:`~tusk.residuals.selection.nulltest.fit_coefficients_runs`), so that a long
+        campaign's float64 features are never held whole."""
+        b = self.analysis.bounds
+        x = np.array(per_run(self.views[i])[:: self.analysis.strides[i]], dtype=float)
+        x *= self.weight[b[i] : b[i + 1]].reshape((-1,) + (1,) * (x.ndim - 1))
+        return self.standardized(x, in_place=True)
 
     @property
     def sample_period_s(self) -> float:
@@ -246,7 +258,8 @@ class Context:
         perp: bool = False,
     ) -> ShiftResult:
         """:func:`~tusk.residuals.selection.nulltest.shift_test` with this context's design,
-        null draws and nuisance (``perp``: the features already have it removed)."""
+        null draws, nuisance (``perp``: the features already have it removed) and
+        executor."""
         return shift_test(
             make,
             n_grid,
@@ -258,6 +271,7 @@ class Context:
             ridge=self.ridge,
             total_ss_per_channel=self.total_ss_per_channel,
             project=None if perp else self.remove,
+            executor=self.executor,
         )
 
     def gain(self, x: np.ndarray, r: np.ndarray, *, shared: bool = False) -> float:
