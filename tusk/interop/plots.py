@@ -27,6 +27,7 @@ import numpy as np
 
 from ..allocation.servo import SERVO_LIMIT_DEG, SERVO_RATE_DPS
 from ..errors import MissingOptionalDependency, RunFormatError
+from ..io.host.loop import DEVICE_STATE_COLUMNS, LINK_COUNT_COLUMNS
 from ..runs import APPLIED, CONTROLS, KNOWN_COLUMNS, TARGETS, TIME, WRENCH, Run
 from .units import tusk_unit
 
@@ -36,20 +37,8 @@ FLOW = ("o_V0_mps", "o_V1_mps", "o_alpha0_deg", "o_alpha1_deg", "o_beta0_deg", "
 TIMING = ("compute_s", "latency_s")
 _SKIP = {TIME, "seq", "sample_t_s", "device_t_s", "send_t_s", "run_t_s", "run_index"}
 _COUNTERS = {
-    "status",
-    "armed",
-    "failsafe",
-    "last_cmd_seq",
-    "cmd_seq",
-    "cmd_flags",
-    "missed",
-    "skipped",
-    "lost",
-    "corrupted",
-    "reconnects",
-    "dev_tx_dropped",
-    "dev_rx_bad",
-    "dev_cmd_rejected",
+    *DEVICE_STATE_COLUMNS,
+    *LINK_COUNT_COLUMNS,
     "obs_valid",
     "alloc_status",
     "alloc_saturated",

@@ -53,6 +53,19 @@ _LINK_COUNTERS = (
     "device_errors",
 )
 
+# The device's state as the log records it per frame (flags and sequence numbers, not signals).
+DEVICE_STATE_COLUMNS = ("status", "armed", "failsafe", "last_cmd_seq", "cmd_seq", "cmd_flags")
+# Running counts of the link's and the device's losses (events, not signals).
+LINK_COUNT_COLUMNS = (
+    "missed",
+    "skipped",
+    "lost",
+    "corrupted",
+    "reconnects",
+    "dev_tx_dropped",
+    "dev_rx_bad",
+    "dev_cmd_rejected",
+)
 # Log layout before the extras. Times in [s] on the host clock since the loop started.
 BASE_COLUMNS = (
     "t_s",
@@ -63,24 +76,12 @@ BASE_COLUMNS = (
     *TAPS,
     *CONTROLS,
     *APPLIED,
-    "status",
-    "armed",
-    "failsafe",
-    "last_cmd_seq",
-    "cmd_seq",
-    "cmd_flags",
+    *DEVICE_STATE_COLUMNS,
     "compute_s",
     "latency_s",
     "age_s",
     "send_t_s",
-    "missed",
-    "skipped",
-    "lost",
-    "corrupted",
-    "reconnects",
-    "dev_tx_dropped",
-    "dev_rx_bad",
-    "dev_cmd_rejected",
+    *LINK_COUNT_COLUMNS,
     "clock_offset_s",
 )
 
