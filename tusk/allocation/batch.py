@@ -14,6 +14,8 @@ Work is done in chunks to stay in cache.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +27,8 @@ from .problem import DEFAULT_L0, DEFAULT_L1, qp_terms, rate_box, rate_step, weig
 from .solution import Status
 
 _TAU = 1e-13
-CHUNK = 16384
+CHUNK = 16384  # problems per chunk, to stay in cache
+MIN_THREAD_CHUNK = 4096  # smaller chunks are not worth a thread
 BATCH_BACKENDS = ("box", "closed-form", "closed-form-clip")
 
 
@@ -163,14 +166,15 @@ def _compiled(max_iter: int | None) -> bool:
     return boxqp_kernel.AVAILABLE and max_iter is None
 
 
-def _solve_compiled(H, f, lo, hi):
-    """Every problem by the compiled kernel, on threads; H (N, n, n), f, lo, hi (N, n) (the
-    problem axis first, as the kernel reads them); returns u, state (N, n)."""
-    u = np.empty(f.shape)
-    state = np.empty(f.shape, dtype=np.int8)
+def _solve_compiled(H, f, lo, hi, u=None, state=None, threads=None):
+    """Every problem by the compiled kernel; H (N, n, n), f, lo, hi (N, n) (the problem axis
+    first, as the kernel reads them); writes and returns u, state (N, n) (new arrays where not
+    given). ``threads``: :func:`~tusk.allocation.boxqp_kernel.solve_many`'s."""
+    u = np.empty(f.shape) if u is None else u
+    state = np.empty(f.shape, dtype=np.int8) if state is None else state
     boxqp_kernel.load()
     c = np.ascontiguousarray
-    bad = boxqp_kernel.solve_many(c(H), c(f), c(lo), c(hi), u, state)
+    bad = boxqp_kernel.solve_many(c(H), c(f), c(lo), c(hi), u, state, threads=threads)
     if bad:
         raise AllocationError(f"box: {bad} problems with H not positive definite")
     return u, state
@@ -303,86 +307,121 @@ def allocate_batch(
     if Wv.shape not in ((k,), (k, k)) or not np.isfinite(Wv).all():
         raise AllocationError(f"W: shape {Wv.shape}, expected ({k},) or ({k}, {k}), finite")
     weights = weight_terms(Wv)  # (w2, None) or (None, W'W)
-    u = np.empty((N, n))
-    code = np.empty(N, dtype=np.int8)
-    lower = np.empty((N, n), dtype=bool)
-    upper = np.empty((N, n), dtype=bool)
-    wrench = np.empty((N, k))
-    for s in range(0, N, CHUNK):
-        sl = slice(s, min(s + CHUNK, N))
+    out = (
+        np.empty((N, n)),  # u
+        np.empty(N, dtype=np.int8),  # status codes
+        np.empty((N, n), dtype=bool),  # active lower
+        np.empty((N, n), dtype=bool),  # active upper
+        np.empty((N, k)),  # wrench
+        np.empty((N, k)),  # wrench residual
+    )
+
+    def run(sl: slice) -> None:
         chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
-        uc, cc, lc, hc, wc = _chunk(A[sl], weights, l0, l1, backend, max_iter, **chunk)
-        u[sl], code[sl], lower[sl], upper[sl], wrench[sl] = uc.T, cc, lc.T, hc.T, wc.T
-    y = args["y"]
+        _chunk(A[sl], weights, l0, l1, backend, max_iter, [o[sl] for o in out], **chunk)
+
+    _on_threads(run, N)
+    u, code, lower, upper, wrench, residual = out
     return BatchAllocation(
         u=u,
         status=_STATUS_NAMES[code],
         active_lower=lower,
         active_upper=upper,
         wrench=wrench,
-        wrench_residual=y - wrench,
+        wrench_residual=residual,
     )
 
 
-def _chunk(A, weights, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
-    """One chunk on lanes (problem axis last); returns u, codes, masks and the wrench."""
-    Bt = np.ascontiguousarray(B.transpose(1, 2, 0))  # (k, n, N)
-    At, yt, up, ut = A.T, y.T, u_prev.T, u_trim.T
-    k, n, N = Bt.shape
-    good_dt = np.ones(N, bool) if dt is None else np.isfinite(dt) & (dt >= 0)
-    finite = (
-        np.isfinite(Bt).all(axis=(0, 1))
-        & np.isfinite(At).all(0)
-        & np.isfinite(yt).all(0)
-        & np.isfinite(up).all(0)
-        & np.isfinite(ut).all(0)
-        & good_dt
-    )
-    if not finite.all():  # neutral data where it is bad; those rows get the safe command
-        Bt = np.where(finite, Bt, 0.0)
-        At, yt = np.where(finite, At, 0.0), np.where(finite, yt, 0.0)
-        up, ut = np.where(np.isfinite(up), up, 0.0), np.where(finite, ut, 0.0)
-    step = np.full((n, N), np.inf) if dt is None else rate_step(rate.T, np.where(good_dt, dt, 0.0))
-    lo, hi, recovering = rate_box(up, lb.T, ub.T, step)
-    w2, Q = weights
-    Hb, fb = qp_terms(  # the one builder, on (N, ...) problems
-        B if finite.all() else np.ascontiguousarray(Bt.transpose(2, 0, 1)),
-        (yt - At).T,
-        up.T,
-        ut.T,
-        l0=l0,
-        l1=l1,
-        w2=w2,
-        Q=Q,
-    )
-    if backend == "box" and _compiled(max_iter):  # the kernel reads the problem axis first
-        u_rows, state_rows = _solve_compiled(Hb, fb, lo.T, hi.T)
-        u, state = u_rows.T, state_rows.T
-    else:
-        H = np.ascontiguousarray(Hb.transpose(1, 2, 0))
-        f = np.ascontiguousarray(fb.T)
-        if backend == "box":
-            u, state = _solve_lanes(H, f, lo, hi, max_iter)
+def _on_threads(run, N: int) -> None:
+    """``run(slice)`` over chunks of the N problems, on one thread per CPU where there are
+    several chunks: numpy's loops and the kernel release the Python lock, so the chunks' builds,
+    solves and classifications run in parallel (each chunk writes only its own rows)."""
+    threads = os.cpu_count() or 1
+    size = min(CHUNK, max(MIN_THREAD_CHUNK, -(-N // threads)))
+    slices = [slice(s, min(s + size, N)) for s in range(0, N, size)]
+    if threads == 1 or len(slices) == 1:
+        for sl in slices:
+            run(sl)
+        return
+    with ThreadPoolExecutor(min(threads, len(slices))) as pool:
+        for done in [pool.submit(run, sl) for sl in slices]:
+            done.result()  # raises what the chunk raised
+
+
+def _finite_rows(*arrays: np.ndarray) -> np.ndarray:
+    """(N,) True where the rows of all the (N, ...) arrays are finite.
+
+    A row's sum is not finite when an entry is not (NaN and inf propagate), so sums, one matrix
+    product per array, screen the rows; only the rows whose sum is not finite (a NaN or inf, or
+    finite values overflowing) are checked entry by entry. A broadcast array (one row for all,
+    stride 0) is checked once.
+    """
+    N = arrays[0].shape[0]
+    total = np.zeros(N)
+    for a in arrays:
+        if a.strides[0] == 0:
+            total += 0.0 if np.isfinite(a[0]).all() else np.nan
         else:
-            u = _ldl_solve(H, f)
+            flat = a.reshape(N, -1)
+            total += flat @ np.ones(flat.shape[1])
+    finite = np.isfinite(total)
+    if not finite.all():
+        rows = np.flatnonzero(~finite)
+        finite[rows] = np.logical_and.reduce(
+            [np.isfinite(a[rows].reshape(len(rows), -1)).all(1) for a in arrays]
+        )
+    return finite
+
+
+def _chunk(A, weights, l0, l1, backend, max_iter, out, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
+    """One chunk, the problem axis first (as the builder and the kernel read it): writes u, the
+    status codes, the active masks, the wrench and its residual into the rows ``out``."""
+    u, code_out, lower, upper, wrench, residual = out
+    N, k, n = B.shape
+    good_dt = None if dt is None else np.isfinite(dt) & (dt >= 0)
+    finite = _finite_rows(B, A, y, u_prev, u_trim)
+    if good_dt is not None:
+        finite &= good_dt
+    clean = bool(finite.all())
+    y_des, up = y, u_prev
+    if not clean:  # neutral data where it is bad; those rows get the safe command
+        rows, rows3 = finite[:, None], finite[:, None, None]
+        B = np.where(rows3, B, 0.0)
+        A, y = np.where(rows, A, 0.0), np.where(rows, y, 0.0)
+        up, u_trim = np.where(np.isfinite(up), up, 0.0), np.where(rows, u_trim, 0.0)
+    step = np.inf if dt is None else rate_step(rate, np.where(good_dt, dt, 0.0)[:, None])
+    lo, hi, recovering = rate_box(up, lb, ub, step)
+    w2, Q = weights
+    H, f = qp_terms(B, y - A, up, u_trim, l0=l0, l1=l1, w2=w2, Q=Q)  # the one builder
     if backend == "box":
-        active = state != FREE
-        code = np.where(active.any(0), _SAT, _OPT)
+        if _compiled(max_iter):
+            state = np.empty((N, n), dtype=np.int8)
+            _solve_compiled(H, f, lo, hi, u, state, threads=1)  # the chunks are on threads
+        else:
+            u[:], state = solve_box_batch(H, f, lo, hi, max_iter=max_iter)
+        code = np.where((state != FREE).any(1), _SAT, _OPT)
         if recovering is not None:
-            code = np.where(recovering.any(0), _REC, code)
-        lower, upper = (state == LOWER) | (state == FIXED), (state == UPPER) | (state == FIXED)
+            code[recovering.any(1)] = _REC
+        fixed = state == FIXED
+        np.logical_or(state == LOWER, fixed, out=lower)
+        np.logical_or(state == UPPER, fixed, out=upper)
     else:
-        lower, upper = u < lo, u > hi
-        code = np.where((lower | upper).any(0), _UNC if backend == "closed-form" else _CLIP, _OPT)
+        u[:] = _ldl_solve(np.ascontiguousarray(H.transpose(1, 2, 0)), f.T.copy()).T
+        np.less(u, lo, out=lower)
+        np.greater(u, hi, out=upper)
+        code = np.where((lower | upper).any(1), _UNC if backend == "closed-form" else _CLIP, _OPT)
         if backend == "closed-form-clip":
-            u = np.minimum(np.maximum(u, lo), hi)
-    if not finite.all():
-        safe = np.minimum(np.maximum(up, lo), hi)
-        u = np.where(finite, u, safe)
-        code = np.where(finite, code, _NAN)
-        lower = np.where(finite, lower, safe <= lo)
-        upper = np.where(finite, upper, safe >= hi)
-    wrench = np.einsum("kin,in->kn", Bt, u) + At
-    if not finite.all():
-        wrench = np.where(finite, wrench, np.nan)
-    return u, code.astype(np.int8), lower, upper, wrench
+            np.minimum(np.maximum(u, lo, out=u), hi, out=u)
+    if not clean:
+        bad = ~finite
+        safe = np.minimum(np.maximum(up[bad], lo[bad]), hi[bad])
+        u[bad] = safe
+        code[bad] = _NAN
+        lower[bad] = safe <= lo[bad]
+        upper[bad] = safe >= hi[bad]
+    code_out[:] = code
+    np.einsum("nki,ni->nk", B, u, out=wrench)
+    wrench += A
+    if not clean:
+        wrench[~finite] = np.nan
+    np.subtract(y_des, wrench, out=residual)

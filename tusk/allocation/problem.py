@@ -225,7 +225,9 @@ def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, rid
     ``(l0 + l1) I`` (n, n) precomputed by a caller that builds many (the allocator's tick).
     Returns ``H`` (..., n, n) and ``f`` (..., n), new arrays.
     """
-    Bt = B.T if B.ndim == 2 else np.swapaxes(B, -1, -2)
+    # a batch's B' made contiguous first: numpy's stacked matmul on contiguous operands costs
+    # about 0.6x what it does on the transposed view, the copy included
+    Bt = B.T if B.ndim == 2 else np.ascontiguousarray(np.swapaxes(B, -1, -2))
     BtQ = Bt * w2 if w2 is not None else (Bt @ Q if Q is not None else Bt)
     H = BtQ @ B
     H += (l0 + l1) * _identity(B.shape[-1]) if ridge is None else ridge

@@ -1,0 +1,124 @@
+"""Batched box allocation at 6x4 against another checkout, interleaved in one run (ratios).
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_batch.py [--baseline /path/to/checkout]
+        [--problems N] [--rounds R] [--json PATH]
+
+On ``bench_box.py``'s batch (``sized_family(N, n=4, k=6, seed=1)``: a third each unbounded,
+rate-bounded and position-bounded), for this checkout and ``--baseline`` (main before a
+change), each in its own subprocess, alternating for ``--rounds`` rounds: ``allocate_batch``
+(box, compiled path) problems/s on one thread per CPU and on one thread, and the kernel alone
+(``boxqp_kernel.solve_many`` on the standard forms) on both, best of 3 per round (wall clock
+and process CPU time). The machine is shared: the load average is recorded each round, and only
+ratios from one run compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+
+PROBE = r"""
+import json, os, sys, time
+import numpy as np
+N, threads = int(sys.argv[1]), int(sys.argv[2])
+cpus = os.cpu_count
+os.cpu_count = lambda: threads  # both checkouts take their thread count from here
+from tusk.allocation import allocate_batch, boxqp_kernel
+from tusk.allocation.family import sized_family
+ps = sized_family(N, n=4, k=6, seed=1)
+kw = ps.batch_kwargs()
+boxqp_kernel.load()
+
+def best(fn):
+    wall = cpu = np.inf
+    for _ in range(3):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        wall, cpu = min(wall, time.perf_counter() - t), min(cpu, time.process_time() - c)
+    return {"wall_per_s": N / wall, "cpu_per_s": N / cpu}
+
+allocate_batch(**kw)
+out = {"allocate_batch": best(lambda: allocate_batch(**kw))}
+qps = ps.qps()
+H = np.stack([q.H for q in qps])
+f, lo, hi = (np.stack([getattr(q, a) for q in qps]) for a in ("f", "lo", "hi"))
+u, state = np.empty_like(f), np.zeros(f.shape, np.int8)
+out["kernel"] = best(lambda: boxqp_kernel.solve_many(H, f, lo, hi, u, state, threads=threads))
+print(json.dumps(out))
+"""
+
+
+def probe(root: Path, problems: int, threads: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "1"}
+    res = subprocess.run(
+        [sys.executable, "-c", PROBE, str(problems), str(threads)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def loadavg() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--baseline", type=Path, help="another tusk checkout to compare with")
+    p.add_argument("--problems", type=int, default=200_000)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    roots = {"this": HERE} | ({"baseline": args.baseline} if args.baseline else {})
+    threads = sorted({1, os.cpu_count() or 1})
+    runs: list[dict] = []
+    for r in range(args.rounds):
+        for t in threads:
+            for name, root in roots.items():
+                row = {"round": r, "checkout": name, "threads": t, "loadavg": loadavg()}
+                row |= probe(root, args.problems, t)
+                runs.append(row)
+                print(
+                    f"round {r} {name:8s} {t} thread(s) load {row['loadavg']}: allocate_batch "
+                    f"{row['allocate_batch']['wall_per_s']:>11,.0f}/s wall "
+                    f"{row['allocate_batch']['cpu_per_s']:>11,.0f}/s CPU; kernel "
+                    f"{row['kernel']['wall_per_s']:>11,.0f}/s wall "
+                    f"{row['kernel']['cpu_per_s']:>11,.0f}/s CPU",
+                    flush=True,
+                )
+    summary = {}
+    for name in roots:
+        for t in threads:
+            mine = [x for x in runs if x["checkout"] == name and x["threads"] == t]
+            summary[f"{name}, {t} thread(s)"] = {
+                what: {
+                    unit: max(x[what][unit] for x in mine) for unit in ("wall_per_s", "cpu_per_s")
+                }
+                for what in ("allocate_batch", "kernel")
+            }
+    print("best over rounds (problems/s):")
+    for key, v in summary.items():
+        print(
+            f"  {key:24s} allocate_batch {v['allocate_batch']['wall_per_s']:>11,.0f} wall "
+            f"{v['allocate_batch']['cpu_per_s']:>11,.0f} CPU; kernel "
+            f"{v['kernel']['wall_per_s']:>11,.0f} wall {v['kernel']['cpu_per_s']:>11,.0f} CPU"
+        )
+    result = {"problems": args.problems, "runs": runs, "best": summary}
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
