@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tests.allocation_problems import diagonal_problem, recovering_problem
-from tusk.allocation import allocate_batch, solve_allocation
+from tusk.allocation import AllocationProblem, allocate_batch, solve_allocation
 from tusk.allocation.batch import solve_box_batch
 from tusk.allocation.boxqp import solve_box_qp
 from tusk.allocation.family import random_family
@@ -108,3 +108,55 @@ def test_batch_argument_errors():
         allocate_batch(np.zeros((2, 6)), np.ones((6, 4)), np.zeros((2, 6)), rate=100)
     with pytest.raises(AllocationError, match="lb, ub"):
         allocate_batch(np.zeros((2, 6)), np.ones((6, 4)), np.zeros((2, 6)), lb=1, ub=0)
+
+
+@pytest.mark.parametrize("W", [None, np.array([0.0, 1, 2, 0, 1, 3]), "full"])
+def test_fallback_rows_are_exactly_the_rows_with_non_finite_data(W):
+    # the batch screens rows by H and f (inf or NaN anywhere in a row's data makes them
+    # non-finite): zero weights, zero columns of B and zero targets must not hide a bad entry
+    ps = random_family(400, seed=8)
+    kw = ps.batch_kwargs()
+    if isinstance(W, str):
+        W = np.random.default_rng(1).normal(size=(6, 6))
+        W[:, 2] = 0.0  # W'W with a zero row and column
+    rng = np.random.default_rng(9)
+    data = {
+        "B": kw["B"].copy(),
+        "A": kw["A"].copy(),
+        "y_des": kw["y_des"].copy(),
+        "u_prev": kw["u_prev"].copy(),
+        "u_trim": np.zeros_like(kw["u_prev"]),
+        "dt": kw["dt"].copy(),
+    }
+    data["B"][::5, :, 1] = 0.0  # dead surfaces
+    data["A"][::3] = 0.0
+    expected_bad = np.zeros(len(ps), bool)
+    for i in rng.choice(len(ps), size=120, replace=False):
+        name = rng.choice(list(data))
+        arr = data[name]
+        idx = (i,) + tuple(rng.integers(0, s) for s in arr.shape[1:])
+        arr[idx] = rng.choice([np.nan, np.inf, -np.inf])
+        expected_bad[i] = True
+    out = allocate_batch(**{**kw, **data, "W": W})
+    assert np.array_equal(out.failed, expected_bad)
+    for i in np.flatnonzero(~expected_bad)[
+        ::9
+    ]:  # the good rows are the problems solved one by one
+        sol = solve_allocation(
+            AllocationProblem(
+                A=data["A"][i],
+                B=data["B"][i],
+                y_des=data["y_des"][i],
+                u_prev=data["u_prev"][i],
+                W=W,
+                l0=ps.l0,
+                l1=ps.l1,
+                lb=ps.lb,
+                ub=ps.ub,
+                rate=ps.rate,
+                dt=float(data["dt"][i]),
+            )
+        )
+        assert np.max(np.abs(out.u[i] - sol.u)) <= 1e-11 * 25
+        assert out.status[i] == sol.status.value
+    assert np.isnan(out.wrench[expected_bad]).all() and np.isfinite(out.u).all()

@@ -378,21 +378,31 @@ def _chunk(A, weights, l0, l1, backend, max_iter, out, *, B, y, u_prev, u_trim, 
     status codes, the active masks, the wrench and its residual into the rows ``out``."""
     u, code_out, lower, upper, wrench, residual = out
     N, k, n = B.shape
+    w2, Q = weights
+    with np.errstate(invalid="ignore"):  # inf * 0, inf - inf in rows that are dropped below
+        H, f = qp_terms(B, y - A, u_prev, u_trim, l0=l0, l1=l1, w2=w2, Q=Q)  # the one builder
+        # a non-finite entry of B, A, y, u_prev or u_trim makes H or f non-finite (inf times
+        # anything is inf or NaN), so H and f screen the rows
+        finite = _finite_rows(H, f)
     good_dt = None if dt is None else np.isfinite(dt) & (dt >= 0)
-    finite = _finite_rows(B, A, y, u_prev, u_trim)
     if good_dt is not None:
         finite &= good_dt
     clean = bool(finite.all())
-    y_des, up = y, u_prev
-    if not clean:  # neutral data where it is bad; those rows get the safe command
-        rows, rows3 = finite[:, None], finite[:, None, None]
-        B = np.where(rows3, B, 0.0)
-        A, y = np.where(rows, A, 0.0), np.where(rows, y, 0.0)
-        up, u_trim = np.where(np.isfinite(up), up, 0.0), np.where(rows, u_trim, 0.0)
+    up = u_prev
+    if not clean:
+        # what the screen flagged, checked on the data: only these rows get the safe command
+        # (a row of finite data whose H overflowed goes to the solver, as before the screen)
+        rows = np.flatnonzero(~finite)
+        finite[rows] = _finite_rows(B[rows], A[rows], y[rows], u_prev[rows], u_trim[rows])
+        if good_dt is not None:
+            finite &= good_dt
+        clean = bool(finite.all())
+    if not clean:  # a neutral QP where the data is bad
+        bad = ~finite
+        H[bad], f[bad] = np.eye(n), 0.0
+        up = np.where(np.isfinite(up), up, 0.0)
     step = np.inf if dt is None else rate_step(rate, np.where(good_dt, dt, 0.0)[:, None])
     lo, hi, recovering = rate_box(up, lb, ub, step)
-    w2, Q = weights
-    H, f = qp_terms(B, y - A, up, u_trim, l0=l0, l1=l1, w2=w2, Q=Q)  # the one builder
     if backend == "box":
         if _compiled(max_iter):
             state = np.empty((N, n), dtype=np.int8)
@@ -413,15 +423,15 @@ def _chunk(A, weights, l0, l1, backend, max_iter, out, *, B, y, u_prev, u_trim, 
         if backend == "closed-form-clip":
             np.minimum(np.maximum(u, lo, out=u), hi, out=u)
     if not clean:
-        bad = ~finite
         safe = np.minimum(np.maximum(up[bad], lo[bad]), hi[bad])
         u[bad] = safe
         code[bad] = _NAN
         lower[bad] = safe <= lo[bad]
         upper[bad] = safe >= hi[bad]
     code_out[:] = code
-    np.einsum("nki,ni->nk", B, u, out=wrench)
-    wrench += A
-    if not clean:
-        wrench[~finite] = np.nan
-    np.subtract(y_des, wrench, out=residual)
+    with np.errstate(invalid="ignore"):
+        np.einsum("nki,ni->nk", B, u, out=wrench)
+        wrench += A
+        if not clean:
+            wrench[bad] = np.nan
+        np.subtract(y, wrench, out=residual)
