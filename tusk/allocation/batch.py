@@ -223,6 +223,21 @@ def _rows(name: str, value, N: int, shape: tuple[int, ...]) -> np.ndarray:
         ) from exc
 
 
+def _distinct(a: np.ndarray) -> np.ndarray:
+    """The entries of a broadcast array once: its axes of stride 0 cut to length 1 (checks on
+    a limit given as a scalar cost one comparison, not N n)."""
+    return a[tuple(slice(0, 1) if s == 0 else slice(None) for s in a.strides)]
+
+
+def _any_rows(mask: np.ndarray) -> np.ndarray:
+    """``mask.any(axis=1)`` for an (N, n) bool or int8 array: where a row is 1, 2, 4 or 8 bytes,
+    as one integer per row (a reduction over rows of 4 costs 20 ns a row, this about 1)."""
+    N, n = mask.shape
+    if n in (1, 2, 4, 8) and mask.itemsize == 1 and mask.flags.c_contiguous:
+        return mask.view(f"u{n}").reshape(N) != 0
+    return mask.any(axis=1)
+
+
 _STATUS_NAMES = np.array(
     [
         Status.OPTIMAL.value,
@@ -294,11 +309,12 @@ def allocate_batch(
         "ub": _rows("ub", ub, N, (n,)),
         "rate": _rows("rate", rate, N, (n,)),
     }
-    if np.any(args["lb"] > args["ub"]):
+    lb_, ub_, rate_ = (_distinct(args[name]) for name in ("lb", "ub", "rate"))
+    if np.any(lb_ > ub_):
         raise AllocationError("lb, ub: lb > ub for some problem")
-    if (args["rate"] < 0).any():
+    if (rate_ < 0).any():
         raise AllocationError("rate: negative rate limits")
-    if dt is None and np.isfinite(args["rate"]).any():
+    if dt is None and np.isfinite(rate_).any():
         raise AllocationError("dt: rate limits are finite, so dt [s] is needed")
     args["dt"] = None if dt is None else _rows("dt", dt, N, ())
     if not (l0 >= 0 and l1 >= 0 and l0 + l1 > 0):
@@ -306,7 +322,8 @@ def allocate_batch(
     Wv = np.ones(k) if W is None else np.asarray(W, dtype=float)
     if Wv.shape not in ((k,), (k, k)) or not np.isfinite(Wv).all():
         raise AllocationError(f"W: shape {Wv.shape}, expected ({k},) or ({k}, {k}), finite")
-    weights = weight_terms(Wv)  # (w2, None) or (None, W'W)
+    # (w2, None), (None, W'W), or (None, None) for no W: no product with ones
+    weights = weight_terms(None if W is None else Wv)
     out = (
         np.empty((N, n)),  # u
         np.empty(N, dtype=np.int8),  # status codes
@@ -409,9 +426,9 @@ def _chunk(A, weights, l0, l1, backend, max_iter, out, *, B, y, u_prev, u_trim, 
             _solve_compiled(H, f, lo, hi, u, state, threads=1)  # the chunks are on threads
         else:
             u[:], state = solve_box_batch(H, f, lo, hi, max_iter=max_iter)
-        code = np.where((state != FREE).any(1), _SAT, _OPT)
+        code = np.where(_any_rows(state), _SAT, _OPT)  # FREE is 0
         if recovering is not None:
-            code[recovering.any(1)] = _REC
+            code[_any_rows(recovering)] = _REC
         fixed = state == FIXED
         np.logical_or(state == LOWER, fixed, out=lower)
         np.logical_or(state == UPPER, fixed, out=upper)
