@@ -27,7 +27,7 @@ from .problem import DEFAULT_L0, DEFAULT_L1, qp_terms, rate_box, rate_step, weig
 from .solution import Status
 
 _TAU = 1e-13
-CHUNK = 16384  # problems per chunk, to stay in cache
+CHUNK = 8192  # problems per chunk: its arrays stay in a core's 2 MB of L2 cache
 MIN_THREAD_CHUNK = 4096  # smaller chunks are not worth a thread
 BATCH_BACKENDS = ("box", "closed-form", "closed-form-clip")
 
