@@ -210,3 +210,24 @@ def test_a_rate_step_is_unbounded_where_the_rate_is_and_zero_where_dt_is():
     assert rate_step(rate, 0.01).tolist() == [1.5, np.inf]
     assert rate_step(rate, 0.0).tolist() == [0.0, np.inf]  # not inf * 0 = nan
     assert rate_step(rate, np.array([0.0, 0.02])).tolist() == [0.0, np.inf]
+
+
+@needs_numba
+def test_a_first_batch_on_threads_loads_the_kernel_once():
+    # a fresh process whose first call is a batch of several chunks on threads: each chunk
+    # would load (compile) the kernel; it must be loaded once, whichever thread asks first
+    code = (
+        "import os; os.cpu_count = lambda: 4\n"
+        "import threading\n"
+        "from tusk.allocation import boxqp_kernel\n"
+        "from tusk.allocation.batch import _on_threads\n"
+        "barrier = threading.Barrier(4)\n"
+        "def run(sl):\n"
+        "    barrier.wait()\n"
+        "    boxqp_kernel.load()\n"
+        "_on_threads(run, 4 * 4096)\n"
+        "print(boxqp_kernel.solve.__class__.__name__)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["CPUDispatcher"]

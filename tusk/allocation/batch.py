@@ -7,9 +7,12 @@ dimension, and problems leave the working set as soon as their active set repeat
 the KKT conditions hold). The iteration can cycle on a few problems (about 1 in 30,000 of the
 benchmark family); those still unconverged after ``2 n + 2`` iterations are solved one by one by
 :func:`~tusk.allocation.boxqp.solve_box_qp` (the dual method, which always ends). Where the
-compiled kernel is installed (numba), it solves every problem instead, one after the other on
-each of the CPUs' threads.
-Work is done in chunks to stay in cache.
+compiled kernel is installed (numba), it solves every problem instead.
+:func:`allocate_batch` works in chunks of :data:`CHUNK` problems, the problem axis first, on one
+thread per CPU: each chunk builds its standard form by the one builder
+(:func:`~tusk.allocation.problem.qp_terms`), screens its rows for non-finite data by H and f,
+solves and classifies, writing its rows of the result (numpy's loops and the kernel release the
+Python lock, so the chunks run in parallel).
 """
 
 from __future__ import annotations
@@ -332,6 +335,9 @@ def allocate_batch(
         np.empty((N, k)),  # wrench
         np.empty((N, k)),  # wrench residual
     )
+
+    if backend == "box" and _compiled(max_iter):
+        boxqp_kernel.load()  # once, before the chunks' threads
 
     def run(sl: slice) -> None:
         chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}

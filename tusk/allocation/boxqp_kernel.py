@@ -15,6 +15,7 @@ it). Without numba these are plain Python functions, correct but slow;
 from __future__ import annotations
 
 import os
+import threading
 from importlib.util import find_spec
 from types import FunctionType
 
@@ -44,6 +45,7 @@ _COMPILE = {
     "_many": "call",
 }
 _loaded = False
+_LOAD_LOCK = threading.Lock()
 
 
 def load() -> None:
@@ -63,17 +65,20 @@ def load() -> None:
         return
     if not AVAILABLE:
         raise ImportError("numba is not installed (pip install 'tusk-control[fast]')")
-    import numba
-    from numba.core.cpu import CPUTargetOptions
+    with _LOAD_LOCK:  # threads of one batch may all ask first (allocate_batch's chunks)
+        if _loaded:
+            return
+        import numba
+        from numba.core.cpu import CPUTargetOptions
 
-    base = {"cache": True, "nogil": True}
-    if hasattr(CPUTargetOptions, "_nrt"):
-        base["_nrt"] = False
-    names = globals()
-    for name, how in _COMPILE.items():
-        extra = {"inline": "always"} if how == "inline" else {}
-        names[name] = numba.njit(**base, **extra)(names[name])
-    _loaded = True
+        base = {"cache": True, "nogil": True}
+        if hasattr(CPUTargetOptions, "_nrt"):
+            base["_nrt"] = False
+        names = globals()
+        for name, how in _COMPILE.items():
+            extra = {"inline": "always"} if how == "inline" else {}
+            names[name] = numba.njit(**base, **extra)(names[name])
+        _loaded = True
 
 
 def workspace(n: int, copies: int = 0) -> tuple[np.ndarray, np.ndarray]:
