@@ -231,8 +231,7 @@ def qp_terms(B, r, u_prev, u_trim, *, l0: float, l1: float, w2=None, Q=None, rid
     BtQ = Bt * w2 if w2 is not None else (Bt @ Q if Q is not None else Bt)
     H = BtQ @ B
     H += (l0 + l1) * _identity(B.shape[-1]) if ridge is None else ridge
-    # a batch's f by einsum: a stacked matmul of matrices and vectors costs about twice as much
-    f = BtQ @ r if r.ndim == 1 else np.einsum("...ik,...k->...i", BtQ, r)
+    f = BtQ @ r if r.ndim == 1 else (BtQ @ r[..., None])[..., 0]
     f += l1 * u_prev
     f += l0 * u_trim
     return H, f
