@@ -1,15 +1,17 @@
 """Batched box allocation at 6x4 against another checkout, interleaved in one run (ratios).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_batch.py [--baseline /path/to/checkout]
-        [--problems N] [--rounds R] [--json PATH]
+        [--problems N] [--rounds R] [--same-process REPEATS] [--json PATH]
 
 On ``bench_box.py``'s batch (``sized_family(N, n=4, k=6, seed=1)``: a third each unbounded,
 rate-bounded and position-bounded), for this checkout and ``--baseline`` (main before a
 change), each in its own subprocess, alternating for ``--rounds`` rounds: ``allocate_batch``
 (box, compiled path) problems/s on one thread per CPU and on one thread, and the kernel alone
 (``boxqp_kernel.solve_many`` on the standard forms) on both, best of 3 per round (wall clock
-and process CPU time). The machine is shared: the load average is recorded each round, and only
-ratios from one run compare.
+and process CPU time). With ``--same-process REPEATS`` instead, both checkouts' ``allocate_batch``
+run in one process, called alternately (the steadiest comparison here): thread CPU time per
+problem on one thread, wall clock on one thread per CPU, and whether the answers agree. The
+machine is shared: the load average is recorded, and only ratios from one run compare.
 """
 
 from __future__ import annotations
@@ -54,6 +56,63 @@ print(json.dumps(out))
 """
 
 
+SAME_PROCESS = r"""
+import json, os, sys, time
+import numpy as np
+baseline_parent = sys.argv[1]
+N, threads, repeats = (int(x) for x in sys.argv[2:5])
+os.cpu_count = lambda: threads
+sys.path.insert(0, baseline_parent)
+import tusk_baseline.allocation as base
+import tusk.allocation as this
+from tusk.allocation.family import sized_family
+kw = sized_family(N, n=4, k=6, seed=1).batch_kwargs()
+base.boxqp_kernel.load()
+this.boxqp_kernel.load()
+a, b = base.allocate_batch(**kw), this.allocate_batch(**kw)
+clock = time.thread_time if threads == 1 else time.perf_counter
+times = {"this": [], "baseline": []}
+for r in range(repeats):
+    order = (("this", this), ("baseline", base)) if r % 2 else (("baseline", base), ("this", this))
+    for name, mod in order:
+        t = clock()
+        mod.allocate_batch(**kw)
+        times[name].append((clock() - t) / N * 1e9)
+print(json.dumps({
+    "clock": "thread CPU" if threads == 1 else "wall",
+    "ns_per_problem": {
+        k: {"min": min(v), "median": float(np.median(v))} for k, v in times.items()
+    },
+    "max_abs_du_deg": float(np.abs(a.u - b.u).max()),
+    "same_status": bool(np.array_equal(a.status, b.status)),
+    "same_active_sets": bool(np.array_equal(a.active_lower, b.active_lower)
+                             and np.array_equal(a.active_upper, b.active_upper)),
+}))
+"""
+
+
+def same_process(baseline: Path, problems: int, threads: int, repeats: int) -> dict:
+    """Both checkouts' ``allocate_batch`` in one process, called alternately: the baseline's
+    package copied as ``tusk_baseline`` (its imports inside are relative)."""
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copytree(
+            baseline / "tusk", Path(tmp) / "tusk_baseline", ignore=shutil.ignore_patterns("*.pyc")
+        )
+        env = {**os.environ, "PYTHONPATH": str(HERE), "OPENBLAS_NUM_THREADS": "1"}
+        args = [tmp, str(problems), str(threads), str(repeats)]
+        res = subprocess.run(
+            [sys.executable, "-c", SAME_PROCESS, *args],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
 def probe(root: Path, problems: int, threads: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "1"}
     res = subprocess.run(
@@ -79,7 +138,32 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--problems", type=int, default=200_000)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--json", type=Path)
+    p.add_argument(
+        "--same-process",
+        type=int,
+        metavar="REPEATS",
+        help="instead: both checkouts in one process, called alternately REPEATS times each",
+    )
     args = p.parse_args(argv)
+    if args.same_process:
+        if not args.baseline:
+            p.error("--same-process needs --baseline")
+        result = {"problems": args.problems, "loadavg_before": loadavg()}
+        for t in sorted({1, os.cpu_count() or 1}):
+            r = same_process(args.baseline, args.problems, t, args.same_process)
+            result[f"{t} thread(s)"] = r
+            ns = r["ns_per_problem"]
+            print(
+                f"{t} thread(s), {r['clock']} ns per problem (min / median): this "
+                f"{ns['this']['min']:.0f} / {ns['this']['median']:.0f}, baseline "
+                f"{ns['baseline']['min']:.0f} / {ns['baseline']['median']:.0f}; "
+                f"max |du| {r['max_abs_du_deg']:.1e} deg, same statuses {r['same_status']}, "
+                f"same active sets {r['same_active_sets']}; load {loadavg()}",
+                flush=True,
+            )
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=2))
+        return result
     roots = {"this": HERE} | ({"baseline": args.baseline} if args.baseline else {})
     threads = sorted({1, os.cpu_count() or 1})
     runs: list[dict] = []
