@@ -7,13 +7,18 @@ dimension, and problems leave the working set as soon as their active set repeat
 the KKT conditions hold). The iteration can cycle on a few problems (about 1 in 30,000 of the
 benchmark family); those still unconverged after ``2 n + 2`` iterations are solved one by one by
 :func:`~tusk.allocation.boxqp.solve_box_qp` (the dual method, which always ends). Where the
-compiled kernel is installed (numba), it solves every problem instead, one after the other on
-each of the CPUs' threads.
-Work is done in chunks to stay in cache.
+compiled kernel is installed (numba), it solves every problem instead.
+:func:`allocate_batch` works in chunks of :data:`CHUNK` problems, the problem axis first, on one
+thread per CPU: each chunk builds its standard form by the one builder
+(:func:`~tusk.allocation.problem.qp_terms`), screens its rows for non-finite data by H and f,
+solves and classifies, writing its rows of the result (numpy's loops and the kernel release the
+Python lock, so the chunks run in parallel).
 """
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +30,8 @@ from .problem import DEFAULT_L0, DEFAULT_L1, qp_terms, rate_box, rate_step, weig
 from .solution import Status
 
 _TAU = 1e-13
-CHUNK = 16384
+CHUNK = 8192  # problems per chunk: its arrays stay in a core's 2 MB of L2 cache
+MIN_THREAD_CHUNK = 4096  # smaller chunks are not worth a thread
 BATCH_BACKENDS = ("box", "closed-form", "closed-form-clip")
 
 
@@ -163,14 +169,15 @@ def _compiled(max_iter: int | None) -> bool:
     return boxqp_kernel.AVAILABLE and max_iter is None
 
 
-def _solve_compiled(H, f, lo, hi):
-    """Every problem by the compiled kernel, on threads; H (N, n, n), f, lo, hi (N, n) (the
-    problem axis first, as the kernel reads them); returns u, state (N, n)."""
-    u = np.empty(f.shape)
-    state = np.empty(f.shape, dtype=np.int8)
+def _solve_compiled(H, f, lo, hi, u=None, state=None, threads=None):
+    """Every problem by the compiled kernel; H (N, n, n), f, lo, hi (N, n) (the problem axis
+    first, as the kernel reads them); writes and returns u, state (N, n) (new arrays where not
+    given). ``threads``: :func:`~tusk.allocation.boxqp_kernel.solve_many`'s."""
+    u = np.empty(f.shape) if u is None else u
+    state = np.empty(f.shape, dtype=np.int8) if state is None else state
     boxqp_kernel.load()
     c = np.ascontiguousarray
-    bad = boxqp_kernel.solve_many(c(H), c(f), c(lo), c(hi), u, state)
+    bad = boxqp_kernel.solve_many(c(H), c(f), c(lo), c(hi), u, state, threads=threads)
     if bad:
         raise AllocationError(f"box: {bad} problems with H not positive definite")
     return u, state
@@ -217,6 +224,21 @@ def _rows(name: str, value, N: int, shape: tuple[int, ...]) -> np.ndarray:
         raise AllocationError(
             f"{name}: shape {arr.shape} does not broadcast to {(N, *shape)}"
         ) from exc
+
+
+def _distinct(a: np.ndarray) -> np.ndarray:
+    """The entries of a broadcast array once: its axes of stride 0 cut to length 1 (checks on
+    a limit given as a scalar cost one comparison, not N n)."""
+    return a[tuple(slice(0, 1) if s == 0 else slice(None) for s in a.strides)]
+
+
+def _any_rows(mask: np.ndarray) -> np.ndarray:
+    """``mask.any(axis=1)`` for an (N, n) bool or int8 array: where a row is 1, 2, 4 or 8 bytes,
+    as one integer per row (a reduction over rows of 4 costs 20 ns a row, this about 1)."""
+    N, n = mask.shape
+    if n in (1, 2, 4, 8) and mask.itemsize == 1 and mask.flags.c_contiguous:
+        return mask.view(f"u{n}").reshape(N) != 0
+    return mask.any(axis=1)
 
 
 _STATUS_NAMES = np.array(
@@ -290,11 +312,12 @@ def allocate_batch(
         "ub": _rows("ub", ub, N, (n,)),
         "rate": _rows("rate", rate, N, (n,)),
     }
-    if np.any(args["lb"] > args["ub"]):
+    lb_, ub_, rate_ = (_distinct(args[name]) for name in ("lb", "ub", "rate"))
+    if np.any(lb_ > ub_):
         raise AllocationError("lb, ub: lb > ub for some problem")
-    if (args["rate"] < 0).any():
+    if (rate_ < 0).any():
         raise AllocationError("rate: negative rate limits")
-    if dt is None and np.isfinite(args["rate"]).any():
+    if dt is None and np.isfinite(rate_).any():
         raise AllocationError("dt: rate limits are finite, so dt [s] is needed")
     args["dt"] = None if dt is None else _rows("dt", dt, N, ())
     if not (l0 >= 0 and l1 >= 0 and l0 + l1 > 0):
@@ -302,87 +325,136 @@ def allocate_batch(
     Wv = np.ones(k) if W is None else np.asarray(W, dtype=float)
     if Wv.shape not in ((k,), (k, k)) or not np.isfinite(Wv).all():
         raise AllocationError(f"W: shape {Wv.shape}, expected ({k},) or ({k}, {k}), finite")
-    weights = weight_terms(Wv)  # (w2, None) or (None, W'W)
-    u = np.empty((N, n))
-    code = np.empty(N, dtype=np.int8)
-    lower = np.empty((N, n), dtype=bool)
-    upper = np.empty((N, n), dtype=bool)
-    wrench = np.empty((N, k))
-    for s in range(0, N, CHUNK):
-        sl = slice(s, min(s + CHUNK, N))
+    # (w2, None), (None, W'W), or (None, None) for no W: no product with ones
+    weights = weight_terms(None if W is None else Wv)
+    out = (
+        np.empty((N, n)),  # u
+        np.empty(N, dtype=np.int8),  # status codes
+        np.empty((N, n), dtype=bool),  # active lower
+        np.empty((N, n), dtype=bool),  # active upper
+        np.empty((N, k)),  # wrench
+        np.empty((N, k)),  # wrench residual
+    )
+
+    if backend == "box" and _compiled(max_iter):
+        boxqp_kernel.load()  # once, before the chunks' threads
+
+    def run(sl: slice) -> None:
         chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
-        uc, cc, lc, hc, wc = _chunk(A[sl], weights, l0, l1, backend, max_iter, **chunk)
-        u[sl], code[sl], lower[sl], upper[sl], wrench[sl] = uc.T, cc, lc.T, hc.T, wc.T
-    y = args["y"]
+        _chunk(A[sl], weights, l0, l1, backend, max_iter, [o[sl] for o in out], **chunk)
+
+    _on_threads(run, N)
+    u, code, lower, upper, wrench, residual = out
     return BatchAllocation(
         u=u,
         status=_STATUS_NAMES[code],
         active_lower=lower,
         active_upper=upper,
         wrench=wrench,
-        wrench_residual=y - wrench,
+        wrench_residual=residual,
     )
 
 
-def _chunk(A, weights, l0, l1, backend, max_iter, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
-    """One chunk on lanes (problem axis last); returns u, codes, masks and the wrench."""
-    Bt = np.ascontiguousarray(B.transpose(1, 2, 0))  # (k, n, N)
-    At, yt, up, ut = A.T, y.T, u_prev.T, u_trim.T
-    k, n, N = Bt.shape
-    good_dt = np.ones(N, bool) if dt is None else np.isfinite(dt) & (dt >= 0)
-    finite = (
-        np.isfinite(Bt).all(axis=(0, 1))
-        & np.isfinite(At).all(0)
-        & np.isfinite(yt).all(0)
-        & np.isfinite(up).all(0)
-        & np.isfinite(ut).all(0)
-        & good_dt
-    )
-    if not finite.all():  # neutral data where it is bad; those rows get the safe command
-        Bt = np.where(finite, Bt, 0.0)
-        At, yt = np.where(finite, At, 0.0), np.where(finite, yt, 0.0)
-        up, ut = np.where(np.isfinite(up), up, 0.0), np.where(finite, ut, 0.0)
-    step = np.full((n, N), np.inf) if dt is None else rate_step(rate.T, np.where(good_dt, dt, 0.0))
-    lo, hi, recovering = rate_box(up, lb.T, ub.T, step)
-    w2, Q = weights
-    Hb, fb = qp_terms(  # the one builder, on (N, ...) problems
-        B if finite.all() else np.ascontiguousarray(Bt.transpose(2, 0, 1)),
-        (yt - At).T,
-        up.T,
-        ut.T,
-        l0=l0,
-        l1=l1,
-        w2=w2,
-        Q=Q,
-    )
-    if backend == "box" and _compiled(max_iter):  # the kernel reads the problem axis first
-        u_rows, state_rows = _solve_compiled(Hb, fb, lo.T, hi.T)
-        u, state = u_rows.T, state_rows.T
-    else:
-        H = np.ascontiguousarray(Hb.transpose(1, 2, 0))
-        f = np.ascontiguousarray(fb.T)
-        if backend == "box":
-            u, state = _solve_lanes(H, f, lo, hi, max_iter)
+def _on_threads(run, N: int) -> None:
+    """``run(slice)`` over chunks of the N problems, on one thread per CPU where there are
+    several chunks: numpy's loops and the kernel release the Python lock, so the chunks' builds,
+    solves and classifications run in parallel (each chunk writes only its own rows)."""
+    threads = os.cpu_count() or 1
+    size = min(CHUNK, max(MIN_THREAD_CHUNK, -(-N // threads)))
+    slices = [slice(s, min(s + size, N)) for s in range(0, N, size)]
+    if threads == 1 or len(slices) == 1:
+        for sl in slices:
+            run(sl)
+        return
+    with ThreadPoolExecutor(min(threads, len(slices))) as pool:
+        for done in [pool.submit(run, sl) for sl in slices]:
+            done.result()  # raises what the chunk raised
+
+
+def _finite_rows(*arrays: np.ndarray) -> np.ndarray:
+    """(N,) True where the rows of all the (N, ...) arrays are finite.
+
+    A row's sum is not finite when an entry is not (NaN and inf propagate), so sums, one matrix
+    product per array, screen the rows; only the rows whose sum is not finite (a NaN or inf, or
+    finite values overflowing) are checked entry by entry. A broadcast array (one row for all,
+    stride 0) is checked once.
+    """
+    N = arrays[0].shape[0]
+    total = np.zeros(N)
+    for a in arrays:
+        if a.strides[0] == 0:
+            total += 0.0 if np.isfinite(a[0]).all() else np.nan
         else:
-            u = _ldl_solve(H, f)
+            flat = a.reshape(N, -1)
+            total += flat @ np.ones(flat.shape[1])
+    finite = np.isfinite(total)
+    if not finite.all():
+        rows = np.flatnonzero(~finite)
+        finite[rows] = np.logical_and.reduce(
+            [np.isfinite(a[rows].reshape(len(rows), -1)).all(1) for a in arrays]
+        )
+    return finite
+
+
+def _chunk(A, weights, l0, l1, backend, max_iter, out, *, B, y, u_prev, u_trim, lb, ub, rate, dt):
+    """One chunk, the problem axis first (as the builder and the kernel read it): writes u, the
+    status codes, the active masks, the wrench and its residual into the rows ``out``."""
+    u, code_out, lower, upper, wrench, residual = out
+    N, k, n = B.shape
+    w2, Q = weights
+    with np.errstate(invalid="ignore"):  # inf * 0, inf - inf in rows that are dropped below
+        H, f = qp_terms(B, y - A, u_prev, u_trim, l0=l0, l1=l1, w2=w2, Q=Q)  # the one builder
+        # a non-finite entry of B, A, y, u_prev or u_trim makes H or f non-finite (inf times
+        # anything is inf or NaN), so H and f screen the rows
+        finite = _finite_rows(H, f)
+    good_dt = None if dt is None else np.isfinite(dt) & (dt >= 0)
+    if good_dt is not None:
+        finite &= good_dt
+    clean = bool(finite.all())
+    up = u_prev
+    if not clean:
+        # what the screen flagged, checked on the data: only these rows get the safe command
+        # (a row of finite data whose H overflowed goes to the solver, as before the screen)
+        rows = np.flatnonzero(~finite)
+        finite[rows] = _finite_rows(B[rows], A[rows], y[rows], u_prev[rows], u_trim[rows])
+        if good_dt is not None:
+            finite &= good_dt
+        clean = bool(finite.all())
+    if not clean:  # a neutral QP where the data is bad
+        bad = ~finite
+        H[bad], f[bad] = np.eye(n), 0.0
+        up = np.where(np.isfinite(up), up, 0.0)
+    step = np.inf if dt is None else rate_step(rate, np.where(good_dt, dt, 0.0)[:, None])
+    lo, hi, recovering = rate_box(up, lb, ub, step)
     if backend == "box":
-        active = state != FREE
-        code = np.where(active.any(0), _SAT, _OPT)
+        if _compiled(max_iter):
+            state = np.empty((N, n), dtype=np.int8)
+            _solve_compiled(H, f, lo, hi, u, state, threads=1)  # the chunks are on threads
+        else:
+            u[:], state = solve_box_batch(H, f, lo, hi, max_iter=max_iter)
+        code = np.where(_any_rows(state), _SAT, _OPT)  # FREE is 0
         if recovering is not None:
-            code = np.where(recovering.any(0), _REC, code)
-        lower, upper = (state == LOWER) | (state == FIXED), (state == UPPER) | (state == FIXED)
+            code[_any_rows(recovering)] = _REC
+        fixed = state == FIXED
+        np.logical_or(state == LOWER, fixed, out=lower)
+        np.logical_or(state == UPPER, fixed, out=upper)
     else:
-        lower, upper = u < lo, u > hi
-        code = np.where((lower | upper).any(0), _UNC if backend == "closed-form" else _CLIP, _OPT)
+        u[:] = _ldl_solve(np.ascontiguousarray(H.transpose(1, 2, 0)), f.T.copy()).T
+        np.less(u, lo, out=lower)
+        np.greater(u, hi, out=upper)
+        code = np.where((lower | upper).any(1), _UNC if backend == "closed-form" else _CLIP, _OPT)
         if backend == "closed-form-clip":
-            u = np.minimum(np.maximum(u, lo), hi)
-    if not finite.all():
-        safe = np.minimum(np.maximum(up, lo), hi)
-        u = np.where(finite, u, safe)
-        code = np.where(finite, code, _NAN)
-        lower = np.where(finite, lower, safe <= lo)
-        upper = np.where(finite, upper, safe >= hi)
-    wrench = np.einsum("kin,in->kn", Bt, u) + At
-    if not finite.all():
-        wrench = np.where(finite, wrench, np.nan)
-    return u, code.astype(np.int8), lower, upper, wrench
+            np.minimum(np.maximum(u, lo, out=u), hi, out=u)
+    if not clean:
+        safe = np.minimum(np.maximum(up[bad], lo[bad]), hi[bad])
+        u[bad] = safe
+        code[bad] = _NAN
+        lower[bad] = safe <= lo[bad]
+        upper[bad] = safe >= hi[bad]
+    code_out[:] = code
+    with np.errstate(invalid="ignore"):
+        np.einsum("nki,ni->nk", B, u, out=wrench)
+        wrench += A
+        if not clean:
+            wrench[bad] = np.nan
+        np.subtract(y, wrench, out=residual)
