@@ -26,7 +26,8 @@ import numpy as np
 from tusk.allocation import Allocator, allocate_batch, available_backends
 from tusk.allocation.family import random_family
 problems = random_family(2000, seed=0)
-out = {}
+import tusk
+out = {"tusk": tusk.__file__}
 for backend in ("box", "osqp"):
     if backend not in available_backends():
         continue
@@ -57,7 +58,12 @@ print(json.dumps(out))
 def probe(root: Path) -> dict:
     env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "1"}
     res = subprocess.run(
-        [sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", PROBE],
+        env=env,
+        cwd=root,  # `-c` puts the working folder first on sys.path: it must be the checkout's
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -83,6 +89,7 @@ def main(argv=None) -> int:
             if b in rs[0]
         }
         best["batch_box_per_s"] = max(r["batch_box_per_s"] for r in rs)
+        best["tusk"] = rs[0]["tusk"]  # which checkout was measured
         result[name] = best
         osqp = best.get("osqp", {}).get("median_us", float("nan"))
         print(

@@ -118,6 +118,7 @@ def probe(root: Path, problems: int, threads: int) -> dict:
     res = subprocess.run(
         [sys.executable, "-c", PROBE, str(problems), str(threads)],
         env=env,
+        cwd=root,  # `-c` puts the working folder first on sys.path: it must be the checkout's
         capture_output=True,
         text=True,
         check=True,
