@@ -14,9 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
+
+from checkout import run_in_checkout  # benchmarks/checkout.py, beside this script
 
 HERE = Path(__file__).resolve().parents[1]
 
@@ -56,16 +57,7 @@ print(json.dumps(out))
 
 
 def probe(root: Path) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "1"}
-    res = subprocess.run(
-        [sys.executable, "-c", PROBE],
-        env=env,
-        cwd=root,  # `-c` puts the working folder first on sys.path: it must be the checkout's
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    return run_in_checkout(root, PROBE)
 
 
 def main(argv=None) -> int:

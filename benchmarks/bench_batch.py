@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from checkout import run_in_checkout  # benchmarks/checkout.py, beside this script
+
 HERE = Path(__file__).resolve().parents[1]
 
 PROBE = r"""
@@ -51,7 +53,16 @@ qps = ps.qps()
 H = np.stack([q.H for q in qps])
 f, lo, hi = (np.stack([getattr(q, a) for q in qps]) for a in ("f", "lo", "hi"))
 u, state = np.empty_like(f), np.zeros(f.shape, np.int8)
-out["kernel"] = best(lambda: boxqp_kernel.solve_many(H, f, lo, hi, u, state, threads=threads))
+def kernel():
+    boxqp_kernel.solve_many(H, f, lo, hi, u, state, threads=threads)
+
+try:
+    kernel()
+except TypeError:  # a checkout from before solve_many took threads: it runs on one
+    def kernel():
+        boxqp_kernel.solve_many(H, f, lo, hi, u, state)
+
+out["kernel"] = best(kernel)
 print(json.dumps(out))
 """
 
@@ -114,16 +125,7 @@ def same_process(baseline: Path, problems: int, threads: int, repeats: int) -> d
 
 
 def probe(root: Path, problems: int, threads: int) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "1"}
-    res = subprocess.run(
-        [sys.executable, "-c", PROBE, str(problems), str(threads)],
-        env=env,
-        cwd=root,  # `-c` puts the working folder first on sys.path: it must be the checkout's
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    return run_in_checkout(root, PROBE, str(problems), str(threads))
 
 
 def loadavg() -> str:
