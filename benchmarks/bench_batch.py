@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 from checkout import run_in_checkout  # benchmarks/checkout.py, beside this script
@@ -112,16 +110,7 @@ def same_process(baseline: Path, problems: int, threads: int, repeats: int) -> d
         shutil.copytree(
             baseline / "tusk", Path(tmp) / "tusk_baseline", ignore=shutil.ignore_patterns("*.pyc")
         )
-        env = {**os.environ, "PYTHONPATH": str(HERE), "OPENBLAS_NUM_THREADS": "1"}
-        args = [tmp, str(problems), str(threads), str(repeats)]
-        res = subprocess.run(
-            [sys.executable, "-c", SAME_PROCESS, *args],
-            env=env,
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-    return json.loads(res.stdout.strip().splitlines()[-1])
+        return run_in_checkout(HERE, SAME_PROCESS, tmp, str(problems), str(threads), str(repeats))
 
 
 def probe(root: Path, problems: int, threads: int) -> dict:
