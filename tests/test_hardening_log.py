@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tusk.errors import LogWriteError
+from tusk.errors import LogWriteError, TuskWarning
 from tusk.io import OnboardLoop
 from tusk.io.host.mock import MockLink
 from tusk.runs import RunWriter, read_run
@@ -221,3 +221,22 @@ print("rows", len(read_run({str(path)!r})))
     assert n_warnings == "1" and "keeps serving without a log" in message  # said once
     # what was written reads back, and the device served on after the log stopped
     assert 0 < int(out["rows"]) < int(out["frames"])
+
+
+def test_a_row_cut_short_at_the_end_is_left_out_with_a_warning(tmp_path):
+    # SIGKILL can cut a write at a page boundary: the kernel stops a write for a fatal signal
+    path = tmp_path / "cut.csv"
+    with RunWriter(path, ["t_s", "seq", "x"]) as writer:
+        for i in range(5):
+            writer.append([0.01 * i, i, 2.0 * i])
+    whole = path.read_bytes()
+    path.write_bytes(whole[: whole.rindex(b"\n", 0, len(whole) - 1) + 4])  # 3 bytes of row 5
+    with pytest.warns(TuskWarning, match="cut short"):
+        run = read_run(path)
+    assert len(run) == 4 and list(run["seq"]) == [0, 1, 2, 3]
+
+
+def test_a_complete_last_row_without_a_newline_is_kept(tmp_path):
+    path = tmp_path / "no_newline.csv"
+    path.write_text("t_s,x\n0.0,1.0\n0.01,2.0")
+    assert list(read_run(path)["x"]) == [1.0, 2.0]

@@ -17,6 +17,7 @@ import json
 import math
 import numbers
 import os
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ import numpy as np
 
 from . import runs_io
 from .atmosphere import air_density_kgm3 as _gas_law_density
-from .errors import ConfigError, LogWriteError, RunFormatError
+from .errors import ConfigError, LogWriteError, RunFormatError, TuskWarning
 from .progress import Progress
 from .textio import parse_number, read_json, read_text
 
@@ -458,6 +459,21 @@ def _read_csv(path: Path) -> tuple[list[str], list[np.ndarray]]:
     try:
         return header, runs_io.read_csv_columns(path, len(header))
     except ValueError:
+        complete = runs_io.unterminated_tail(path)
+        if complete is not None:  # a log whose writer was killed in the middle of its last row
+            try:
+                columns = runs_io.read_csv_columns(path, len(header), complete)
+            except ValueError:
+                pass
+            else:
+                warnings.warn(
+                    TuskWarning(
+                        f"{path}: its last row is cut short (the writer stopped in the middle "
+                        "of it, e.g. killed): read up to the last complete row"
+                    ),
+                    stacklevel=3,
+                )
+                return header, columns
         raise _locate_bad_cell(path, read_text(path, RunFormatError), header) from None
 
 
@@ -518,7 +534,9 @@ class RunWriter:
       next flush write a block again.
     - The writer knows how many bytes are complete on disk; before each write it compares that
       with the file's size and cuts back a block that an interrupt or a failed write left
-      partial. SIGKILL leaves at most the rows not yet flushed unwritten.
+      partial. SIGKILL leaves at most the rows not yet flushed unwritten, and perhaps
+      the start of one row (the kernel may stop a write at a page for a fatal signal), which
+      :func:`read_run` leaves out with a warning.
     - A write error (disk full, EFBIG, I/O error) cuts the file back to its last complete row
       and raises :class:`~tusk.errors.LogWriteError` once; the writer is then *failed*: later
       rows are counted in :attr:`rows_dropped` and not written, and :meth:`close` never raises

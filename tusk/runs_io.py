@@ -14,6 +14,7 @@ memory a user allows is refused before it is read (``tusk diagnose --max-memory`
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -24,6 +25,8 @@ from .textio import decode_text
 
 PARQUET_SUFFIXES = (".parquet", ".pq")
 _HEAD_BYTES = 65536
+_TAIL_BYTES = 1 << 20  # where the last newline of a cut-short file is looked for
+_ROW_BYTES = b"0123456789+-.,eEinfaINFA"  # what a row written by tusk is made of
 _CSV_BLOCK_BYTES = 1 << 20  # per parsing thread; a column's buffers are then ~100 kB+
 
 
@@ -60,16 +63,47 @@ def read_head(path: Path) -> str:
     return decode_text(first, path, RunFormatError) + rest.decode("utf-8", "replace")
 
 
-def read_csv_columns(path: Path, n_columns: int) -> list[np.ndarray]:
-    """The data rows of a CSV run (after its header line) as ``n_columns`` float64 columns.
+def unterminated_tail(path: Path) -> int | None:
+    """The length in bytes of the file's complete lines when its last line has no newline and
+    is the start of a numeric row (a writer killed in the middle of a row: the kernel may cut
+    a write at a page), else None."""
+    with open(path, "rb") as fh:
+        size = fh.seek(0, os.SEEK_END)
+        if size == 0:
+            return None
+        fh.seek(size - 1)
+        if fh.read(1) == b"\n":
+            return None
+        start = max(0, size - _TAIL_BYTES)
+        fh.seek(start)
+        tail = fh.read()
+    cut = tail.rfind(b"\n")
+    if cut < 0 or tail[cut + 1 :].strip(_ROW_BYTES):  # not the start of a numeric row
+        return None
+    return start + cut + 1
+
+
+def read_csv_columns(path: Path, n_columns: int, n_bytes: int | None = None) -> list[np.ndarray]:
+    """The data rows of a CSV run (after its header line) as ``n_columns`` float64 columns;
+    with ``n_bytes``, only the file's first ``n_bytes`` (its complete lines).
 
     Raises ``ValueError`` when the rows are not a clean numeric table of ``n_columns`` fields
     (the caller then locates the bad cell and names it).
     """
+    source = path
+    if n_bytes is not None:  # rare (a killed writer): the complete part, read into memory
+        with open(path, "rb") as fh:
+            source = io.BytesIO(fh.read(n_bytes))
     pa = _pyarrow()
     if pa is None:
         table = np.loadtxt(
-            path, delimiter=",", skiprows=1, dtype=float, ndmin=2, comments=None, encoding="utf-8"
+            source,
+            delimiter=",",
+            skiprows=1,
+            dtype=float,
+            ndmin=2,
+            comments=None,
+            encoding="utf-8",
         )
         if table.shape[1] != n_columns:
             raise ValueError(f"{table.shape[1]} fields, the header has {n_columns}")
@@ -77,7 +111,7 @@ def read_csv_columns(path: Path, n_columns: int) -> list[np.ndarray]:
     names = [f"c{i}" for i in range(n_columns)]
     try:
         table = pa.csv.read_csv(
-            path,
+            source,
             read_options=pa.csv.ReadOptions(
                 skip_rows=1, column_names=names, block_size=_CSV_BLOCK_BYTES
             ),
