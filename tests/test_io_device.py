@@ -24,7 +24,7 @@ def test_emulator_logs_what_the_plant_saw_and_did(tmp_path):
     log = tmp_path / "device.csv"
     with DeviceEmulator(StandInPlant(seed=1), log_path=log) as emu:
         with SerialLink(emu.start()) as link:
-            OnboardLoop(link, lambda f: ((4.0, -4.0, 2.0, 0.0), {})).run(duration_s=0.4)
+            OnboardLoop(link, lambda f: ((4.0, -4.0, 2.0, 0.0), {})).run(max_ticks=160)
             time.sleep(0.03)  # a few samples after the loop's DISARM
     run = read_run(log, required=["u_la_deg", "applied_la_deg", *PROBE_PORTS])
     assert run.meta["sample_rate_hz"] == 400.0

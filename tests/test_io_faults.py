@@ -54,11 +54,11 @@ def test_corrupted_device_frames_are_never_accepted_and_the_loop_goes_on(
     log = tmp_path / "faults.csv"
     with cpeer.CPeer(firmware["peer"], fault=fault, fault_every=3, seed=7) as peer:
         with SerialLink(peer.path) as link:
-            stats = OnboardLoop(link, compute, log_path=log, rearm=True).run(duration_s=0.6)
+            stats = OnboardLoop(link, compute, log_path=log, rearm=True).run(max_ticks=60)
     assert bad == []
     # every third frame is damaged, and a partial frame or trailing garbage takes the next
-    # one with it: at least a third of the 240 frames get through, and the loop goes on
-    assert stats.ticks >= 50
+    # one with it: at least a third of the frames get through, and the loop goes on
+    assert stats.ticks == 60
     assert stats.corrupted_frames >= 10 and stats.lost_frames >= 10
     run = read_run(log)
     assert len(run) == stats.ticks

@@ -116,13 +116,27 @@ def collect(link, seconds: float) -> list[P.Frame]:
     return frames
 
 
+def collect_until(link, enough, timeout_s: float = 10.0) -> list[P.Frame]:
+    """Frames until ``enough(frames)`` holds; a count of frames, not a window of the host's
+    clock, so a loaded machine only makes it slower. Fails at ``timeout_s``."""
+    frames, end = [], time.monotonic() + timeout_s
+    while not enough(frames):
+        assert time.monotonic() < end, f"only {len(frames)} frames in {timeout_s} s"
+        frames += link.read_frames(0.02)
+    return frames
+
+
 def sensors(frames) -> list[P.Sensor]:
     return [f for f in frames if isinstance(f, P.Sensor)]
 
 
+def errors_in(frames) -> list[tuple[int, int]]:
+    return [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+
+
 def test_hello_and_sensor_stream_conform(device):
     with SerialLink(device.start()) as link:
-        got = sensors(collect(link, 0.4))
+        got = sensors(collect_until(link, lambda frames: len(sensors(frames)) > 40))
         hello = link.device
     assert hello is not None and hello.protocol_version == P.PROTOCOL_VERSION
     assert hello.firmware_id == ("tusk-peer-c" if device.kind == "c" else "tusk-emulator")
@@ -144,14 +158,39 @@ def test_commands_are_applied_clamped_and_stale_ones_rejected(device):
             P.Command(5, (9.0, 9.0, 9.0, 9.0), 0, ref + 1),
             P.Command(4, (8.0, 8.0, 8.0, 8.0), 0, ref + 1),
         )
-        frames = collect(link, 0.15)
-    live = [f for f in sensors(frames) if f.live]  # until the watchdog trips, 50 ms later
+        frames = collect_until(  # until the watchdog trips, 50 ms after the last command
+            link,
+            lambda fr: (
+                sensors(fr) and sensors(fr)[-1].cmd_rejected >= 2 and not sensors(fr)[-1].live
+            ),
+        )
+    live = [f for f in sensors(frames) if f.live]
     assert live and all(f.status & P.Status.CLAMPED for f in live)
     assert all(f.servo_deg == (1.5, -2.25, 20.0, -20.0) and genuine(f) for f in live)
     last = sensors(frames)[-1]
     assert last.last_cmd_seq == 5 and last.cmd_rejected == 2
-    errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+    errors = errors_in(frames)
     assert errors == [(P.ErrorCode.STALE_SEQ, 5), (P.ErrorCode.STALE_SEQ, 4)]
+
+
+def split(frames) -> tuple[list[P.Sensor], list[P.Sensor]]:
+    """The sensor frames sampled after the TIME_SYNC 777 reply's t2, split at the watchdog
+    time: (before, after); both empty until the reply has arrived."""
+    before, after = [], []
+    if not any(isinstance(f, P.TimeSync) and f.sync_id == 777 for f in frames):
+        return before, after
+    for f in sensors(frames):
+        since = since_us(f, frames)
+        if since >= 0:
+            (before if since < WATCHDOG_MS * 1000 else after).append(f)
+    return before, after
+
+
+def since_us(frame: P.Sensor, frames) -> int:
+    """Device microseconds from the TIME_SYNC 777 reply's t2 to the frame's sample (signed,
+    wrap-safe)."""
+    (reply,) = [f for f in frames if isinstance(f, P.TimeSync) and f.sync_id == 777]
+    return (frame.t_us - reply.t2_mcu_us + 2**31) % 2**32 - 2**31
 
 
 def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
@@ -166,16 +205,12 @@ def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
         link.send(
             P.Command(41, (6.0, -6.0, 6.0, -6.0), P.CommandFlag.ARM, ref), P.TimeSync(777, 123)
         )
-        frames = collect(link, 0.25)
-    (reply,) = [f for f in frames if isinstance(f, P.TimeSync) and f.sync_id == 777]
-    watchdog_us = WATCHDOG_MS * 1000
-    before, after = [], []
-    for f in sensors(frames):
-        since = (f.t_us - reply.t2_mcu_us + 2**31) % 2**32 - 2**31  # signed, wrap-safe
-        if since < 0:
-            continue
-        (before if since < watchdog_us else after).append(f)
-    assert len(before) >= 10 and len(after) >= 10
+        frames = collect_until(link, lambda frames: len(split(frames)[1]) >= 10)
+    before, after = split(frames)
+    # live frames reach the second half of the watchdog time (a device that tripped early would
+    # show a failsafe one there); a count of them would measure how much CPU the device got
+    assert max(since_us(f, frames) for f in before) >= WATCHDOG_MS * 1000 / 2
+    assert len(after) >= 10
     assert all(f.live and f.servo_deg == (6.0, -6.0, 6.0, -6.0) for f in before)
     assert all(
         f.status & (P.Status.FAILSAFE | P.Status.WATCHDOG | P.Status.ARMED) == 7
@@ -188,8 +223,12 @@ def test_host_stops_sending_device_goes_to_trim_within_the_watchdog(device):
 def test_device_never_blocks_when_the_host_stops_reading(device):
     with SerialLink(device.start()) as link:
         first = link.read_sensor(0.5)
-        time.sleep(1.0)  # a pty holds about 20 kB: full after about half a second
-        got = sensors(collect(link, 0.3))
+        for pause_s in (1.0, 2.0, 4.0):  # a pty holds about 20 kB: full after about half a
+            time.sleep(pause_s)  # second of samples, longer where the device gets little CPU
+            got = sensors(collect(link, 0.3))
+            if any(f.status & P.Status.TX_DROPPED for f in got):
+                break
+            first = got[-1]
     # a device that blocked on writes would never drop a frame and would send every seq; this
     # one dropped what did not fit, flagged it, and kept sampling: the seqs of the frames it
     # dropped are missing from what arrived, and no more of them than it counted as dropped.
@@ -228,9 +267,9 @@ def test_onboard_loop_runs_and_its_log_reads_back(device, tmp_path):
         return (2.0, -2.0, 1.0, 30.0), {"probe_sum_pa": float(sum(frame.probe_pa))}
 
     with SerialLink(device.start()) as link:
-        stats = OnboardLoop(link, compute, log_path=tmp_path / "onboard.csv").run(duration_s=0.5)
+        stats = OnboardLoop(link, compute, log_path=tmp_path / "onboard.csv").run(max_ticks=120)
     run = read_run(tmp_path / "onboard.csv", required=["u_la_deg", "applied_ru_deg"])
-    assert stats.ticks == len(run) >= 80
+    assert stats.ticks == len(run) == 120
     live = run["armed"] == 1
     assert live[-10:].all()
     assert np.array_equal(run["applied_ru_deg"][live][-10:], np.full(10, 25.0))  # clamped
@@ -246,8 +285,10 @@ def test_unexpected_and_oversize_packets_are_rejected(device):
         link.send(P.Sensor(1, 2, (0.0,) * 10, (0.0,) * 7, (0.0,) * 4, 0, 0))  # wrong direction
         link.send_raw(bytes(range(1, 256)) + b"\x00")  # longer than any frame
         link.send_raw(b"\x13\x37\x00")  # a bad COBS block
-        frames = collect(link, 0.1)
-    errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+        frames = collect_until(
+            link, lambda fr: errors_in(fr)[2:] and sensors(fr) and sensors(fr)[-1].rx_bad >= 3
+        )
+    errors = errors_in(frames)
     assert errors[0] == (P.ErrorCode.UNEXPECTED, P.FrameType.SENSOR)
     assert errors[1][0] == P.ErrorCode.OVERSIZE and errors[1][1] >= 200
     assert errors[2] == (P.ErrorCode.COBS, 2)
@@ -267,7 +308,7 @@ def test_commands_answering_old_samples_are_rejected(device):
             P.Command(2, (9.0,) * 4, P.CommandFlag.ARM, newest + 1000),
         )
         link.send(P.Command(3, (4.0,) * 4, P.CommandFlag.ARM, newest))
-        frames = collect(link, 0.03)
-    errors = [(f.code, f.value) for f in frames if isinstance(f, P.Error)]
+        frames = collect_until(link, lambda fr: sensors(fr) and sensors(fr)[-1].last_cmd_seq == 3)
+    errors = errors_in(frames)
     assert errors == [(P.ErrorCode.STALE_DATA, old), (P.ErrorCode.STALE_DATA, newest + 1000)]
     assert sensors(frames)[-1].servo_deg == (4.0,) * 4 and sensors(frames)[-1].last_cmd_seq == 3
