@@ -21,8 +21,6 @@ import importlib
 import json
 import platform
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 import timeit
@@ -32,6 +30,7 @@ import numpy as np
 
 from tusk.io import OnboardLoop, SerialLink, cpeer
 from tusk.io import protocol as P
+from tusk.io.device import PtyProcess
 
 
 def bench_codec(number: int = 20000) -> dict:
@@ -106,41 +105,14 @@ def make_compute(spec: str):
     return getattr(importlib.import_module(module), name)
 
 
-class DeviceProcess:
-    """The device in a subprocess: the Python emulator or the firmware's C peer."""
-
-    def __init__(self, kind: str, rate_hz: float, build_dir: Path, realtime: bool) -> None:
-        if kind == "c":
-            self._peer = cpeer.CPeer(cpeer.build(build_dir)["peer"], rate=rate_hz)
-            if realtime and shutil.which("chrt"):
-                self._peer.args[:0] = ["chrt", "-f", "50"]
-            self.path = self._peer.start()
-            self._proc = None
-        else:
-            self._peer = None
-            self._proc = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "tusk.io",
-                    "--rate",
-                    str(rate_hz),
-                    *(["--realtime"] if realtime else []),
-                ],
-                stdout=subprocess.PIPE,
-                text=True,
-            )
-            line = self._proc.stdout.readline()
-            if not line.startswith("PTY "):
-                raise RuntimeError(f"device emulator did not start: {line!r}")
-            self.path = line.split(maxsplit=1)[1].strip()
-
-    def stop(self) -> str:
-        if self._peer is not None:
-            return self._peer.stop().strip()
-        self._proc.terminate()
-        out, _ = self._proc.communicate(timeout=10)
-        return out.strip()
+def device_process(kind: str, rate_hz: float, build_dir: Path, realtime: bool) -> PtyProcess:
+    """The device in a subprocess, not started: the Python emulator or the firmware's C peer."""
+    if kind != "c":
+        return PtyProcess.emulator("--rate", str(rate_hz), *(["--realtime"] if realtime else []))
+    peer = cpeer.CPeer(cpeer.build(build_dir)["peer"], rate=rate_hz)
+    if realtime and shutil.which("chrt"):
+        peer.argv[:0] = ["chrt", "-f", "50"]
+    return peer
 
 
 def bench_loop(
@@ -153,7 +125,8 @@ def bench_loop(
     realtime: bool,
 ) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        dev = DeviceProcess(device, rate_hz, Path(tmp) / "fw", realtime)
+        dev = device_process(device, rate_hz, Path(tmp) / "fw", realtime)
+        dev.start()
         try:
             with SerialLink(dev.path) as link:
                 link.read_sensor(1.0)

@@ -25,9 +25,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -38,48 +35,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from tusk.controller import ControllerSetup  # noqa: E402
 from tusk.io import OnboardLoop, SerialLink  # noqa: E402
+from tusk.io.device import PtyProcess  # noqa: E402
 from tusk.io.host.pipeline import OnboardCompute, for_device  # noqa: E402
 from tusk.learning import load_model  # noqa: E402
 from tusk.runs import read_run, write_json  # noqa: E402
 from tusk.tracking.setups import setup_speed_mps  # noqa: E402
 
 RHO_KGM3 = 1.2041  # the tunnel's nominal air (20 degC, 101325 Pa)
-
-
-class TunnelDevice:
-    """`tusk tunnel serve --pty` in a subprocess."""
-
-    def __init__(self, rate_hz: float, *, setup: Path | None, seed: int, realtime: bool) -> None:
-        where = ["--setup", str(setup)] if setup else ["--alpha", "4", "--gust", "35"]
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "tusk.cli",
-                "tunnel",
-                "serve",
-                "--pty",
-                "--rate",
-                f"{rate_hz:g}",
-                "--seed",
-                str(seed),
-                *where,
-                *(["--realtime"] if realtime else []),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = self.proc.stdout.readline()
-        if not line.startswith("PTY "):
-            self.proc.kill()
-            raise RuntimeError(f"tunnel serve did not start: {line!r} {self.proc.stderr.read()}")
-        self.path = line.split()[1]
-
-    def stop(self) -> str:
-        self.proc.send_signal(signal.SIGTERM)
-        out, _ = self.proc.communicate(timeout=20)
-        return out.strip()
 
 
 def bench_rate(
@@ -94,7 +56,16 @@ def bench_rate(
     keep: Path | None = None,
 ) -> dict:
     load_before = os.getloadavg()
-    device = TunnelDevice(rate_hz, setup=setup, seed=seed, realtime=realtime)
+    where = ["--setup", str(setup)] if setup else ["--alpha", "4", "--gust", "35"]
+    device = PtyProcess.tunnel(
+        "--rate",
+        f"{rate_hz:g}",
+        "--seed",
+        str(seed),
+        *where,
+        *(["--realtime"] if realtime else []),
+    )
+    device.start()
     try:
         with SerialLink(device.path) as link, tempfile.TemporaryDirectory() as tmp:
             dev = link.device

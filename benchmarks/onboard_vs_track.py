@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from tusk.controller import ControllerSetup
+from tusk.io.device import PtyProcess
 from tusk.runs import (
     CONTROLS,
     GUST,
@@ -89,33 +89,14 @@ def errors(run: Run) -> dict:
 
 
 def serve(setup_file: Path, seed: int, config: Path, log: Path, rate: float, realtime: bool):
-    proc = subprocess.Popen(
-        [
-            *TUSK,
-            "tunnel",
-            "serve",
-            "--pty",
-            "--rate",
-            f"{rate:g}",
-            "--setup",
-            str(setup_file),
-            "--seed",
-            str(seed),
-            "--config",
-            str(config),
-            "--log",
-            str(log),
-        ]
-        + (["--realtime"] if realtime else []),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    """The tunnel on a pty, started; ``.path`` is the port."""
+    server = PtyProcess.tunnel(
+        *("--rate", f"{rate:g}", "--setup", str(setup_file), "--seed", str(seed)),
+        *("--config", str(config), "--log", str(log)),
+        *(["--realtime"] if realtime else []),
     )
-    line = proc.stdout.readline()
-    if not line.startswith("PTY "):
-        proc.kill()
-        raise RuntimeError(f"tunnel serve did not start: {line!r} {proc.stderr.read()}")
-    return proc, line.split()[1]
+    server.start()
+    return server
 
 
 def one_speed(args, campaign: Campaign, speed: float, work: Path) -> dict:
@@ -135,7 +116,8 @@ def one_speed(args, campaign: Campaign, speed: float, work: Path) -> dict:
 
     # 1. the serial path
     load0 = os.getloadavg()
-    proc, port = serve(setup_file, seed, effects, sub / "tunnel", args.rate, args.realtime)
+    server = serve(setup_file, seed, effects, sub / "tunnel", args.rate, args.realtime)
+    port = server.path
     try:
         onboard = subprocess.run(
             [
@@ -164,8 +146,7 @@ def one_speed(args, campaign: Campaign, speed: float, work: Path) -> dict:
             timeout=args.duration + 120,
         )
     finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.communicate(timeout=30)
+        server.stop()
     if onboard.returncode != 0:
         raise RuntimeError(f"tusk onboard failed: {onboard.stderr}")
     load1 = os.getloadavg()

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from tusk import cli
+from tusk.io.device import PtyProcess
 from tusk.runs import CONTROLS, TARGETS, WRENCH, read_run, write_run
 
 pytest.importorskip("torch")
@@ -85,32 +86,12 @@ def controller_file(trained):
     return path
 
 
-def serve(*args: str) -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tusk.cli", "tunnel", "serve", "--pty", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    line = proc.stdout.readline()
-    if not line.startswith("PTY "):
-        proc.kill()
-        raise RuntimeError(f"tunnel serve did not start: {line!r} {proc.stderr.read()}")
-    return proc, line.split()[1]
-
-
-def stop(proc: subprocess.Popen) -> str:
-    proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=20)
-    return out
-
-
 @pytest.fixture(scope="module")
 def serial_run(trained, controller_file):
     """3 s of closed-loop tracking through the pty; the logs and the onboard JSON."""
     root, model_file, setup = trained
     logs = root / "logs"
-    proc, port = serve(
+    server = PtyProcess.tunnel(
         "--rate",
         f"{RATE_HZ:g}",
         "--setup",
@@ -120,6 +101,7 @@ def serial_run(trained, controller_file):
         "--log",
         str(logs / "tunnel"),
     )
+    port = server.start()
     try:
         rc = cli.main(
             [
@@ -149,7 +131,7 @@ def serial_run(trained, controller_file):
             ]
         )
     finally:
-        served = stop(proc)
+        served = server.stop()
     assert rc == 0 and "served" in served and "1 run(s)" in served
     result = json.loads((root / "onboard.json").read_text())
     return logs, result
@@ -302,7 +284,8 @@ def test_serial_tracking_matches_nominal_in_process_tracking(trained, serial_run
 @pytest.mark.slow
 def test_ctrl_c_ends_onboard_cleanly_with_statistics(trained, tmp_path):
     root, model_file, _ = trained
-    proc, port = serve("--rate", "100", "--config", "ideal", "--alpha", "2")
+    server = PtyProcess.tunnel("--rate", "100", "--config", "ideal", "--alpha", "2")
+    port = server.start()
     try:
         onboard = subprocess.Popen(
             [
@@ -328,7 +311,7 @@ def test_ctrl_c_ends_onboard_cleanly_with_statistics(trained, tmp_path):
         onboard.send_signal(signal.SIGINT)
         out, err = onboard.communicate(timeout=20)
     finally:
-        served = stop(proc)
+        served = server.stop()
     assert onboard.returncode == 0, err
     assert "air density 1.2041 kg/m^3" in out and "default" in out, out
     assert "ticks in" in out and "compute p50" in out and "allocation:" in out, out

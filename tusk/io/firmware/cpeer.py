@@ -12,10 +12,10 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import time
 from pathlib import Path
 
-from ...errors import ConfigError, LinkError
+from ...errors import ConfigError
+from ..device.process import PtyProcess
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[3] / "firmware"
 SOURCES = ("src/tusk_protocol.c", "src/tusk_safety.c", "src/tusk_device.c")
@@ -129,7 +129,7 @@ def build(
     return built
 
 
-class CPeer:
+class CPeer(PtyProcess):
     """The C ``peer`` in a subprocess; ``path`` is its pty (or ``link`` when given).
 
     Parameters
@@ -141,46 +141,9 @@ class CPeer:
     """
 
     def __init__(self, exe: str | Path, *, link: str | Path | None = None, **options) -> None:
-        self.args = [str(exe)]
+        argv = [str(exe)]
         if link is not None:
-            self.args += ["--link", str(link)]
+            argv += ["--link", str(link)]
         for key, value in options.items():
-            self.args += [f"--{key.replace('_', '-')}", str(value)]
-        self.proc: subprocess.Popen | None = None
-        self.path: str | None = None
-        self.stderr = ""
-
-    def start(self, *, timeout_s: float = 5.0) -> str:
-        """Start the peer and return the device path once its pty is ready."""
-        self.proc = subprocess.Popen(
-            self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
-        deadline = time.monotonic() + timeout_s
-        line = self.proc.stdout.readline()  # the peer prints "PTY <path>" first, flushed
-        if not line.startswith("PTY ") or time.monotonic() > deadline:
-            self.stop()
-            raise LinkError(f"peer did not start: {line!r} {self.stderr}")
-        self.path = line.split(maxsplit=1)[1].strip()
-        return self.path
-
-    def stop(self) -> str:
-        """Terminate the peer (the device disappears); returns its closing report."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc is not None and self.proc.stderr and not self.proc.stderr.closed:
-            self.stderr = self.proc.stderr.read()
-            self.proc.stderr.close()
-            self.proc.stdout.close()
-        return self.stderr
-
-    def __enter__(self) -> CPeer:
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
+            argv += [f"--{key.replace('_', '-')}", str(value)]
+        super().__init__(argv)
