@@ -116,7 +116,7 @@ def test_host_stall_recovers_to_the_newest_frame_and_is_logged(firmware, tmp_pat
     log = tmp_path / "stall.csv"
     with cpeer.CPeer(firmware["peer"], watchdog_ms=WATCHDOG_MS) as peer:
         with SerialLink(peer.path) as link:
-            stats = OnboardLoop(link, compute, log_path=log, rearm=True).run(duration_s=0.9)
+            stats = OnboardLoop(link, compute, log_path=log, rearm=True).run(max_ticks=160)
     run = read_run(log)
     seq = run["seq"]
     jump = int(np.argmax(np.diff(seq)))
