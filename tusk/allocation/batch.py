@@ -338,12 +338,21 @@ def allocate_batch(
 
     if backend == "box" and _compiled(max_iter):
         boxqp_kernel.load()  # once, before the chunks' threads
+        rows = _compiled_rows(A, args, weights, l0, l1, out)
+        failed = []
 
-    def run(sl: slice) -> None:
-        chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
-        _chunk(A[sl], weights, l0, l1, backend, max_iter, [o[sl] for o in out], **chunk)
+        def run(sl: slice) -> None:
+            failed.append(rows(sl))
+
+    else:
+
+        def run(sl: slice) -> None:
+            chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
+            _chunk(A[sl], weights, l0, l1, backend, max_iter, [o[sl] for o in out], **chunk)
 
     _on_threads(run, N)
+    if backend == "box" and _compiled(max_iter) and sum(failed):
+        raise AllocationError(f"box: {sum(failed)} problems with H not positive definite")
     u, code, lower, upper, wrench, residual = out
     return BatchAllocation(
         u=u,
@@ -369,6 +378,56 @@ def _on_threads(run, N: int) -> None:
     with ThreadPoolExecutor(min(threads, len(slices))) as pool:
         for done in [pool.submit(run, sl) for sl in slices]:
             done.result()  # raises what the chunk raised
+
+
+def _compact(a: np.ndarray) -> np.ndarray:
+    """A broadcast (N, ...) array as the compiled rows read it: its one row (1, ...) where it
+    is the same for all (stride 0), else itself; C-contiguous."""
+    return np.array(a[:1]) if a.strides[0] == 0 else np.ascontiguousarray(a)
+
+
+_KERNEL_CODES = np.array([_OPT, _SAT, _REC, _NAN], dtype=np.int8)
+
+
+def _compiled_rows(A, args, weights, l0, l1, out):
+    """``rows(slice)``: the box problems of a slice, from the data to the result rows, in one
+    compiled call (:func:`~tusk.allocation.boxqp_kernel.allocate_rows`: the standard form by
+    the compiled builder, the screen, the solve, the classification, the wrench); returns the
+    number of failed solves. Each call has its own workspace, so slices run on threads."""
+    N, k = A.shape
+    n = out[0].shape[1]
+    w2, Q = weights
+    Qk = np.empty((0, k)) if w2 is None and Q is None else (Q if w2 is None else w2[None, :])
+    data = [np.ascontiguousarray(A)] + [
+        _compact(args[name]) for name in ("B", "y", "u_prev", "u_trim", "lb", "ub", "rate")
+    ]
+    dt = np.zeros(1) if args["dt"] is None else _compact(args["dt"])  # no dt: rates all inf
+
+    def part(a: np.ndarray, sl: slice) -> np.ndarray:
+        return a if a.shape[0] == 1 else a[sl]
+
+    def rows(sl: slice) -> int:
+        A_, B_, y_, up, ut, lb, ub, rate = (part(a, sl) for a in data)
+        return boxqp_kernel.allocate_rows(
+            A_,
+            B_,
+            y_,
+            up,
+            ut,
+            np.ascontiguousarray(Qk),
+            l0,
+            l1,
+            lb,
+            ub,
+            rate,
+            part(dt, sl),
+            _KERNEL_CODES,
+            *[o[sl] for o in out],
+            *boxqp_kernel.workspace(n),
+            *boxqp_kernel.build_workspace(n, k),
+        )
+
+    return rows
 
 
 def _finite_rows(*arrays: np.ndarray) -> np.ndarray:

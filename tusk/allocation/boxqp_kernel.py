@@ -41,8 +41,14 @@ _COMPILE = {
     "_most_violated": "inline",
     "_sign_change": "inline",
     "_finish": "inline",
+    "_larger": "inline",
+    "_smaller": "inline",
+    "build": "inline",
+    "_finite_data": "inline",
     "solve": "call",
     "_many": "call",
+    "solve_problem": "call",
+    "allocate_rows": "call",
 }
 _loaded = False
 _LOAD_LOCK = threading.Lock()
@@ -89,6 +95,20 @@ def workspace(n: int, copies: int = 0) -> tuple[np.ndarray, np.ndarray]:
     if copies:
         shape = tuple((copies, *s) for s in shape)
     return np.empty(shape[0]), np.empty(shape[1], np.int64)
+
+
+def build_workspace(n: int, k: int) -> tuple[np.ndarray, ...]:
+    """``(H, BtQ, rows, r, flags)``: what :func:`allocate_rows` needs beside its outputs for one
+    problem at a time of ``n`` variables and ``k`` wrench rows (one per thread): H (n, n), B'Q
+    (n, k), rows for f, lo, hi and the held command (4, n), y - A (k,), the state and the pins
+    (2, n). Separate C-contiguous arrays: the kernel indexes them faster than views."""
+    return (
+        np.empty((n, n)),
+        np.empty((n, k)),
+        np.empty((4, n)),
+        np.empty(k),
+        np.empty((2, n), np.int8),
+    )
 
 
 def _factor(A, L, d, n):
@@ -444,6 +464,270 @@ def _many(H, f, lo, hi, u, state, work, iwork):
             for i in range(n):
                 state[k, i] = 3
     return bad
+
+
+# The standard form, compiled: the same math as tusk.allocation.problem's numpy definitions
+# (qp_terms, rate_step, rate_box and its empty-box policy), which stay the reference and the
+# path without numba; tests hold the two to 1e-12. Weights come in from weight_terms, the limits
+# and l0, l1 from the caller: nothing here is a constant of its own.
+
+
+def _larger(a, b):
+    """``np.maximum(a, b)`` of two floats (a NaN wins, as there)."""
+    return a if (a > b or a != a) else b
+
+
+def _smaller(a, b):
+    """``np.minimum(a, b)`` of two floats (a NaN wins, as there)."""
+    return a if (a < b or a != a) else b
+
+
+def build(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, H, f, lo, hi, BtQ, r, pin):
+    """One problem's standard form into ``H`` (n, n), ``f``, ``lo``, ``hi`` (n,): the loops of
+    :func:`~tusk.allocation.problem.qp_terms` (``H = B'QB + (l0 + l1) I``,
+    ``f = B'Q (y - A) + l1 u_prev + l0 u_trim``), of
+    :func:`~tusk.allocation.problem.rate_step` (``rate dt``, unbounded where the rate is not
+    finite) and of :func:`~tusk.allocation.problem.rate_box` with its empty-box policy (the
+    actuator pinned at the one point the rate allows nearest its range).
+
+    ``Q``, from :func:`~tusk.allocation.problem.weight_terms`: (0, k) for no weights, (1, k)
+    the squares of a diagonal W, (k, k) ``W'W``. ``BtQ`` (n, k), ``r`` (k,): scratch. ``pin``
+    (n,) int8: 1 where the policy pinned the actuator (``recovering``). Returns how many it
+    pinned.
+    """
+    k, n = B.shape
+    nq = Q.shape[0]
+    for j in range(k):
+        r[j] = y[j] - A[j]
+    if nq == 0:  # no weights: B'B, with no product by ones
+        BtQ = B.T
+    elif nq == 1:  # diagonal W: B' w2
+        for i in range(n):
+            for j in range(k):
+                BtQ[i, j] = B[j, i] * Q[0, j]
+    else:
+        for i in range(n):
+            for j in range(k):
+                BtQ[i, j] = 0.0
+            for p in range(k):
+                for j in range(k):
+                    BtQ[i, j] += B[p, i] * Q[p, j]
+    ridge = l0 + l1
+    for i in range(n):
+        for c in range(i + 1):
+            s = 0.0
+            for j in range(k):
+                s += BtQ[i, j] * B[j, c]
+            H[i, c] = s
+            H[c, i] = s
+        H[i, i] += ridge
+        s = 0.0
+        for j in range(k):
+            s += BtQ[i, j] * r[j]
+        s += l1 * u_prev[i]
+        s += l0 * u_trim[i]
+        f[i] = s
+    pinned = 0
+    for i in range(n):
+        step = rate[i] * dt if abs(rate[i]) < np.inf else np.inf
+        a = _larger(lb[i], u_prev[i] - step)
+        b = _smaller(ub[i], u_prev[i] + step)
+        pin[i] = 0
+        if a > b:
+            a = u_prev[i] - step if u_prev[i] > ub[i] else u_prev[i] + step
+            b = a
+            pin[i] = 1
+            pinned += 1
+        lo[i] = a
+        hi[i] = b
+    return pinned
+
+
+def _finite_data(B, A, y, u_prev, u_trim):
+    """True when every entry is finite."""
+    k, n = B.shape
+    for j in range(k):
+        if not (abs(A[j]) < np.inf and abs(y[j]) < np.inf):
+            return False
+        for i in range(n):
+            if not abs(B[j, i]) < np.inf:
+                return False
+    for i in range(n):
+        if not (abs(u_prev[i]) < np.inf and abs(u_trim[i]) < np.inf):
+            return False
+    return True
+
+
+def solve_problem(
+    B,
+    A,
+    y,
+    u_prev,
+    u_trim,
+    Q,
+    l0,
+    l1,
+    lb,
+    ub,
+    rate,
+    dt,
+    H,
+    f,
+    lo,
+    hi,
+    u,
+    state,
+    pin,
+    work,
+    iwork,
+    BtQ,
+    r,
+):
+    """One problem from its data to its answer, cold: :func:`build` (``pin`` is its), the size
+    of the data (``unusable_data``'s test, made by the caller on what this returns),
+    :func:`solve`; ``work``, ``iwork``: :func:`workspace`; ``BtQ``, ``r``: :func:`build`'s.
+
+    Writes ``H``, ``f``, ``lo``, ``hi`` (the standard form), ``u`` and ``state``. Returns
+    ``(count, pinned, active, peak)``: :func:`solve`'s count (0, not solved, where the data is
+    not finite), the actuators pinned, the variables not free, and the largest magnitude of H
+    and f (NaN where they or the box hold a NaN).
+    """
+    n = f.shape[0]
+    pinned = build(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, H, f, lo, hi, BtQ, r, pin)
+    peak = 0.0
+    for i in range(n):
+        for c in range(n):
+            peak = _larger(abs(H[i, c]), peak)
+        peak = _larger(abs(f[i]), peak)
+        if lo[i] != lo[i] or hi[i] != hi[i]:
+            peak = np.nan
+        state[i] = FREE
+    if not abs(peak) < np.inf:
+        return 0, pinned, 0, peak
+    count = solve(H, f, lo, hi, state, u, work, iwork, -1)
+    active = 0
+    for i in range(n):
+        if state[i] != FREE:
+            active += 1
+    return count, pinned, active, peak
+
+
+def allocate_rows(
+    A,
+    B,
+    y,
+    u_prev,
+    u_trim,
+    Q,
+    l0,
+    l1,
+    lb,
+    ub,
+    rate,
+    dt,
+    codes,
+    u,
+    code,
+    lower,
+    upper,
+    wrench,
+    residual,
+    work,
+    iwork,
+    H,
+    BtQ,
+    rows,
+    r,
+    flags,
+):
+    """``allocate_batch``'s box rows, from the data to the results, allocating nothing.
+
+    Per problem p: the data screen (a non-finite entry of its B, A, y, u_prev or u_trim, or a
+    dt not finite or negative, gives the safe command: u_prev, its non-finite entries 0, clamped
+    into the box of dt = 0, status ``codes[3]``, wrench NaN), :func:`build`, :func:`solve`
+    cold, the status (``codes``: optimal, saturated, recovering, fallback-nan), the active
+    masks (pinned in both), the wrench ``A + B u`` and its residual. A (N, k); B (N, k, n) or
+    (1, k, n) for all; y (N, k); u_prev, u_trim, lb, ub, rate (N, n) or (1, n); dt (N,) or
+    (1,); the rest: :func:`workspace` and :func:`build_workspace`. Returns the number of
+    problems whose solve failed (H not positive definite).
+    """
+    N, k = A.shape
+    n = u.shape[1]
+    f = rows[0]
+    lo = rows[1]
+    hi = rows[2]
+    held = rows[3]
+    state = flags[0]
+    pin = flags[1]
+    failed = 0
+    for p in range(N):
+        Bp = B[p if B.shape[0] > 1 else 0]
+        up = u_prev[p if u_prev.shape[0] > 1 else 0]
+        ut = u_trim[p if u_trim.shape[0] > 1 else 0]
+        d = dt[p if dt.shape[0] > 1 else 0]
+        good = abs(d) < np.inf and d >= 0.0
+        if not good:
+            d = 0.0
+        if good:
+            good = _finite_data(Bp, A[p], y[p], up, ut)
+        if not good:
+            for i in range(n):
+                held[i] = up[i] if abs(up[i]) < np.inf else 0.0
+            up = held
+        il = p if lb.shape[0] > 1 else 0
+        iu = p if ub.shape[0] > 1 else 0
+        ir = p if rate.shape[0] > 1 else 0
+        pinned = build(
+            Bp,
+            A[p],
+            y[p],
+            up,
+            ut,
+            Q,
+            l0,
+            l1,
+            lb[il],
+            ub[iu],
+            rate[ir],
+            d,
+            H,
+            f,
+            lo,
+            hi,
+            BtQ,
+            r,
+            pin,
+        )
+        if not good:
+            for i in range(n):
+                x = _smaller(_larger(up[i], lo[i]), hi[i])
+                u[p, i] = x
+                lower[p, i] = x <= lo[i]
+                upper[p, i] = x >= hi[i]
+            for j in range(k):
+                wrench[p, j] = np.nan
+                residual[p, j] = np.nan
+            code[p] = codes[3]
+            continue
+        for i in range(n):
+            state[i] = FREE
+        if solve(H, f, lo, hi, state, u[p], work, iwork, -1) < 0:
+            failed += 1
+        active = False
+        for i in range(n):
+            s = state[i]
+            active = active or s != FREE
+            lower[p, i] = s == LOWER or s == FIXED
+            upper[p, i] = s == UPPER or s == FIXED
+        code[p] = codes[2] if pinned else (codes[1] if active else codes[0])
+        for j in range(k):
+            s = 0.0
+            for i in range(n):
+                s += Bp[j, i] * u[p, i]
+            s += A[p, j]
+            wrench[p, j] = s
+            residual[p, j] = y[p, j] - s
+    return failed
 
 
 def solve_many(H, f, lo, hi, u, state, threads: int | None = None) -> int:
