@@ -169,7 +169,11 @@ def test_one_shot_equals_the_stateful_solve(path):
         problem = ps.problem(i)
         backend.reset()
         expected = backend.solve(problem.to_qp()).u
-        assert np.array_equal(solve_allocation(problem, backend="box", path=path).u, expected)
+        sol = solve_allocation(problem, backend="box", path=path)
+        backend.reset()
+        assert np.array_equal(sol.u, backend.solve(sol.qp).u)  # the same solve of its form
+        # the compiled one-shot builds its form by the compiled builder: rounding apart
+        assert np.max(np.abs(sol.u - expected)) <= 1e-12 * max(1.0, np.abs(expected).max())
 
 
 def test_without_numba_the_python_path_is_the_default():

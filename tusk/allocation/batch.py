@@ -26,7 +26,15 @@ import numpy as np
 from ..errors import AllocationError
 from . import boxqp_kernel
 from .boxqp import FIXED, FREE, LOWER, UPPER, solve_box_qp
-from .problem import DEFAULT_L0, DEFAULT_L1, qp_terms, rate_box, rate_step, weight_terms
+from .problem import (
+    DEFAULT_L0,
+    DEFAULT_L1,
+    qp_terms,
+    rate_box,
+    rate_step,
+    weight_rows,
+    weight_terms,
+)
 from .solution import Status
 
 _TAU = 1e-13
@@ -338,7 +346,7 @@ def allocate_batch(
 
     if backend == "box" and _compiled(max_iter):
         boxqp_kernel.load()  # once, before the chunks' threads
-        rows = _compiled_rows(A, args, weights, l0, l1, out)
+        rows = _compiled_rows(A, args, None if W is None else Wv, l0, l1, out)
         failed = []
 
         def run(sl: slice) -> None:
@@ -389,15 +397,14 @@ def _compact(a: np.ndarray) -> np.ndarray:
 _KERNEL_CODES = np.array([_OPT, _SAT, _REC, _NAN], dtype=np.int8)
 
 
-def _compiled_rows(A, args, weights, l0, l1, out):
+def _compiled_rows(A, args, W, l0, l1, out):
     """``rows(slice)``: the box problems of a slice, from the data to the result rows, in one
     compiled call (:func:`~tusk.allocation.boxqp_kernel.allocate_rows`: the standard form by
     the compiled builder, the screen, the solve, the classification, the wrench); returns the
     number of failed solves. Each call has its own workspace, so slices run on threads."""
     N, k = A.shape
     n = out[0].shape[1]
-    w2, Q = weights
-    Qk = np.empty((0, k)) if w2 is None and Q is None else (Q if w2 is None else w2[None, :])
+    Qk = weight_rows(W, k)
     data = [np.ascontiguousarray(A)] + [
         _compact(args[name]) for name in ("B", "y", "u_prev", "u_trim", "lb", "ub", "rate")
     ]
@@ -414,7 +421,7 @@ def _compiled_rows(A, args, weights, l0, l1, out):
             y_,
             up,
             ut,
-            np.ascontiguousarray(Qk),
+            Qk,
             l0,
             l1,
             lb,

@@ -196,10 +196,15 @@ _FILE_KIND = "allocation-problem"
 
 def frozen_instance(cls, **fields):
     """An instance of the frozen dataclass ``cls`` from all its fields, without ``__init__``'s
-    per-field ``object.__setattr__`` (about 3 us saved per object; used once per loop tick)."""
-    obj = object.__new__(cls)
-    obj.__dict__.update(fields)
+    per-field ``object.__setattr__`` (about 3 us saved per object; used once per loop tick):
+    the keyword dict becomes the instance's ``__dict__`` (0.25 us less than copying it in)."""
+    obj = _new(cls)
+    _set_attribute(obj, "__dict__", fields)
     return obj
+
+
+_new = object.__new__
+_set_attribute = object.__setattr__
 
 
 _IDENTITY: dict[int, np.ndarray] = {}
@@ -266,6 +271,15 @@ def weight_terms(W) -> tuple[np.ndarray | None, np.ndarray | None]:
     return (W * W, None) if W.ndim == 1 else (None, W.T @ W)
 
 
+def weight_rows(W, k: int) -> np.ndarray:
+    """:func:`weight_terms` as the compiled builder reads them (one array, C-contiguous):
+    (0, k) for no weights, (1, k) the squares of a diagonal W, (k, k) ``W'W``."""
+    w2, Q = weight_terms(W)
+    if w2 is None and Q is None:
+        return np.empty((0, k))
+    return np.ascontiguousarray(Q if w2 is None else w2[None, :])
+
+
 @dataclass(frozen=True, eq=False)
 class AllocationProblem:
     """One validated allocation problem (tusk: k = 6 wrench axes, n = 4 surfaces).
@@ -323,6 +337,8 @@ class AllocationProblem:
         else:
             W = np.array(self.W, dtype=float)
             put(self, "W", _vector("W", W, k) if W.ndim <= 1 else _matrix("W", W, (k, k)))
+        # the weights as the compiled one-shot reads them, made with the checks, not per solve
+        put(self, "_weight_rows", weight_rows(self.W, k))
         put(self, "l0", _scalar("l0", self.l0))
         put(self, "l1", _scalar("l1", self.l1))
         if self.l0 + self.l1 <= 0.0:

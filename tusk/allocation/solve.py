@@ -8,8 +8,9 @@ import time
 import numpy as np
 
 from ..errors import AllocationError
+from . import boxqp_kernel
 from .backends import Backend, make_backend
-from .problem import AllocationProblem, AllocationQP, frozen_instance
+from .problem import AllocationProblem, AllocationQP, frozen_instance, standard_qp
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
@@ -202,6 +203,10 @@ def solve_allocation(
         raise AllocationError(
             f"problem: expected an AllocationProblem, got {type(problem).__name__}"
         )
+    if backend == "box" and problem.G is None and _compiled_one_shot(options):
+        solution = _solve_box_compiled(problem)
+        if solution is not None:
+            return solution
     qp = problem.to_qp()
     solver = _backend_for(backend, problem.n, qp.m, options)
     solver.reset()
@@ -209,3 +214,73 @@ def solve_allocation(
     if solution.failed:
         raise AllocationFailed(problem, solution)
     return solution
+
+
+def _compiled_one_shot(options: dict) -> bool:
+    """Whether a ``box`` one-shot with these options takes the compiled path of
+    :func:`_solve_box_compiled` (numba installed; no option beyond ``path="compiled"``)."""
+    if not boxqp_kernel.AVAILABLE:
+        return False
+    return not options or (len(options) == 1 and options.get("path") == "compiled")
+
+
+_ONE_SHOT_WORK: dict[tuple[int, int], tuple] = {}
+
+
+def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None:
+    """The ``box`` one-shot in one compiled call (:func:`boxqp_kernel.solve_problem`: the
+    standard form by the compiled builder, the size of the data, the cold solve); the answer
+    classified as :func:`classify` does for ``box``. None where the data is not usable or the
+    solve failed: the caller then takes the general path, which says why."""
+    k, n = problem.B.shape
+    work = _ONE_SHOT_WORK.get((n, k))
+    if work is None:
+        boxqp_kernel.load()
+        kernel = boxqp_kernel.workspace(n)
+        H_, BtQ, rows, r, flags = boxqp_kernel.build_workspace(n, k)
+        work = _ONE_SHOT_WORK[n, k] = (flags[1], *kernel, BtQ, r)
+    H, f, lo, hi, u = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    state = np.empty(n, np.int8)
+    start = time.perf_counter()
+    count, pinned, active, peak = boxqp_kernel.solve_problem(
+        problem.B,
+        problem.A,
+        problem.y_des,
+        problem.u_prev,
+        problem.u_trim,
+        problem._weight_rows,
+        problem.l0,
+        problem.l1,
+        problem.lb,
+        problem.ub,
+        problem.rate,
+        0.0 if problem.dt is None else problem.dt,  # no dt: every rate is inf (validated)
+        H,
+        f,
+        lo,
+        hi,
+        u,
+        state,
+        *work,
+    )
+    elapsed = time.perf_counter() - start
+    if count <= 0 or not peak <= MAX_QP_MAGNITUDE:
+        return None
+    recovering = work[0].astype(bool) if pinned else None
+    qp = standard_qp(
+        H,
+        f,
+        (lo, hi, recovering),
+        None,
+        None,
+        problem.A,
+        problem.B,
+        problem.y_des,
+        problem.u_prev,
+    )
+    problem.__dict__.setdefault("_standard_form", qp)  # to_qp()'s cache, as the general path
+    if pinned:
+        status = Status.RECOVERING
+    else:
+        status = Status.SATURATED if active else Status.OPTIMAL
+    return _solution(u, status, "box", state, None, count, elapsed, "", qp)
