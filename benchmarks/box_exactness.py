@@ -6,8 +6,10 @@ For every size of :mod:`benchmarks.bench_box` (n = 4, 8, 12, 16 surfaces, m = 3,
 the problems from ``sized_family(..., degenerate=False)`` and half with ``degenerate=True``
 (dead surfaces, duplicate columns, empty rate boxes pinned by the policy): the compiled kernel
 cold (``solve_many``) and warm-started through the sequence (the stateful backend), the Python
-path warm-started, and ``qpsolvers:quadprog`` (Goldfarb-Idnani in C, exact to rounding) as the
-reference (``qpsolvers:daqp`` where quadprog refuses a problem: it fails on ``lo == hi``).
+path warm-started, ``allocate_batch`` from the data (the compiled builder, screen and
+classification around the kernel), and ``qpsolvers:quadprog`` (Goldfarb-Idnani in C, exact to
+rounding) as the reference (``qpsolvers:daqp`` where quadprog refuses a problem: it fails on
+``lo == hi``).
 Reported per size: the largest bound violation (aim 0), the largest distance to the
 reference relative to ``max(1, |u_ref|)`` (aim 1e-9), the largest distance between the paths
 (in deg, and relative to ``max(1, |u_ref|)``: aim 1e-12), the largest natural KKT residual
@@ -23,7 +25,7 @@ import time
 
 import numpy as np
 
-from tusk.allocation import boxqp_kernel, make_backend
+from tusk.allocation import allocate_batch, boxqp_kernel, make_backend
 from tusk.allocation.family import sized_family
 
 SIZES = [(m, n) for m in (3, 6) for n in (4, 8, 12, 16)]
@@ -58,6 +60,16 @@ def study(m: int, n: int, problems: int, seed: int = 10, python: bool = True) ->
         out["compiled_failures"] = int(bad)
         paths["compiled cold"] = u
         paths["compiled warm"] = _sequence(make_backend("box", n, path="compiled"), qps)
+        # allocate_batch from the data: the compiled builder, screen, solve and classification
+        paths["compiled batch"] = np.concatenate(
+            [
+                allocate_batch(**family.batch_kwargs()).u
+                for family in (
+                    sized_family(problems // 2, n=n, k=m, seed=seed, degenerate=degenerate)
+                    for degenerate in (False, True)
+                )
+            ]
+        )
     if python:
         paths["python warm"], solves = _sequence(make_backend("box", n, path="python"), qps, True)
         out["max_solves_python"] = int(solves)
