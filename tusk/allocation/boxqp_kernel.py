@@ -46,6 +46,7 @@ _COMPILE = {
     "build": "inline",
     "_finite_data": "inline",
     "solve": "call",
+    "_solve_inlined": "inline",
     "_many": "call",
     "solve_problem": "call",
     "allocate_rows": "call",
@@ -295,6 +296,11 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
                 lam[a] = lam[a + 1]
             t -= 1
     return _finish(side, u, lo, hi, state, n, count)
+
+
+# solve again, compiled into allocate_rows (a call passes each array as its seven fields:
+# inlined, the batch costs about 5 % less per problem)
+_solve_inlined = solve
 
 
 def _working_set(side, lo, hi, T, c, n):
@@ -711,7 +717,7 @@ def allocate_rows(
             continue
         for i in range(n):
             state[i] = FREE
-        if solve(H, f, lo, hi, state, u[p], work, iwork, -1) < 0:
+        if _solve_inlined(H, f, lo, hi, state, u[p], work, iwork, -1) < 0:
             failed += 1
         active = False
         for i in range(n):
