@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import AllocationError
 from . import boxqp_kernel
 from .backends import Backend, make_backend
-from .problem import AllocationProblem, AllocationQP, frozen_instance, standard_qp
+from .problem import AllocationProblem, AllocationQP, frozen_instance, standard_qp, weight_rows
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
@@ -239,6 +239,9 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
         kernel = boxqp_kernel.workspace(n)
         H_, BtQ, rows, r, flags = boxqp_kernel.build_workspace(n, k)
         work = _ONE_SHOT_WORK[n, k] = (flags[1], *kernel, BtQ, r)
+    weights = problem.__dict__.get("_weight_rows")  # made at construction (not by unpickling)
+    if weights is None:
+        weights = weight_rows(problem.W, k)
     H, f, lo, hi, u = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     state = np.empty(n, np.int8)
     start = time.perf_counter()
@@ -248,7 +251,7 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
         problem.y_des,
         problem.u_prev,
         problem.u_trim,
-        problem._weight_rows,
+        weights,
         problem.l0,
         problem.l1,
         problem.lb,
