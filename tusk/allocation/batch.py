@@ -9,10 +9,13 @@ benchmark family); those still unconverged after ``2 n + 2`` iterations are solv
 :func:`~tusk.allocation.boxqp.solve_box_qp` (the dual method, which always ends). Where the
 compiled kernel is installed (numba), it solves every problem instead.
 :func:`allocate_batch` works in chunks of :data:`CHUNK` problems, the problem axis first, on one
-thread per CPU: each chunk builds its standard form by the one builder
-(:func:`~tusk.allocation.problem.qp_terms`), screens its rows for non-finite data by H and f,
-solves and classifies, writing its rows of the result (numpy's loops and the kernel release the
-Python lock, so the chunks run in parallel).
+thread per CPU (numpy's loops and the kernel release the Python lock, so the chunks run in
+parallel). With the compiled kernel, ``box`` does a chunk in one compiled call
+(:func:`~tusk.allocation.boxqp_kernel.allocate_rows`: the data screen, the compiled builder,
+the solve, the classification and the wrench, per problem); otherwise each chunk builds its
+standard form by the one numpy builder (:func:`~tusk.allocation.problem.qp_terms`, the
+reference), screens its rows for non-finite data by H and f, solves and classifies, writing its
+rows of the result.
 """
 
 from __future__ import annotations

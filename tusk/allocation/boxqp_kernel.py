@@ -7,7 +7,10 @@ the method of :mod:`tusk.allocation.boxqp` (the same steps and tolerances, so th
 to rounding). numba is imported by :func:`load`, not with this module, so
 ``import tusk.allocation`` stays numpy-only; compiled code is cached on disk (``cache=True``):
 the first :func:`load` after an install compiles (20-60 s), later ones in a new process load
-it (about a second). ``TUSK_NO_NUMBA=1`` switches the kernel off (the tests of the fallback use
+it (about a second). Beside the solver, the compiled path's standard form: :func:`build` (the
+loops of :mod:`tusk.allocation.problem`'s numpy builder and box, which stay the reference),
+used by :func:`solve_problem` (the ``box`` one-shot) and :func:`allocate_rows` (the batch's
+rows). ``TUSK_NO_NUMBA=1`` switches the kernel off (the tests of the fallback use
 it). Without numba these are plain Python functions, correct but slow;
 :mod:`tusk.allocation.boxqp` then uses its own Python path.
 """
