@@ -9,10 +9,13 @@ benchmark family); those still unconverged after ``2 n + 2`` iterations are solv
 :func:`~tusk.allocation.boxqp.solve_box_qp` (the dual method, which always ends). Where the
 compiled kernel is installed (numba), it solves every problem instead.
 :func:`allocate_batch` works in chunks of :data:`CHUNK` problems, the problem axis first, on one
-thread per CPU: each chunk builds its standard form by the one builder
-(:func:`~tusk.allocation.problem.qp_terms`), screens its rows for non-finite data by H and f,
-solves and classifies, writing its rows of the result (numpy's loops and the kernel release the
-Python lock, so the chunks run in parallel).
+thread per CPU (numpy's loops and the kernel release the Python lock, so the chunks run in
+parallel). With the compiled kernel, ``box`` does a chunk in one compiled call
+(:func:`~tusk.allocation.boxqp_kernel.allocate_rows`: the data screen, the compiled builder,
+the solve, the classification and the wrench, per problem); otherwise each chunk builds its
+standard form by the one numpy builder (:func:`~tusk.allocation.problem.qp_terms`, the
+reference), screens its rows for non-finite data by H and f, solves and classifies, writing its
+rows of the result.
 """
 
 from __future__ import annotations
@@ -26,7 +29,15 @@ import numpy as np
 from ..errors import AllocationError
 from . import boxqp_kernel
 from .boxqp import FIXED, FREE, LOWER, UPPER, solve_box_qp
-from .problem import DEFAULT_L0, DEFAULT_L1, qp_terms, rate_box, rate_step, weight_terms
+from .problem import (
+    DEFAULT_L0,
+    DEFAULT_L1,
+    qp_terms,
+    rate_box,
+    rate_step,
+    weight_rows,
+    weight_terms,
+)
 from .solution import Status
 
 _TAU = 1e-13
@@ -338,12 +349,21 @@ def allocate_batch(
 
     if backend == "box" and _compiled(max_iter):
         boxqp_kernel.load()  # once, before the chunks' threads
+        rows = _compiled_rows(A, args, None if W is None else Wv, l0, l1, out)
+        failed = []
 
-    def run(sl: slice) -> None:
-        chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
-        _chunk(A[sl], weights, l0, l1, backend, max_iter, [o[sl] for o in out], **chunk)
+        def run(sl: slice) -> None:
+            failed.append(rows(sl))
+
+    else:
+
+        def run(sl: slice) -> None:
+            chunk = {name: (None if v is None else v[sl]) for name, v in args.items()}
+            _chunk(A[sl], weights, l0, l1, backend, max_iter, [o[sl] for o in out], **chunk)
 
     _on_threads(run, N)
+    if backend == "box" and _compiled(max_iter) and sum(failed):
+        raise AllocationError(f"box: {sum(failed)} problems with H not positive definite")
     u, code, lower, upper, wrench, residual = out
     return BatchAllocation(
         u=u,
@@ -369,6 +389,55 @@ def _on_threads(run, N: int) -> None:
     with ThreadPoolExecutor(min(threads, len(slices))) as pool:
         for done in [pool.submit(run, sl) for sl in slices]:
             done.result()  # raises what the chunk raised
+
+
+def _compact(a: np.ndarray) -> np.ndarray:
+    """A broadcast (N, ...) array as the compiled rows read it: its one row (1, ...) where it
+    is the same for all (stride 0), else itself; C-contiguous."""
+    return np.array(a[:1]) if a.strides[0] == 0 else np.ascontiguousarray(a)
+
+
+_KERNEL_CODES = np.array([_OPT, _SAT, _REC, _NAN], dtype=np.int8)
+
+
+def _compiled_rows(A, args, W, l0, l1, out):
+    """``rows(slice)``: the box problems of a slice, from the data to the result rows, in one
+    compiled call (:func:`~tusk.allocation.boxqp_kernel.allocate_rows`: the standard form by
+    the compiled builder, the screen, the solve, the classification, the wrench); returns the
+    number of failed solves. Each call has its own workspace, so slices run on threads."""
+    N, k = A.shape
+    n = out[0].shape[1]
+    Qk = weight_rows(W, k)
+    data = [np.ascontiguousarray(A)] + [
+        _compact(args[name]) for name in ("B", "y", "u_prev", "u_trim", "lb", "ub", "rate")
+    ]
+    dt = np.zeros(1) if args["dt"] is None else _compact(args["dt"])  # no dt: rates all inf
+
+    def part(a: np.ndarray, sl: slice) -> np.ndarray:
+        return a if a.shape[0] == 1 else a[sl]
+
+    def rows(sl: slice) -> int:
+        A_, B_, y_, up, ut, lb, ub, rate = (part(a, sl) for a in data)
+        return boxqp_kernel.allocate_rows(
+            A_,
+            B_,
+            y_,
+            up,
+            ut,
+            Qk,
+            l0,
+            l1,
+            lb,
+            ub,
+            rate,
+            part(dt, sl),
+            _KERNEL_CODES,
+            *[o[sl] for o in out],
+            *boxqp_kernel.workspace(n),
+            *boxqp_kernel.build_workspace(n, k),
+        )
+
+    return rows
 
 
 def _finite_rows(*arrays: np.ndarray) -> np.ndarray:
