@@ -5,6 +5,7 @@ reference parser, and a campaign too large for --max-memory is refused with what
 from __future__ import annotations
 
 import io
+import pickle
 
 import numpy as np
 import pytest
@@ -16,7 +17,14 @@ from tusk.memory import MemoryCap, check_estimate, parse_size
 from tusk.progress import Progress
 from tusk.residuals import LinearAffineModel, Settings, diagnose
 from tusk.residuals.residual import Nuisance, analysis_grid, compute_residuals
-from tusk.residuals.selection.nulltest import Design, fit_coefficients, out_of_fold
+from tusk.residuals.selection.nulltest import (
+    Design,
+    draw_shifts,
+    fit_coefficients,
+    out_of_fold,
+    tables,
+)
+from tusk.residuals.selection.runrows import RunRows
 from tusk.tunnel.campaign import paper_specs
 
 from .independent_plant import effect, simulate_campaign
@@ -98,6 +106,39 @@ def test_block_moments_equal_the_whole_matrix_fit():
         mask = d.fold_mask(f)
         b = fit_coefficients(x.astype(np.float32)[~mask], r[~mask])
         assert np.allclose(oof[mask], np.einsum("nck,ck->nc", x[mask], b), atol=1e-4)
+
+
+def test_features_read_run_by_run_equal_the_whole_matrix():
+    """RunRows (a run's rows built when read) gives the whole matrix's values bit for bit, by
+    any slice of rows across runs, to the statistics (tables, fits) and to a worker (pickled as
+    the whole matrix); it holds one run at a time."""
+    rng = np.random.default_rng(2)
+    bounds = np.array([0, 9_000, 9_000, 30_000, 41_000])
+    whole = rng.normal(size=(41_000, 6, 3)).astype(np.float32)
+    built = []
+
+    def build(i):
+        built.append(i)
+        return whole[bounds[i] : bounds[i + 1]].copy()
+
+    rows = RunRows(build, bounds, (6, 3), np.float32)
+    assert rows.shape == whole.shape and rows.nbytes == whole.nbytes and len(rows) == 41_000
+    for a, b in ((0, 41_000), (8_000, 12_000), (9_000, 30_000), (29_999, 30_001), (5, 5)):
+        assert np.array_equal(rows[a:b], whole[a:b])
+    assert np.array_equal(np.asarray(rows), whole)
+    assert isinstance(pickle.loads(pickle.dumps(rows)), np.ndarray)
+    with pytest.raises(TypeError):
+        rows[np.arange(3)]
+    r = rng.normal(size=(41_000, 6))
+    d = Design(np.array([0, 9_000, 20_000, 30_000, 41_000]), np.array([0, 1, 0, 1]), np.arange(4))
+    shifts = draw_shifts(d, 20, np.random.default_rng(0))
+    built.clear()
+    lazy, full = tables(rows, r, d, shifts, shared=True), tables(whole, r, d, shifts, shared=True)
+    for name in ("gram", "cross", "cross0", "scale"):
+        assert np.array_equal(getattr(lazy, name), getattr(full, name))
+    assert built.count(2) == 2  # once per pass (the sum of squares, the segments in it)
+    assert np.array_equal(fit_coefficients(rows, r), fit_coefficients(whole, r))
+    assert np.array_equal(out_of_fold(rows, r, d), out_of_fold(whole, r, d))
 
 
 def _write_csv(path, header, rows):

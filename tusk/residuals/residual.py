@@ -11,6 +11,7 @@ with fits made on the other folds' runs.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ from ..errors import DimensionError, RunFormatError
 from ..runs import CONTROLS, TIME, WRENCH, Run
 from .base import BaseModel, predict_run
 from .selection.nulltest import Design
+from .selection.runrows import RunRows
 
 
 @dataclass
@@ -263,11 +265,13 @@ class Nuisance:
         n, c, k = x3.shape[0], r.shape[1], x3.shape[2]
         p = self._project(x3.reshape(n, -1)).astype(float)
         p = p.reshape(-1, x3.shape[1], k)
-        if self._qr is None or self._qr[0] is not r:  # the same residual over a refinement
+        # the same residual over a refinement: Q'r once (a weak reference, so that an earlier
+        # step's residual is not kept alive by it)
+        if self._qr is None or self._qr[0]() is not r:
             qr = np.zeros((self.size, r.shape[1]))
             for lo, hi in row_blocks(len(r)):
                 qr += self._q32[lo:hi].T.astype(float) @ r[lo:hi]
-            self._qr = (r, qr)
+            self._qr = (weakref.ref(r), qr)
         qr = self._qr[1]  # (q, C)
         g = np.einsum("nck,ncl->ckl", x3, x3) - np.einsum("qck,qcl->ckl", p, p)
         if common:
@@ -281,20 +285,31 @@ class Nuisance:
         """:meth:`remove` of the concatenation of ``part(i)`` (rows ``bounds[i]:bounds[i +
         1]``), each part built twice (for Q'x, then for x - Q Q'x) so that the float64 features
         of only one part are ever held: for feature sets too large to build whole."""
-        p, shape = None, None
+        return np.asarray(self.removed_runs(part, bounds, dtype=dtype))
+
+    def removed_runs(self, part, bounds: np.ndarray, *, dtype=np.float32) -> RunRows:
+        """:meth:`remove_parts` without holding the result: Q'x summed part by part now, and
+        a part's rows x - Q Q'x built again when they are read (:class:`RunRows`, the same
+        values as :meth:`remove_parts`)."""
+        p, shape, x = None, None, None
         for i in range(len(bounds) - 1):
+            del x  # the last part goes before the next is built
             x = part(i)
             shape = x.shape[1:]
             pp = self._project(x.reshape(len(x), -1), int(bounds[i]))
             p = pp if p is None else p + pp
-        out = np.empty((int(bounds[-1]), *shape), dtype)
-        for i in range(len(bounds) - 1):
+        del x
+
+        def build(i: int) -> np.ndarray:
             lo, hi = int(bounds[i]), int(bounds[i + 1])
-            x = part(i)
-            flat = out[lo:hi].reshape(hi - lo, -1)
+            x = part(i).reshape(hi - lo, -1)
+            out = np.empty((hi - lo, *shape), dtype)
+            flat = out.reshape(hi - lo, -1)
             for a, b in row_blocks(hi - lo):
-                flat[a:b] = x.reshape(hi - lo, -1)[a:b] - self._q32[lo + a : lo + b] @ p
-        return out
+                flat[a:b] = x[a:b] - self._q32[lo + a : lo + b] @ p
+            return out
+
+        return RunRows(build, bounds, shape, dtype)
 
     def remove(self, x: np.ndarray, *, dtype=float) -> np.ndarray:
         """``x`` minus its least-squares fit on the basis; (N, ...) in, same shape out, as

@@ -25,6 +25,7 @@ from ..selection.nulltest import (
     out_of_fold,
     shift_test,
 )
+from ..selection.runrows import as_rows
 
 MODEL_TERM = "model-term"
 ARTEFACT = "measurement-artefact"
@@ -72,6 +73,7 @@ class RunView:
         """The prediction at the low-passed observation and the commands (n, 6)."""
         if "yhat_s" not in self._cache:
             self._cache["yhat_s"] = np.asarray(self.model.predict(self.o_s, self.u), float)
+            self._drop_o_s()
         return self._cache["yhat_s"]
 
     @property
@@ -79,7 +81,14 @@ class RunView:
         """B (n, 6, 4) of the base model at the low-passed observation, computed once."""
         if "b" not in self._cache:
             self._cache["b"] = control_matrix(self.model, self.o_s, self.u)
+            self._drop_o_s()
         return self._cache["b"]
+
+    def _drop_o_s(self) -> None:
+        """Free the low-passed observation once what is made of it is kept (it is as large
+        as the observation; built again, the same values, if ever asked for)."""
+        if "yhat_s" in self._cache and "b" in self._cache:
+            self._cache.pop("o_s", None)
 
     @property
     def dt(self) -> float:
@@ -225,15 +234,21 @@ class Context:
     def perp_runs(self, key, part: Callable[[int], np.ndarray]) -> np.ndarray:
         """:meth:`perp` of features built run by run: ``part(i)`` gives run ``i``'s features
         on the analysis samples (standardized and weighted); only one run's float64 features
-        are held at a time (each is built twice)."""
+        are held at a time (each is built twice). Features that do not fit in the budget come
+        back as :class:`~tusk.residuals.selection.runrows.RunRows` (a run's rows built when
+        read), which the statistics read like the array."""
         if key in self.cache:
             return self.cache[key]
         bounds = self.analysis.bounds
         if self.nuisance is None:
             x = np.concatenate([part(i) for i in range(len(bounds) - 1)]).astype(np.float32)
-        else:
-            x = self.nuisance.remove_parts(part, bounds, dtype=np.float32)
-        return self.keep(key, x)
+            return self.keep(key, x)
+        rows = self.nuisance.removed_runs(part, bounds, dtype=np.float32)
+        if self.cached_bytes + rows.nbytes <= self.cache_bytes:
+            return self.keep(key, np.asarray(rows))
+        # past the budget they are not held whole either: the statistics read them a block
+        # of rows at a time, and a run's rows are built again when read
+        return rows
 
     def keep(self, key, value: np.ndarray) -> np.ndarray:
         """Store ``value`` under ``key`` in :attr:`cache` if it fits in what is left of
@@ -290,7 +305,7 @@ class Context:
         self, x: np.ndarray, r: np.ndarray, *, shared: bool = False, perp: bool = False
     ) -> np.ndarray:
         """Out-of-fold fit of features ``x`` (nuisance removed unless ``perp``) to ``r``."""
-        x = np.asarray(x) if perp else self.remove(x)  # float32 features are not copied
+        x = as_rows(x) if perp else self.remove(x)  # float32 features are not copied
         return out_of_fold(x, r, self.design, shared=shared, ridge=self.ridge)
 
 

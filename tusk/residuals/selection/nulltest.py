@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import DimensionError
+from .runrows import as_rows
 
 
 @dataclass
@@ -91,9 +92,13 @@ class Tables:
 
 
 def _gram(x: np.ndarray) -> np.ndarray:
-    """(C, k, k) per-channel Gram matrices of (n, C, k) features, by BLAS."""
-    xt = np.ascontiguousarray(x.transpose(1, 0, 2))
-    return np.matmul(xt.transpose(0, 2, 1), xt)
+    """(C, k, k) per-channel Gram matrices of (n, C, k) features, by BLAS, one channel at a
+    time (a contiguous copy of one channel's columns, not of the whole segment)."""
+    out = np.empty((x.shape[1], x.shape[2], x.shape[2]))
+    for c in range(x.shape[1]):
+        xc = np.ascontiguousarray(x[:, c, :])
+        out[c] = xc.T @ xc
+    return out
 
 
 FFT_BLOCK_BYTES = 64e6  # working memory of one block of feature columns' correlations
@@ -126,7 +131,7 @@ def tables(
     the M + 1 shifts drawn are kept), so the working memory is that of one segment, never a
     float64 copy of the whole feature matrix or of its correlations.
     """
-    x = np.asarray(x)
+    x = as_rows(x)  # RunRows: read a segment at a time, never whole
     if x.dtype not in (np.float32, np.float64):
         x = x.astype(float)
     common = x.ndim == 2
@@ -144,9 +149,12 @@ def tables(
     gram = np.empty((n_seg, n_ch, k, k))
     cross = np.empty((n_seg, shifts.shape[0], n_ch, k))
     cross0 = np.empty((n_seg, n_ch, k))
+    xs = None
     for s in range(n_seg):
         sl = design.segment(s)
-        xs, rs = x[sl].astype(float) / scale, r[sl]
+        del xs  # the last segment's copy goes before the next is made (a long run's is large)
+        xs, rs = x[sl].astype(float), r[sl]
+        xs /= scale  # in place: one float64 copy of the segment, not two
         n = len(rs)
         fr = r_fft[s]  # (nf, C)
         if common:
@@ -361,8 +369,11 @@ def fit_coefficients(
     Returns (C, k) (per-channel) or (k,) (shared), in the units of ``x``. ``x`` may be float32;
     the moments are summed in float64 a block of rows at a time (no copy of ``x``).
     """
-    rows = np.arange(len(x)) if mask is None else np.flatnonzero(mask)
-    blocks = [rows[i : i + _ROWS] for i in range(0, len(rows), _ROWS)]
+    if mask is None:  # slices: ``x`` may be RunRows
+        blocks = _slices(0, len(x))
+    else:
+        rows = np.flatnonzero(mask)
+        blocks = [rows[i : i + _ROWS] for i in range(0, len(rows), _ROWS)]
     return _fit_moments(_moments(x, r, blocks), x.ndim == 2, r.shape[1], shared, ridge)
 
 
