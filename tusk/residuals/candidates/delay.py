@@ -98,7 +98,8 @@ def sensor_alignment(ctx: Context, *, max_s: float = 0.16, step_s: float = 0.002
         o_hp = v.o - smooth(v.t, v.o, cutoff_hz=0.5)
         o_parts.append(o_hp[::k])
         y = d.y[d.run_slice(i)] / d.scale
-        y_full.append(y - smooth(v.t, y, cutoff_hz=0.5))
+        # a channel's samples contiguous: what np.interp reads, once, not at every delay
+        y_full.append(np.ascontiguousarray((y - smooth(v.t, y, cutoff_hz=0.5)).T))
     w = ctx.weight[:, None]
     o = np.concatenate(o_parts) * w
     o = o / (o.std(axis=0) + 1e-12)
@@ -107,6 +108,7 @@ def sensor_alignment(ctx: Context, *, max_s: float = 0.16, step_s: float = 0.002
     g_inv = np.linalg.inv(g)
     grid = np.arange(-max_s, max_s + step_s / 2, step_s)
     keep = ctx.thin(edge_mask(d, max_s))
+    ok = o[keep]  # the same rows at every delay
     r2 = []
     for dly in grid:
         parts = []
@@ -114,10 +116,10 @@ def sensor_alignment(ctx: Context, *, max_s: float = 0.16, step_s: float = 0.002
             k = ctx.analysis.strides[i]
             ts = v.t[::k]
             parts.append(
-                np.column_stack([np.interp(ts + dly, v.t, y_full[i][:, c]) for c in range(6)])
+                np.column_stack([np.interp(ts + dly, v.t, y_full[i][c]) for c in range(6)])
             )
         y = np.concatenate(parts) * w
-        y, ok = y[keep], o[keep]
+        y = y[keep]
         h = ok.T @ y
         r2.append(float(np.sum(h * (g_inv @ h)) / np.sum(y**2)))
     r2 = np.array(r2)

@@ -156,22 +156,29 @@ def tables(
         xs, rs = x[sl].astype(float), r[sl]
         xs /= scale  # in place: one float64 copy of the segment, not two
         n = len(rs)
-        fr = r_fft[s]  # (nf, C)
+        fr = np.ascontiguousarray(r_fft[s].T)  # (C, nf)
         if common:
             gram[s] = xs.T @ xs
             cross0[s] = rs.T @ xs
         else:
             gram[s] = _gram(xs)
             cross0[s] = np.einsum("nck,nc->ck", xs, rs)
-        cols = max(1, int(FFT_BLOCK_BYTES // (n * n_ch * 8 * 3)))
+        # the transforms along the last axis of contiguous copies: the same values as along
+        # axis 0 of the segment, at less than half the cost on a long run (no strided reads)
+        cols = max(1, int(FFT_BLOCK_BYTES // (n * n_ch * 8 * 4)))
         for a in range(0, k, cols):
             b = min(a + cols, k)
-            fx = np.fft.rfft(xs[..., a:b], axis=0)
             if common:
-                corr = np.fft.irfft(fx[:, None, :] * fr[:, :, None], n, axis=0)  # (n, C, kb)
+                fx = np.fft.rfft(np.ascontiguousarray(xs[:, a:b].T), axis=-1)  # (kb, nf)
+                corr = np.fft.irfft(fx[None] * fr[:, None, :], n, axis=-1)  # (C, kb, n)
             else:
-                corr = np.fft.irfft(fx * fr[:, :, None], n, axis=0)
-            cross[s, :, :, a:b] = corr[shifts[:, s] % n]
+                xt = np.ascontiguousarray(xs[..., a:b].transpose(1, 2, 0))  # (C, kb, n)
+                fx = np.fft.rfft(xt, axis=-1)
+                del xt
+                corr = np.fft.irfft(fx * fr[:, None, :], n, axis=-1)
+            del fx
+            cross[s, :, :, a:b] = corr[:, :, shifts[:, s] % n].transpose(2, 0, 1)
+            del corr
     return Tables(gram, cross, cross0, shared, scale)
 
 
