@@ -352,3 +352,38 @@ def test_the_linear_model_fits_block_by_block_as_whole(lagged, monkeypatch):
     monkeypatch.setattr(linear, "FIT_ROWS", 777)
     blocks = LinearAffineModel().fit(val).coef_
     np.testing.assert_allclose(blocks, whole, rtol=1e-9, atol=1e-12 * np.abs(whole).max())
+
+
+def test_large_arrays_on_heap_sets_glibc_once_and_gives_the_memory_back(monkeypatch):
+    """The allocator setting of the diagnosis (tusk.residuals.heap): set once for nested uses,
+    glibc's defaults and a malloc_trim on leaving the outermost; where there is no glibc, no-op."""
+    from tusk.residuals import heap
+
+    calls = []
+
+    class FakeLibc:
+        def mallopt(self, param, value):
+            calls.append(("mallopt", param, value))
+            return 1
+
+        def malloc_trim(self, pad):
+            calls.append(("trim", pad))
+            return 1
+
+    monkeypatch.setattr(heap, "_libc", lambda: FakeLibc())
+    with heap.large_arrays_on_heap(mmap_bytes=2**30, trim_bytes=2**28):
+        with heap.large_arrays_on_heap():
+            pass
+        assert calls == [
+            ("mallopt", heap.M_MMAP_THRESHOLD, 2**30),
+            ("mallopt", heap.M_TRIM_THRESHOLD, 2**28),
+        ]
+    assert calls[2:] == [
+        ("mallopt", heap.M_MMAP_THRESHOLD, 128 * 1024),
+        ("mallopt", heap.M_TRIM_THRESHOLD, 128 * 1024),
+        ("trim", 0),
+    ]
+    monkeypatch.setattr(heap, "_libc", lambda: None)
+    with heap.large_arrays_on_heap():
+        pass
+    assert len(calls) == 5

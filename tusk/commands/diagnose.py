@@ -167,12 +167,18 @@ def _diagnose(args: argparse.Namespace) -> int:
     limit = memory.parse_size(args.max_memory) if args.max_memory else None
     files = memory.campaign_files(args.data[0] if len(args.data) == 1 else args.data)
     memory.check_reading(files, limit)
+    from ..residuals.heap import large_arrays_on_heap
     from ..residuals.threads import single_blas_thread
 
     # BLAS on one thread for the whole command (the base model's fit, the report's
     # descriptors), as for the diagnosis itself: threads that wait for one another on shared
-    # cores cost CPU time and gain no wall time on these tall, skinny products
-    with memory.MemoryCap(limit, "tusk diagnose", memory.DIAGNOSE_FIX), single_blas_thread():
+    # cores cost CPU time and gain no wall time on these tall, skinny products; and large
+    # arrays kept on the heap (tusk.residuals.heap: no page faults for every long-run array)
+    with (
+        memory.MemoryCap(limit, "tusk diagnose", memory.DIAGNOSE_FIX),
+        single_blas_thread(),
+        large_arrays_on_heap(),
+    ):
         return _diagnose_within(args, limit)
 
 

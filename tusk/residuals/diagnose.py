@@ -33,6 +33,7 @@ from ..runs import Run
 from .base import BaseModel, as_base_model
 from .candidates import actuator, delay, drift, nonlinear, periodic, sensor, unused
 from .candidates.common import Context, Finding, channel_names
+from .heap import large_arrays_on_heap
 from .residual import Nuisance, ResidualData, analysis_grid, compute_residuals, make_design
 from .selection.nulltest import draw_shifts
 from .threads import single_blas_thread
@@ -245,7 +246,7 @@ def diagnose(
         draws are drawn from ``settings.seed`` before, so the diagnosis is the same on any
         executor and any number of workers.
     """
-    with single_blas_thread():
+    with single_blas_thread(), large_arrays_on_heap():
         return _diagnose(
             model,
             runs,
