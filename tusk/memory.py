@@ -27,11 +27,12 @@ from .errors import ConfigError, MemoryLimitExceeded
 GB = 1e9
 # What the interpreter, numpy, scipy and the loaded modules take before any data [bytes].
 BASE_BYTES = 0.35 * GB
-# Working memory of `tusk diagnose` per diagnosed sample beyond the runs themselves [bytes]
-# (residual data, the nuisance basis, one feature set at a time, the per-run views), measured
-# on the paper campaign at 0.25x-16x its length by benchmarks/bench_scale.py: about 3.1 kB at
-# 16x (2.16 GB peak, 512,000 diagnosed samples, less the interpreter and the feature cache).
-DIAGNOSIS_BYTES_PER_SAMPLE = 3200.0
+# Working memory of `tusk diagnose` per diagnosed sample beyond the interpreter and the feature
+# cache [bytes] (the diagnosed runs, residual data, the nuisance basis, the per-run views, one
+# feature set at a time, read run by run past the cache), measured on the paper campaign by
+# benchmarks/bench_scale.py: 2.59 kB at 16x (1.87 GB peak, 512,000 diagnosed samples, less
+# 0.35 GB and the 195 MB cache) and 2.52 kB at 30x (3.14 GB, 960,000, cache 366 MB).
+DIAGNOSIS_BYTES_PER_SAMPLE = 2600.0
 # The data segment counts memory that is reserved and never touched (thread arenas, library
 # buffers: about 0.1-0.3 GB more than the resident memory): the cap allows that much beyond.
 CAP_SLACK_BYTES = 0.25 * GB
