@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import DimensionError
+from .runrows import as_rows
 
 
 @dataclass
@@ -91,9 +92,13 @@ class Tables:
 
 
 def _gram(x: np.ndarray) -> np.ndarray:
-    """(C, k, k) per-channel Gram matrices of (n, C, k) features, by BLAS."""
-    xt = np.ascontiguousarray(x.transpose(1, 0, 2))
-    return np.matmul(xt.transpose(0, 2, 1), xt)
+    """(C, k, k) per-channel Gram matrices of (n, C, k) features, by BLAS, one channel at a
+    time (a contiguous copy of one channel's columns, not of the whole segment)."""
+    out = np.empty((x.shape[1], x.shape[2], x.shape[2]))
+    for c in range(x.shape[1]):
+        xc = np.ascontiguousarray(x[:, c, :])
+        out[c] = xc.T @ xc
+    return out
 
 
 FFT_BLOCK_BYTES = 64e6  # working memory of one block of feature columns' correlations
@@ -126,7 +131,7 @@ def tables(
     the M + 1 shifts drawn are kept), so the working memory is that of one segment, never a
     float64 copy of the whole feature matrix or of its correlations.
     """
-    x = np.asarray(x)
+    x = as_rows(x)  # RunRows: read a segment at a time, never whole
     if x.dtype not in (np.float32, np.float64):
         x = x.astype(float)
     common = x.ndim == 2
@@ -144,26 +149,36 @@ def tables(
     gram = np.empty((n_seg, n_ch, k, k))
     cross = np.empty((n_seg, shifts.shape[0], n_ch, k))
     cross0 = np.empty((n_seg, n_ch, k))
+    xs = None
     for s in range(n_seg):
         sl = design.segment(s)
-        xs, rs = x[sl].astype(float) / scale, r[sl]
+        del xs  # the last segment's copy goes before the next is made (a long run's is large)
+        xs, rs = x[sl].astype(float), r[sl]
+        xs /= scale  # in place: one float64 copy of the segment, not two
         n = len(rs)
-        fr = r_fft[s]  # (nf, C)
+        fr = np.ascontiguousarray(r_fft[s].T)  # (C, nf)
         if common:
             gram[s] = xs.T @ xs
             cross0[s] = rs.T @ xs
         else:
             gram[s] = _gram(xs)
             cross0[s] = np.einsum("nck,nc->ck", xs, rs)
-        cols = max(1, int(FFT_BLOCK_BYTES // (n * n_ch * 8 * 3)))
+        # the transforms along the last axis of contiguous copies: the same values as along
+        # axis 0 of the segment, at less than half the cost on a long run (no strided reads)
+        cols = max(1, int(FFT_BLOCK_BYTES // (n * n_ch * 8 * 4)))
         for a in range(0, k, cols):
             b = min(a + cols, k)
-            fx = np.fft.rfft(xs[..., a:b], axis=0)
             if common:
-                corr = np.fft.irfft(fx[:, None, :] * fr[:, :, None], n, axis=0)  # (n, C, kb)
+                fx = np.fft.rfft(np.ascontiguousarray(xs[:, a:b].T), axis=-1)  # (kb, nf)
+                corr = np.fft.irfft(fx[None] * fr[:, None, :], n, axis=-1)  # (C, kb, n)
             else:
-                corr = np.fft.irfft(fx * fr[:, :, None], n, axis=0)
-            cross[s, :, :, a:b] = corr[shifts[:, s] % n]
+                xt = np.ascontiguousarray(xs[..., a:b].transpose(1, 2, 0))  # (C, kb, n)
+                fx = np.fft.rfft(xt, axis=-1)
+                del xt
+                corr = np.fft.irfft(fx * fr[:, None, :], n, axis=-1)
+            del fx
+            cross[s, :, :, a:b] = corr[:, :, shifts[:, s] % n].transpose(2, 0, 1)
+            del corr
     return Tables(gram, cross, cross0, shared, scale)
 
 
@@ -361,8 +376,11 @@ def fit_coefficients(
     Returns (C, k) (per-channel) or (k,) (shared), in the units of ``x``. ``x`` may be float32;
     the moments are summed in float64 a block of rows at a time (no copy of ``x``).
     """
-    rows = np.arange(len(x)) if mask is None else np.flatnonzero(mask)
-    blocks = [rows[i : i + _ROWS] for i in range(0, len(rows), _ROWS)]
+    if mask is None:  # slices: ``x`` may be RunRows
+        blocks = _slices(0, len(x))
+    else:
+        rows = np.flatnonzero(mask)
+        blocks = [rows[i : i + _ROWS] for i in range(0, len(rows), _ROWS)]
     return _fit_moments(_moments(x, r, blocks), x.ndim == 2, r.shape[1], shared, ridge)
 
 
