@@ -187,10 +187,11 @@ def test_track_takes_it(tunnel_models, tmp_path):
 
 def test_onboard_flies_it_over_the_pty(tunnel_models, tmp_path, capsys):
     pytest.importorskip("serial")
-    from .test_onboard_serial import serve, stop
+    from tusk.io.device import PtyProcess
 
     root, _, aug_file, setup = tunnel_models
-    proc, port = serve("--rate", "50", "--setup", str(setup), "--seed", "1")
+    server = PtyProcess.tunnel("--rate", "50", "--setup", str(setup), "--seed", "1")
+    port = server.start()
     try:
         rc = main(
             [
@@ -210,7 +211,7 @@ def test_onboard_flies_it_over_the_pty(tunnel_models, tmp_path, capsys):
             ]
         )
     finally:
-        stop(proc)
+        server.stop()
     assert rc == 0
     assert "not applied onboard: actuator-dynamics" in capsys.readouterr().err
     stats = json.loads((tmp_path / "onboard.json").read_text())["loop_stats"]
