@@ -115,6 +115,13 @@ def build_workspace(n: int, k: int) -> tuple[np.ndarray, ...]:
     )
 
 
+def one_shot_workspace(n: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(work, iwork, scratch)``: what :func:`solve_problem` needs beside its outputs, for
+    problems of ``n`` variables and ``k`` wrench rows (held by the caller across calls):
+    :func:`workspace` and :func:`build`'s B'Q (n, k), y - A (k,) and pins (n,), in one array."""
+    return (*workspace(n), np.empty(n * k + k + n))
+
+
 def _factor(A, L, d, n):
     """LDL' of ``A[:n, :n]`` (A may be L): unit lower ``L`` below the diagonal, ``1/d`` on it,
     ``d`` in ``d``; False when ``A`` is not positive definite. No square roots, and one division
@@ -568,40 +575,28 @@ def _finite_data(B, A, y, u_prev, u_trim):
 
 
 def solve_problem(
-    B,
-    A,
-    y,
-    u_prev,
-    u_trim,
-    Q,
-    l0,
-    l1,
-    lb,
-    ub,
-    rate,
-    dt,
-    H,
-    f,
-    lo,
-    hi,
-    u,
-    state,
-    pin,
-    work,
-    iwork,
-    BtQ,
-    r,
+    B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, out, state, work, iwork, scratch
 ):
-    """One problem from its data to its answer, cold: :func:`build` (``pin`` is its), the size
-    of the data (``unusable_data``'s test, made by the caller on what this returns),
-    :func:`solve`; ``work``, ``iwork``: :func:`workspace`; ``BtQ``, ``r``: :func:`build`'s.
+    """One problem from its data to its answer, cold: :func:`build`, the size of the data
+    (``unusable_data``'s test, made by the caller on what this returns), :func:`solve`;
+    ``work``, ``iwork``: :func:`workspace`; ``scratch``: :func:`one_shot_workspace`.
 
-    Writes ``H``, ``f``, ``lo``, ``hi`` (the standard form), ``u`` and ``state``. Returns
+    Writes ``out`` (n + 4, n): rows ``0..n-1`` H, then f, lo, hi (the standard form) and u;
+    ``state``; and in ``scratch``'s last n entries 1.0 where :func:`build` pinned the actuator.
+    Few arguments, because numba's dispatch costs about 25 ns per array argument. Returns
     ``(count, pinned, active, peak)``: :func:`solve`'s count (0, not solved, where the data is
     not finite), the actuators pinned, the variables not free, and the largest magnitude of H
     and f (NaN where they or the box hold a NaN).
     """
-    n = f.shape[0]
+    k, n = B.shape
+    H = out[0:n]
+    f = out[n]
+    lo = out[n + 1]
+    hi = out[n + 2]
+    u = out[n + 3]
+    BtQ = scratch[0 : n * k].reshape((n, k))
+    r = scratch[n * k : n * k + k]
+    pin = scratch[n * k + k : n * k + k + n]
     pinned = build(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, H, f, lo, hi, BtQ, r, pin)
     peak = 0.0
     for i in range(n):

@@ -171,6 +171,25 @@ class AllocationSolution:
         return kkt_residual(self.qp, self.u)
 
 
+class _StandardFormWhenRead:
+    """``AllocationSolution.qp`` where the solution's ``__dict__`` holds none: made when first
+    read by ``_make_qp = (function, args)`` and kept (the one-shot's solutions: the standard
+    form is an object and four views, about 1 us, that a caller reading only ``u`` and
+    ``status`` never needs). A solution made by ``__init__`` holds its ``qp``, which wins over
+    this (a descriptor without ``__set__``)."""
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return None  # the field's default, as on the class before
+        make = obj.__dict__.get("_make_qp")
+        qp = None if make is None else make[0](*make[1])
+        obj.__dict__["qp"] = qp
+        return qp
+
+
+AllocationSolution.qp = _StandardFormWhenRead()
+
+
 def primal_violation(qp: AllocationQP, u: np.ndarray) -> float:
     """``max(lo - u, u - hi, G u - h, 0)``."""
     worst = max(float(np.max(qp.lo - u)), float(np.max(u - qp.hi)), 0.0)

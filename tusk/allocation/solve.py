@@ -10,7 +10,14 @@ import numpy as np
 from ..errors import AllocationError
 from . import boxqp_kernel
 from .backends import Backend, make_backend
-from .problem import AllocationProblem, AllocationQP, frozen_instance, standard_qp, weight_rows
+from .problem import (
+    AllocationProblem,
+    AllocationQP,
+    frozen_from_dict,
+    frozen_instance,
+    standard_qp,
+    weight_rows,
+)
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
@@ -225,65 +232,78 @@ def _compiled_one_shot(options: dict) -> bool:
 
 
 _ONE_SHOT_WORK: dict[tuple[int, int], tuple] = {}
+_clock = time.perf_counter
 
 
 def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None:
     """The ``box`` one-shot in one compiled call (:func:`boxqp_kernel.solve_problem`: the
     standard form by the compiled builder, the size of the data, the cold solve); the answer
     classified as :func:`classify` does for ``box``. None where the data is not usable or the
-    solve failed: the caller then takes the general path, which says why."""
-    k, n = problem.B.shape
+    solve failed: the caller then takes the general path, which says why.
+
+    Two new arrays: ``out`` (H, f, lo, hi and u, rows of one array) and the state; the
+    solution's ``qp`` is made from ``out`` when first read (:func:`_one_shot_qp`)."""
+    B = problem.B
+    k, n = B.shape
     work = _ONE_SHOT_WORK.get((n, k))
     if work is None:
         boxqp_kernel.load()
-        kernel = boxqp_kernel.workspace(n)
-        H_, BtQ, rows, r, flags = boxqp_kernel.build_workspace(n, k)
-        work = _ONE_SHOT_WORK[n, k] = (flags[1], *kernel, BtQ, r)
-    weights = problem.__dict__.get("_weight_rows")  # made at construction (not by unpickling)
+        work = _ONE_SHOT_WORK[n, k] = boxqp_kernel.one_shot_workspace(n, k)
+    data = problem.__dict__
+    weights = data.get("_weight_rows")  # made at construction (not by unpickling)
     if weights is None:
         weights = weight_rows(problem.W, k)
-    H, f, lo, hi, u = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    dt = data["dt"]
+    out = np.empty((n + 4, n))
     state = np.empty(n, np.int8)
-    start = time.perf_counter()
+    start = _clock()
     count, pinned, active, peak = boxqp_kernel.solve_problem(
-        problem.B,
-        problem.A,
-        problem.y_des,
-        problem.u_prev,
-        problem.u_trim,
+        B,
+        data["A"],
+        data["y_des"],
+        data["u_prev"],
+        data["u_trim"],
         weights,
-        problem.l0,
-        problem.l1,
-        problem.lb,
-        problem.ub,
-        problem.rate,
-        0.0 if problem.dt is None else problem.dt,  # no dt: every rate is inf (validated)
-        H,
-        f,
-        lo,
-        hi,
-        u,
+        data["l0"],
+        data["l1"],
+        data["lb"],
+        data["ub"],
+        data["rate"],
+        0.0 if dt is None else dt,  # no dt: every rate is inf (validated)
+        out,
         state,
         *work,
     )
-    elapsed = time.perf_counter() - start
+    elapsed = _clock() - start
     if count <= 0 or not peak <= MAX_QP_MAGNITUDE:
         return None
-    recovering = work[0].astype(bool) if pinned else None
-    qp = standard_qp(
-        H,
-        f,
-        (lo, hi, recovering),
-        None,
-        None,
-        problem.A,
-        problem.B,
-        problem.y_des,
-        problem.u_prev,
-    )
-    problem.__dict__.setdefault("_standard_form", qp)  # to_qp()'s cache, as the general path
     if pinned:
         status = Status.RECOVERING
+        recovering = work[2][-n:].astype(bool)  # the pins, before the next one-shot's
     else:
         status = Status.SATURATED if active else Status.OPTIMAL
-    return _solution(u, status, "box", state, None, count, elapsed, "", qp)
+        recovering = None
+    return frozen_from_dict(
+        AllocationSolution,
+        {
+            "u": out[n + 3],
+            "status": status,
+            "backend": "box",
+            "active": state,
+            "active_rows": None,
+            "iterations": count,
+            "solve_time_s": elapsed,
+            "info": "",
+            "_make_qp": (_one_shot_qp, (problem, out, recovering)),
+        },
+    )
+
+
+def _one_shot_qp(problem: AllocationProblem, out: np.ndarray, recovering) -> AllocationQP:
+    """The standard form :func:`_solve_box_compiled` solved, from the rows of its ``out``."""
+    n = out.shape[1]
+    box = (out[n + 1], out[n + 2], recovering)
+    qp = standard_qp(
+        out[:n], out[n], box, None, None, problem.A, problem.B, problem.y_des, problem.u_prev
+    )
+    return qp
