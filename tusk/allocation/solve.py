@@ -21,6 +21,7 @@ from .problem import (
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
+_COMPILED_PATH = {"path": "compiled"}  # the one option the compiled box one-shot takes
 # Largest magnitude of the QP data (H, f) handed to a solver. A physical allocation problem has
 # H of order |B|^2 |W|^2 (about 1e-4 to 1e4); data past this is an overflowing model output
 # (B of 1e155 squares to inf), on which proxqp ran 16-50 s and CasADi printed the matrices.
@@ -210,7 +211,9 @@ def solve_allocation(
         raise AllocationError(
             f"problem: expected an AllocationProblem, got {type(problem).__name__}"
         )
-    if backend == "box" and problem.G is None and _compiled_one_shot(options):
+    # the compiled one-shot: numba installed, no option beyond path="compiled", no G
+    compiled = not options or options == _COMPILED_PATH
+    if backend == "box" and compiled and boxqp_kernel.AVAILABLE and problem.G is None:
         solution = _solve_box_compiled(problem)
         if solution is not None:
             return solution
@@ -223,16 +226,10 @@ def solve_allocation(
     return solution
 
 
-def _compiled_one_shot(options: dict) -> bool:
-    """Whether a ``box`` one-shot with these options takes the compiled path of
-    :func:`_solve_box_compiled` (numba installed; no option beyond ``path="compiled"``)."""
-    if not boxqp_kernel.AVAILABLE:
-        return False
-    return not options or (len(options) == 1 and options.get("path") == "compiled")
-
-
+# per B shape (k, n): the shape of out, then boxqp_kernel.one_shot_workspace(n, k)
 _ONE_SHOT_WORK: dict[tuple[int, int], tuple] = {}
 _clock = time.perf_counter
+_INT8 = np.dtype(np.int8)  # np.empty takes a dtype object faster than the type
 
 
 def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None:
@@ -243,19 +240,22 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
 
     Two new arrays: ``out`` (H, f, lo, hi and u, rows of one array) and the state; the
     solution's ``qp`` is made from ``out`` when first read (:func:`_one_shot_qp`)."""
-    B = problem.B
-    k, n = B.shape
-    work = _ONE_SHOT_WORK.get((n, k))
+    data = problem.__dict__  # the fields, read from it: 30 ns less each than attributes
+    B = data["B"]
+    shape = B.shape
+    work = _ONE_SHOT_WORK.get(shape)
     if work is None:
         boxqp_kernel.load()
-        work = _ONE_SHOT_WORK[n, k] = boxqp_kernel.one_shot_workspace(n, k)
-    data = problem.__dict__
+        k, n = shape
+        out_shape = (n + 4, n)
+        work = _ONE_SHOT_WORK[shape] = (out_shape, *boxqp_kernel.one_shot_workspace(n, k))
     weights = data.get("_weight_rows")  # made at construction (not by unpickling)
     if weights is None:
-        weights = weight_rows(problem.W, k)
+        weights = weight_rows(problem.W, shape[0])
     dt = data["dt"]
-    out = np.empty((n + 4, n))
-    state = np.empty(n, np.int8)
+    out = np.empty(work[0])
+    n = shape[1]
+    state = np.empty(n, _INT8)
     start = _clock()
     count, pinned, active, peak = boxqp_kernel.solve_problem(
         B,
@@ -272,14 +272,16 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
         0.0 if dt is None else dt,  # no dt: every rate is inf (validated)
         out,
         state,
-        *work,
+        work[1],
+        work[2],
+        work[3],
     )
     elapsed = _clock() - start
     if count <= 0 or not peak <= MAX_QP_MAGNITUDE:
         return None
     if pinned:
         status = Status.RECOVERING
-        recovering = work[2][-n:].astype(bool)  # the pins, before the next one-shot's
+        recovering = work[3][-n:].astype(bool)  # the pins, before the next one-shot's
     else:
         status = Status.SATURATED if active else Status.OPTIMAL
         recovering = None
