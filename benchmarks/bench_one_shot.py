@@ -34,17 +34,18 @@ import tusk_baseline.allocation as base
 import tusk.allocation as this
 from tusk.allocation.family import sized_family
 
-def timed(fn, items):
-    wall, clock = [], time.perf_counter_ns
+def timed(fn, items, cpu=False):
+    # median [us] of fn(item) over items: wall clock, or with cpu the thread CPU time
+    took, clock = [], time.thread_time_ns if cpu else time.perf_counter_ns
     gc.disable()
     try:
         for item in items:
             t0 = clock()
             fn(item)
-            wall.append(clock() - t0)
+            took.append(clock() - t0)
     finally:
         gc.enable()
-    return float(np.median(wall)) / 1e3
+    return float(np.median(took)) / 1e3
 
 ps = sized_family(N, n=4, k=6, seed=2)
 qps = ps.qps()
@@ -60,10 +61,14 @@ for r in range(repeats):
         backend.solve(qps[0])
         make = timed(lambda k, mod=mod: mod.AllocationProblem(**k), kw)
         fresh = [mod.AllocationProblem(**k) for k in kw]
+        shot = lambda p, mod=mod: mod.solve_allocation(p, backend="box")
         stateful = timed(backend.solve, qps)
-        one_shot = timed(lambda p, mod=mod: mod.solve_allocation(p, backend="box"), fresh)
+        one_shot = timed(shot, fresh)
+        stateful_cpu = timed(backend.solve, qps, cpu=True)
+        one_shot_cpu = timed(shot, [mod.AllocationProblem(**k) for k in kw], cpu=True)
         runs[name].append({"make_problem_us": make, "stateful_us": stateful,
-                           "one_shot_us": one_shot, "ratio": one_shot / stateful})
+                           "one_shot_us": one_shot, "ratio": one_shot / stateful,
+                           "cpu_ratio": one_shot_cpu / stateful_cpu})
 same = all(
     np.array_equal(this.solve_allocation(this.AllocationProblem(**k)).u,
                    base.solve_allocation(base.AllocationProblem(**k)).u)
@@ -93,15 +98,18 @@ def main(argv: list[str] | None = None) -> dict:
         for i, row in enumerate(rows):
             print(
                 f"{name:8s} {i}: one-shot {row['one_shot_us']:.2f} us, stateful "
-                f"{row['stateful_us']:.2f} us, ratio {row['ratio']:.2f}; "
+                f"{row['stateful_us']:.2f} us, ratio {row['ratio']:.2f} (CPU time "
+                f"{row['cpu_ratio']:.2f}); "
                 f"AllocationProblem(...) {row['make_problem_us']:.1f} us"
             )
     for name, rows in result["runs"].items():
         ratios = sorted(r["ratio"] for r in rows)
+        cpu = sorted(r["cpu_ratio"] for r in rows)
         shots = sorted(r["one_shot_us"] for r in rows)
         print(
             f"{name:8s} median over repeats: one-shot {shots[len(shots) // 2]:.2f} us, "
-            f"ratio {ratios[len(ratios) // 2]:.2f} (best {ratios[0]:.2f})"
+            f"ratio {ratios[len(ratios) // 2]:.2f} (best {ratios[0]:.2f}; CPU time "
+            f"{cpu[len(cpu) // 2]:.2f}, best {cpu[0]:.2f})"
         )
     print(
         f"u bitwise the same: {result['bitwise_same_u']}; load {before} -> "

@@ -115,11 +115,12 @@ def build_workspace(n: int, k: int) -> tuple[np.ndarray, ...]:
     )
 
 
-def one_shot_workspace(n: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(work, iwork, scratch)``: what :func:`solve_problem` needs beside its outputs, for
-    problems of ``n`` variables and ``k`` wrench rows (held by the caller across calls):
-    :func:`workspace` and :func:`build`'s B'Q (n, k), y - A (k,) and pins (n,), in one array."""
-    return (*workspace(n), np.empty(n * k + k + n))
+def one_shot_workspace(n: int, k: int) -> np.ndarray:
+    """What :func:`solve_problem` needs beside its outputs, for problems of ``n`` variables and
+    ``k`` wrench rows (held by the caller across calls), in one float array (one argument):
+    :func:`workspace`'s ``work`` and ``iwork`` (read as int64 there), and :func:`build`'s
+    B'Q (n, k), y - A (k,) and pins (n,)."""
+    return np.empty((3 * n + 9) * (n + 1) + (3 * n + 1) + n * k + k + n)
 
 
 def _factor(A, L, d, n):
@@ -574,19 +575,17 @@ def _finite_data(B, A, y, u_prev, u_trim):
     return True
 
 
-def solve_problem(
-    B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, out, state, work, iwork, scratch
-):
+def solve_problem(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, limit, out, state, ws):
     """One problem from its data to its answer, cold: :func:`build`, the size of the data
-    (``unusable_data``'s test, made by the caller on what this returns), :func:`solve`;
-    ``work``, ``iwork``: :func:`workspace`; ``scratch``: :func:`one_shot_workspace`.
+    (``unusable_data``'s test: finite, at most ``limit``), :func:`solve`; ``ws``:
+    :func:`one_shot_workspace`.
 
     Writes ``out`` (n + 4, n): rows ``0..n-1`` H, then f, lo, hi (the standard form) and u;
-    ``state``; and in ``scratch``'s last n entries 1.0 where :func:`build` pinned the actuator.
+    ``state``; and in ``ws``'s last n entries 1.0 where :func:`build` pinned the actuator.
     Few arguments, because numba's dispatch costs about 25 ns per array argument. Returns
-    ``(count, pinned, active, peak)``: :func:`solve`'s count (0, not solved, where the data is
-    not finite), the actuators pinned, the variables not free, and the largest magnitude of H
-    and f (NaN where they or the box hold a NaN).
+    ``(count, code)``: :func:`solve`'s count, or 0 (not solved) where H or f are not finite or
+    over ``limit`` or the box holds a NaN; ``code`` 2 where an actuator is pinned, else 1 where
+    a variable is not free, else 0.
     """
     k, n = B.shape
     H = out[0:n]
@@ -594,9 +593,14 @@ def solve_problem(
     lo = out[n + 1]
     hi = out[n + 2]
     u = out[n + 3]
-    BtQ = scratch[0 : n * k].reshape((n, k))
-    r = scratch[n * k : n * k + k]
-    pin = scratch[n * k + k : n * k + k + n]
+    rows, cols = 3 * n + 9, n + 1
+    w = rows * cols
+    work = ws[0:w].reshape((rows, cols))
+    iwork = ws[w : w + 3 * n + 1].view(np.int64)
+    s = w + 3 * n + 1
+    BtQ = ws[s : s + n * k].reshape((n, k))
+    r = ws[s + n * k : s + n * k + k]
+    pin = ws[s + n * k + k : s + n * k + k + n]
     pinned = build(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, H, f, lo, hi, BtQ, r, pin)
     peak = 0.0
     for i in range(n):
@@ -606,14 +610,15 @@ def solve_problem(
         if lo[i] != lo[i] or hi[i] != hi[i]:
             peak = np.nan
         state[i] = FREE
-    if not abs(peak) < np.inf:
-        return 0, pinned, 0, peak
-    count = solve(H, f, lo, hi, state, u, work, iwork, -1)
-    active = 0
+    if not peak <= limit:
+        return 0, 0
+    count = _solve_inlined(H, f, lo, hi, state, u, work, iwork, -1)
+    if pinned:
+        return count, 2
     for i in range(n):
         if state[i] != FREE:
-            active += 1
-    return count, pinned, active, peak
+            return count, 1
+    return count, 0
 
 
 def allocate_rows(

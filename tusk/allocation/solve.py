@@ -226,10 +226,11 @@ def solve_allocation(
     return solution
 
 
-# per B shape (k, n): the shape of out, then boxqp_kernel.one_shot_workspace(n, k)
+# per B shape (k, n): the shape of out and boxqp_kernel.one_shot_workspace(n, k)
 _ONE_SHOT_WORK: dict[tuple[int, int], tuple] = {}
 _clock = time.perf_counter
 _INT8 = np.dtype(np.int8)  # np.empty takes a dtype object faster than the type
+_ONE_SHOT_STATUS = (Status.OPTIMAL, Status.SATURATED, Status.RECOVERING)  # solve_problem's code
 
 
 def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None:
@@ -247,8 +248,7 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
     if work is None:
         boxqp_kernel.load()
         k, n = shape
-        out_shape = (n + 4, n)
-        work = _ONE_SHOT_WORK[shape] = (out_shape, *boxqp_kernel.one_shot_workspace(n, k))
+        work = _ONE_SHOT_WORK[shape] = ((n + 4, n), boxqp_kernel.one_shot_workspace(n, k))
     weights = data.get("_weight_rows")  # made at construction (not by unpickling)
     if weights is None:
         weights = weight_rows(problem.W, shape[0])
@@ -257,7 +257,7 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
     n = shape[1]
     state = np.empty(n, _INT8)
     start = _clock()
-    count, pinned, active, peak = boxqp_kernel.solve_problem(
+    count, code = boxqp_kernel.solve_problem(
         B,
         data["A"],
         data["y_des"],
@@ -270,21 +270,17 @@ def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None
         data["ub"],
         data["rate"],
         0.0 if dt is None else dt,  # no dt: every rate is inf (validated)
+        MAX_QP_MAGNITUDE,
         out,
         state,
         work[1],
-        work[2],
-        work[3],
     )
     elapsed = _clock() - start
-    if count <= 0 or not peak <= MAX_QP_MAGNITUDE:
+    if count <= 0:
         return None
-    if pinned:
-        status = Status.RECOVERING
-        recovering = work[3][-n:].astype(bool)  # the pins, before the next one-shot's
-    else:
-        status = Status.SATURATED if active else Status.OPTIMAL
-        recovering = None
+    status = _ONE_SHOT_STATUS[code]
+    # the pins (the workspace's last n entries) copied before the next one-shot's
+    recovering = work[1][-n:].astype(bool) if code == 2 else None
     return frozen_from_dict(
         AllocationSolution,
         {
