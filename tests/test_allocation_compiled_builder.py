@@ -123,6 +123,37 @@ def test_the_compiled_one_shot_agrees_with_the_numpy_path(weights, m, n):
 
 
 @needs_numba
+def test_the_one_shot_solution_keeps_its_standard_form_through_copies():
+    # its qp is made when first read; once made it stays, and copies carry it
+    import dataclasses
+    import pickle
+
+    from tusk.allocation.solution import AllocationSolution
+
+    ps = sized_family(6, n=4, k=6, seed=5)
+    for i in range(len(ps)):
+        problem = ps.problem(i)
+        sol = solve_allocation(problem, backend="box")
+        unread = pickle.loads(pickle.dumps(sol))  # pickled before its qp was read
+        qp = sol.qp
+        assert sol.qp is qp and qp.B is problem.B and qp.y_des is problem.y_des
+        assert _close(qp.H, problem.to_qp().H) and np.array_equal(qp.lo, problem.to_qp().lo)
+        assert np.array_equal(sol.u, _compiled_box().solve(qp).u)  # the form that was solved
+        assert np.array_equal(unread.qp.H, qp.H) and np.array_equal(unread.qp.hi, qp.hi)
+        assert dataclasses.replace(sol, info="copied").qp is qp
+        assert sol.wrench_residual.shape == (6,) and sol.kkt_residual <= 1e-9
+    # a solution made by __init__ holds the qp it was given, None by default
+    plain = AllocationSolution(u=sol.u, status=sol.status, backend="box", active=sol.active)
+    assert plain.qp is None and AllocationSolution.qp is None
+
+
+def _compiled_box():
+    from tusk.allocation import make_backend
+
+    return make_backend("box", 4, path="compiled")
+
+
+@needs_numba
 def test_the_compiled_one_shot_leaves_unusable_data_to_the_general_path():
     # H of 1e120: over MAX_QP_MAGNITUDE, fallback-input as before, raised as AllocationFailed
     from tusk.allocation.solution import AllocationFailed
