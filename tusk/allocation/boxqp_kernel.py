@@ -115,6 +115,14 @@ def build_workspace(n: int, k: int) -> tuple[np.ndarray, ...]:
     )
 
 
+def one_shot_workspace(n: int, k: int) -> np.ndarray:
+    """What :func:`solve_problem` needs beside its outputs, for problems of ``n`` variables and
+    ``k`` wrench rows (held by the caller across calls), in one float array (one argument):
+    :func:`workspace`'s ``work`` and ``iwork`` (read as int64 there), and :func:`build`'s
+    B'Q (n, k), y - A (k,) and pins (n,)."""
+    return np.empty((3 * n + 9) * (n + 1) + (3 * n + 1) + n * k + k + n)
+
+
 def _factor(A, L, d, n):
     """LDL' of ``A[:n, :n]`` (A may be L): unit lower ``L`` below the diagonal, ``1/d`` on it,
     ``d`` in ``d``; False when ``A`` is not positive definite. No square roots, and one division
@@ -152,14 +160,25 @@ def _factor_solve(L, b, x, n):
         x[i] = s
 
 
-def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
+def _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u, H):
     """Equality solution on the working set ``T[:t]`` (values ``c``): ``nu`` and ``u``.
 
     ``nu = M_TT^{-1} (c_T - u0_T)`` are the gradients ``(H u - f)_T`` and
     ``u = u0 + M_{:,T} nu``; ``M = H^{-1}``, whose columns are computed from ``L`` the first
     time a bound of theirs enters (``have``): the cost grows with the bounds, not with n^3.
-    False if ``M_TT`` is not positive definite.
+    Where every variable is bound (``t == n``, 40-46 % of bounded 4-variable problems at their
+    end) ``u`` is the bounds and ``nu = H (u - u0)``, with no column of ``M``: 0.8-0.87x the
+    time of a bounded problem. False if ``M_TT`` is not positive definite.
     """
+    if t == n:
+        for a in range(t):
+            u[T[a]] = c[a]
+        for a in range(t):
+            s = 0.0
+            for b in range(t):
+                s += H[T[a], T[b]] * (c[b] - u0[T[b]])
+            nu[a] = s
+        return True
     for a in range(t):
         j = T[a]
         if not have[j]:
@@ -236,7 +255,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
     # does not change is optimal. Fast (a few solves at any n) but it may cycle, so it is capped
     # and the dual method below, which always ends, takes over from where it stopped.
     for _ in range(PRIMAL_DUAL_STEPS):
-        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u, H):
             return -2
         count += 1
         joined = _join(side, u, lo, hi, tau, n)  # first: the bounds leaving now stay out
@@ -245,7 +264,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
         t = _working_set(side, lo, hi, T, c, n)
     # drop phase: until every multiplier has its sign (the empty set always has)
     while True:
-        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u):
+        if not _solve_set(M, have, L, e, u0, c, T, t, n, Lt, dt, rhs, nu, u, H):
             return -2
         count += 1
         k = _worst(side, T, t, nu, lam, tau_g)
@@ -276,7 +295,7 @@ def solve(H, f, lo, hi, state, u, work, iwork, cap):
             lam[t] = 0.0
         if count >= cap:
             return -2
-        if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, dt, rhs, nu, u_end):
+        if not _solve_set(M, have, L, e, u0, c, T, t + 1, n, Lt, dt, rhs, nu, u_end, H):
             return -2
         count += 1
         step, k = _sign_change(side, T, t, lam, nu, tau_g)
@@ -567,41 +586,32 @@ def _finite_data(B, A, y, u_prev, u_trim):
     return True
 
 
-def solve_problem(
-    B,
-    A,
-    y,
-    u_prev,
-    u_trim,
-    Q,
-    l0,
-    l1,
-    lb,
-    ub,
-    rate,
-    dt,
-    H,
-    f,
-    lo,
-    hi,
-    u,
-    state,
-    pin,
-    work,
-    iwork,
-    BtQ,
-    r,
-):
-    """One problem from its data to its answer, cold: :func:`build` (``pin`` is its), the size
-    of the data (``unusable_data``'s test, made by the caller on what this returns),
-    :func:`solve`; ``work``, ``iwork``: :func:`workspace`; ``BtQ``, ``r``: :func:`build`'s.
+def solve_problem(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, limit, out, state, ws):
+    """One problem from its data to its answer, cold: :func:`build`, the size of the data
+    (``unusable_data``'s test: finite, at most ``limit``), :func:`solve`; ``ws``:
+    :func:`one_shot_workspace`.
 
-    Writes ``H``, ``f``, ``lo``, ``hi`` (the standard form), ``u`` and ``state``. Returns
-    ``(count, pinned, active, peak)``: :func:`solve`'s count (0, not solved, where the data is
-    not finite), the actuators pinned, the variables not free, and the largest magnitude of H
-    and f (NaN where they or the box hold a NaN).
+    Writes ``out`` (n + 4, n): rows ``0..n-1`` H, then f, lo, hi (the standard form) and u;
+    ``state``; and in ``ws``'s last n entries 1.0 where :func:`build` pinned the actuator.
+    Few arguments, because numba's dispatch costs about 25 ns per array argument. Returns
+    ``(count, code)``: :func:`solve`'s count, or 0 (not solved) where H or f are not finite or
+    over ``limit`` or the box holds a NaN; ``code`` 2 where an actuator is pinned, else 1 where
+    a variable is not free, else 0.
     """
-    n = f.shape[0]
+    k, n = B.shape
+    H = out[0:n]
+    f = out[n]
+    lo = out[n + 1]
+    hi = out[n + 2]
+    u = out[n + 3]
+    rows, cols = 3 * n + 9, n + 1
+    w = rows * cols
+    work = ws[0:w].reshape((rows, cols))
+    iwork = ws[w : w + 3 * n + 1].view(np.int64)
+    s = w + 3 * n + 1
+    BtQ = ws[s : s + n * k].reshape((n, k))
+    r = ws[s + n * k : s + n * k + k]
+    pin = ws[s + n * k + k : s + n * k + k + n]
     pinned = build(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, H, f, lo, hi, BtQ, r, pin)
     peak = 0.0
     for i in range(n):
@@ -611,14 +621,15 @@ def solve_problem(
         if lo[i] != lo[i] or hi[i] != hi[i]:
             peak = np.nan
         state[i] = FREE
-    if not abs(peak) < np.inf:
-        return 0, pinned, 0, peak
-    count = solve(H, f, lo, hi, state, u, work, iwork, -1)
-    active = 0
+    if not peak <= limit:
+        return 0, 0
+    count = _solve_inlined(H, f, lo, hi, state, u, work, iwork, -1)
+    if pinned:
+        return count, 2
     for i in range(n):
         if state[i] != FREE:
-            active += 1
-    return count, pinned, active, peak
+            return count, 1
+    return count, 0
 
 
 def allocate_rows(

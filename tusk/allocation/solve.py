@@ -10,10 +10,18 @@ import numpy as np
 from ..errors import AllocationError
 from . import boxqp_kernel
 from .backends import Backend, make_backend
-from .problem import AllocationProblem, AllocationQP, frozen_instance, standard_qp, weight_rows
+from .problem import (
+    AllocationProblem,
+    AllocationQP,
+    frozen_from_dict,
+    frozen_instance,
+    standard_qp,
+    weight_rows,
+)
 from .solution import ACTIVE_RTOL, AllocationFailed, AllocationSolution, BackendResult, Status
 
 DEFAULT_BACKEND = "box"
+_COMPILED_PATH = {"path": "compiled"}  # the one option the compiled box one-shot takes
 # Largest magnitude of the QP data (H, f) handed to a solver. A physical allocation problem has
 # H of order |B|^2 |W|^2 (about 1e-4 to 1e4); data past this is an overflowing model output
 # (B of 1e155 squares to inf), on which proxqp ran 16-50 s and CasADi printed the matrices.
@@ -203,7 +211,9 @@ def solve_allocation(
         raise AllocationError(
             f"problem: expected an AllocationProblem, got {type(problem).__name__}"
         )
-    if backend == "box" and problem.G is None and _compiled_one_shot(options):
+    # the compiled one-shot: numba installed, no option beyond path="compiled", no G
+    compiled = not options or options == _COMPILED_PATH
+    if backend == "box" and compiled and boxqp_kernel.AVAILABLE and problem.G is None:
         solution = _solve_box_compiled(problem)
         if solution is not None:
             return solution
@@ -216,74 +226,82 @@ def solve_allocation(
     return solution
 
 
-def _compiled_one_shot(options: dict) -> bool:
-    """Whether a ``box`` one-shot with these options takes the compiled path of
-    :func:`_solve_box_compiled` (numba installed; no option beyond ``path="compiled"``)."""
-    if not boxqp_kernel.AVAILABLE:
-        return False
-    return not options or (len(options) == 1 and options.get("path") == "compiled")
-
-
+# per B shape (k, n): the shape of out and boxqp_kernel.one_shot_workspace(n, k)
 _ONE_SHOT_WORK: dict[tuple[int, int], tuple] = {}
+_clock = time.perf_counter
+_INT8 = np.dtype(np.int8)  # np.empty takes a dtype object faster than the type
+_ONE_SHOT_STATUS = (Status.OPTIMAL, Status.SATURATED, Status.RECOVERING)  # solve_problem's code
 
 
 def _solve_box_compiled(problem: AllocationProblem) -> AllocationSolution | None:
     """The ``box`` one-shot in one compiled call (:func:`boxqp_kernel.solve_problem`: the
     standard form by the compiled builder, the size of the data, the cold solve); the answer
     classified as :func:`classify` does for ``box``. None where the data is not usable or the
-    solve failed: the caller then takes the general path, which says why."""
-    k, n = problem.B.shape
-    work = _ONE_SHOT_WORK.get((n, k))
+    solve failed: the caller then takes the general path, which says why.
+
+    Two new arrays: ``out`` (H, f, lo, hi and u, rows of one array) and the state; the
+    solution's ``qp`` is made from ``out`` when first read (:func:`_one_shot_qp`)."""
+    data = problem.__dict__  # the fields, read from it: 30 ns less each than attributes
+    B = data["B"]
+    shape = B.shape
+    work = _ONE_SHOT_WORK.get(shape)
     if work is None:
         boxqp_kernel.load()
-        kernel = boxqp_kernel.workspace(n)
-        H_, BtQ, rows, r, flags = boxqp_kernel.build_workspace(n, k)
-        work = _ONE_SHOT_WORK[n, k] = (flags[1], *kernel, BtQ, r)
-    weights = problem.__dict__.get("_weight_rows")  # made at construction (not by unpickling)
+        k, n = shape
+        work = _ONE_SHOT_WORK[shape] = ((n + 4, n), boxqp_kernel.one_shot_workspace(n, k))
+    weights = data.get("_weight_rows")  # made at construction (not by unpickling)
     if weights is None:
-        weights = weight_rows(problem.W, k)
-    H, f, lo, hi, u = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    state = np.empty(n, np.int8)
-    start = time.perf_counter()
-    count, pinned, active, peak = boxqp_kernel.solve_problem(
-        problem.B,
-        problem.A,
-        problem.y_des,
-        problem.u_prev,
-        problem.u_trim,
+        weights = weight_rows(problem.W, shape[0])
+    dt = data["dt"]
+    out = np.empty(work[0])
+    n = shape[1]
+    state = np.empty(n, _INT8)
+    start = _clock()
+    count, code = boxqp_kernel.solve_problem(
+        B,
+        data["A"],
+        data["y_des"],
+        data["u_prev"],
+        data["u_trim"],
         weights,
-        problem.l0,
-        problem.l1,
-        problem.lb,
-        problem.ub,
-        problem.rate,
-        0.0 if problem.dt is None else problem.dt,  # no dt: every rate is inf (validated)
-        H,
-        f,
-        lo,
-        hi,
-        u,
+        data["l0"],
+        data["l1"],
+        data["lb"],
+        data["ub"],
+        data["rate"],
+        0.0 if dt is None else dt,  # no dt: every rate is inf (validated)
+        MAX_QP_MAGNITUDE,
+        out,
         state,
-        *work,
+        work[1],
     )
-    elapsed = time.perf_counter() - start
-    if count <= 0 or not peak <= MAX_QP_MAGNITUDE:
+    elapsed = _clock() - start
+    if count <= 0:
         return None
-    recovering = work[0].astype(bool) if pinned else None
-    qp = standard_qp(
-        H,
-        f,
-        (lo, hi, recovering),
-        None,
-        None,
-        problem.A,
-        problem.B,
-        problem.y_des,
-        problem.u_prev,
+    status = _ONE_SHOT_STATUS[code]
+    # the pins (the workspace's last n entries) copied before the next one-shot's
+    recovering = work[1][-n:].astype(bool) if code == 2 else None
+    return frozen_from_dict(
+        AllocationSolution,
+        {
+            "u": out[n + 3],
+            "status": status,
+            "backend": "box",
+            "active": state,
+            "active_rows": None,
+            "iterations": count,
+            "solve_time_s": elapsed,
+            "info": "",
+            "_make_qp": (_one_shot_qp, (problem, out, recovering)),
+        },
     )
-    problem.__dict__.setdefault("_standard_form", qp)  # to_qp()'s cache, as the general path
-    if pinned:
-        status = Status.RECOVERING
-    else:
-        status = Status.SATURATED if active else Status.OPTIMAL
-    return _solution(u, status, "box", state, None, count, elapsed, "", qp)
+
+
+def _one_shot_qp(problem: AllocationProblem, out: np.ndarray, recovering) -> AllocationQP:
+    """The standard form :func:`_solve_box_compiled` solved, from the rows of its ``out``."""
+    n = out.shape[1]
+    box = (out[n + 1], out[n + 2], recovering)
+    qp = standard_qp(
+        out[:n], out[n], box, None, None, problem.A, problem.B, problem.y_des, problem.u_prev
+    )
+    return qp
