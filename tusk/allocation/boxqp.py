@@ -30,7 +30,7 @@ import math
 from operator import mul
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from ..errors import ConfigError, MissingOptionalDependency
 from . import boxqp_kernel as kernel
@@ -358,7 +358,7 @@ def _solve_python(H, f, lo, hi, warm, cap):
     if n <= _UNROLLED:
         Hl = H.tolist()
         u0 = solve_spd(Hl, fl)
-        c_fac = None
+        x = None
     else:
         c_fac, x, info = lapack.dposv(H, f, lower=1)
         if info != 0:
@@ -366,21 +366,19 @@ def _solve_python(H, f, lo, hi, warm, cap):
         u0 = x.tolist()
     outside, scale = _K["_clipped_scale"](u0, lol, hil, n)
     if not outside:
-        return np.array(u0), np.zeros(n, np.int8), 1
+        return np.array(u0) if x is None else x, np.zeros(n, np.int8), 1
     if not math.isfinite(sum(u0)):
         return None, None, -1
     tau = TAU * scale
-    eye = _EYE.get(n)
-    if eye is None:
-        eye = _EYE[n] = np.eye(n)
-    if c_fac is None:
-        c_fac, Mnp, info = lapack.dposv(H, eye, lower=1)
+    if n <= _UNROLLED:
+        _, Mnp, info = lapack.dposv(H, _eye(n), lower=1)
         if info != 0:
             return None, None, -1
+        M = Mnp.T.tolist()  # rows of M' = columns of M, as the kernel reads them
+        big = ()
     else:
-        Mnp, info = lapack.dpotrs(c_fac, eye, lower=1)
-    M = Mnp.T.tolist()  # rows of M' = columns of M, as the kernel reads them
-    big = (Mnp, np.array(u0)) if n > _UNROLLED else ()
+        M = _Inverse(c_fac)
+        big = (x, H, f, fl)  # x: u0 as dposv returned it
     # |H_ij| <= max_i H_ii for a positive definite H: the gradient's scale without n^2 work
     hmax = max(H.diagonal().tolist())
     tau_g = TAU * max(max(map(abs, fl)), hmax * scale)
@@ -451,23 +449,66 @@ def _finish(side, u, lo, hi, count):
     return np.array(u, dtype=float), np.array(state, dtype=np.int8), count
 
 
-def _solve_set(M, u0, c, T, Mnp=None, u0np=None):
+def _eye(n: int) -> np.ndarray:
+    eye = _EYE.get(n)
+    if eye is None:
+        eye = _EYE[n] = np.eye(n)
+    return eye
+
+
+class _Inverse(dict):
+    """``M = H^{-1}`` from the Cholesky factor ``c_fac`` (LAPACK's), computed when first needed
+    (a solve whose sets leave at most one variable free needs none of it); its columns as lists,
+    each converted when first read: converting all of ``M`` costs as much as a set solve at 16
+    variables."""
+
+    def __init__(self, c_fac: np.ndarray) -> None:
+        super().__init__()
+        self._c_fac = c_fac
+        self._M = None
+
+    def array(self) -> np.ndarray:
+        if self._M is None:
+            self._M, _ = lapack.dpotrs(self._c_fac, _eye(self._c_fac.shape[0]), lower=1)
+        return self._M
+
+    def __missing__(self, i: int) -> list[float]:
+        col = self[i] = self.array()[:, i].tolist()
+        return col
+
+
+def _solve_set(M, u0, c, T, u0np=None, H=None, f=None, fl=None):
     """``(nu, u)``: the equality solution with ``u_T = c`` (see the module doc).
 
-    In floats for small sets; with ``Mnp``, ``u0np`` (the arrays) in numpy and LAPACK for larger
-    ones, where Python's per-flop cost exceeds numpy's per-call cost.
+    ``M``: the columns of ``H^{-1}`` (lists, or an :class:`_Inverse`). In floats for small sets;
+    with ``u0np`` (an array) and ``M`` an :class:`_Inverse`, in numpy and LAPACK for larger
+    ones, where Python's per-flop cost exceeds numpy's per-call cost. With ``H``, ``f`` (array)
+    and ``fl`` (list) too, a set that leaves at most one variable free is solved directly
+    (``u_T = c``, the free one from its row of ``H u = f``) and ``nu = (H u - f)_T`` comes from
+    one BLAS call: half the cost of the ``t x t`` solve (more free variables cost more Python
+    work than that saves).
     """
     t = len(T)
     if t == 0:
         return [], list(u0)
-    if Mnp is not None and t > 2:
+    n = len(u0)
+    if H is not None and t >= n - 1:
+        u = [0.0] * n
+        for i, ci in zip(T, c, strict=True):
+            u[i] = ci
+        if t < n:  # the one free variable
+            i = (set(range(n)) - set(T)).pop()
+            row = H[i].tolist()
+            u[i] = (fl[i] - sum(map(mul, row, u))) / row[i]
+        g = blas.dgemv(1.0, H, u, -1.0, f).tolist()
+        return [g[i] for i in T], u
+    if u0np is not None and t > 2:
         # take, not fancy indexing: a third to a fifth of the cost at these sizes; M symmetric
-        MT = Mnp.take(T, 1)
-        rhs = np.array(c)
-        rhs -= u0np.take(T)
-        _, nu, info = lapack.dposv(MT.take(T, 0), rhs, lower=1)
-        u = u0np + MT @ nu
-        return nu.tolist(), u.tolist()
+        MT = M.array().take(T, 1)  # columns T of M
+        rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]
+        _, nu, _ = lapack.dposv(MT.take(T, 0), rhs, lower=1)
+        # u0 + M_T nu in one BLAS call (dgemv copies u0np: it is not overwritten)
+        return nu.tolist(), blas.dgemv(1.0, MT, nu, 1.0, u0np).tolist()
     cols = [M[i] for i in T]
     rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]
     if t == 1:
