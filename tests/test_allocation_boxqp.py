@@ -117,6 +117,25 @@ def test_infinite_bounds_and_stale_warm_states(path):
         assert u[:2].tolist() == [1.0, -1.0] and abs(u[2] - u_ref[0]) < 1e-14
 
 
+@pytest.mark.parametrize("n", [4, 8])
+@pytest.mark.parametrize("path", PATHS)
+def test_a_warm_bound_that_is_infinite_now_is_dropped_even_where_the_warm_state_is_used(n, path):
+    """The warm state holds every bound the unconstrained optimum violates (so it is used) and
+    also a bound that is infinite now: that one must leave, not pin the variable at -inf."""
+    H = 2.0 * np.eye(n) + 0.1 * np.ones((n, n))
+    f = np.ones(n)
+    f[-1] = 20.0  # only the last variable's upper bound is violated
+    lo, hi = -np.ones(n), np.ones(n)
+    lo[0], hi[0] = -np.inf, np.inf
+    warm = np.zeros(n, np.int8)
+    warm[0], warm[-1] = LOWER, UPPER
+    u_cold, state_cold, _ = solve_box_qp(H, f, lo, hi, path=path)
+    u, state, _ = solve_box_qp(H, f, lo, hi, warm, path=path)
+    _assert_kkt(types.SimpleNamespace(H=H, f=f, lo=lo, hi=hi), u, state)
+    assert state.tolist() == state_cold.tolist() and state[0] == FREE
+    assert np.max(np.abs(u - u_cold)) <= 1e-12 * max(1.0, np.max(np.abs(u_cold)))
+
+
 @pytest.mark.parametrize("path", PATHS)
 def test_a_matrix_that_is_not_positive_definite_is_refused(path):
     H = np.diag([1.0, -1.0, 1.0, 1.0, 1.0, 1.0])

@@ -49,6 +49,7 @@ __all__ = [
 
 _K = kernel.PYTHON  # the kernel's steps as plain Python: one definition for both paths
 _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
+_SMALL = 8  # up to this size the primal-dual iteration in floats (_solve_small) comes first
 _EYE: dict[int, np.ndarray] = {}
 
 
@@ -184,6 +185,12 @@ def solve_box_qp(
         small = None
         if n <= _UNROLLED and cap < 0:
             small = _solve_small(H.tolist(), f.tolist(), lo.tolist(), hi.tolist(), state)
+        elif n <= _SMALL and cap < 0:
+            _, x, info = lapack.dposv(H, f, lower=1)
+            if info == 0:
+                small = _solve_small(
+                    H.tolist(), f.tolist(), lo.tolist(), hi.tolist(), state, x.tolist(), (H, f)
+                )
         if small is None:
             u, out, count = _solve_python(H, f, lo, hi, state, cap)
         else:
@@ -257,8 +264,9 @@ def _point(H, f, lo, hi, state):
     return u
 
 
-def _next_state(H, f, lo, hi, tau, u, state):
-    """The primal-dual active-set update of ``state`` at ``u`` (ties keep the current state)."""
+def _next_state(H, f, lo, hi, tau, u, state, g=None):
+    """The primal-dual active-set update of ``state`` at ``u`` (ties keep the current state);
+    ``g``: the gradient ``H u - f`` where already computed."""
     new = list(state)
     for i, s in enumerate(state):
         if s == FREE:
@@ -269,7 +277,7 @@ def _next_state(H, f, lo, hi, tau, u, state):
                 new[i] = UPPER
         elif s != FIXED:
             Hi = H[i]
-            step = (sum(map(mul, Hi, u)) - f[i]) / Hi[i]
+            step = (sum(map(mul, Hi, u)) - f[i] if g is None else g[i]) / Hi[i]
             if s == LOWER:
                 v = lo[i] - step
                 if v > hi[i] + tau:
@@ -285,13 +293,18 @@ def _next_state(H, f, lo, hi, tau, u, state):
     return new
 
 
-def _solve_small(H, f, lo, hi, state):
-    """Up to 4 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
-    Kunisch, SIAM J. Optim. 13(3), 2003) on unrolled solves, about twice as fast there as the
-    dual method in floats; on the rare problem where it cycles (about 1 in 30,000 of the
-    benchmark family; H is not an M-matrix) the dual method takes over."""
+def _solve_small(H, f, lo, hi, state, u0=None, arrays=()):
+    """Up to 8 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
+    Kunisch, SIAM J. Optim. 13(3), 2003) on small explicit solves, faster there than the dual
+    method in floats (about 2x at 4 variables, 1.3-1.5x at 8); on the rare problem where it
+    cycles (H is not an M-matrix: about 1 in 30,000 of the benchmark family at 4 variables, 1-3
+    in 100 at 8) it returns None and the dual method takes over.
+
+    ``u0``: the unconstrained optimum where already computed; ``arrays``: ``(H, f)`` as arrays,
+    for the gradient in one BLAS call (beyond 4 variables, cheaper than the sums in floats).
+    """
     n = len(f)
-    u = solve_spd(H, f)  # the unconstrained optimum first: often inside, and it guides the rest
+    u = solve_spd(H, f) if u0 is None else u0  # the unconstrained optimum first: often inside
     for i in range(n):
         if not lo[i] < u[i] < hi[i]:
             break
@@ -315,16 +328,21 @@ def _solve_small(H, f, lo, hi, state):
             scale = x
         elif -x > scale:
             scale = -x
+    if not math.isfinite(sum(u)):
+        return None  # the dual method reports it (H not positive definite, data not finite)
     tau = TAU * scale
     if state is not None and len(state) == n:
         # The previous active set is the better start when it contains every bound the
         # unconstrained optimum violates (slowly varying problems); else start from those.
+        # (inline, not the kernel's _start: about 1 us less at 4 variables, a fifth of a solve)
         warm = state.tolist() if isinstance(state, np.ndarray) else list(state)
         for i in range(n):
             s = start[i]
             if s == FIXED:
                 warm[i] = FIXED
-            elif warm[i] == FIXED:
+            elif warm[i] == FIXED or warm[i] == LOWER and lo[i] == -math.inf:
+                warm[i] = FREE  # a warm bound that is infinite now is dropped
+            elif warm[i] == UPPER and hi[i] == math.inf:
                 warm[i] = FREE
             if s != FREE and s != FIXED and s != warm[i]:
                 break
@@ -335,7 +353,8 @@ def _solve_small(H, f, lo, hi, state):
     seen = set()
     for it in range(2, cap + 2):
         u = _point(H, f, lo, hi, state)
-        new = _next_state(H, f, lo, hi, tau, u, state)
+        g = blas.dgemv(1.0, arrays[0], u, -1.0, arrays[1]).tolist() if arrays else None
+        new = _next_state(H, f, lo, hi, tau, u, state, g)
         if new == state:
             for i in range(n):  # free variables may sit outside by rounding (< tau)
                 if u[i] < lo[i]:
