@@ -2,8 +2,10 @@
 
 Solves ``min 1/2 u'Hu - f'u`` subject to ``lo <= u <= hi`` for a symmetric positive definite
 ``H`` of a few to a few tens of variables (tusk: 4; PX4 sizes for 16). :func:`solve_box_qp` runs
-the compiled kernel (:mod:`tusk.allocation.boxqp_kernel`, numba) where it is installed, else the
-same steps here in Python floats and one or two LAPACK calls.
+the compiled kernel (:mod:`tusk.allocation.boxqp_kernel`, numba) where it is installed, else
+Python: up to 16 variables the primal-dual iteration in floats (:func:`_solve_small`, the
+kernel's first phase, here to its end), and the kernel's steps in Python floats with LAPACK and
+BLAS calls where it cycles or beyond 16.
 
 Method: Goldfarb & Idnani's dual active-set method (Math. Programming 27, 1983; what quadprog
 does) specialized to bounds. With ``M = H^{-1}`` and the unconstrained optimum ``u0 = M f``, the
@@ -49,7 +51,7 @@ __all__ = [
 
 _K = kernel.PYTHON  # the kernel's steps as plain Python: one definition for both paths
 _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
-_SMALL = 8  # up to this size the primal-dual iteration in floats (_solve_small) comes first
+_SMALL = 16  # up to this size the primal-dual iteration (_solve_small) comes first
 _EYE: dict[int, np.ndarray] = {}
 
 
@@ -223,15 +225,26 @@ def _split(state) -> tuple[tuple[int, ...], tuple[int, ...]]:
     return split
 
 
-def _point(H, f, lo, hi, state):
-    """``u`` with bound variables at their bounds and the free ones optimal for the rest."""
+def _point(H, f, lo, hi, state, arrays=()):
+    """``u`` with bound variables at their bounds and the free ones optimal for the rest;
+    with ``arrays`` (``H``, ``f`` as arrays), more than 4 free ones by LAPACK on the arrays."""
     free, bound = _split(state)
     if not bound:
         return solve_spd(H, f)
+    k = len(free)
+    if arrays and k > _UNROLLED:
+        Hn, fn = arrays
+        u = [0.0] * len(f)
+        for j in bound:
+            u[j] = hi[j] if state[j] == UPPER else lo[j]
+        r = blas.dgemv(-1.0, Hn, u, 1.0, fn)  # f - H u with the free entries 0
+        _, x, _ = lapack.dposv(Hn.take(free, 0).take(free, 1), r.take(free), lower=1)
+        for i, xi in zip(free, x.tolist(), strict=True):
+            u[i] = xi
+        return u
     u = list(f)  # free entries are overwritten below
     for j in bound:
         u[j] = hi[j] if state[j] == UPPER else lo[j]
-    k = len(free)
     if k == 0:
         return u
     rhs = []
@@ -294,11 +307,12 @@ def _next_state(H, f, lo, hi, tau, u, state, g=None):
 
 
 def _solve_small(H, f, lo, hi, state, u0=None, arrays=()):
-    """Up to 8 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
+    """Up to 16 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
     Kunisch, SIAM J. Optim. 13(3), 2003) on small explicit solves, faster there than the dual
-    method in floats (about 2x at 4 variables, 1.3-1.5x at 8); on the rare problem where it
-    cycles (H is not an M-matrix: about 1 in 30,000 of the benchmark family at 4 variables, 1-3
-    in 100 at 8) it returns None and the dual method takes over.
+    method in floats (medians on the benchmark family: about 2x at 4 variables, 1.3x at 8,
+    1.1-1.2x at 12-16). Where it cycles or takes more than 10 solves (H is not an M-matrix:
+    about 1 in 30,000 problems of the family at 4 variables, 4 in 100 at 8, 4-12 in 100 at 16)
+    it returns None and the dual method takes over from the start.
 
     ``u0``: the unconstrained optimum where already computed; ``arrays``: ``(H, f)`` as arrays,
     for the gradient in one BLAS call (beyond 4 variables, cheaper than the sums in floats).
@@ -349,10 +363,10 @@ def _solve_small(H, f, lo, hi, state, u0=None, arrays=()):
         else:
             start = warm
     state = start
-    cap = 2 * n + 2
+    cap = min(2 * n + 2, 10)  # past about 10 solves a cycle is likelier than an end
     seen = set()
-    for it in range(2, cap + 2):
-        u = _point(H, f, lo, hi, state)
+    for it in range(1, cap + 1):  # counted as the kernel counts: set solves
+        u = _point(H, f, lo, hi, state, arrays)
         g = blas.dgemv(1.0, arrays[0], u, -1.0, arrays[1]).tolist() if arrays else None
         new = _next_state(H, f, lo, hi, tau, u, state, g)
         if new == state:
