@@ -53,6 +53,7 @@ _K = kernel.PYTHON  # the kernel's steps as plain Python: one definition for bot
 _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
 _SMALL = 16  # up to this size the primal-dual iteration (_solve_small) comes first
 _EYE: dict[int, np.ndarray] = {}
+_INF, _NEG_INF = math.inf, -math.inf
 
 
 def compiled() -> bool:
@@ -216,9 +217,11 @@ def _split(state) -> tuple[tuple[int, ...], tuple[int, ...]]:
     key = tuple(state)
     split = _SPLITS.get(key)
     if split is None:
+        # comprehensions, not generators: at 16 variables most states are new, and this is a
+        # fifth of a solve
         split = (
-            tuple(i for i, s in enumerate(state) if s == FREE),
-            tuple(i for i, s in enumerate(state) if s != FREE),
+            tuple([i for i, s in enumerate(state) if s == FREE]),
+            tuple([i for i, s in enumerate(state) if s != FREE]),
         )
         if len(_SPLITS) < 4096:
             _SPLITS[key] = split
@@ -342,8 +345,8 @@ def _solve_small(H, f, lo, hi, state, u0=None, arrays=()):
             scale = x
         elif -x > scale:
             scale = -x
-    if not math.isfinite(sum(u)):
-        return None  # the dual method reports it (H not positive definite, data not finite)
+    if u0 is not None and not math.isfinite(sum(u)):
+        return None  # the dual method reports it (data not finite)
     tau = TAU * scale
     if state is not None and len(state) == n:
         # The previous active set is the better start when it contains every bound the
@@ -352,12 +355,13 @@ def _solve_small(H, f, lo, hi, state, u0=None, arrays=()):
         warm = state.tolist() if isinstance(state, np.ndarray) else list(state)
         for i in range(n):
             s = start[i]
+            w = warm[i]
             if s == FIXED:
                 warm[i] = FIXED
-            elif warm[i] == FIXED or warm[i] == LOWER and lo[i] == -math.inf:
+            elif (
+                w == FIXED or (w == LOWER and lo[i] == _NEG_INF) or (w == UPPER and hi[i] == _INF)
+            ):
                 warm[i] = FREE  # a warm bound that is infinite now is dropped
-            elif warm[i] == UPPER and hi[i] == math.inf:
-                warm[i] = FREE
             if s != FREE and s != FIXED and s != warm[i]:
                 break
         else:
