@@ -213,17 +213,16 @@ _SPLITS: dict[tuple[int, ...], tuple[tuple[int, ...], tuple[int, ...]]] = {}
 
 
 def _split(state) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """``(free, bound)`` index tuples of a state (cached: there are 4^n states at most)."""
+    """``(free, bound)`` index tuples of a state (cached up to ``_UNROLLED`` variables: there
+    are 4^n states at most; larger ones, mostly new, would push those out of the cache)."""
     key = tuple(state)
     split = _SPLITS.get(key)
     if split is None:
-        # comprehensions, not generators: at 16 variables most states are new, and this is a
-        # fifth of a solve
         split = (
             tuple([i for i, s in enumerate(state) if s == FREE]),
             tuple([i for i, s in enumerate(state) if s != FREE]),
         )
-        if len(_SPLITS) < 4096:
+        if len(key) <= _UNROLLED:
             _SPLITS[key] = split
     return split
 
