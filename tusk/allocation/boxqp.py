@@ -2,8 +2,10 @@
 
 Solves ``min 1/2 u'Hu - f'u`` subject to ``lo <= u <= hi`` for a symmetric positive definite
 ``H`` of a few to a few tens of variables (tusk: 4; PX4 sizes for 16). :func:`solve_box_qp` runs
-the compiled kernel (:mod:`tusk.allocation.boxqp_kernel`, numba) where it is installed, else the
-same steps here in Python floats and one or two LAPACK calls.
+the compiled kernel (:mod:`tusk.allocation.boxqp_kernel`, numba) where it is installed, else
+Python: up to 16 variables the primal-dual iteration in floats (:func:`_solve_small`, the
+kernel's first phase, here to its end), and the kernel's steps in Python floats with LAPACK and
+BLAS calls where it cycles or beyond 16.
 
 Method: Goldfarb & Idnani's dual active-set method (Math. Programming 27, 1983; what quadprog
 does) specialized to bounds. With ``M = H^{-1}`` and the unconstrained optimum ``u0 = M f``, the
@@ -30,7 +32,7 @@ import math
 from operator import mul
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from ..errors import ConfigError, MissingOptionalDependency
 from . import boxqp_kernel as kernel
@@ -49,7 +51,9 @@ __all__ = [
 
 _K = kernel.PYTHON  # the kernel's steps as plain Python: one definition for both paths
 _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code, not LAPACK
+_SMALL = 16  # up to this size the primal-dual iteration (_solve_small) comes first
 _EYE: dict[int, np.ndarray] = {}
+_INF, _NEG_INF = math.inf, -math.inf
 
 
 def compiled() -> bool:
@@ -184,6 +188,12 @@ def solve_box_qp(
         small = None
         if n <= _UNROLLED and cap < 0:
             small = _solve_small(H.tolist(), f.tolist(), lo.tolist(), hi.tolist(), state)
+        elif n <= _SMALL and cap < 0:
+            _, x, info = lapack.dposv(H, f, lower=1)
+            if info == 0:
+                small = _solve_small(
+                    H.tolist(), f.tolist(), lo.tolist(), hi.tolist(), state, x.tolist(), (H, f)
+                )
         if small is None:
             u, out, count = _solve_python(H, f, lo, hi, state, cap)
         else:
@@ -203,28 +213,40 @@ _SPLITS: dict[tuple[int, ...], tuple[tuple[int, ...], tuple[int, ...]]] = {}
 
 
 def _split(state) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """``(free, bound)`` index tuples of a state (cached: there are 4^n states at most)."""
+    """``(free, bound)`` index tuples of a state (cached up to ``_UNROLLED`` variables: there
+    are 4^n states at most; larger ones, mostly new, would push those out of the cache)."""
     key = tuple(state)
     split = _SPLITS.get(key)
     if split is None:
         split = (
-            tuple(i for i, s in enumerate(state) if s == FREE),
-            tuple(i for i, s in enumerate(state) if s != FREE),
+            tuple([i for i, s in enumerate(state) if s == FREE]),
+            tuple([i for i, s in enumerate(state) if s != FREE]),
         )
-        if len(_SPLITS) < 4096:
+        if len(key) <= _UNROLLED:
             _SPLITS[key] = split
     return split
 
 
-def _point(H, f, lo, hi, state):
-    """``u`` with bound variables at their bounds and the free ones optimal for the rest."""
+def _point(H, f, lo, hi, state, arrays=()):
+    """``u`` with bound variables at their bounds and the free ones optimal for the rest;
+    with ``arrays`` (``H``, ``f`` as arrays), more than 4 free ones by LAPACK on the arrays."""
     free, bound = _split(state)
     if not bound:
         return solve_spd(H, f)
+    k = len(free)
+    if arrays and k > _UNROLLED:
+        Hn, fn = arrays
+        u = [0.0] * len(f)
+        for j in bound:
+            u[j] = hi[j] if state[j] == UPPER else lo[j]
+        r = blas.dgemv(-1.0, Hn, u, 1.0, fn)  # f - H u with the free entries 0
+        _, x, _ = lapack.dposv(Hn.take(free, 0).take(free, 1), r.take(free), lower=1)
+        for i, xi in zip(free, x.tolist(), strict=True):
+            u[i] = xi
+        return u
     u = list(f)  # free entries are overwritten below
     for j in bound:
         u[j] = hi[j] if state[j] == UPPER else lo[j]
-    k = len(free)
     if k == 0:
         return u
     rhs = []
@@ -257,8 +279,9 @@ def _point(H, f, lo, hi, state):
     return u
 
 
-def _next_state(H, f, lo, hi, tau, u, state):
-    """The primal-dual active-set update of ``state`` at ``u`` (ties keep the current state)."""
+def _next_state(H, f, lo, hi, tau, u, state, g=None):
+    """The primal-dual active-set update of ``state`` at ``u`` (ties keep the current state);
+    ``g``: the gradient ``H u - f`` where already computed."""
     new = list(state)
     for i, s in enumerate(state):
         if s == FREE:
@@ -269,7 +292,7 @@ def _next_state(H, f, lo, hi, tau, u, state):
                 new[i] = UPPER
         elif s != FIXED:
             Hi = H[i]
-            step = (sum(map(mul, Hi, u)) - f[i]) / Hi[i]
+            step = (sum(map(mul, Hi, u)) - f[i] if g is None else g[i]) / Hi[i]
             if s == LOWER:
                 v = lo[i] - step
                 if v > hi[i] + tau:
@@ -285,13 +308,19 @@ def _next_state(H, f, lo, hi, tau, u, state):
     return new
 
 
-def _solve_small(H, f, lo, hi, state):
-    """Up to 4 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
-    Kunisch, SIAM J. Optim. 13(3), 2003) on unrolled solves, about twice as fast there as the
-    dual method in floats; on the rare problem where it cycles (about 1 in 30,000 of the
-    benchmark family; H is not an M-matrix) the dual method takes over."""
+def _solve_small(H, f, lo, hi, state, u0=None, arrays=()):
+    """Up to 16 variables in Python: the primal-dual active-set iteration (Hintermueller, Ito &
+    Kunisch, SIAM J. Optim. 13(3), 2003) on small explicit solves, faster there than the dual
+    method in floats (medians on the benchmark family: about 2x at 4 variables, 1.3x at 8,
+    1.1-1.2x at 12-16). Where it cycles or takes more than 10 solves (H is not an M-matrix:
+    about 1 in 30,000 problems of the family at 4 variables, 4 in 100 at 8, 4-12 in 100 at 16)
+    it returns None and the dual method takes over from the start.
+
+    ``u0``: the unconstrained optimum where already computed; ``arrays``: ``(H, f)`` as arrays,
+    for the gradient in one BLAS call (beyond 4 variables, cheaper than the sums in floats).
+    """
     n = len(f)
-    u = solve_spd(H, f)  # the unconstrained optimum first: often inside, and it guides the rest
+    u = solve_spd(H, f) if u0 is None else u0  # the unconstrained optimum first: often inside
     for i in range(n):
         if not lo[i] < u[i] < hi[i]:
             break
@@ -315,27 +344,34 @@ def _solve_small(H, f, lo, hi, state):
             scale = x
         elif -x > scale:
             scale = -x
+    if u0 is not None and not math.isfinite(sum(u)):
+        return None  # the dual method reports it (data not finite)
     tau = TAU * scale
     if state is not None and len(state) == n:
         # The previous active set is the better start when it contains every bound the
         # unconstrained optimum violates (slowly varying problems); else start from those.
+        # (inline, not the kernel's _start: about 1 us less at 4 variables, a fifth of a solve)
         warm = state.tolist() if isinstance(state, np.ndarray) else list(state)
         for i in range(n):
             s = start[i]
+            w = warm[i]
             if s == FIXED:
                 warm[i] = FIXED
-            elif warm[i] == FIXED:
-                warm[i] = FREE
+            elif (
+                w == FIXED or (w == LOWER and lo[i] == _NEG_INF) or (w == UPPER and hi[i] == _INF)
+            ):
+                warm[i] = FREE  # a warm bound that is infinite now is dropped
             if s != FREE and s != FIXED and s != warm[i]:
                 break
         else:
             start = warm
     state = start
-    cap = 2 * n + 2
+    cap = min(2 * n + 2, 10)  # past about 10 solves a cycle is likelier than an end
     seen = set()
-    for it in range(2, cap + 2):
-        u = _point(H, f, lo, hi, state)
-        new = _next_state(H, f, lo, hi, tau, u, state)
+    for it in range(1, cap + 1):  # counted as the kernel counts: set solves
+        u = _point(H, f, lo, hi, state, arrays)
+        g = blas.dgemv(1.0, arrays[0], u, -1.0, arrays[1]).tolist() if arrays else None
+        new = _next_state(H, f, lo, hi, tau, u, state, g)
         if new == state:
             for i in range(n):  # free variables may sit outside by rounding (< tau)
                 if u[i] < lo[i]:
@@ -358,7 +394,7 @@ def _solve_python(H, f, lo, hi, warm, cap):
     if n <= _UNROLLED:
         Hl = H.tolist()
         u0 = solve_spd(Hl, fl)
-        c_fac = None
+        x = None
     else:
         c_fac, x, info = lapack.dposv(H, f, lower=1)
         if info != 0:
@@ -366,21 +402,19 @@ def _solve_python(H, f, lo, hi, warm, cap):
         u0 = x.tolist()
     outside, scale = _K["_clipped_scale"](u0, lol, hil, n)
     if not outside:
-        return np.array(u0), np.zeros(n, np.int8), 1
+        return np.array(u0) if x is None else x, np.zeros(n, np.int8), 1
     if not math.isfinite(sum(u0)):
         return None, None, -1
     tau = TAU * scale
-    eye = _EYE.get(n)
-    if eye is None:
-        eye = _EYE[n] = np.eye(n)
-    if c_fac is None:
-        c_fac, Mnp, info = lapack.dposv(H, eye, lower=1)
+    if n <= _UNROLLED:
+        _, Mnp, info = lapack.dposv(H, _eye(n), lower=1)
         if info != 0:
             return None, None, -1
+        M = Mnp.T.tolist()  # rows of M' = columns of M, as the kernel reads them
+        big = ()
     else:
-        Mnp, info = lapack.dpotrs(c_fac, eye, lower=1)
-    M = Mnp.T.tolist()  # rows of M' = columns of M, as the kernel reads them
-    big = (Mnp, np.array(u0)) if n > _UNROLLED else ()
+        M = _Inverse(c_fac)
+        big = (x, H, f, fl)  # x: u0 as dposv returned it
     # |H_ij| <= max_i H_ii for a positive definite H: the gradient's scale without n^2 work
     hmax = max(H.diagonal().tolist())
     tau_g = TAU * max(max(map(abs, fl)), hmax * scale)
@@ -451,23 +485,66 @@ def _finish(side, u, lo, hi, count):
     return np.array(u, dtype=float), np.array(state, dtype=np.int8), count
 
 
-def _solve_set(M, u0, c, T, Mnp=None, u0np=None):
+def _eye(n: int) -> np.ndarray:
+    eye = _EYE.get(n)
+    if eye is None:
+        eye = _EYE[n] = np.eye(n)
+    return eye
+
+
+class _Inverse(dict):
+    """``M = H^{-1}`` from the Cholesky factor ``c_fac`` (LAPACK's), computed when first needed
+    (a solve whose sets leave at most one variable free needs none of it); its columns as lists,
+    each converted when first read: converting all of ``M`` costs as much as a set solve at 16
+    variables."""
+
+    def __init__(self, c_fac: np.ndarray) -> None:
+        super().__init__()
+        self._c_fac = c_fac
+        self._M = None
+
+    def array(self) -> np.ndarray:
+        if self._M is None:
+            self._M, _ = lapack.dpotrs(self._c_fac, _eye(self._c_fac.shape[0]), lower=1)
+        return self._M
+
+    def __missing__(self, i: int) -> list[float]:
+        col = self[i] = self.array()[:, i].tolist()
+        return col
+
+
+def _solve_set(M, u0, c, T, u0np=None, H=None, f=None, fl=None):
     """``(nu, u)``: the equality solution with ``u_T = c`` (see the module doc).
 
-    In floats for small sets; with ``Mnp``, ``u0np`` (the arrays) in numpy and LAPACK for larger
-    ones, where Python's per-flop cost exceeds numpy's per-call cost.
+    ``M``: the columns of ``H^{-1}`` (lists, or an :class:`_Inverse`). In floats for small sets;
+    with ``u0np`` (an array) and ``M`` an :class:`_Inverse`, in numpy and LAPACK for larger
+    ones, where Python's per-flop cost exceeds numpy's per-call cost. With ``H``, ``f`` (array)
+    and ``fl`` (list) too, a set that leaves at most one variable free is solved directly
+    (``u_T = c``, the free one from its row of ``H u = f``) and ``nu = (H u - f)_T`` comes from
+    one BLAS call: half the cost of the ``t x t`` solve (more free variables cost more Python
+    work than that saves).
     """
     t = len(T)
     if t == 0:
         return [], list(u0)
-    if Mnp is not None and t > 2:
+    n = len(u0)
+    if H is not None and t >= n - 1:
+        u = [0.0] * n
+        for i, ci in zip(T, c, strict=True):
+            u[i] = ci
+        if t < n:  # the one free variable
+            i = (set(range(n)) - set(T)).pop()
+            row = H[i].tolist()
+            u[i] = (fl[i] - sum(map(mul, row, u))) / row[i]
+        g = blas.dgemv(1.0, H, u, -1.0, f).tolist()
+        return [g[i] for i in T], u
+    if u0np is not None and t > 2:
         # take, not fancy indexing: a third to a fifth of the cost at these sizes; M symmetric
-        MT = Mnp.take(T, 1)
-        rhs = np.array(c)
-        rhs -= u0np.take(T)
-        _, nu, info = lapack.dposv(MT.take(T, 0), rhs, lower=1)
-        u = u0np + MT @ nu
-        return nu.tolist(), u.tolist()
+        MT = M.array().take(T, 1)  # columns T of M
+        rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]
+        _, nu, _ = lapack.dposv(MT.take(T, 0), rhs, lower=1)
+        # u0 + M_T nu in one BLAS call (dgemv copies u0np: it is not overwritten)
+        return nu.tolist(), blas.dgemv(1.0, MT, nu, 1.0, u0np).tolist()
     cols = [M[i] for i in T]
     rhs = [ci - u0[i] for ci, i in zip(c, T, strict=True)]
     if t == 1:
