@@ -435,6 +435,7 @@ def _compiled_rows(A, args, W, l0, l1, out):
             *[o[sl] for o in out],
             *boxqp_kernel.workspace(n),
             *boxqp_kernel.build_workspace(n, k),
+            boxqp_kernel.LANES,
         )
 
     return rows

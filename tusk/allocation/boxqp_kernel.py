@@ -46,12 +46,17 @@ _COMPILE = {
     "_finish": "inline",
     "_larger": "inline",
     "_smaller": "inline",
+    "_rate_interval": "inline",
     "build": "inline",
     "_finite_data": "inline",
     "solve": "call",
     "_solve_inlined": "inline",
     "_many": "call",
     "solve_problem": "call",
+    "_allocate_one": "inline",
+    "_lane_factor": "inline",
+    "_lane_factor_solve": "inline",
+    "_lane_group": "inline",
     "allocate_rows": "call",
 }
 _loaded = False
@@ -81,10 +86,12 @@ def load() -> None:
         import numba
         from numba.core.cpu import CPUTargetOptions
 
-        base = {"cache": True, "nogil": True}
+        # error_model "numpy": a division by 0 gives inf, with no test in the lanes' loops
+        base = {"cache": True, "nogil": True, "error_model": "numpy"}
         if hasattr(CPUTargetOptions, "_nrt"):
             base["_nrt"] = False
         names = globals()
+        names["_stack_rows"] = _stack_rows_intrinsic()
         for name, how in _COMPILE.items():
             extra = {"inline": "always"} if how == "inline" else {}
             names[name] = numba.njit(**base, **extra)(names[name])
@@ -557,18 +564,24 @@ def build(B, A, y, u_prev, u_trim, Q, l0, l1, lb, ub, rate, dt, H, f, lo, hi, Bt
         f[i] = s
     pinned = 0
     for i in range(n):
-        step = rate[i] * dt if abs(rate[i]) < np.inf else np.inf
-        a = _larger(lb[i], u_prev[i] - step)
-        b = _smaller(ub[i], u_prev[i] + step)
-        pin[i] = 0
-        if a > b:
-            a = u_prev[i] - step if u_prev[i] > ub[i] else u_prev[i] + step
-            b = a
-            pin[i] = 1
-            pinned += 1
+        a, b, pinned_i = _rate_interval(lb[i], ub[i], u_prev[i], rate[i], dt)
         lo[i] = a
         hi[i] = b
+        pin[i] = pinned_i
+        pinned += pinned_i
     return pinned
+
+
+def _rate_interval(lb, ub, u_prev, rate, dt):
+    """``(lo, hi, pinned)`` of one actuator: its box of one step (``rate dt``, unbounded where
+    the rate is not finite) within ``[lb, ub]``, or where that is empty the one point the rate
+    allows nearest its range (``pinned`` 1). Branch-free, so the lanes' loops vectorize."""
+    step = rate * dt if abs(rate) < np.inf else np.inf
+    a = _larger(lb, u_prev - step)
+    b = _smaller(ub, u_prev + step)
+    empty = a > b
+    a = (u_prev - step if u_prev > ub else u_prev + step) if empty else a
+    return a, (a if empty else b), (1 if empty else 0)
 
 
 def _finite_data(B, A, y, u_prev, u_trim):
@@ -659,6 +672,7 @@ def allocate_rows(
     rows,
     r,
     flags,
+    lanes,
 ):
     """``allocate_batch``'s box rows, from the data to the results, allocating nothing.
 
@@ -670,8 +684,107 @@ def allocate_rows(
     (1, k, n) for all; y (N, k); u_prev, u_trim, lb, ub, rate (N, n) or (1, n); dt (N,) or
     (1,); the rest: :func:`workspace` and :func:`build_workspace`. Returns the number of
     problems whose solve failed (H not positive definite).
+
+    Up to ``n`` = :data:`LANE_MAX_N` variables and ``k`` = :data:`LANE_MAX_K` wrench rows the
+    problems go in groups of ``lanes`` (at most :data:`LANES`; 0: none) through the lane steps
+    (:func:`_lane_group`), which hand back the few they do not finish; those, the last
+    ``N % lanes`` and larger problems are solved one at a time (:func:`_allocate_one`).
     """
     N, k = A.shape
+    n = u.shape[1]
+    failed = 0
+    nl = min(lanes, LANES) if (n <= LANE_MAX_N and k <= LANE_MAX_K) else 0
+    first = last = todo = 0  # the lane group [first, last) and the problems it left
+    for p in range(N):  # one loop, so that the scalar kernel is compiled in once
+        if p == last and nl > 0 and p + nl <= N:
+            todo = _lane_group(
+                p,
+                A,
+                B,
+                y,
+                u_prev,
+                u_trim,
+                Q,
+                l0,
+                l1,
+                lb,
+                ub,
+                rate,
+                dt,
+                codes,
+                u,
+                code,
+                lower,
+                upper,
+                wrench,
+                residual,
+                nl,
+            )
+            first, last = p, p + nl
+        if p >= last or (todo >> (p - first)) & 1:
+            failed += _allocate_one(
+                p,
+                A,
+                B,
+                y,
+                u_prev,
+                u_trim,
+                Q,
+                l0,
+                l1,
+                lb,
+                ub,
+                rate,
+                dt,
+                codes,
+                u,
+                code,
+                lower,
+                upper,
+                wrench,
+                residual,
+                work,
+                iwork,
+                H,
+                BtQ,
+                rows,
+                r,
+                flags,
+            )
+    return failed
+
+
+def _allocate_one(
+    p,
+    A,
+    B,
+    y,
+    u_prev,
+    u_trim,
+    Q,
+    l0,
+    l1,
+    lb,
+    ub,
+    rate,
+    dt,
+    codes,
+    u,
+    code,
+    lower,
+    upper,
+    wrench,
+    residual,
+    work,
+    iwork,
+    H,
+    BtQ,
+    rows,
+    r,
+    flags,
+):
+    """Problem ``p`` of :func:`allocate_rows`, alone; returns 1 if its solve failed."""
+    k = A.shape[1]
     n = u.shape[1]
     f = rows[0]
     lo = rows[1]
@@ -679,75 +792,452 @@ def allocate_rows(
     held = rows[3]
     state = flags[0]
     pin = flags[1]
-    failed = 0
-    for p in range(N):
-        Bp = B[p if B.shape[0] > 1 else 0]
-        up = u_prev[p if u_prev.shape[0] > 1 else 0]
-        ut = u_trim[p if u_trim.shape[0] > 1 else 0]
-        d = dt[p if dt.shape[0] > 1 else 0]
-        good = abs(d) < np.inf and d >= 0.0
-        if not good:
-            d = 0.0
-        if good:
-            good = _finite_data(Bp, A[p], y[p], up, ut)
-        if not good:
-            for i in range(n):
-                held[i] = up[i] if abs(up[i]) < np.inf else 0.0
-            up = held
-        il = p if lb.shape[0] > 1 else 0
-        iu = p if ub.shape[0] > 1 else 0
-        ir = p if rate.shape[0] > 1 else 0
-        pinned = build(
-            Bp,
-            A[p],
-            y[p],
-            up,
-            ut,
-            Q,
-            l0,
-            l1,
-            lb[il],
-            ub[iu],
-            rate[ir],
-            d,
-            H,
-            f,
-            lo,
-            hi,
-            BtQ,
-            r,
-            pin,
-        )
-        if not good:
-            for i in range(n):
-                x = _smaller(_larger(up[i], lo[i]), hi[i])
-                u[p, i] = x
-                lower[p, i] = x <= lo[i]
-                upper[p, i] = x >= hi[i]
-            for j in range(k):
-                wrench[p, j] = np.nan
-                residual[p, j] = np.nan
-            code[p] = codes[3]
-            continue
+    Bp = B[p if B.shape[0] > 1 else 0]
+    up = u_prev[p if u_prev.shape[0] > 1 else 0]
+    ut = u_trim[p if u_trim.shape[0] > 1 else 0]
+    d = dt[p if dt.shape[0] > 1 else 0]
+    good = abs(d) < np.inf and d >= 0.0
+    if not good:
+        d = 0.0
+    if good:
+        good = _finite_data(Bp, A[p], y[p], up, ut)
+    if not good:
         for i in range(n):
-            state[i] = FREE
-        if _solve_inlined(H, f, lo, hi, state, u[p], work, iwork, -1) < 0:
-            failed += 1
+            held[i] = up[i] if abs(up[i]) < np.inf else 0.0
+        up = held
+    il = p if lb.shape[0] > 1 else 0
+    iu = p if ub.shape[0] > 1 else 0
+    ir = p if rate.shape[0] > 1 else 0
+    pinned = build(
+        Bp, A[p], y[p], up, ut, Q, l0, l1, lb[il], ub[iu], rate[ir], d, H, f, lo, hi, BtQ, r, pin
+    )
+    if not good:
+        for i in range(n):
+            x = _smaller(_larger(up[i], lo[i]), hi[i])
+            u[p, i] = x
+            lower[p, i] = x <= lo[i]
+            upper[p, i] = x >= hi[i]
+        for j in range(k):
+            wrench[p, j] = np.nan
+            residual[p, j] = np.nan
+        code[p] = codes[3]
+        return 0
+    for i in range(n):
+        state[i] = FREE
+    failed = 1 if _solve_inlined(H, f, lo, hi, state, u[p], work, iwork, -1) < 0 else 0
+    active = False
+    for i in range(n):
+        s = state[i]
+        active = active or s != FREE
+        lower[p, i] = s == LOWER or s == FIXED
+        upper[p, i] = s == UPPER or s == FIXED
+    code[p] = codes[2] if pinned else (codes[1] if active else codes[0])
+    for j in range(k):
+        s = 0.0
+        for i in range(n):
+            s += Bp[j, i] * u[p, i]
+        s += A[p, j]
+        wrench[p, j] = s
+        residual[p, j] = y[p, j] - s
+    return failed
+
+
+# The lane steps: allocate_rows's problems LANES at a time, each scratch row holding one
+# quantity of LANES problems (the problem innermost), so that every loop over the lanes is a
+# few vector instructions. They are a second form of the steps above, for speed alone: the
+# same build (the same sums in the same order, and _rate_interval), the same unconstrained
+# solve (the LDL' of _factor, operation for operation, so unbounded problems get the very
+# same u), the same first set (_start's, cold) and the same primal-dual rule with TAU and
+# PRIMAL_DUAL_STEPS (_join, _leave: violated free variables join, bounds whose multiplier
+# (H u - f) has the wrong sign leave, a set that repeats is optimal), the end of _finish. The
+# set's solve differs: the masked system (bound variables an identity row and their value, the
+# free ones H_FF), factored without pivoting, where the kernel uses columns of H^-1; the
+# answers agree to rounding. Lanes the steps do not finish (a set still changing after
+# PRIMAL_DUAL_STEPS solves, a pivot not positive and finite, a NaN or an infinite fixed value
+# in the box), and every lane of a group holding non-finite data, go to the scalar kernel.
+#
+# Two things make LLVM vectorize the lane loops: the scratch rows are arrays on the stack
+# (_stack_rows), which it knows overlap nothing else, and the loops run to a lane count read
+# at run time (`nl`), which it cannot unroll into scalar code first (numba leaves LLVM's SLP
+# vectorizer, which would vectorize the unrolled code, off).
+LANES = 16  # problems per group (two AVX-512 registers of doubles): the loops' overhead shared
+LANE_MAX_N = 8  # the lane steps take problems of up to this many variables
+LANE_MAX_K = 8  # and of up to this many wrench rows
+_ROWS_N = 8  # rows of a quantity per variable (LANE_MAX_N), per wrench row, per pair
+_ROWS_K = 8
+_ROWS_NN = 64
+_ROWS_NK = 64
+_ROWS_ONE = 12
+
+
+def _stack_rows(rows):
+    """A (rows, LANES) float scratch array. Compiled (:func:`load`), an array on the stack of
+    the calling function, made at its entry: no allocation, and LLVM knows it aliases nothing
+    (``rows`` must be a constant)."""
+    return np.empty((rows, LANES))
+
+
+def _stack_rows_intrinsic():
+    """:func:`_stack_rows` for compiled code (numba imported)."""
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+    from numba.np.arrayobj import make_array, populate_array
+
+    array = types.Array(types.float64, 2, "C")
+
+    @intrinsic
+    def stack_rows(typingctx, rows):
+        if not isinstance(rows, types.IntegerLiteral):
+            return None
+        count = rows.literal_value
+
+        def codegen(context, builder, signature, args):
+            ptr = cgutils.alloca_once(
+                builder, context.get_data_type(types.float64), size=count * LANES
+            )
+            ptr.align = 64
+            ary = make_array(array)(context, builder)
+            intp = context.get_value_type(types.intp)
+            populate_array(
+                ary,
+                data=ptr,
+                shape=[intp(count), intp(LANES)],
+                strides=[intp(8 * LANES), intp(8)],
+                itemsize=intp(8),
+                meminfo=None,
+            )
+            return ary._getvalue()
+
+        return array(rows), codegen
+
+    return stack_rows
+
+
+def _lane_factor(K, L, d, one, ok, acc, n, nl):
+    """:func:`_factor` on lanes: the LDL' of the rows ``i n + j`` (j <= i) of ``K`` into ``L``
+    (may be ``K``), the same operations in the same order; ``one[ok]`` is set to 0 in lanes
+    whose pivot is not positive and finite."""
+    for j in range(n):
+        jj = j * n + j
+        for ln in range(nl):
+            one[acc, ln] = K[jj, ln]
+        for p in range(j):
+            jp = j * n + p
+            for ln in range(nl):
+                one[acc, ln] -= L[jp, ln] * L[jp, ln] * d[p, ln]
+        for ln in range(nl):
+            s = one[acc, ln]
+            one[ok, ln] = one[ok, ln] if (s > 0.0 and s < np.inf) else 0.0
+            d[j, ln] = s
+            L[jj, ln] = 1.0 / s
+        for i in range(j + 1, n):
+            for ln in range(nl):
+                one[acc, ln] = K[i * n + j, ln]
+            for p in range(j):
+                ip = i * n + p
+                jp = j * n + p
+                for ln in range(nl):
+                    one[acc, ln] -= L[ip, ln] * L[jp, ln] * d[p, ln]
+            for ln in range(nl):
+                L[i * n + j, ln] = one[acc, ln] * L[jj, ln]
+
+
+def _lane_factor_solve(L, b, x, n, nl):
+    """:func:`_factor_solve` on lanes (the same operations in the same order)."""
+    for i in range(n):
+        for ln in range(nl):
+            x[i, ln] = b[i, ln]
+        for p in range(i):
+            for ln in range(nl):
+                x[i, ln] -= L[i * n + p, ln] * x[p, ln]
+    for i in range(n):
+        for ln in range(nl):
+            x[i, ln] *= L[i * n + i, ln]
+    for i in range(n - 1, -1, -1):
+        for p in range(i + 1, n):
+            for ln in range(nl):
+                x[i, ln] -= L[p * n + i, ln] * x[p, ln]
+
+
+def _lane_group(
+    p0,
+    A,
+    B,
+    y,
+    u_prev,
+    u_trim,
+    Q,
+    l0,
+    l1,
+    lb,
+    ub,
+    rate,
+    dt,
+    codes,
+    u,
+    code,
+    lower,
+    upper,
+    wrench,
+    residual,
+    nl,
+):
+    """Problems ``p0 .. p0 + nl - 1`` (``nl`` <= LANES) of :func:`allocate_rows` on lanes:
+    writes the results of those it finishes; returns the others as a bit mask (bit ln: problem
+    ``p0 + ln``)."""
+    k = A.shape[1]
+    n = u.shape[1]
+    nq = Q.shape[0]
+    Bl = _stack_rows(_ROWS_NK)  # B, row j n + i
+    BQ = _stack_rows(_ROWS_NK)  # B'Q, row i k + j
+    H = _stack_rows(_ROWS_NN)  # row i n + j
+    L = _stack_rows(_ROWS_NN)  # the set's factor
+    Al = _stack_rows(_ROWS_K)
+    yl = _stack_rows(_ROWS_K)
+    r = _stack_rows(_ROWS_K)  # y - A
+    wr = _stack_rows(_ROWS_K)  # the wrench
+    up = _stack_rows(_ROWS_N)
+    ut = _stack_rows(_ROWS_N)
+    lbl = _stack_rows(_ROWS_N)
+    ubl = _stack_rows(_ROWS_N)
+    ratel = _stack_rows(_ROWS_N)
+    f = _stack_rows(_ROWS_N)
+    lo = _stack_rows(_ROWS_N)
+    hi = _stack_rows(_ROWS_N)
+    u0 = _stack_rows(_ROWS_N)
+    ul = _stack_rows(_ROWS_N)
+    side = _stack_rows(_ROWS_N)
+    new = _stack_rows(_ROWS_N)
+    c = _stack_rows(_ROWS_N)
+    rhs = _stack_rows(_ROWS_N)
+    x = _stack_rows(_ROWS_N)
+    d = _stack_rows(_ROWS_N)
+    one = _stack_rows(_ROWS_ONE)  # one row each:
+    DT, ACC, OK, PINNED, SCALE, LIVE = 0, 1, 2, 3, 4, 5
+    TAU_, TAU_G, CHANGED, ENDS, TODO = 6, 7, 8, 9, 10
+    for ln in range(LANES):  # the data in, the problem innermost
+        if ln >= nl:
+            break
+        p = p0 + ln
+        b = p if B.shape[0] > 1 else 0
+        iu = p if u_prev.shape[0] > 1 else 0
+        it = p if u_trim.shape[0] > 1 else 0
+        il = p if lb.shape[0] > 1 else 0
+        ih = p if ub.shape[0] > 1 else 0
+        ir = p if rate.shape[0] > 1 else 0
+        for j in range(k):
+            Al[j, ln] = A[p, j]
+            yl[j, ln] = y[p, j]
+            for i in range(n):
+                Bl[j * n + i, ln] = B[b, j, i]
+        for i in range(n):
+            up[i, ln] = u_prev[iu, i]
+            ut[i, ln] = u_trim[it, i]
+            lbl[i, ln] = lb[il, i]
+            ubl[i, ln] = ub[ih, i]
+            ratel[i, ln] = rate[ir, i]
+        one[DT, ln] = dt[p if dt.shape[0] > 1 else 0]
+    # the screen: x - x is 0 for a finite x and NaN otherwise; a lane with bad data goes to
+    # the scalar kernel (whose screen gives its safe command), the others stay on the lanes
+    for ln in range(nl):
+        t = one[DT, ln]
+        one[ACC, ln] = 0.0 if (abs(t) < np.inf and t >= 0.0) else np.nan
+    for j in range(k):
+        for ln in range(nl):
+            one[ACC, ln] += (Al[j, ln] - Al[j, ln]) + (yl[j, ln] - yl[j, ln])
+        for i in range(n):
+            for ln in range(nl):
+                one[ACC, ln] += Bl[j * n + i, ln] - Bl[j * n + i, ln]
+    for i in range(n):
+        for ln in range(nl):
+            one[ACC, ln] += (up[i, ln] - up[i, ln]) + (ut[i, ln] - ut[i, ln])
+    for ln in range(nl):
+        one[OK, ln] = 1.0 if one[ACC, ln] == 0.0 else 0.0
+        one[PINNED, ln] = 0.0
+    # build: the sums of build, in its order
+    for j in range(k):
+        for ln in range(nl):
+            r[j, ln] = yl[j, ln] - Al[j, ln]
+    for i in range(n):
+        for j in range(k):
+            bq = i * k + j
+            if nq == 0:
+                for ln in range(nl):
+                    BQ[bq, ln] = Bl[j * n + i, ln]
+            elif nq == 1:
+                q = Q[0, j]
+                for ln in range(nl):
+                    BQ[bq, ln] = Bl[j * n + i, ln] * q
+            else:
+                for ln in range(nl):
+                    BQ[bq, ln] = 0.0
+                for p in range(k):
+                    q = Q[p, j]
+                    for ln in range(nl):
+                        BQ[bq, ln] += Bl[p * n + i, ln] * q
+    ridge = l0 + l1
+    for i in range(n):
+        for cc in range(i + 1):
+            h = i * n + cc
+            for ln in range(nl):
+                one[ACC, ln] = 0.0
+            for j in range(k):
+                for ln in range(nl):
+                    one[ACC, ln] += BQ[i * k + j, ln] * Bl[j * n + cc, ln]
+            for ln in range(nl):
+                H[h, ln] = one[ACC, ln]
+                H[cc * n + i, ln] = one[ACC, ln]
+        for ln in range(nl):
+            H[i * n + i, ln] += ridge
+            one[ACC, ln] = 0.0
+        for j in range(k):
+            for ln in range(nl):
+                one[ACC, ln] += BQ[i * k + j, ln] * r[j, ln]
+        for ln in range(nl):
+            s = one[ACC, ln]
+            s += l1 * up[i, ln]
+            s += l0 * ut[i, ln]
+            f[i, ln] = s
+    for i in range(n):
+        for ln in range(nl):
+            a, b, pin = _rate_interval(
+                lbl[i, ln], ubl[i, ln], up[i, ln], ratel[i, ln], one[DT, ln]
+            )
+            lo[i, ln] = a
+            hi[i, ln] = b
+            one[PINNED, ln] += pin
+            usable = a == a and b == b and (a != b or abs(a) < np.inf)
+            one[OK, ln] = one[OK, ln] if usable else 0.0
+    # the unconstrained optimum, as solve's
+    _lane_factor(H, L, d, one, OK, ACC, n, nl)
+    _lane_factor_solve(L, f, u0, n, nl)
+    # solve's first steps: _clipped_scale, the tolerances, _start (cold)
+    for ln in range(nl):
+        one[SCALE, ln] = 1.0
+        one[LIVE, ln] = 0.0
+        one[TAU_G, ln] = 0.0  # the largest H_ii here, and the largest |f_i| in ACC
+        one[ACC, ln] = 0.0
+    for i in range(n):
+        for ln in range(nl):
+            v = u0[i, ln]
+            a = lo[i, ln]
+            b = hi[i, ln]
+            fixed = a == b
+            below = v < a
+            above = v > b
+            v = a if (fixed or below) else (b if above else v)
+            one[SCALE, ln] = abs(v) if abs(v) > one[SCALE, ln] else one[SCALE, ln]
+            one[LIVE, ln] = 1.0 if (fixed or below or above) else one[LIVE, ln]
+            side[i, ln] = FIXED if fixed else (LOWER if below else (UPPER if above else FREE))
+            ul[i, ln] = u0[i, ln]
+            hii = H[i * n + i, ln]
+            one[TAU_G, ln] = hii if hii > one[TAU_G, ln] else one[TAU_G, ln]
+            fi = abs(f[i, ln])
+            one[ACC, ln] = fi if fi > one[ACC, ln] else one[ACC, ln]
+    for ln in range(nl):
+        scale = one[SCALE, ln]
+        one[TAU_, ln] = TAU * scale
+        one[TAU_G, ln] = TAU * max(one[ACC, ln], one[TAU_G, ln] * scale)
+        good = one[OK, ln] != 0.0
+        one[TODO, ln] = 0.0 if good else 1.0
+        one[LIVE, ln] = one[LIVE, ln] if good else 0.0
+    # the primal-dual phase on every lane at once, until each lane's set repeats
+    for _ in range(PRIMAL_DUAL_STEPS):
+        live = 0
+        for ln in range(nl):
+            live += one[LIVE, ln] != 0.0
+        if live == 0:
+            break
+        for i in range(n):
+            for ln in range(nl):
+                s = side[i, ln]
+                v = hi[i, ln] if s == UPPER else lo[i, ln]
+                c[i, ln] = 0.0 if s == FREE else v
+        for i in range(n):
+            for j in range(i + 1):
+                e = 1.0 if i == j else 0.0
+                for ln in range(nl):
+                    bound = side[i, ln] != FREE or side[j, ln] != FREE
+                    L[i * n + j, ln] = e if bound else H[i * n + j, ln]
+            for ln in range(nl):
+                rhs[i, ln] = f[i, ln]
+            for j in range(n):
+                for ln in range(nl):
+                    rhs[i, ln] -= H[i * n + j, ln] * c[j, ln]
+            for ln in range(nl):
+                rhs[i, ln] = c[i, ln] if side[i, ln] != FREE else rhs[i, ln]
+        for ln in range(nl):
+            one[OK, ln] = 1.0
+            one[CHANGED, ln] = 0.0
+        _lane_factor(L, L, d, one, OK, ACC, n, nl)
+        _lane_factor_solve(L, rhs, x, n, nl)
+        for i in range(n):  # _join and _leave: on (H u - f) of the bound variables
+            for ln in range(nl):
+                one[ACC, ln] = -f[i, ln]
+            for j in range(n):
+                for ln in range(nl):
+                    one[ACC, ln] += H[i * n + j, ln] * x[j, ln]
+            for ln in range(nl):
+                s = side[i, ln]
+                v = x[i, ln]
+                free = s == FREE
+                join_lo = free and v < lo[i, ln] - one[TAU_, ln]
+                join_hi = free and v > hi[i, ln] + one[TAU_, ln]
+                g = one[ACC, ln]
+                signed = g if s == LOWER else (-g if s == UPPER else 0.0)
+                leave = signed < -one[TAU_G, ln]
+                new[i, ln] = LOWER if join_lo else (UPPER if join_hi else (FREE if leave else s))
+                one[CHANGED, ln] += 1.0 if (join_lo or join_hi or leave) else 0.0
+        for ln in range(nl):
+            was = one[LIVE, ln] != 0.0
+            failed = was and one[OK, ln] == 0.0
+            changed = one[CHANGED, ln] != 0.0
+            one[TODO, ln] = 1.0 if failed else one[TODO, ln]
+            one[LIVE, ln] = 1.0 if (was and not failed and changed) else 0.0
+            # the lanes ending now keep this solve's u; the ones going on take the next set
+            one[ENDS, ln] = 1.0 if (was and not failed and not changed) else 0.0
+        for i in range(n):
+            for ln in range(nl):
+                ul[i, ln] = x[i, ln] if one[ENDS, ln] != 0.0 else ul[i, ln]
+                side[i, ln] = new[i, ln] if one[LIVE, ln] != 0.0 else side[i, ln]
+    # _finish, the wrench, and the rows out
+    for i in range(n):
+        for ln in range(nl):
+            s = side[i, ln]
+            v = ul[i, ln]
+            a = lo[i, ln]
+            b = hi[i, ln]
+            v = a if v < a else (b if v > b else v)
+            ul[i, ln] = a if (s == LOWER or s == FIXED) else (b if s == UPPER else v)
+    for j in range(k):
+        for ln in range(nl):
+            one[ACC, ln] = 0.0
+        for i in range(n):
+            for ln in range(nl):
+                one[ACC, ln] += Bl[j * n + i, ln] * ul[i, ln]
+        for ln in range(nl):
+            wr[j, ln] = one[ACC, ln] + Al[j, ln]
+    todo = 0
+    for ln in range(LANES):
+        if ln >= nl:
+            break
+        if one[TODO, ln] != 0.0 or one[LIVE, ln] != 0.0:  # failed, or still changing
+            todo |= 1 << ln
+            continue
+        p = p0 + ln
         active = False
         for i in range(n):
-            s = state[i]
+            s = side[i, ln]
             active = active or s != FREE
+            u[p, i] = ul[i, ln]
             lower[p, i] = s == LOWER or s == FIXED
             upper[p, i] = s == UPPER or s == FIXED
-        code[p] = codes[2] if pinned else (codes[1] if active else codes[0])
+        code[p] = codes[2] if one[PINNED, ln] != 0.0 else (codes[1] if active else codes[0])
         for j in range(k):
-            s = 0.0
-            for i in range(n):
-                s += Bp[j, i] * u[p, i]
-            s += A[p, j]
-            wrench[p, j] = s
-            residual[p, j] = y[p, j] - s
-    return failed
+            wrench[p, j] = wr[j, ln]
+            residual[p, j] = yl[j, ln] - wr[j, ln]
+    return todo
 
 
 def solve_many(H, f, lo, hi, u, state, threads: int | None = None) -> int:
