@@ -12,7 +12,8 @@ compiled kernel is installed (numba), it solves every problem instead.
 thread per CPU (numpy's loops and the kernel release the Python lock, so the chunks run in
 parallel). With the compiled kernel, ``box`` does a chunk in one compiled call
 (:func:`~tusk.allocation.boxqp_kernel.allocate_rows`: the data screen, the compiled builder,
-the solve, the classification and the wrench, per problem); otherwise each chunk builds its
+the solve, the classification and the wrench; up to 8 variables and 8 wrench rows 16 problems
+at a time on SIMD lanes, the scalar kernel for the rest); otherwise each chunk builds its
 standard form by the one numpy builder (:func:`~tusk.allocation.problem.qp_terms`, the
 reference), screens its rows for non-finite data by H and f, solves and classifies, writing its
 rows of the result.
