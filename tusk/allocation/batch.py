@@ -394,8 +394,19 @@ def _on_threads(run, N: int) -> None:
 
 def _compact(a: np.ndarray) -> np.ndarray:
     """A broadcast (N, ...) array as the compiled rows read it: its one row (1, ...) where it
-    is the same for all (stride 0), else itself; C-contiguous."""
-    return np.array(a[:1]) if a.strides[0] == 0 else np.ascontiguousarray(a)
+    is the same for all (stride 0), else itself; C-contiguous and read-only (see
+    :func:`_read_only`)."""
+    return _read_only(np.array(a[:1]) if a.strides[0] == 0 else np.ascontiguousarray(a))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a``. numba compiles one version per argument type, and whether an
+    array is writable is part of its type: a caller's broadcast (read-only) limits or B would
+    each cost ``allocate_rows`` another compile (70-90 s on a cold cache) where all inputs
+    read-only make one."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 _KERNEL_CODES = np.array([_OPT, _SAT, _REC, _NAN], dtype=np.int8)
@@ -408,11 +419,11 @@ def _compiled_rows(A, args, W, l0, l1, out):
     number of failed solves. Each call has its own workspace, so slices run on threads."""
     N, k = A.shape
     n = out[0].shape[1]
-    Qk = weight_rows(W, k)
-    data = [np.ascontiguousarray(A)] + [
+    Qk = _read_only(weight_rows(W, k))
+    data = [_read_only(np.ascontiguousarray(A))] + [
         _compact(args[name]) for name in ("B", "y", "u_prev", "u_trim", "lb", "ub", "rate")
     ]
-    dt = np.zeros(1) if args["dt"] is None else _compact(args["dt"])  # no dt: rates all inf
+    dt = _compact(np.zeros(1) if args["dt"] is None else args["dt"])  # no dt: rates all inf
 
     def part(a: np.ndarray, sl: slice) -> np.ndarray:
         return a if a.shape[0] == 1 else a[sl]
