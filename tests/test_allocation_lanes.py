@@ -87,3 +87,27 @@ def test_the_lanes_on_problems_whose_active_set_iteration_cycles(monkeypatch):
     lanes, scalar = lanes_and_scalar(monkeypatch, **kw)
     assert_same(lanes, scalar)
     assert (lanes.active_lower | lanes.active_upper).sum(1).max() >= 3
+
+
+def test_read_only_and_writable_inputs_share_one_compiled_version():
+    # numba compiles allocate_rows once per argument type, and an array's writability is part
+    # of its type: broadcast (read-only) limits, B or u_prev must not cost another compile
+    # (70-90 s on a cold cache each, once seven of them in one test run)
+    rng = np.random.default_rng(7)
+    N, k, n = 40, 6, 4
+    A, y = rng.normal(size=(N, k)), rng.normal(size=(N, k))
+    B, U = 0.1 * rng.normal(size=(N, k, n)), rng.normal(size=(N, n))
+    allocate_batch(A, B, y, u_prev=U, lb=-25, ub=25, rate=150, dt=0.01)
+    compiled = len(boxqp_kernel.allocate_rows.signatures)
+    frozen = B.copy()
+    frozen.flags.writeable = False
+    variants = [
+        dict(B=np.broadcast_to(B[0], (N, k, n)), u_prev=U, lb=np.full((N, n), -25.0), dt=0.01),
+        dict(B=frozen, u_prev=np.broadcast_to(U[0], (N, n)), lb=-25, dt=np.full(N, 0.01)),
+        dict(B=B[0], u_prev=U, lb=np.full(n, -25.0), dt=None, rate=np.inf, W=np.ones(k)),
+        dict(B=B, u_prev=U, lb=-25, dt=0.01, rate=np.broadcast_to(150.0, (N, n)), W=np.eye(k)),
+    ]
+    for v in variants:
+        out = allocate_batch(A, v.pop("B"), np.asfortranarray(y), ub=25, **{"rate": 150, **v})
+        assert np.isfinite(out.u).all()
+    assert len(boxqp_kernel.allocate_rows.signatures) == compiled
