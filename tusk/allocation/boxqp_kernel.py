@@ -854,7 +854,8 @@ def _allocate_one(
 # free ones H_FF), factored without pivoting, where the kernel uses columns of H^-1; the
 # answers agree to rounding. Lanes the steps do not finish (a set still changing after
 # PRIMAL_DUAL_STEPS solves, a pivot not positive and finite, a NaN or an infinite fixed value
-# in the box), and every lane of a group holding non-finite data, go to the scalar kernel.
+# in the box) and lanes holding non-finite data (whose safe command it gives) go to the scalar
+# kernel.
 #
 # Two things make LLVM vectorize the lane loops: the scratch rows are arrays on the stack
 # (_stack_rows), which it knows overlap nothing else, and the loops run to a lane count read
@@ -863,10 +864,12 @@ def _allocate_one(
 LANES = 16  # problems per group (two AVX-512 registers of doubles): the loops' overhead shared
 LANE_MAX_N = 8  # the lane steps take problems of up to this many variables
 LANE_MAX_K = 8  # and of up to this many wrench rows
-_ROWS_N = 8  # rows of a quantity per variable (LANE_MAX_N), per wrench row, per pair
-_ROWS_K = 8
-_ROWS_NN = 64
-_ROWS_NK = 64
+# the scratch rows of a quantity per variable, per wrench row, per pair (constants in compiled
+# code, as _stack_rows needs)
+_ROWS_N = LANE_MAX_N
+_ROWS_K = LANE_MAX_K
+_ROWS_NN = LANE_MAX_N * LANE_MAX_N
+_ROWS_NK = LANE_MAX_N * LANE_MAX_K
 _ROWS_ONE = 12
 
 

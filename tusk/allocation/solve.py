@@ -301,7 +301,6 @@ def _one_shot_qp(problem: AllocationProblem, out: np.ndarray, recovering) -> All
     """The standard form :func:`_solve_box_compiled` solved, from the rows of its ``out``."""
     n = out.shape[1]
     box = (out[n + 1], out[n + 2], recovering)
-    qp = standard_qp(
+    return standard_qp(
         out[:n], out[n], box, None, None, problem.A, problem.B, problem.y_des, problem.u_prev
     )
-    return qp
