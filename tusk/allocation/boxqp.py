@@ -34,7 +34,7 @@ from operator import mul
 import numpy as np
 from scipy.linalg import blas, lapack
 
-from ..errors import ConfigError, MissingOptionalDependency
+from ..errors import AllocationError, ConfigError, MissingOptionalDependency
 from . import boxqp_kernel as kernel
 from .boxqp_kernel import FIXED, FREE, LOWER, TAU, UPPER
 
@@ -54,6 +54,14 @@ _UNROLLED = 4  # up to this size the unconstrained solve is unrolled float code,
 _SMALL = 16  # up to this size the primal-dual iteration (_solve_small) comes first
 _EYE: dict[int, np.ndarray] = {}
 _INF, _NEG_INF = math.inf, -math.inf
+# the two ways a solve fails (AllocationError, a ValueError): the box backend's too
+NOT_POSITIVE_DEFINITE = (
+    "H: not positive definite; pass a symmetric positive definite H "
+    "(AllocationProblem.to_qp makes one where l0 + l1 > 0)"
+)
+ITERATION_CAP_REACHED = (
+    "H: iteration cap reached (ill-conditioned H?); check H's conditioning, or raise max_iter"
+)
 
 
 def compiled() -> bool:
@@ -78,7 +86,7 @@ def solve_spd(M: list[list[float]], b: list[float]) -> list[float]:
         return []
     _, x, info = lapack.dposv(np.array(M), np.array(b), lower=1)
     if info != 0:
-        raise ValueError("M is not positive definite")
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     return x.tolist()
 
 
@@ -135,7 +143,7 @@ def unconstrained_optimum(H: np.ndarray, f: np.ndarray) -> np.ndarray:
         return np.array(solve_spd(H.tolist(), f.tolist()))
     _, x, info = lapack.dposv(H, f, lower=1)
     if info != 0:
-        raise ValueError("H is not positive definite")
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     return x
 
 
@@ -161,7 +169,7 @@ def solve_box_qp(
 
     Raises
     ------
-    ValueError
+    AllocationError (a ValueError)
         when ``H`` is not positive definite or the iteration cap is reached.
     """
     H = np.ascontiguousarray(H, dtype=float)
@@ -203,9 +211,9 @@ def solve_box_qp(
             "path", f"{path!r}; use 'compiled', 'python' or None (compiled where installed)"
         )
     if count == -1:
-        raise ValueError("H is not positive definite")
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     if count == -2:
-        raise ValueError("box QP: iteration cap reached (ill-conditioned H?)")
+        raise AllocationError(ITERATION_CAP_REACHED)
     return u, out, count
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from ...errors import AllocationError
 from .. import boxqp_kernel
-from ..boxqp import compiled, solve_box_qp
+from ..boxqp import ITERATION_CAP_REACHED, NOT_POSITIVE_DEFINITE, compiled, solve_box_qp
 from ..problem import AllocationQP
 from ..solution import BackendResult
 from .base import Backend, reject_options
@@ -70,8 +70,8 @@ class BoxBackend(Backend):
             u = np.empty(self.n)
             count = self._kernel(qp.H, qp.f, qp.lo, qp.hi, state, u, self._work, self._iwork, -1)
             if count < 0:
-                raise ValueError(
-                    "H is not positive definite" if count == -1 else "iteration cap reached"
+                raise AllocationError(
+                    NOT_POSITIVE_DEFINITE if count == -1 else ITERATION_CAP_REACHED
                 )
         else:
             u, state, count = solve_box_qp(
