@@ -136,12 +136,15 @@ def test_a_warm_bound_that_is_infinite_now_is_dropped_even_where_the_warm_state_
     assert np.max(np.abs(u - u_cold)) <= 1e-12 * max(1.0, np.max(np.abs(u_cold)))
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 6])
 @pytest.mark.parametrize("path", PATHS)
-def test_a_matrix_that_is_not_positive_definite_is_refused(path):
-    H = np.diag([1.0, -1.0, 1.0, 1.0, 1.0, 1.0])
-    f, lo, hi = np.ones(6), -np.ones(6) * 0.1, np.ones(6) * 0.1
-    with pytest.raises(ValueError, match="positive definite"):
-        solve_box_qp(H, f, lo, hi, path=path)
+def test_a_matrix_that_is_not_positive_definite_is_refused(path, n):
+    # both paths refuse it, at every size: the Python path's unrolled solves (n <= 4) returned
+    # an answer for a negative definite H, or divided by a zero pivot
+    f, lo, hi = np.ones(n), -np.ones(n) * 0.1, np.ones(n) * 0.1
+    for H in (np.diag([1.0] * (n - 1) + [-1.0]), np.diag([1.0] * (n - 1) + [0.0]), -np.eye(n)):
+        with pytest.raises(AllocationError, match="H: not positive definite"):
+            solve_box_qp(H, f, lo, hi, path=path)
 
 
 def test_unknown_or_missing_path_is_an_allocation_error():

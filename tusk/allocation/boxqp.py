@@ -70,7 +70,9 @@ def compiled() -> bool:
 
 
 def solve_spd(M: list[list[float]], b: list[float]) -> list[float]:
-    """Solve ``M x = b`` for a small symmetric positive definite ``M`` (LDL', no pivoting)."""
+    """Solve ``M x = b`` for a small symmetric positive definite ``M`` (LDL', no pivoting);
+    :class:`~tusk.errors.AllocationError` where a pivot is not positive (as the kernel's
+    ``_factor`` and LAPACK refuse such an ``M``)."""
     k = len(b)
     if k == 4:
         return _solve4(M, b)
@@ -79,8 +81,12 @@ def solve_spd(M: list[list[float]], b: list[float]) -> list[float]:
     if k == 2:
         (a00, a01), (a10, a11) = M
         d = a00 * a11 - a01 * a10
+        if not (a00 > 0.0 and d > 0.0):
+            raise AllocationError(NOT_POSITIVE_DEFINITE)
         return [(a11 * b[0] - a01 * b[1]) / d, (a00 * b[1] - a10 * b[0]) / d]
     if k == 1:
+        if not M[0][0] > 0.0:
+            raise AllocationError(NOT_POSITIVE_DEFINITE)
         return [b[0] / M[0][0]]
     if k == 0:
         return []
@@ -92,6 +98,8 @@ def solve_spd(M: list[list[float]], b: list[float]) -> list[float]:
 
 def _solve3(M, b):
     (a00, _, _), (a10, a11, _), (a20, a21, a22) = M
+    if not a00 > 0.0:
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     return _ldl3(a00, a10, a11, a20, a21, a22, b[0], b[1], b[2])
 
 
@@ -103,6 +111,8 @@ def _ldl3(a00, a10, a11, a20, a21, a22, y0, y1, y2):
     t21 = a21 - l20 * a10
     l21 = t21 / d1
     d2 = a22 - l20 * a20 - l21 * t21
+    if not (d1 > 0.0 and d2 > 0.0):
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     y1 -= l10 * y0
     y2 -= l20 * y0 + l21 * y1
     x2 = y2 / d2
@@ -113,6 +123,8 @@ def _ldl3(a00, a10, a11, a20, a21, a22, y0, y1, y2):
 
 def _solve4(M, b):
     (a00, _, _, _), (a10, a11, _, _), (a20, a21, a22, _), (a30, a31, a32, a33) = M
+    if not a00 > 0.0:
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     l10 = a10 / a00
     l20 = a20 / a00
     l30 = a30 / a00
@@ -125,6 +137,8 @@ def _solve4(M, b):
     t32 = a32 - l30 * a20 - l31 * t21
     l32 = t32 / d2
     d3 = a33 - l30 * a30 - l31 * t31 - l32 * t32
+    if not (d1 > 0.0 and d2 > 0.0 and d3 > 0.0):
+        raise AllocationError(NOT_POSITIVE_DEFINITE)
     y0, y1, y2, y3 = b
     y1 -= l10 * y0
     y2 -= l20 * y0 + l21 * y1
